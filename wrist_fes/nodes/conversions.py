@@ -1,0 +1,96 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+Message <-> core type conversion, in one place.
+
+Nodes call these and never build messages field by field themselves.
+"""
+
+import math
+from typing import Iterable, Mapping, Tuple
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64
+
+from wrist_fes.core.imu import ImuReading
+
+DIAG_LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
+               'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
+
+
+def stamp_from_seconds(t_s: float) -> Time:
+    """Return a builtin_interfaces/Time for ``t_s`` seconds (t_s >= 0)."""
+    ns = int(round(t_s * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def seconds_from_stamp(stamp: Time) -> float:
+    """Return a stamp as float seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def imu_msg_from_reading(reading: ImuReading, frame_id: str,
+                         accel_variance: float, gyro_variance: float) -> Imu:
+    """Build a sensor_msgs/Imu (no orientation: covariance[0] = -1) from a reading."""
+    msg = Imu()
+    msg.header.stamp = stamp_from_seconds(reading.t_s)
+    msg.header.frame_id = frame_id
+    msg.orientation_covariance[0] = -1.0
+    (msg.linear_acceleration.x, msg.linear_acceleration.y,
+     msg.linear_acceleration.z) = reading.accel
+    (msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z) = reading.gyro
+    for i in (0, 4, 8):
+        msg.linear_acceleration_covariance[i] = accel_variance
+        msg.angular_velocity_covariance[i] = gyro_variance
+    return msg
+
+
+def reading_from_imu_msg(msg: Imu) -> ImuReading:
+    """Return the core reading (s, m/s^2, rad/s) of a sensor_msgs/Imu."""
+    a, w = msg.linear_acceleration, msg.angular_velocity
+    return ImuReading(t_s=seconds_from_stamp(msg.header.stamp),
+                      accel=(a.x, a.y, a.z), gyro=(w.x, w.y, w.z))
+
+
+def float64_msg(value: float) -> Float64:
+    """Wrap a float in std_msgs/Float64."""
+    return Float64(data=float(value))
+
+
+def finite_or_none(msg: Float64):
+    """Return the message's value if finite, else None."""
+    value = float(msg.data)
+    return value if math.isfinite(value) else None
+
+
+def joint_state_msg(t_s: float, name: str, position_rad: float,
+                    velocity_rad_s: float) -> JointState:
+    """Build a one-joint sensor_msgs/JointState stamped at ``t_s``."""
+    msg = JointState()
+    msg.header.stamp = stamp_from_seconds(t_s)
+    msg.name = [name]
+    msg.position = [float(position_rad)]
+    msg.velocity = [float(velocity_rad_s)]
+    return msg
+
+
+def diagnostic_array_msg(
+        stamp: Time,
+        statuses: Iterable[Tuple[str, str, str, str, Mapping[str, object]]]) -> DiagnosticArray:
+    """
+    Build a DiagnosticArray.
+
+    :param stamp: header stamp.
+    :param statuses: (name, hardware_id, level 'OK'|'WARN'|'ERROR'|'STALE', message,
+        key/values) per status.
+    """
+    msg = DiagnosticArray()
+    msg.header.stamp = stamp
+    for name, hardware_id, level, message, values in statuses:
+        status = DiagnosticStatus(level=DIAG_LEVELS[level], name=name, message=message,
+                                  hardware_id=hardware_id)
+        status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+        msg.status.append(status)
+    return msg
