@@ -49,3 +49,7 @@ class IdentificationError(WristFesError):
 
 class BagError(WristFesError):
     """A bag cannot be read or lacks the topics an analysis needs."""
+
+
+class ControlError(WristFesError, ValueError):
+    """A controller is stepped with an invalid time step or a non-finite input."""

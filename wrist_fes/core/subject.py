@@ -15,9 +15,8 @@ import math
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
 
-import yaml
-
 from wrist_fes.core.errors import ConfigError
+import yaml
 
 Number = Union[int, float]
 STRUCTURES = ('wiener1', 'wiener1_delay', 'wiener2_delay', 'hammerstein_wiener')
@@ -173,10 +172,10 @@ def _check_consistency(values: Mapping[str, Any], where: str) -> None:
         raise ConfigError(f'{where}: model.linear_f must hold at least one coefficient')
     if not values['model.linear_b']:
         raise ConfigError(f'{where}: model.linear_b must hold at least one coefficient')
-    if values['safety.angle_max_deg'] > values['model.sigmoid_a_deg'] + 30.0:
-        raise ConfigError(f"{where}: safety.angle_max_deg={values['safety.angle_max_deg']} "
-                          f"is far above the model ceiling model.sigmoid_a_deg="
-                          f"{values['model.sigmoid_a_deg']}: allowed up to ceiling + 30 deg")
+    angle_max, ceiling = values['safety.angle_max_deg'], values['model.sigmoid_a_deg']
+    if angle_max > ceiling + 30.0:
+        raise ConfigError(f'{where}: safety.angle_max_deg={angle_max} is far above the model '
+                          f'ceiling model.sigmoid_a_deg={ceiling}: allowed up to ceiling + 30 deg')
 
 
 def load_subject(path: Union[str, Path]) -> Subject:

@@ -1,0 +1,442 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The wrist flexion angle from one IMU: the complementary filter of the paper, Eq. 4-6.
+
+For every sample with a usable accelerometer::
+
+    theta_acc  = sign * atan2(a_ax, sqrt(a_o1^2 + a_o2^2))          (Eq. 5)
+    theta_gyro = theta_prev + sign * (g_gx - bias) * dt               (Eq. 6)
+    theta      = alpha * theta_gyro + (1 - alpha) * theta_acc         (Eq. 4)
+
+with ``ax`` the accelerometer axis that carries flexion (``x`` by default), ``o1, o2``
+the other two axes, ``gx`` the gyro axis of the flexion rotation (``y``) and ``dt``
+taken from the sample stamps. The published angle is ``theta - tare`` (deg, flexion
+positive): the resting angle of the last calibration is 0 deg.
+
+Everything here is pure: :func:`update` takes the state and returns a new one. The
+guards around Eq. 4:
+
+* the first usable sample initialises theta from the accelerometer;
+* a zero, negative or duplicate ``dt`` drops the sample (counted);
+* a gap longer than ``gap_factor`` nominal periods re-initialises from the
+  accelerometer (counted, status ``reinitialised``);
+* NaN or inf anywhere, or a gyro rate beyond ``max_rate_rad_s``, rejects the sample;
+* an accelerometer norm further than ``accel_norm_tolerance_g`` from 1 g skips the
+  accelerometer term (gyro only, alpha = 1); once that lasts longer than
+  ``accel_norm_timeout_s`` the output is marked invalid until the norm is back, and
+  then theta re-initialises from the accelerometer.
+
+:class:`BiasCalibrator` keeps the last ``duration_s`` seconds of samples and turns them
+into a gyro bias (rad/s) and a tare angle, or refuses while the wrist is moving.
+"""
+
+from collections import deque
+from dataclasses import dataclass, replace
+import enum
+import math
+from typing import Deque, Optional, Tuple
+
+import numpy as np
+
+from wrist_fes.core.errors import ConfigError
+from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
+
+AXES = ('x', 'y', 'z')
+MPU6050_MAX_RATE_RAD_S = math.radians(2000.0)  # the largest gyro full scale, rad/s
+
+
+class Status(str, enum.Enum):
+    """What :func:`update` did with one sample."""
+
+    OK = 'ok'
+    INITIALISED = 'initialised'
+    GYRO_ONLY = 'gyro_only'
+    REINITIALISED = 'reinitialised'
+    DROPPED_DT = 'dropped_dt'
+    REJECTED_NONFINITE = 'rejected_nonfinite'
+    REJECTED_RANGE = 'rejected_range'
+    REJECTED_ACCEL_NORM = 'rejected_accel_norm'
+
+
+VALID_STATUSES = frozenset({Status.OK, Status.INITIALISED, Status.GYRO_ONLY,
+                            Status.REINITIALISED})
+
+
+def _check_range(name: str, value: float, low: float, high: float, *,
+                 low_open: bool = False, unit: str = '') -> None:
+    """Raise ConfigError naming ``name`` unless low <(=) value <= high."""
+    ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
+          and math.isfinite(value)
+          and (value > low if low_open else value >= low) and value <= high)
+    if not ok:
+        bracket = '(' if low_open else '['
+        raise ConfigError(f'{name}={value!r} is out of range: allowed '
+                          f'{bracket}{low:g}, {high:g}] {unit}'.rstrip())
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """
+    Parameters of the complementary filter and of its rest calibration.
+
+    ``alpha`` is the gyro weight of Eq. 4 (the paper: 0.95; beta = 1 - alpha). At the
+    nominal period the filter's time constant is ``alpha * dt / (1 - alpha)`` (0.19 s
+    at 0.95 and 100 Hz).
+    """
+
+    alpha: float = 0.95
+    nominal_dt_s: float = 0.01
+    accel_axis: str = 'x'
+    gyro_axis: str = 'y'
+    sign: int = 1
+    gap_factor: float = 5.0
+    accel_norm_tolerance_g: float = 0.15
+    accel_norm_timeout_s: float = 0.5
+    max_rate_rad_s: float = MPU6050_MAX_RATE_RAD_S
+    rest_accel_threshold_g: float = 0.05
+    rest_rate_threshold_dps: float = 2.0
+
+    def __post_init__(self) -> None:
+        """
+        Check every field.
+
+        :raises ConfigError: naming the bad field, its value and the allowed range.
+        """
+        _check_range('alpha', self.alpha, 0.0, 1.0, low_open=True)
+        if self.alpha >= 1.0:
+            raise ConfigError(f'alpha={self.alpha!r} is out of range: allowed (0, 1)')
+        _check_range('nominal_dt_s', self.nominal_dt_s, 0.0, 1.0, low_open=True, unit='s')
+        for name in ('accel_axis', 'gyro_axis'):
+            value = getattr(self, name)
+            if value not in AXES:
+                raise ConfigError(f'{name}={value!r} is not allowed: one of x, y, z')
+        if self.accel_axis == self.gyro_axis:
+            raise ConfigError(f'gyro_axis={self.gyro_axis!r} equals accel_axis: the flexion '
+                              'rotation axis must be one of the two other axes')
+        if self.sign not in (-1, 1) or isinstance(self.sign, bool):
+            raise ConfigError(f'sign={self.sign!r} is not allowed: one of -1, 1')
+        _check_range('gap_factor', self.gap_factor, 1.0, 1000.0, low_open=True)
+        _check_range('accel_norm_tolerance_g', self.accel_norm_tolerance_g, 0.0, 1.0,
+                     low_open=True, unit='g')
+        _check_range('accel_norm_timeout_s', self.accel_norm_timeout_s, 0.0, 60.0, unit='s')
+        _check_range('max_rate_rad_s', self.max_rate_rad_s, 0.0, 1000.0, low_open=True,
+                     unit='rad/s')
+        _check_range('rest_accel_threshold_g', self.rest_accel_threshold_g, 0.0, 1.0,
+                     low_open=True, unit='g')
+        _check_range('rest_rate_threshold_dps', self.rest_rate_threshold_dps, 0.0, 500.0,
+                     low_open=True, unit='deg/s')
+
+    @property
+    def time_constant_s(self) -> float:
+        """Return the filter time constant alpha * dt / (1 - alpha) at the nominal dt (s)."""
+        return self.alpha * self.nominal_dt_s / (1.0 - self.alpha)
+
+
+@dataclass(frozen=True)
+class FilterState:
+    """
+    Everything :func:`update` remembers between samples.
+
+    ``theta_rad`` is the filtered tilt before the tare (rad, flexion positive);
+    ``bias_rad_s`` is the gyro bias on ``gyro_axis`` as the sensor reports it (rad/s,
+    before ``sign``); ``tare_rad`` is subtracted from theta on output. The counters
+    count samples per outcome since the state was created.
+    """
+
+    theta_rad: float = 0.0
+    bias_rad_s: float = 0.0
+    tare_rad: float = 0.0
+    initialised: bool = False
+    last_t_s: Optional[float] = None
+    bad_norm_since_s: Optional[float] = None
+    n_ok: int = 0
+    n_gyro_only: int = 0
+    n_reinitialised: int = 0
+    n_dropped_dt: int = 0
+    n_rejected_nonfinite: int = 0
+    n_rejected_range: int = 0
+    n_rejected_accel_norm: int = 0
+
+    @property
+    def angle_deg(self) -> float:
+        """Return the current tared angle (deg, flexion positive)."""
+        return math.degrees(self.theta_rad - self.tare_rad)
+
+
+@dataclass(frozen=True)
+class FilterOutput:
+    """
+    The result of one sample.
+
+    ``angle_deg`` is tared flexion (deg, positive = flexion); ``rate_dps`` the
+    bias-corrected gyro rate on the flexion axis (deg/s, 0 for rejected samples);
+    ``t_s`` the sample's stamp (s; the last good stamp if the sample had none).
+    Only outputs with ``valid`` True may be published as the wrist angle.
+    """
+
+    t_s: float
+    angle_deg: float
+    rate_dps: float
+    status: Status
+
+    @property
+    def valid(self) -> bool:
+        """Return True if the angle may be published."""
+        return self.status in VALID_STATUSES
+
+
+def _axis_index(axis: str) -> int:
+    return AXES.index(axis)
+
+
+def accel_angle_rad(config: FilterConfig, accel: Tuple[float, float, float]) -> float:
+    """
+    Return the accelerometer tilt of Eq. 5 (rad, flexion positive).
+
+    :param accel: acceleration (m/s^2) on x, y, z; any scale works, only the direction counts.
+    """
+    i = _axis_index(config.accel_axis)
+    others = [accel[k] for k in range(3) if k != i]
+    return config.sign * math.atan2(accel[i], math.hypot(others[0], others[1]))
+
+
+def accel_norm_error_g(accel: Tuple[float, float, float]) -> float:
+    """Return | |a| - 1 g | in g for an acceleration in m/s^2."""
+    return abs(math.hypot(accel[0], accel[1], accel[2]) / STANDARD_GRAVITY - 1.0)
+
+
+def _reject(state: FilterState, reading: ImuReading, status: Status,
+            **changes) -> Tuple[FilterState, FilterOutput]:
+    t_s = reading.t_s if math.isfinite(reading.t_s) else (state.last_t_s or 0.0)
+    new = replace(state, **changes)
+    return new, FilterOutput(t_s, new.angle_deg, 0.0, status)
+
+
+def _start(state: FilterState, reading: ImuReading, theta_acc: float, rate: float,
+           status: Status, counter: str) -> Tuple[FilterState, FilterOutput]:
+    """Initialise theta from the accelerometer (first sample, gap, end of a bad-norm spell)."""
+    new = replace(state, theta_rad=theta_acc, initialised=True, last_t_s=reading.t_s,
+                  bad_norm_since_s=None, **{counter: getattr(state, counter) + 1})
+    return new, FilterOutput(reading.t_s, new.angle_deg, math.degrees(rate), status)
+
+
+def update(config: FilterConfig, state: FilterState,
+           reading: ImuReading) -> Tuple[FilterState, FilterOutput]:
+    """
+    Run one sample through the complementary filter (Eq. 4-6); never raises on data.
+
+    :param config: filter parameters.
+    :param state: the state returned by the previous call (``FilterState()`` at start).
+    :param reading: one IMU sample (s, m/s^2, rad/s).
+    :returns: the new state and the output of this sample. The output angle is always
+        finite; it is only to be published when ``output.valid``.
+    """
+    if not reading.is_finite():
+        return _reject(state, reading, Status.REJECTED_NONFINITE,
+                       n_rejected_nonfinite=state.n_rejected_nonfinite + 1)
+    raw_rate = reading.gyro[_axis_index(config.gyro_axis)]
+    if abs(raw_rate) > config.max_rate_rad_s:
+        return _reject(state, reading, Status.REJECTED_RANGE,
+                       n_rejected_range=state.n_rejected_range + 1)
+    rate = config.sign * (raw_rate - state.bias_rad_s)
+    norm_ok = accel_norm_error_g(reading.accel) <= config.accel_norm_tolerance_g
+    if not state.initialised:
+        if not norm_ok:
+            return _reject(state, reading, Status.REJECTED_ACCEL_NORM, last_t_s=reading.t_s,
+                           n_rejected_accel_norm=state.n_rejected_accel_norm + 1)
+        return _start(state, reading, accel_angle_rad(config, reading.accel), rate,
+                      Status.INITIALISED, 'n_ok')
+    dt = reading.t_s - state.last_t_s
+    if not dt > 0.0:
+        return _reject(state, reading, Status.DROPPED_DT, n_dropped_dt=state.n_dropped_dt + 1)
+    if dt > config.gap_factor * config.nominal_dt_s:
+        if not norm_ok:
+            return _reject(state, reading, Status.REJECTED_ACCEL_NORM, initialised=False,
+                           last_t_s=reading.t_s, bad_norm_since_s=None,
+                           n_rejected_accel_norm=state.n_rejected_accel_norm + 1)
+        return _start(state, reading, accel_angle_rad(config, reading.accel), rate,
+                      Status.REINITIALISED, 'n_reinitialised')
+    theta_gyro = state.theta_rad + rate * dt
+    if norm_ok:
+        if state.bad_norm_since_s is not None and (
+                state.last_t_s - state.bad_norm_since_s > config.accel_norm_timeout_s):
+            return _start(state, reading, accel_angle_rad(config, reading.accel), rate,
+                          Status.REINITIALISED, 'n_reinitialised')
+        theta = (config.alpha * theta_gyro
+                 + (1.0 - config.alpha) * accel_angle_rad(config, reading.accel))
+        new = replace(state, theta_rad=theta, last_t_s=reading.t_s, bad_norm_since_s=None,
+                      n_ok=state.n_ok + 1)
+        return new, FilterOutput(reading.t_s, new.angle_deg, math.degrees(rate), Status.OK)
+    since = reading.t_s if state.bad_norm_since_s is None else state.bad_norm_since_s
+    if reading.t_s - since > config.accel_norm_timeout_s:
+        new = replace(state, theta_rad=theta_gyro, last_t_s=reading.t_s, bad_norm_since_s=since,
+                      n_rejected_accel_norm=state.n_rejected_accel_norm + 1)
+        return new, FilterOutput(reading.t_s, new.angle_deg, 0.0, Status.REJECTED_ACCEL_NORM)
+    new = replace(state, theta_rad=theta_gyro, last_t_s=reading.t_s, bad_norm_since_s=since,
+                  n_gyro_only=state.n_gyro_only + 1)
+    return new, FilterOutput(reading.t_s, new.angle_deg, math.degrees(rate), Status.GYRO_ONLY)
+
+
+def run(config: FilterConfig, readings, state: Optional[FilterState] = None
+        ) -> Tuple[FilterState, list]:
+    """
+    Run :func:`update` over a sequence of readings (offline analysis, benchmarks).
+
+    :returns: the final state and the list of :class:`FilterOutput`, one per reading.
+    """
+    state = FilterState() if state is None else state
+    outputs = []
+    for reading in readings:
+        state, out = update(config, state, reading)
+        outputs.append(out)
+    return state, outputs
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """
+    The outcome of a rest calibration.
+
+    On success (``ok``) ``bias_rad_s`` is the mean gyro reading on the flexion axis
+    (rad/s, sensor sign) and ``tare_rad`` the mean accelerometer tilt (rad, flexion
+    positive). ``reason`` says why a calibration was refused. The motion measures:
+    ``accel_dev_g`` = max | |a| - 1 g | (g); ``rate_dev_dps`` = max deviation of the
+    gyro vector from its window mean (deg/s); ``tilt_rate_dps`` = drift of the
+    accelerometer tilt between the two halves of the window (deg/s).
+    """
+
+    ok: bool
+    reason: str
+    bias_rad_s: float = 0.0
+    tare_rad: float = 0.0
+    t_end_s: float = 0.0
+    duration_s: float = 0.0
+    n_samples: int = 0
+    accel_dev_g: float = 0.0
+    rate_dev_dps: float = 0.0
+    tilt_rate_dps: float = 0.0
+
+    @property
+    def bias_dps(self) -> float:
+        """Return the gyro bias in deg/s."""
+        return math.degrees(self.bias_rad_s)
+
+    @property
+    def tare_deg(self) -> float:
+        """Return the tare (resting) angle in deg."""
+        return math.degrees(self.tare_rad)
+
+
+def apply_calibration(state: FilterState, result: CalibrationResult) -> FilterState:
+    """
+    Return the state with a successful calibration's bias and tare applied.
+
+    theta is set to the resting tilt, so the tared output starts at 0 deg.
+
+    :raises ConfigError: if ``result`` is a refusal.
+    """
+    if not result.ok:
+        raise ConfigError(f'cannot apply a refused calibration: {result.reason}')
+    last_t = state.last_t_s if state.last_t_s is not None else result.t_end_s
+    return replace(state, bias_rad_s=result.bias_rad_s, tare_rad=result.tare_rad,
+                   theta_rad=result.tare_rad, initialised=True, last_t_s=last_t,
+                   bad_norm_since_s=None)
+
+
+class BiasCalibrator:
+    """
+    A rolling window of the last ``duration_s`` seconds of IMU samples.
+
+    :meth:`evaluate` turns the window into a gyro bias and a tare angle, or refuses if
+    the window is short or the wrist moved (acceleration or rate above the config's
+    rest thresholds). Non-finite samples and samples with dt <= 0 are ignored; a gap
+    longer than ``gap_factor`` nominal periods empties the window (rest not proven).
+    """
+
+    def __init__(self, config: FilterConfig, duration_s: float) -> None:
+        """
+        Create an empty window.
+
+        :param config: axes, sign, nominal dt, gap factor and rest thresholds.
+        :param duration_s: window length (s), > 0 and <= 60.
+        :raises ConfigError: if ``duration_s`` is out of range.
+        """
+        _check_range('calibration_s', duration_s, 0.0, 60.0, low_open=True, unit='s')
+        self.config = config
+        self.duration_s = float(duration_s)
+        self._window: Deque[ImuReading] = deque()
+
+    def clear(self) -> None:
+        """Forget every sample."""
+        self._window.clear()
+
+    @property
+    def covered_s(self) -> float:
+        """Return the time span of the window (s)."""
+        if len(self._window) < 2:
+            return 0.0
+        return self._window[-1].t_s - self._window[0].t_s
+
+    def add(self, reading: ImuReading) -> None:
+        """Append one sample and drop the ones older than the window."""
+        if not reading.is_finite():
+            return
+        window = self._window
+        if window:
+            dt = reading.t_s - window[-1].t_s
+            if not dt > 0.0:
+                return
+            if dt > self.config.gap_factor * self.config.nominal_dt_s:
+                window.clear()
+        window.append(reading)
+        while len(window) > 2 and reading.t_s - window[1].t_s >= self.duration_s:
+            window.popleft()
+
+    def evaluate(self) -> CalibrationResult:
+        """
+        Compute bias and tare from the window, or say why not.
+
+        :returns: a result with ``ok`` False and a ``reason`` naming the measured motion
+            and its threshold if the wrist was not at rest or the window is too short.
+        """
+        cfg = self.config
+        covered = self.covered_s
+        if covered < self.duration_s - 0.5 * cfg.nominal_dt_s:
+            return CalibrationResult(False, f'not enough rest data yet: {covered:.2f} s of '
+                                     f'{self.duration_s:.2f} s', duration_s=covered,
+                                     n_samples=len(self._window))
+        t = np.array([r.t_s for r in self._window])
+        acc = np.array([r.accel for r in self._window])
+        gyr = np.array([r.gyro for r in self._window])
+        accel_dev = float(np.max(np.abs(np.linalg.norm(acc, axis=1) / STANDARD_GRAVITY - 1.0)))
+        rate_dev = math.degrees(float(np.max(np.linalg.norm(gyr - gyr.mean(axis=0), axis=1))))
+        i = _axis_index(cfg.accel_axis)
+        others = [k for k in range(3) if k != i]
+        tilt = cfg.sign * np.arctan2(acc[:, i], np.hypot(acc[:, others[0]], acc[:, others[1]]))
+        half = len(tilt) // 2
+        drift = float(tilt[half:].mean() - tilt[:half].mean())
+        tilt_rate = abs(math.degrees(drift)) / max(t[half:].mean() - t[:half].mean(), 1e-9)
+        measures = dict(t_end_s=float(t[-1]), duration_s=covered, n_samples=len(t),
+                        accel_dev_g=accel_dev, rate_dev_dps=rate_dev, tilt_rate_dps=tilt_rate)
+        reason = _motion_reason(cfg, accel_dev, rate_dev, tilt_rate)
+        if reason:
+            return CalibrationResult(False, reason, **measures)
+        bias = float(gyr[:, _axis_index(cfg.gyro_axis)].mean())
+        return CalibrationResult(True, 'at rest', bias_rad_s=bias, tare_rad=float(tilt.mean()),
+                                 **measures)
+
+
+def _motion_reason(cfg: FilterConfig, accel_dev: float, rate_dev: float,
+                   tilt_rate: float) -> str:
+    """Return why the window is not at rest, or '' if it is."""
+    if accel_dev > cfg.rest_accel_threshold_g:
+        return (f'wrist is moving: acceleration magnitude is {accel_dev:.3f} g from 1 g, '
+                f'above rest_accel_threshold_g {cfg.rest_accel_threshold_g:g} g')
+    if rate_dev > cfg.rest_rate_threshold_dps:
+        return (f'wrist is moving: gyro rate varies by {rate_dev:.2f} deg/s, above '
+                f'rest_rate_threshold_dps {cfg.rest_rate_threshold_dps:g} deg/s')
+    if tilt_rate > cfg.rest_rate_threshold_dps:
+        return (f'wrist is moving: accelerometer tilt drifts at {tilt_rate:.2f} deg/s, above '
+                f'rest_rate_threshold_dps {cfg.rest_rate_threshold_dps:g} deg/s')
+    return ''

@@ -1,0 +1,192 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The serial link to the stimulator: a reader thread, a locked writer, reconnects.
+
+The reader decodes the byte stream with :class:`~wrist_fes.core.protocol.StreamDecoder`
+and hands each good packet to a callback. If the port vanishes or errors, the
+link reports it, closes the port and retries with exponential backoff. The
+link never sends anything by itself: no keep-alive, no re-sent command.
+"""
+
+from dataclasses import dataclass
+import threading
+from typing import Callable, Optional
+
+import serial
+
+from wrist_fes.core.errors import LinkError
+from wrist_fes.core.protocol import DecoderCounts, encode_frame, Message, Packet, StreamDecoder
+
+PacketCallback = Callable[[Packet], None]
+StateCallback = Callable[[bool, str], None]
+
+
+def open_serial(port: str, baud: int) -> serial.SerialBase:
+    """
+    Open ``port`` (a device path, a pty link or a pyserial URL) in 8N1.
+
+    :raises LinkError: naming the port and the cause.
+    """
+    try:
+        if '://' in port:
+            return serial.serial_for_url(port, baudrate=baud, timeout=0.05)
+        return serial.Serial(port, baudrate=baud, timeout=0.05, exclusive=True)
+    except (serial.SerialException, OSError, ValueError) as err:
+        raise LinkError(f'cannot open serial port {port!r}: {err}') from err
+
+
+@dataclass(frozen=True)
+class LinkStats:
+    """Link counters: decoder counts plus reconnects and tx frames."""
+
+    decoder: DecoderCounts
+    connected: bool
+    connects: int
+    disconnects: int
+    tx_frames: int
+    tx_errors: int
+    last_error: str
+
+
+class SerialLink:
+    """
+    Own one serial port: read, decode, write, reconnect.
+
+    :param port: device path or pyserial URL.
+    :param baud: baud rate (USB CDC ignores it).
+    :param on_packet: called from the reader thread with each good packet.
+    :param on_state: called with (connected, reason) on every link change.
+    :param opener: injectable port factory (tests).
+    """
+
+    def __init__(self, port: str, baud: int, on_packet: PacketCallback,
+                 on_state: StateCallback,
+                 opener: Callable[[str, int], serial.SerialBase] = open_serial,
+                 backoff_s: float = 0.1, backoff_max_s: float = 2.0) -> None:
+        self.port = port
+        self.baud = baud
+        self._on_packet = on_packet
+        self._on_state = on_state
+        self._opener = opener
+        self._backoff_min = backoff_s
+        self._backoff_max = backoff_max_s
+        self._decoder = StreamDecoder()
+        self._serial: Optional[serial.SerialBase] = None
+        self._write_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: Optional[threading.Thread] = None
+        self._tx_seq = 0
+        self.connects = 0
+        self.disconnects = 0
+        self.tx_frames = 0
+        self.tx_errors = 0
+        self.last_error = ''
+
+    @property
+    def connected(self) -> bool:
+        """Return True while the port is open."""
+        return self._serial is not None
+
+    def start(self) -> None:
+        """Start the reader thread (it opens the port)."""
+        self._thread = threading.Thread(target=self._run, name='serial-reader', daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the reader thread and close the port."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self._close('link stopped')
+
+    def stats(self) -> LinkStats:
+        """Return a snapshot of the counters."""
+        return LinkStats(decoder=self._decoder.counts(), connected=self.connected,
+                         connects=self.connects, disconnects=self.disconnects,
+                         tx_frames=self.tx_frames, tx_errors=self.tx_errors,
+                         last_error=self.last_error or (self._decoder.last_error or ''))
+
+    def send(self, message: Message) -> Optional[int]:
+        """
+        Encode and write one message; return its sequence number, or None if not sent.
+
+        A failed write closes the port (the reader then reconnects).
+        """
+        with self._write_lock:
+            port = self._serial
+            if port is None:
+                self.tx_errors += 1
+                return None
+            seq = self._tx_seq
+            try:
+                port.write(encode_frame(message, seq))
+                port.flush()
+            except (serial.SerialException, OSError) as err:
+                self.tx_errors += 1
+                self.last_error = f'write failed on {self.port}: {err}'
+                failed = True
+            else:
+                failed = False
+                self._tx_seq = (seq + 1) % 256
+                self.tx_frames += 1
+        if failed:
+            self._close(self.last_error)
+            return None
+        return seq
+
+    def _run(self) -> None:
+        backoff = self._backoff_min
+        while not self._stop.is_set():
+            if self._serial is None:
+                if self._try_open():
+                    backoff = self._backoff_min
+                else:
+                    self._stop.wait(backoff)
+                    backoff = min(backoff * 2.0, self._backoff_max)
+                continue
+            self._read_once()
+
+    def _try_open(self) -> bool:
+        try:
+            port = self._opener(self.port, self.baud)
+        except LinkError as err:
+            if str(err) != self.last_error:
+                self.last_error = str(err)
+                self._on_state(False, self.last_error)
+            return False
+        port.reset_input_buffer()
+        self._decoder.reset_sequence()
+        with self._write_lock:
+            self._serial = port
+        self.connects += 1
+        self.last_error = ''
+        self._on_state(True, f'opened {self.port}')
+        return True
+
+    def _read_once(self) -> None:
+        port = self._serial
+        if port is None:
+            return
+        try:
+            data = port.read(port.in_waiting or 1)
+        except (serial.SerialException, OSError, TypeError) as err:
+            self._close(f'read failed on {self.port}: {err}')
+            return
+        if not data:
+            return
+        for packet in self._decoder.feed(data):
+            self._on_packet(packet)
+
+    def _close(self, reason: str) -> None:
+        with self._write_lock:
+            port, self._serial = self._serial, None
+        if port is None:
+            return
+        try:
+            port.close()
+        except (serial.SerialException, OSError):
+            pass
+        self.disconnects += 1
+        self.last_error = reason
+        self._on_state(False, reason)

@@ -1,0 +1,260 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+Host-side session with one stimulator over a :class:`SerialLink` (no rclpy).
+
+It configures the device on every (re)connect and leaves it disarmed, turns
+SAMPLE frames into SI readings with jitter-free stamps from the device clock,
+sanitises every pulse-width command, waits for ACKs, and drops the output
+to 0 us and disarms when no fresh command comes for ``command_timeout_s``.
+"""
+
+from dataclasses import dataclass
+import threading
+import time
+from typing import Callable, Optional, Tuple
+
+from wrist_fes.core.command_guard import (check_limit, CommandTimeout, sanitize_pulse_width,
+                                          SanitizedCommand)
+from wrist_fes.core.errors import ConfigError
+from wrist_fes.core.imu import ImuReading, ImuScale
+from wrist_fes.core.protocol import (Ack, AckResult, Arm, Configure, Fault, Packet, Sample,
+                                     SetPulseWidth, State, Status, Stop)
+from wrist_fes.link.serial_link import SerialLink
+
+
+@dataclass(frozen=True)
+class StimConfig:
+    """Stimulation settings sent with CONFIGURE on every connect."""
+
+    amplitude_ma: float = 25.0
+    frequency_hz: float = 50.0
+    pw_limit_us: float = 350.0
+    watchdog_ms: int = 100
+    command_timeout_s: float = 0.1
+    ack_timeout_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        """Check every field against protocol v1's ranges (ConfigError names it)."""
+        check_limit(self.pw_limit_us)
+        if not 1.0 <= self.amplitude_ma <= 65.0:
+            raise ConfigError(f'amplitude_ma={self.amplitude_ma!r} is out of range: 1 to 65 mA')
+        if not 1.0 <= self.frequency_hz <= 100.0:
+            raise ConfigError(f'frequency_hz={self.frequency_hz!r} is out of range: 1 to 100 Hz')
+        if not 20 <= self.watchdog_ms <= 1000:
+            raise ConfigError(f'watchdog_ms={self.watchdog_ms!r} is out of range: 20 to 1000 ms')
+        if not 0.02 <= self.command_timeout_s <= 1.0:
+            raise ConfigError(f'command_timeout_s={self.command_timeout_s!r} is out of range: '
+                              '0.02 to 1.0 s')
+
+    def configure_message(self) -> Configure:
+        """Return the CONFIGURE message for these settings."""
+        return Configure(amplitude_ua=int(round(self.amplitude_ma * 1000)),
+                         frequency_hz=int(round(self.frequency_hz)),
+                         pw_limit_us=int(self.pw_limit_us), watchdog_ms=int(self.watchdog_ms))
+
+
+@dataclass(frozen=True)
+class StampedSample:
+    """One IMU sample in SI with its host stamp (s) and the delivered pulse width (us)."""
+
+    reading: ImuReading
+    device_t_us: int
+    pw_us: int
+    armed: bool
+
+
+class DeviceClock:
+    """Unwrap the u32 microsecond device clock and map it onto host time."""
+
+    def __init__(self) -> None:
+        self._last_raw: Optional[int] = None
+        self._total = 0
+        self._base_host_s: Optional[float] = None
+        self._base_dev_us = 0
+        self._last_stamp = 0.0
+
+    def reset(self) -> None:
+        """Start a new mapping (after a reconnect); stamps stay monotonic."""
+        self._last_raw = None
+        self._base_host_s = None
+
+    def stamp(self, t_us: int, host_now_s: float) -> Tuple[int, float]:
+        """Return (unwrapped device us, host stamp s) for a raw device time."""
+        if self._last_raw is None:
+            self._total = t_us
+        else:
+            self._total += (t_us - self._last_raw) % (1 << 32)
+        self._last_raw = t_us
+        if self._base_host_s is None:
+            self._base_host_s = max(host_now_s, self._last_stamp)
+            self._base_dev_us = self._total
+        stamp = self._base_host_s + (self._total - self._base_dev_us) * 1e-6
+        self._last_stamp = max(stamp, self._last_stamp)
+        return self._total, self._last_stamp
+
+
+class Stimulator:
+    """
+    One stimulator session.
+
+    :param link_factory: builds the SerialLink given (on_packet, on_state).
+    :param config: stimulation settings.
+    :param on_sample: called (reader thread) with each StampedSample.
+    :param on_event: called with (level 'INFO'|'WARN'|'ERROR', text) for the log.
+    :param clock: monotonic clock (s) for timeouts.
+    :param wall_clock: host clock (s) used to anchor stamps.
+    """
+
+    def __init__(self, link_factory: Callable[..., SerialLink], config: StimConfig,
+                 on_sample: Callable[[StampedSample], None],
+                 on_event: Callable[[str, str], None],
+                 clock: Callable[[], float] = time.monotonic,
+                 wall_clock: Callable[[], float] = time.time) -> None:
+        self.config = config
+        self._on_sample = on_sample
+        self._on_event = on_event
+        self._clock = clock
+        self._wall = wall_clock
+        self._timeout = CommandTimeout(config.command_timeout_s)
+        self._device_clock = DeviceClock()
+        self._acks: dict = {}
+        self._ack_lock = threading.Lock()
+        self.status: Optional[Status] = None
+        self.device_state = State.DISARMED
+        self.samples = 0
+        self.link = link_factory(self._handle_packet, self._handle_link_state)
+
+    @property
+    def armed(self) -> bool:
+        """Return True if the device last reported ARMED."""
+        return self.device_state == State.ARMED
+
+    def start(self) -> None:
+        """Open the link (in the background)."""
+        self.link.start()
+
+    def close(self) -> None:
+        """Send 0 us and disarm, then close the link."""
+        self.safe_off('bridge shutting down')
+        self.link.stop()
+
+    def set_pulse_width(self, value: float) -> SanitizedCommand:
+        """Sanitise and forward one fresh pulse-width command (us)."""
+        command = sanitize_pulse_width(value, self.config.pw_limit_us)
+        if command.warning:
+            self._on_event('WARN', command.warning)
+        self._timeout.feed(self._clock())
+        self.link.send(SetPulseWidth(command.pw_us))
+        return command
+
+    def arm(self, on: bool) -> Tuple[bool, str]:
+        """Arm or disarm; wait for the ACK. Returns (ok, message)."""
+        if not self.link.connected:
+            return False, f'link to {self.link.port} is down: cannot {"arm" if on else "disarm"}'
+        if on:
+            self._timeout.feed(self._clock())
+        else:
+            self.link.send(SetPulseWidth(0))
+            self._timeout.clear()
+        return self._command_with_ack(Arm(on), 'arm' if on else 'disarm')
+
+    def stop(self) -> Tuple[bool, str]:
+        """Emergency stop: the device outputs 0, disarms and latches ESTOP."""
+        self._timeout.clear()
+        return self._command_with_ack(Stop(), 'stop')
+
+    def safe_off(self, reason: str) -> None:
+        """Send 0 us then disarm, without waiting (any doubt ends here)."""
+        self.link.send(SetPulseWidth(0))
+        self.link.send(Arm(False))
+        self._timeout.clear()
+        self._on_event('WARN', f'stimulation off: {reason}')
+
+    def check_command_timeout(self) -> Optional[str]:
+        """If armed and no fresh command came for the timeout, go safe; return why."""
+        if not self.armed:
+            return None
+        now = self._clock()
+        if not self._timeout.expired(now):
+            return None
+        age = self._timeout.age(now)
+        reason = (f'no pulse-width command for {age:.3f} s (timeout '
+                  f'{self.config.command_timeout_s:.3f} s)' if age is not None
+                  else 'armed without any pulse-width command')
+        self.safe_off(reason)
+        return reason
+
+    def _command_with_ack(self, message, what: str) -> Tuple[bool, str]:
+        event = threading.Event()
+        with self._ack_lock:
+            seq = self.link.send(message)
+            if seq is None:
+                return False, f'{what}: write to {self.link.port} failed'
+            self._acks[seq] = [event, None]
+        if not event.wait(self.config.ack_timeout_s):
+            with self._ack_lock:
+                self._acks.pop(seq, None)
+            return False, f'{what}: no ACK from the device within {self.config.ack_timeout_s} s'
+        with self._ack_lock:
+            result = self._acks.pop(seq)[1]
+        if result == AckResult.OK:
+            return True, f'{what}: ok'
+        return False, f'{what}: refused by the device ({AckResult(result).name})'
+
+    def _handle_packet(self, packet: Packet) -> None:
+        message = packet.message
+        if isinstance(message, Sample):
+            self._handle_sample(message)
+        elif isinstance(message, Status):
+            self._handle_status(message)
+        elif isinstance(message, Ack):
+            with self._ack_lock:
+                waiter = self._acks.get(message.acked_seq)
+                if waiter is not None:
+                    waiter[1] = message.result
+                    waiter[0].set()
+
+    def _handle_sample(self, sample: Sample) -> None:
+        status = self.status
+        scale = (ImuScale(status.accel_fs_g, status.gyro_fs_dps) if status is not None
+                 else ImuScale())
+        dev_us, stamp = self._device_clock.stamp(sample.t_us, self._wall())
+        reading = ImuReading(t_s=stamp, accel=scale.accel_to_si((sample.ax, sample.ay, sample.az)),
+                             gyro=scale.gyro_to_si((sample.gx, sample.gy, sample.gz)))
+        self.device_state = State(sample.state) if sample.state in (0, 1) else State.DISARMED
+        self.samples += 1
+        self._on_sample(StampedSample(reading=reading, device_t_us=dev_us, pw_us=sample.pw_us,
+                                      armed=sample.state == State.ARMED))
+
+    def _handle_status(self, status: Status) -> None:
+        previous = self.status
+        self.status = status
+        self.device_state = State(status.state) if status.state in (0, 1) else State.DISARMED
+        if previous is None or previous.fault != status.fault:
+            if status.fault != Fault.NONE:
+                name = Fault(status.fault).name if status.fault in Fault._value2member_map_ \
+                    else str(status.fault)
+                self._on_event('ERROR', f'device fault {name}: output is 0 and disarmed')
+        if status.protocol_version != 1 and (previous is None or
+                                             previous.protocol_version != status.protocol_version):
+            self._on_event('ERROR', f'device speaks protocol v{status.protocol_version}, '
+                                    'this host speaks v1')
+
+    def _handle_link_state(self, connected: bool, reason: str) -> None:
+        if connected:
+            self._device_clock.reset()
+            self._on_event('INFO', f'link up: {reason}; configuring, staying disarmed')
+            threading.Thread(target=self._configure, daemon=True).start()
+        else:
+            self.device_state = State.DISARMED
+            self._timeout.clear()
+            self._on_event('ERROR', f'link down: {reason}')
+
+    def _configure(self) -> None:
+        self.link.send(SetPulseWidth(0))
+        ok, text = self._command_with_ack(Arm(False), 'disarm after connect')
+        if not ok:
+            self._on_event('WARN', text)
+        ok, text = self._command_with_ack(self.config.configure_message(), 'configure')
+        self._on_event('INFO' if ok else 'ERROR', text)
