@@ -32,10 +32,10 @@ into a gyro bias (rad/s) and a tare angle, or refuses while the wrist is moving.
 """
 
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 import enum
 import math
-from typing import Deque, Optional, Tuple
+from typing import Deque, Iterable, List, Optional, Tuple
 
 import numpy as np
 
@@ -64,15 +64,15 @@ VALID_STATUSES = frozenset({Status.OK, Status.INITIALISED, Status.GYRO_ONLY,
 
 
 def _check_range(name: str, value: float, low: float, high: float, *,
-                 low_open: bool = False, unit: str = '') -> None:
-    """Raise ConfigError naming ``name`` unless low <(=) value <= high."""
+                 low_open: bool = False, high_open: bool = False, unit: str = '') -> None:
+    """Raise ConfigError naming ``name`` unless ``value`` is a number in the interval."""
     ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
           and math.isfinite(value)
-          and (value > low if low_open else value >= low) and value <= high)
+          and (value > low if low_open else value >= low)
+          and (value < high if high_open else value <= high))
     if not ok:
-        bracket = '(' if low_open else '['
-        raise ConfigError(f'{name}={value!r} is out of range: allowed '
-                          f'{bracket}{low:g}, {high:g}] {unit}'.rstrip())
+        interval = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+        raise ConfigError(f'{name}={value!r} is out of range: allowed {interval} {unit}'.rstrip())
 
 
 @dataclass(frozen=True)
@@ -96,6 +96,9 @@ class FilterConfig:
     max_rate_rad_s: float = MPU6050_MAX_RATE_RAD_S
     rest_accel_threshold_g: float = 0.05
     rest_rate_threshold_dps: float = 2.0
+    accel_index: Tuple[int, int, int] = field(init=False, repr=False, compare=False,
+                                              default=(0, 1, 2))
+    gyro_index: int = field(init=False, repr=False, compare=False, default=1)
 
     def __post_init__(self) -> None:
         """
@@ -103,9 +106,7 @@ class FilterConfig:
 
         :raises ConfigError: naming the bad field, its value and the allowed range.
         """
-        _check_range('alpha', self.alpha, 0.0, 1.0, low_open=True)
-        if self.alpha >= 1.0:
-            raise ConfigError(f'alpha={self.alpha!r} is out of range: allowed (0, 1)')
+        _check_range('alpha', self.alpha, 0.0, 1.0, low_open=True, high_open=True)
         _check_range('nominal_dt_s', self.nominal_dt_s, 0.0, 1.0, low_open=True, unit='s')
         for name in ('accel_axis', 'gyro_axis'):
             value = getattr(self, name)
@@ -114,7 +115,8 @@ class FilterConfig:
         if self.accel_axis == self.gyro_axis:
             raise ConfigError(f'gyro_axis={self.gyro_axis!r} equals accel_axis: the flexion '
                               'rotation axis must be one of the two other axes')
-        if self.sign not in (-1, 1) or isinstance(self.sign, bool):
+        if isinstance(self.sign, bool) or self.sign not in (-1, 1) or (
+                not isinstance(self.sign, int)):
             raise ConfigError(f'sign={self.sign!r} is not allowed: one of -1, 1')
         _check_range('gap_factor', self.gap_factor, 1.0, 1000.0, low_open=True)
         _check_range('accel_norm_tolerance_g', self.accel_norm_tolerance_g, 0.0, 1.0,
@@ -126,11 +128,32 @@ class FilterConfig:
                      low_open=True, unit='g')
         _check_range('rest_rate_threshold_dps', self.rest_rate_threshold_dps, 0.0, 500.0,
                      low_open=True, unit='deg/s')
+        i = AXES.index(self.accel_axis)
+        others = tuple(k for k in range(3) if k != i)
+        object.__setattr__(self, 'accel_index', (i, *others))
+        object.__setattr__(self, 'gyro_index', AXES.index(self.gyro_axis))
 
     @property
     def time_constant_s(self) -> float:
         """Return the filter time constant alpha * dt / (1 - alpha) at the nominal dt (s)."""
         return self.alpha * self.nominal_dt_s / (1.0 - self.alpha)
+
+
+@dataclass(frozen=True)
+class FilterCounters:
+    """Samples per outcome other than ``ok`` since the filter state was created."""
+
+    gyro_only: int = 0
+    reinitialised: int = 0
+    dropped_dt: int = 0
+    rejected_nonfinite: int = 0
+    rejected_range: int = 0
+    rejected_accel_norm: int = 0
+
+    def bumped(self, status: Status) -> 'FilterCounters':
+        """Return a copy with the counter of ``status`` incremented."""
+        name = status.value
+        return replace(self, **{name: getattr(self, name) + 1})
 
 
 @dataclass(frozen=True)
@@ -140,8 +163,9 @@ class FilterState:
 
     ``theta_rad`` is the filtered tilt before the tare (rad, flexion positive);
     ``bias_rad_s`` is the gyro bias on ``gyro_axis`` as the sensor reports it (rad/s,
-    before ``sign``); ``tare_rad`` is subtracted from theta on output. The counters
-    count samples per outcome since the state was created.
+    before ``sign``); ``tare_rad`` is subtracted from theta on output; ``last_t_s`` is
+    the stamp of the last accepted sample (s); ``bad_norm_since_s`` the stamp where the
+    current spell of accelerometer norms out of tolerance began.
     """
 
     theta_rad: float = 0.0
@@ -150,13 +174,7 @@ class FilterState:
     initialised: bool = False
     last_t_s: Optional[float] = None
     bad_norm_since_s: Optional[float] = None
-    n_ok: int = 0
-    n_gyro_only: int = 0
-    n_reinitialised: int = 0
-    n_dropped_dt: int = 0
-    n_rejected_nonfinite: int = 0
-    n_rejected_range: int = 0
-    n_rejected_accel_norm: int = 0
+    counters: FilterCounters = FilterCounters()
 
     @property
     def angle_deg(self) -> float:
@@ -186,19 +204,14 @@ class FilterOutput:
         return self.status in VALID_STATUSES
 
 
-def _axis_index(axis: str) -> int:
-    return AXES.index(axis)
-
-
 def accel_angle_rad(config: FilterConfig, accel: Tuple[float, float, float]) -> float:
     """
     Return the accelerometer tilt of Eq. 5 (rad, flexion positive).
 
     :param accel: acceleration (m/s^2) on x, y, z; any scale works, only the direction counts.
     """
-    i = _axis_index(config.accel_axis)
-    others = [accel[k] for k in range(3) if k != i]
-    return config.sign * math.atan2(accel[i], math.hypot(others[0], others[1]))
+    i, o1, o2 = config.accel_index
+    return config.sign * math.atan2(accel[i], math.hypot(accel[o1], accel[o2]))
 
 
 def accel_norm_error_g(accel: Tuple[float, float, float]) -> float:
@@ -208,16 +221,18 @@ def accel_norm_error_g(accel: Tuple[float, float, float]) -> float:
 
 def _reject(state: FilterState, reading: ImuReading, status: Status,
             **changes) -> Tuple[FilterState, FilterOutput]:
+    """Count a sample that gives no valid angle; the output repeats the last angle."""
     t_s = reading.t_s if math.isfinite(reading.t_s) else (state.last_t_s or 0.0)
-    new = replace(state, **changes)
+    new = replace(state, counters=state.counters.bumped(status), **changes)
     return new, FilterOutput(t_s, new.angle_deg, 0.0, status)
 
 
 def _start(state: FilterState, reading: ImuReading, theta_acc: float, rate: float,
-           status: Status, counter: str) -> Tuple[FilterState, FilterOutput]:
+           status: Status) -> Tuple[FilterState, FilterOutput]:
     """Initialise theta from the accelerometer (first sample, gap, end of a bad-norm spell)."""
-    new = replace(state, theta_rad=theta_acc, initialised=True, last_t_s=reading.t_s,
-                  bad_norm_since_s=None, **{counter: getattr(state, counter) + 1})
+    counters = state.counters.bumped(status) if status is Status.REINITIALISED else state.counters
+    new = FilterState(theta_acc, state.bias_rad_s, state.tare_rad, True, reading.t_s, None,
+                      counters)
     return new, FilterOutput(reading.t_s, new.angle_deg, math.degrees(rate), status)
 
 
@@ -233,53 +248,49 @@ def update(config: FilterConfig, state: FilterState,
         finite; it is only to be published when ``output.valid``.
     """
     if not reading.is_finite():
-        return _reject(state, reading, Status.REJECTED_NONFINITE,
-                       n_rejected_nonfinite=state.n_rejected_nonfinite + 1)
-    raw_rate = reading.gyro[_axis_index(config.gyro_axis)]
+        return _reject(state, reading, Status.REJECTED_NONFINITE)
+    raw_rate = reading.gyro[config.gyro_index]
     if abs(raw_rate) > config.max_rate_rad_s:
-        return _reject(state, reading, Status.REJECTED_RANGE,
-                       n_rejected_range=state.n_rejected_range + 1)
+        return _reject(state, reading, Status.REJECTED_RANGE)
     rate = config.sign * (raw_rate - state.bias_rad_s)
-    norm_ok = accel_norm_error_g(reading.accel) <= config.accel_norm_tolerance_g
+    accel = reading.accel
+    norm_ok = accel_norm_error_g(accel) <= config.accel_norm_tolerance_g
     if not state.initialised:
         if not norm_ok:
-            return _reject(state, reading, Status.REJECTED_ACCEL_NORM, last_t_s=reading.t_s,
-                           n_rejected_accel_norm=state.n_rejected_accel_norm + 1)
-        return _start(state, reading, accel_angle_rad(config, reading.accel), rate,
-                      Status.INITIALISED, 'n_ok')
+            return _reject(state, reading, Status.REJECTED_ACCEL_NORM, last_t_s=reading.t_s)
+        return _start(state, reading, accel_angle_rad(config, accel), rate, Status.INITIALISED)
     dt = reading.t_s - state.last_t_s
     if not dt > 0.0:
-        return _reject(state, reading, Status.DROPPED_DT, n_dropped_dt=state.n_dropped_dt + 1)
+        return _reject(state, reading, Status.DROPPED_DT)
     if dt > config.gap_factor * config.nominal_dt_s:
         if not norm_ok:
             return _reject(state, reading, Status.REJECTED_ACCEL_NORM, initialised=False,
-                           last_t_s=reading.t_s, bad_norm_since_s=None,
-                           n_rejected_accel_norm=state.n_rejected_accel_norm + 1)
-        return _start(state, reading, accel_angle_rad(config, reading.accel), rate,
-                      Status.REINITIALISED, 'n_reinitialised')
-    theta_gyro = state.theta_rad + rate * dt
+                           last_t_s=reading.t_s, bad_norm_since_s=None)
+        return _start(state, reading, accel_angle_rad(config, accel), rate,
+                      Status.REINITIALISED)
+    theta_gyro = state.theta_rad + rate * dt  # Eq. 6
+    since = state.bad_norm_since_s
     if norm_ok:
-        if state.bad_norm_since_s is not None and (
-                state.last_t_s - state.bad_norm_since_s > config.accel_norm_timeout_s):
-            return _start(state, reading, accel_angle_rad(config, reading.accel), rate,
-                          Status.REINITIALISED, 'n_reinitialised')
-        theta = (config.alpha * theta_gyro
-                 + (1.0 - config.alpha) * accel_angle_rad(config, reading.accel))
-        new = replace(state, theta_rad=theta, last_t_s=reading.t_s, bad_norm_since_s=None,
-                      n_ok=state.n_ok + 1)
+        if since is not None and state.last_t_s - since > config.accel_norm_timeout_s:
+            return _start(state, reading, accel_angle_rad(config, accel), rate,
+                          Status.REINITIALISED)
+        alpha = config.alpha
+        theta = alpha * theta_gyro + (1.0 - alpha) * accel_angle_rad(config, accel)  # Eq. 4
+        new = FilterState(theta, state.bias_rad_s, state.tare_rad, True, reading.t_s, None,
+                          state.counters)
         return new, FilterOutput(reading.t_s, new.angle_deg, math.degrees(rate), Status.OK)
-    since = reading.t_s if state.bad_norm_since_s is None else state.bad_norm_since_s
+    since = reading.t_s if since is None else since
     if reading.t_s - since > config.accel_norm_timeout_s:
-        new = replace(state, theta_rad=theta_gyro, last_t_s=reading.t_s, bad_norm_since_s=since,
-                      n_rejected_accel_norm=state.n_rejected_accel_norm + 1)
-        return new, FilterOutput(reading.t_s, new.angle_deg, 0.0, Status.REJECTED_ACCEL_NORM)
-    new = replace(state, theta_rad=theta_gyro, last_t_s=reading.t_s, bad_norm_since_s=since,
-                  n_gyro_only=state.n_gyro_only + 1)
+        # theta stays: the next good sample re-initialises from the accelerometer.
+        return _reject(state, reading, Status.REJECTED_ACCEL_NORM, last_t_s=reading.t_s,
+                       bad_norm_since_s=since)
+    new = FilterState(theta_gyro, state.bias_rad_s, state.tare_rad, True, reading.t_s, since,
+                      state.counters.bumped(Status.GYRO_ONLY))
     return new, FilterOutput(reading.t_s, new.angle_deg, math.degrees(rate), Status.GYRO_ONLY)
 
 
-def run(config: FilterConfig, readings, state: Optional[FilterState] = None
-        ) -> Tuple[FilterState, list]:
+def run(config: FilterConfig, readings: Iterable[ImuReading],
+        state: Optional[FilterState] = None) -> Tuple[FilterState, List[FilterOutput]]:
     """
     Run :func:`update` over a sequence of readings (offline analysis, benchmarks).
 
@@ -380,7 +391,7 @@ class BiasCalibrator:
 
     def add(self, reading: ImuReading) -> None:
         """Append one sample and drop the ones older than the window."""
-        if not reading.is_finite():
+        if not reading.is_finite() or max(map(abs, reading.gyro)) > self.config.max_rate_rad_s:
             return
         window = self._window
         if window:
@@ -409,20 +420,22 @@ class BiasCalibrator:
         t = np.array([r.t_s for r in self._window])
         acc = np.array([r.accel for r in self._window])
         gyr = np.array([r.gyro for r in self._window])
-        accel_dev = float(np.max(np.abs(np.linalg.norm(acc, axis=1) / STANDARD_GRAVITY - 1.0)))
+        with np.errstate(over='ignore'):  # an absurd accelerometer gives inf: refused below
+            norm = np.linalg.norm(acc, axis=1)
+        accel_dev = float(np.max(np.abs(norm / STANDARD_GRAVITY - 1.0)))
         rate_dev = math.degrees(float(np.max(np.linalg.norm(gyr - gyr.mean(axis=0), axis=1))))
-        i = _axis_index(cfg.accel_axis)
-        others = [k for k in range(3) if k != i]
-        tilt = cfg.sign * np.arctan2(acc[:, i], np.hypot(acc[:, others[0]], acc[:, others[1]]))
+        i, o1, o2 = cfg.accel_index
+        tilt = cfg.sign * np.arctan2(acc[:, i], np.hypot(acc[:, o1], acc[:, o2]))
         half = len(tilt) // 2
         drift = float(tilt[half:].mean() - tilt[:half].mean())
         tilt_rate = abs(math.degrees(drift)) / max(t[half:].mean() - t[:half].mean(), 1e-9)
-        measures = dict(t_end_s=float(t[-1]), duration_s=covered, n_samples=len(t),
-                        accel_dev_g=accel_dev, rate_dev_dps=rate_dev, tilt_rate_dps=tilt_rate)
+        measures = {'t_end_s': float(t[-1]), 'duration_s': covered, 'n_samples': len(t),
+                    'accel_dev_g': accel_dev, 'rate_dev_dps': rate_dev,
+                    'tilt_rate_dps': tilt_rate}
         reason = _motion_reason(cfg, accel_dev, rate_dev, tilt_rate)
         if reason:
             return CalibrationResult(False, reason, **measures)
-        bias = float(gyr[:, _axis_index(cfg.gyro_axis)].mean())
+        bias = float(gyr[:, cfg.gyro_index].mean())
         return CalibrationResult(True, 'at rest', bias_rad_s=bias, tare_rad=float(tilt.mean()),
                                  **measures)
 

@@ -148,6 +148,10 @@ class Pid:
         self._last_error = 0.0
         self._derivative = 0.0
 
+    def shift_integral(self, delta: float) -> None:
+        """Add ``delta`` (output units) to the integral: bumpless transfer of an output offset."""
+        self._integral += _check_finite('delta', delta)
+
     def set_gains(self, gains: PidGains) -> None:
         """
         Change the gains bumplessly.

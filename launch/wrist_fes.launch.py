@@ -1,0 +1,38 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+Bridge, angle filter and controller for one subject, on a real ROS 2 install.
+
+ros2 launch wrist_fes wrist_fes.launch.py subject:=/path/S1.yaml port:=/dev/ttyACM0
+Discovery is localhost-only unless you change it (see docs/safety.md).
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def generate_launch_description():
+    """Declare the three nodes with one subject YAML and the serial port."""
+    default_subject = os.path.join(get_package_share_directory('wrist_fes'), 'config',
+                                   'paper_S1.yaml')
+    subject = LaunchConfiguration('subject')
+    port = LaunchConfiguration('port')
+    return LaunchDescription([
+        DeclareLaunchArgument('subject', default_value=default_subject,
+                              description='subject YAML (ROS parameter format)'),
+        DeclareLaunchArgument('port', default_value='/tmp/wrist_fes/ttyVFES0',
+                              description='stimulator serial port or virtual device link'),
+        SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'),
+        SetEnvironmentVariable('ROS_LOCALHOST_ONLY', '1'),
+        Node(package='wrist_fes', executable='stim_bridge', name='stim_bridge',
+             parameters=[subject, {'port': port}], output='screen'),
+        Node(package='wrist_fes', executable='angle_filter', name='angle_filter',
+             parameters=[subject], output='screen'),
+        Node(package='wrist_fes', executable='wiener_pid', name='wiener_pid',
+             parameters=[subject], output='screen'),
+    ])

@@ -1,0 +1,52 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""Static check of the launch file (launch is not installable here)."""
+
+import ast
+import configparser
+from pathlib import Path
+import re
+
+REPO = Path(__file__).resolve().parents[1]
+LAUNCH = REPO / 'launch' / 'wrist_fes.launch.py'
+
+
+def _package_executables():
+    text = (REPO / 'setup.py').read_text()
+    return set(re.findall(r"'([\w-]+) = wrist_fes\.", text))
+
+
+def _node_calls(tree):
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and getattr(node.func, 'id', '') == 'Node':
+            yield {k.arg: k.value for k in node.keywords}
+
+
+def test_launch_names_only_package_executables():
+    tree = ast.parse(LAUNCH.read_text())
+    calls = list(_node_calls(tree))
+    names = {ast.literal_eval(c['executable']) for c in calls}
+    assert names == {'stim_bridge', 'angle_filter', 'wiener_pid'}
+    assert names <= _package_executables()
+    assert all(ast.literal_eval(c['package']) == 'wrist_fes' for c in calls)
+
+
+def test_files_the_launch_file_passes_exist_and_are_installed():
+    text = LAUNCH.read_text()
+    for folder, name in re.findall(r"'(config|launch)',\s*'([\w.]+)'", text):
+        assert (REPO / folder / name).is_file(), f'{folder}/{name} missing'
+    setup = (REPO / 'setup.py').read_text()
+    assert "glob('config/*.yaml')" in setup and "glob('launch/*.launch.py')" in setup
+
+
+def test_launch_defaults_to_localhost_discovery():
+    text = LAUNCH.read_text()
+    assert "SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')" in text
+    assert "SetEnvironmentVariable('ROS_LOCALHOST_ONLY', '1')" in text
+
+
+def test_setup_cfg_installs_scripts_where_ros2_run_looks():
+    cfg = configparser.ConfigParser()
+    cfg.read(REPO / 'setup.cfg')
+    assert cfg['install']['install_scripts'] == '$base/lib/wrist_fes'
+    assert cfg['develop']['script_dir'] == '$base/lib/wrist_fes'

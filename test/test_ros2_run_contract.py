@@ -1,0 +1,103 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The ``ros2 run`` contract, checked without ros2cli.
+
+``colcon build`` (colcon-core + colcon-ros, as on a real ROS machine) installs the
+package into a temporary prefix; ``ros2 run wrist_fes <name>`` looks for an
+ament index entry and an executable ``lib/wrist_fes/<name>``, so both are
+asserted, and every executable is started and must exit cleanly.
+"""
+
+import configparser
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+NODES = ('stim_bridge', 'angle_filter', 'identification', 'wiener_pid', 'recorder')
+COMMANDS = ('wrist-fes', 'virtual_device')
+
+
+@pytest.fixture(scope='module')
+def install(tmp_path_factory):
+    base = tmp_path_factory.mktemp('colcon')
+    colcon = Path(sys.executable).parent / 'colcon'
+    result = subprocess.run(
+        [str(colcon), 'build', '--base-paths', str(REPO), '--build-base', str(base / 'build'),
+         '--install-base', str(base / 'install')],
+        cwd=base, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return base / 'install' / 'wrist_fes'
+
+
+def _console_scripts(prefix: Path):
+    egg = next(prefix.glob('lib/python3*/site-packages/wrist_fes-*.egg-info'))
+    parser = configparser.ConfigParser()
+    parser.read(egg / 'entry_points.txt')
+    return sorted(parser['console_scripts'])
+
+
+def test_ament_index_and_share_files(install):
+    assert (install / 'share/ament_index/resource_index/packages/wrist_fes').is_file()
+    assert (install / 'share/wrist_fes/package.xml').is_file()
+    for folder in ('config', 'launch'):
+        source = sorted(p.name for p in (REPO / folder).iterdir() if p.is_file())
+        installed = sorted(p.name for p in (install / 'share/wrist_fes' / folder).iterdir())
+        assert source and installed == source, f'{folder}: {installed} != {source}'
+
+
+def test_every_node_is_an_executable_where_ros2_run_looks(install):
+    scripts = _console_scripts(install)
+    assert set(NODES) | set(COMMANDS) <= set(scripts)
+    for name in scripts:
+        exe = install / 'lib' / 'wrist_fes' / name
+        assert exe.is_file() and os.access(exe, os.X_OK), f'{exe} missing or not executable'
+
+
+def _env(install: Path, ros_env):
+    site = next(install.glob('lib/python3*/site-packages'))
+    env = dict(ros_env)
+    env['PYTHONPATH'] = os.pathsep.join([str(site), env.get('PYTHONPATH', '')])
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join([str(install), env.get('AMENT_PREFIX_PATH', '')])
+    return env
+
+
+@pytest.mark.parametrize('name', COMMANDS)
+def test_commands_answer_help(install, ros_env, name):
+    result = subprocess.run([str(install / 'lib/wrist_fes' / name), '--help'],
+                            capture_output=True, text=True, timeout=60,
+                            env=_env(install, ros_env), cwd=install)
+    assert result.returncode == 0, result.stderr
+    assert 'usage' in result.stdout.lower()
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('name', NODES)
+def test_node_starts_and_exits_cleanly_on_sigint(install, ros_env, tmp_path, name):
+    log = tmp_path / f'{name}.log'
+    with open(log, 'wb') as out:
+        proc = subprocess.Popen([str(install / 'lib/wrist_fes' / name)], stdout=out,
+                                stderr=subprocess.STDOUT, env=_env(install, ros_env),
+                                cwd=tmp_path, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and proc.poll() is None:
+            if '[' in log.read_text(errors='replace'):  # the node's first log line
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, f'{name} exited early:\n{log.read_text()}'
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=15)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    output = log.read_text(errors='replace')
+    assert 'Traceback' not in output, output
+    assert proc.returncode in (0, -signal.SIGINT, 130), f'{name} -> {proc.returncode}\n{output}'

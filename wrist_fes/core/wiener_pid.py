@@ -1,0 +1,384 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The Wiener-inverse nonlinear PID of the paper's Fig. 3, and its guard.
+
+The paper's structure: the inverse F^-1 of the subject's sigmoid (Eq. 2) is applied to
+the reference y_d and to the measured angle y, so the PID acts on the error in the
+linear block's domain (Eq. 1), where the plant B(z)/F(z) is linear::
+
+    x_ref  = F^-1(clamp(y_d, 0, angle_max))        (linear-block units)
+    x_meas = F^-1(y)                                (clamped inverse, always finite)
+    u      = clamp(u_ff(y_d) + PID(x_ref, x_meas), window)   (us)
+
+What a real controller needs beyond the paper, all here:
+
+* the inverse is clamped to [margin, a - margin] deg, so an angle <= 0 or at or
+  above the ceiling a gives a finite x (:meth:`Sigmoid.inverse`);
+* the output is saturated to [0, pw_max] us, and the PID's anti-windup sees that
+  saturation (and the slew window), so the integral does not wind up through it;
+* derivative on the measurement (no kick on a reference step), bumpless gain and
+  feedforward changes (:meth:`WienerPid.reconfigure`);
+* optional feedforward u_ff = the static inverse of the reference
+  (:meth:`WienerModel.static_inverse`, us);
+* an optional slew limit (us/s): each step the output may move at most slew * dt;
+* a NaN or infinite input gives 0 us and a reset, never an exception or a NaN.
+
+``mode='plain'`` skips the inverse (PID on degrees; gains in us per deg): the
+baseline of the benchmark. :class:`Guard` decides when the output must be 0.
+"""
+
+from dataclasses import dataclass, replace
+import math
+from typing import Any, Callable, Mapping, Optional, Union
+
+from wrist_fes.core.errors import ConfigError, ControlError
+from wrist_fes.core.pid import ANTI_WINDUP, Pid, PidGains
+from wrist_fes.core.subject import Subject
+from wrist_fes.core.wiener import PW_HARD_MAX_US, Sigmoid, WienerModel
+
+MODES = ('wiener', 'plain')
+
+
+@dataclass(frozen=True)
+class WienerPidConfig:
+    """
+    Everything the controller needs besides the model.
+
+    :param gains: PID gains (wiener mode: us per linear-block unit; plain: us per deg).
+    :param pw_max_us: output ceiling (us), 0 < pw_max <= 350.
+    :param angle_max_deg: references are clamped to [0, angle_max] (deg).
+    :param feedforward: add the static inverse of the reference (us).
+    :param slew_us_per_s: largest output change per second (us/s); 0 disables it.
+    :param margin_deg: clamp margin of the sigmoid inverse (deg).
+    :param mode: 'wiener' (Fig. 3) or 'plain' (PID on degrees, no inverse).
+    :param anti_windup: 'back_calculation' or 'conditional'.
+    :param tracking_time_s: back-calculation time constant (s); None: the gains' default.
+    """
+
+    gains: PidGains
+    pw_max_us: float
+    angle_max_deg: float
+    feedforward: bool = True
+    slew_us_per_s: float = 0.0
+    margin_deg: float = 0.05
+    mode: str = 'wiener'
+    anti_windup: str = 'back_calculation'
+    tracking_time_s: Optional[float] = None
+
+    def __post_init__(self) -> None:
+        """Check ranges; every message names the field and its allowed range."""
+        if not isinstance(self.gains, PidGains):
+            raise ConfigError(f'gains={self.gains!r} must be a PidGains')
+        checks = (('pw_max_us', 0.0, PW_HARD_MAX_US, 'us', False),
+                  ('angle_max_deg', 0.0, 90.0, 'deg', False),
+                  ('slew_us_per_s', 0.0, 1e5, 'us/s', True),
+                  ('margin_deg', 0.0, 5.0, 'deg', False))
+        for name, low, high, unit, low_ok in checks:
+            value = getattr(self, name)
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) \
+                and math.isfinite(value) and (value >= low if low_ok else value > low) \
+                and value <= high
+            if not ok:
+                bracket = '[' if low_ok else '('
+                raise ConfigError(f'{name}={value!r} is out of range: allowed '
+                                  f'{bracket}{low:g}, {high:g}] {unit}')
+            object.__setattr__(self, name, float(value))
+        if not isinstance(self.feedforward, bool):
+            raise ConfigError(f'feedforward={self.feedforward!r} must be true or false')
+        if self.mode not in MODES:
+            raise ConfigError(f'mode={self.mode!r} is unknown: allowed ' + ', '.join(MODES))
+        if self.anti_windup not in ANTI_WINDUP:
+            raise ConfigError(f'anti_windup={self.anti_windup!r} is unknown: allowed '
+                              + ', '.join(ANTI_WINDUP))
+
+    @classmethod
+    def from_subject(cls, subject: Union[Subject, Mapping[str, Any]],
+                     **overrides: Any) -> 'WienerPidConfig':
+        """
+        Build the config from a validated subject (``control.*``, pw_max, angle_max).
+
+        :param subject: a :class:`Subject` or its flat dotted values.
+        :param overrides: fields to replace (e.g. ``mode='plain'``).
+        """
+        values = subject.values if isinstance(subject, Subject) else subject
+        gains = PidGains(kp=values['control.kp'], ki=values['control.ki'],
+                         kd=values['control.kd'], n=values['control.n'])
+        config = cls(gains=gains, pw_max_us=values['stimulation.pw_max_us'],
+                     angle_max_deg=values['safety.angle_max_deg'],
+                     feedforward=bool(values.get('control.feedforward', True)),
+                     slew_us_per_s=values.get('control.slew_us_per_s', 0.0))
+        return replace(config, **overrides) if overrides else config
+
+
+@dataclass(frozen=True, slots=True)
+class ControlStep:
+    """
+    One controller step, for the command and for plotting.
+
+    Angles in deg, x in linear-block units (deg in plain mode), P/I/D and
+    feedforward in us. ``reason`` is non-empty when the step was held at 0 us.
+    """
+
+    reference_deg: float
+    measurement_deg: float
+    x_ref: float
+    x_meas: float
+    error: float
+    p: float
+    i: float
+    d: float
+    feedforward_us: float
+    output_us: float
+    saturated: bool
+    reason: str = ''
+
+
+def scalar_inverse(sigmoid: Sigmoid, margin_deg: float) -> Callable[[float], float]:
+    """
+    Return a fast float-only version of :meth:`Sigmoid.inverse` (same clamp, same formula).
+
+    The control loop and the tuner call the inverse every sample; numpy's scalar
+    overhead would dominate. The test suite checks both agree.
+
+    :raises ModelError: if ``margin_deg`` is outside (0, a / 2) deg.
+    """
+    sigmoid.inverse(sigmoid.a_deg / 2.0, margin_deg)  # validates the margin
+    a, b, x0 = sigmoid.a_deg, sigmoid.b, sigmoid.x0
+    low, high = margin_deg, a - margin_deg
+
+    def inverse(y_deg: float) -> float:
+        y = min(max(y_deg, low), high)
+        return x0 + b * math.log(y / (a - y))
+    return inverse
+
+
+class WienerPid:
+    """
+    The Wiener-inverse PID (see the module docstring), stepped at the control rate.
+
+    :param config: gains and limits.
+    :param model: the subject's Wiener model; needed in wiener mode or with feedforward.
+    :raises ConfigError: if the model is missing but needed.
+    """
+
+    def __init__(self, config: WienerPidConfig, model: Optional[WienerModel] = None) -> None:
+        """Create the controller at rest (output 0 us)."""
+        self._model = model
+        self._check_model(config)
+        self._config = config
+        self._pid = Pid(config.gains, (0.0, config.pw_max_us), config.anti_windup,
+                        config.tracking_time_s)
+        self._inverse = self._make_inverse(config)
+        self._ff_cache = (math.nan, 0.0)
+        self.reset()
+
+    def _check_model(self, config: WienerPidConfig) -> None:
+        if self._model is None and (config.mode == 'wiener' or config.feedforward):
+            raise ConfigError('a WienerModel is required for mode=wiener or feedforward=true')
+
+    def _make_inverse(self, config: WienerPidConfig) -> Callable[[float], float]:
+        if config.mode == 'plain':
+            return float
+        return scalar_inverse(self._model.sigmoid, config.margin_deg)
+
+    @property
+    def config(self) -> WienerPidConfig:
+        """Return the current configuration."""
+        return self._config
+
+    @property
+    def last_output_us(self) -> float:
+        """Return the last commanded pulse width (us)."""
+        return self._last_output
+
+    def reconfigure(self, config: WienerPidConfig) -> None:
+        """
+        Apply a new configuration live, bumplessly.
+
+        Gain changes keep the unsaturated output continuous (:meth:`Pid.set_gains`);
+        switching feedforward on or off moves the difference into the integral.
+        A change of mode, pw_max, anti-windup or tracking time resets the controller.
+        """
+        self._check_model(config)
+        old = self._config
+        structural = (config.mode, config.pw_max_us, config.anti_windup,
+                      config.tracking_time_s) != (old.mode, old.pw_max_us, old.anti_windup,
+                                                  old.tracking_time_s)
+        self._config = config
+        self._inverse = self._make_inverse(config)
+        self._ff_cache = (math.nan, 0.0)
+        if structural:
+            self._pid = Pid(config.gains, (0.0, config.pw_max_us), config.anti_windup,
+                            config.tracking_time_s)
+            self.reset()
+            return
+        self._pid.set_gains(config.gains)
+        if self._stepped and old.feedforward != config.feedforward:
+            new_ff = self._feedforward(self._last_reference)
+            self._pid.shift_integral(self._last_ff - new_ff)
+            self._last_ff = new_ff
+
+    def reset(self) -> None:
+        """Bumpless restart: integral 0, derivative state cleared, output 0 us."""
+        self._pid.reset()
+        self._last_output = 0.0
+        self._last_ff = 0.0
+        self._last_reference = 0.0
+        self._stepped = False
+
+    def hold(self, reference_deg: float, measurement_deg: float, reason: str) -> ControlStep:
+        """Reset and return a 0 us step carrying ``reason`` (guards, bad inputs)."""
+        self.reset()
+        return ControlStep(reference_deg, measurement_deg, math.nan, math.nan, math.nan,
+                           0.0, 0.0, 0.0, 0.0, 0.0, False, reason)
+
+    def clamp_reference(self, reference_deg: float) -> float:
+        """Return the reference clamped to [0, angle_max] deg (NaN stays NaN)."""
+        return min(max(reference_deg, 0.0), self._config.angle_max_deg)
+
+    def _feedforward(self, reference_deg: float) -> float:
+        if not self._config.feedforward:
+            return 0.0
+        cached_ref, cached_ff = self._ff_cache
+        if cached_ref != reference_deg:
+            cached_ff = float(self._model.static_inverse(reference_deg, self._config.margin_deg))
+            self._ff_cache = (reference_deg, cached_ff)
+        return cached_ff
+
+    def update(self, reference_deg: float, measured_deg: float, dt_s: float) -> ControlStep:
+        """
+        Advance one control period and return the step (output in [0, pw_max] us).
+
+        :param reference_deg: desired angle y_d (deg); clamped to [0, angle_max].
+        :param measured_deg: measured angle y (deg).
+        :param dt_s: time since the previous step (s), > 0 (0.02 at 50 Hz).
+        :returns: the step; a non-finite input gives a 0 us step with a reason.
+        :raises ControlError: if dt_s is not a finite number > 0.
+        """
+        if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s > 0.0):
+            raise ControlError(f'dt_s={dt_s!r} is out of range: allowed a finite time step '
+                               '> 0 s')
+        if not math.isfinite(reference_deg):
+            return self.hold(reference_deg, measured_deg, f'reference {reference_deg!r} deg '
+                             'is not finite')
+        if not math.isfinite(measured_deg):
+            return self.hold(reference_deg, measured_deg, f'measured angle {measured_deg!r} '
+                             'deg is not finite')
+        cfg = self._config
+        reference = self.clamp_reference(reference_deg)
+        x_ref = self._inverse(reference)
+        x_meas = self._inverse(measured_deg)
+        ff = self._feedforward(reference)
+        low, high = 0.0, cfg.pw_max_us
+        if cfg.slew_us_per_s > 0.0:
+            step = cfg.slew_us_per_s * dt_s
+            low = max(low, self._last_output - step)
+            high = min(high, self._last_output + step)
+        terms = self._pid.update(x_ref, x_meas, dt_s, ff, low, high)
+        output = terms.output
+        if not 0.0 <= output <= cfg.pw_max_us:  # also catches NaN: never command it
+            self.reset()
+            return ControlStep(reference, measured_deg, x_ref, x_meas, terms.error, terms.p,
+                               terms.i, terms.d, ff, 0.0, True, f'output {output!r} us is '
+                               f'outside 0 to {cfg.pw_max_us:g} us: held at 0')
+        self._last_output = output
+        self._last_ff = ff
+        self._last_reference = reference
+        self._stepped = True
+        return ControlStep(reference, measured_deg, x_ref, x_meas, terms.error, terms.p,
+                           terms.i, terms.d, ff, output, terms.saturated)
+
+
+@dataclass(frozen=True)
+class GuardStatus:
+    """
+    The guard's verdict: may the controller run, and if not, why (for log and diagnostics).
+
+    ``cause`` is the condition present now ('' if none); ``reason`` is why the
+    output is 0, which after the cause cleared is "waiting for a new reference".
+    """
+
+    active: bool
+    reason: str
+    cause: str
+
+
+class Guard:
+    """
+    Decides when the output must be 0 us and when control may resume.
+
+    Causes (first one present wins): no angle received yet, stale feedback (newest
+    angle older than the timeout), angle above the safety limit, not armed, no
+    reference yet. Once a cause appears the guard latches: it resumes only when a
+    reference message arrives after every cause has cleared. Every finite
+    reference message counts as new (the node drops non-finite ones).
+
+    :param feedback_timeout_s: largest allowed angle age (s), > 0.
+    :param angle_max_deg: flexion above this stops stimulation (deg).
+    """
+
+    def __init__(self, feedback_timeout_s: float, angle_max_deg: float) -> None:
+        """Start latched on "no reference yet"."""
+        for name, value in (('feedback_timeout_s', feedback_timeout_s),
+                            ('angle_max_deg', angle_max_deg)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f'{name}={value!r} is out of range: allowed a finite '
+                                  'number > 0')
+        self.feedback_timeout_s = float(feedback_timeout_s)
+        self.angle_max_deg = float(angle_max_deg)
+        self._references = 0
+        self._references_at_cause = 0
+        self._latched = 'no reference yet'
+
+    @property
+    def references_received(self) -> int:
+        """Return how many reference messages arrived."""
+        return self._references
+
+    def reference_received(self) -> None:
+        """Record the arrival of a (finite) reference message."""
+        self._references += 1
+
+    def cause(self, now_s: float, angle_deg: Optional[float], angle_time_s: Optional[float],
+              armed: bool) -> str:
+        """Return the first cause present now, '' if none (see the class docstring)."""
+        if angle_deg is None or angle_time_s is None:
+            return 'no angle received yet'
+        age = now_s - angle_time_s
+        if not age <= self.feedback_timeout_s:
+            return (f'feedback stale: newest angle is {age:.3f} s old (timeout '
+                    f'{self.feedback_timeout_s:.3f} s)')
+        if not math.isfinite(angle_deg):
+            return f'angle {angle_deg!r} deg is not finite'
+        if angle_deg > self.angle_max_deg:
+            return (f'angle {angle_deg:.1f} deg above the safety limit '
+                    f'safety.angle_max_deg={self.angle_max_deg:g} deg')
+        if not armed:
+            return 'stimulator not armed'
+        if self._references == 0:
+            return 'no reference yet'
+        return ''
+
+    def check(self, now_s: float, angle_deg: Optional[float], angle_time_s: Optional[float],
+              armed: bool) -> GuardStatus:
+        """
+        Return the verdict now; latch on a cause, release on a later reference.
+
+        :param now_s: the node's steady clock (s).
+        :param angle_deg: newest measured angle (deg) or None.
+        :param angle_time_s: when it arrived, same clock (s), or None.
+        :param armed: the bridge reports armed.
+        """
+        cause = self.cause(now_s, angle_deg, angle_time_s, armed)
+        if cause:
+            self._latched = cause
+            self._references_at_cause = self._references
+            return GuardStatus(False, cause, cause)
+        if self._latched:
+            if self._references > self._references_at_cause:
+                self._latched = ''
+            else:
+                return GuardStatus(False, f'waiting for a new reference after: {self._latched}',
+                                   '')
+        return GuardStatus(True, '', '')
