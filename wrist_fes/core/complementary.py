@@ -384,10 +384,15 @@ class BiasCalibrator:
 
     @property
     def covered_s(self) -> float:
-        """Return the time span of the window (s)."""
-        if len(self._window) < 2:
+        """Return the time the window covers (s): its span plus one nominal period."""
+        if not self._window:
             return 0.0
-        return self._window[-1].t_s - self._window[0].t_s
+        return self._window[-1].t_s - self._window[0].t_s + self.config.nominal_dt_s
+
+    @property
+    def full(self) -> bool:
+        """Return True once the window covers ``duration_s`` (within half a period)."""
+        return self.covered_s >= self.duration_s - 0.5 * self.config.nominal_dt_s
 
     def add(self, reading: ImuReading) -> None:
         """Append one sample and drop the ones older than the window."""
@@ -401,7 +406,8 @@ class BiasCalibrator:
             if dt > self.config.gap_factor * self.config.nominal_dt_s:
                 window.clear()
         window.append(reading)
-        while len(window) > 2 and reading.t_s - window[1].t_s >= self.duration_s:
+        period = self.config.nominal_dt_s
+        while len(window) > 1 and reading.t_s - window[1].t_s + period >= self.duration_s:
             window.popleft()
 
     def evaluate(self) -> CalibrationResult:
@@ -413,7 +419,7 @@ class BiasCalibrator:
         """
         cfg = self.config
         covered = self.covered_s
-        if covered < self.duration_s - 0.5 * cfg.nominal_dt_s:
+        if not self.full:
             return CalibrationResult(False, f'not enough rest data yet: {covered:.2f} s of '
                                      f'{self.duration_s:.2f} s', duration_s=covered,
                                      n_samples=len(self._window))

@@ -172,11 +172,12 @@ class Pid:
         return 1.0 if tt <= dt_s else dt_s / tt
 
     def _limits(self, low: Optional[float], high: Optional[float]) -> Tuple[float, float]:
-        lo = self._low if low is None else max(self._low, _check_finite('low', low))
-        hi = self._high if high is None else min(self._high, _check_finite('high', high))
-        if lo > hi:
-            raise ControlError(f'output window low={lo!r} > high={hi!r}: allowed low <= high '
-                               f'within {self._low:g} to {self._high:g}')
+        lo = self._low if low is None else max(self._low, low)
+        hi = self._high if high is None else min(self._high, high)
+        if not lo <= hi or (low is not None and not math.isfinite(low)) \
+                or (high is not None and not math.isfinite(high)):
+            raise ControlError(f'output window low={low!r}, high={high!r} is invalid: allowed '
+                               f'finite low <= high within {self._low:g} to {self._high:g}')
         return lo, hi
 
     def update(self, setpoint: float, measurement: float, dt_s: float,
@@ -193,13 +194,14 @@ class Pid:
         :param high: optional tighter upper limit for this step.
         :raises ControlError: if dt_s <= 0 or any input is not finite.
         """
-        if isinstance(dt_s, bool) or not isinstance(dt_s, (int, float)) \
-                or not math.isfinite(dt_s) or dt_s <= 0.0:
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise ControlError(f'dt_s={dt_s!r} is out of range: allowed a finite time step '
                                '> 0 s')
-        r = _check_finite('setpoint', setpoint)
-        m = _check_finite('measurement', measurement)
-        ff = _check_finite('feedforward', feedforward)
+        if not math.isfinite(setpoint + measurement + feedforward):  # one test on the hot path
+            for name, value in (('setpoint', setpoint), ('measurement', measurement),
+                                ('feedforward', feedforward)):
+                _check_finite(name, value)
+        r, m, ff = float(setpoint), float(measurement), float(feedforward)
         lo, hi = self._limits(low, high)
         g = self._gains
         e = r - m

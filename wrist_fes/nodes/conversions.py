@@ -94,3 +94,14 @@ def diagnostic_array_msg(
         status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
         msg.status.append(status)
     return msg
+
+
+def joint_state_msg_at(stamp: Time, name: str, position_rad: float,
+                       velocity_rad_s: float) -> JointState:
+    """Build a one-joint sensor_msgs/JointState carrying ``stamp`` exactly (no float trip)."""
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.name = [name]
+    msg.position = [float(position_rad)]
+    msg.velocity = [float(velocity_rad_s)]
+    return msg

@@ -1,0 +1,384 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""Unit tests of the complementary filter (paper Eq. 4-6) and its rest calibration."""
+
+import math
+import random
+
+from hypothesis import given, settings, strategies as st
+import pytest
+
+from wrist_fes.core.complementary import (
+    accel_angle_rad, apply_calibration, BiasCalibrator, CalibrationResult, FilterConfig,
+    FilterState, run, Status, update)
+from wrist_fes.core.errors import ConfigError
+from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
+
+G = STANDARD_GRAVITY
+DT = 0.01
+
+
+def sample(t_s: float, angle_deg: float, rate_dps: float = 0.0, bias_dps: float = 0.0,
+           g_scale: float = 1.0) -> ImuReading:
+    """Return a reading of the project's axis convention at flexion ``angle_deg``."""
+    th = math.radians(angle_deg)
+    return ImuReading(t_s, (g_scale * G * math.sin(th), 0.0, g_scale * G * math.cos(th)),
+                      (0.0, math.radians(rate_dps + bias_dps), 0.0))
+
+
+def rest(t0: float, seconds: float, angle_deg: float, bias_dps: float = 0.0):
+    """Return readings at rest for ``seconds`` from ``t0`` at 100 Hz."""
+    return [sample(t0 + k * DT, angle_deg, bias_dps=bias_dps)
+            for k in range(int(round(seconds / DT)))]
+
+
+def settle(config: FilterConfig, angle_deg: float, seconds: float = 5.0,
+           bias_dps: float = 0.0):
+    """Run the filter at rest and return its final state and outputs."""
+    return run(config, rest(0.0, seconds, angle_deg, bias_dps))
+
+
+@pytest.mark.parametrize('angle_deg', [-60.0, -20.0, 0.0, 15.0, 45.0, 80.0])
+def test_static_angle_equals_accelerometer_tilt(angle_deg):
+    state, outs = settle(FilterConfig(), angle_deg, seconds=1.0)
+    assert outs[0].status is Status.INITIALISED
+    assert all(o.valid for o in outs)
+    assert outs[0].angle_deg == pytest.approx(angle_deg, abs=1e-9)
+    assert outs[-1].angle_deg == pytest.approx(angle_deg, abs=1e-9)
+
+
+def test_first_sample_initialises_from_accelerometer_not_zero():
+    state, out = update(FilterConfig(), FilterState(), sample(3.0, 25.0))
+    assert out.status is Status.INITIALISED and out.valid
+    assert out.angle_deg == pytest.approx(25.0, abs=1e-9)
+    assert state.initialised and state.last_t_s == 3.0
+
+
+@pytest.mark.parametrize('alpha', [0.90, 0.95, 0.98])
+def test_accelerometer_step_decays_with_alpha_per_sample(alpha):
+    config = FilterConfig(alpha=alpha)
+    state, _ = settle(config, 0.0, seconds=0.1)
+    t0 = 0.1
+    errors = []
+    for k in range(1, 400):
+        state, out = update(config, state, sample(t0 + k * DT, 30.0))
+        errors.append(30.0 - out.angle_deg)
+    # Eq. 4 with a constant theta_acc: the error shrinks by alpha each sample.
+    for k in (1, 10, 50):
+        assert errors[k - 1] == pytest.approx(30.0 * alpha ** k, rel=1e-9)
+    # ... which is a first-order lag with time constant alpha * dt / (1 - alpha).
+    t_e = next(k for k, e in enumerate(errors, start=1) if e <= 30.0 / math.e) * DT
+    assert t_e == pytest.approx(config.time_constant_s, abs=1.5 * DT)
+
+
+def test_time_constant_of_default_config_is_paper_value():
+    assert FilterConfig().time_constant_s == pytest.approx(0.95 * 0.01 / 0.05)
+
+
+@pytest.mark.parametrize('sign', [1, -1])
+def test_consistent_gyro_and_accelerometer_track_a_ramp_exactly(sign):
+    config = FilterConfig(sign=sign)
+    state = FilterState()
+    worst = 0.0
+    for k in range(250):
+        angle = -20.0 + 40.0 * k * DT  # 40 deg/s, up to 80 deg
+        r = sample(k * DT, angle, rate_dps=40.0)
+        if sign < 0:  # the sensor mounted the other way round: x and the gyro flip
+            r = ImuReading(r.t_s, (-r.accel[0], r.accel[1], r.accel[2]),
+                           (r.gyro[0], -r.gyro[1], r.gyro[2]))
+        state, out = update(config, state, r)
+        worst = max(worst, abs(out.angle_deg - angle))
+        assert out.rate_dps == pytest.approx(40.0)
+    assert worst < 1e-9
+
+
+def test_gyro_sign_error_would_show_as_lag():
+    # The same ramp with the gyro axis read backwards lags far behind: the test above
+    # therefore checks the gyro's sign and axis, not only the accelerometer.
+    config = FilterConfig()
+    state = FilterState()
+    for k in range(300):
+        r = sample(k * DT, 40.0 * k * DT, rate_dps=-40.0)
+        state, out = update(config, state, r)
+    assert abs(out.angle_deg - 40.0 * 299 * DT) > 10.0
+
+
+@pytest.mark.parametrize('bias_dps', [-3.0, 1.0, 5.0])
+def test_gyro_bias_shifts_rest_angle_by_bias_times_time_constant(bias_dps):
+    config = FilterConfig()
+    _, outs = settle(config, 10.0, seconds=5.0, bias_dps=bias_dps)
+    # Fixed point of Eq. 4 with theta_acc constant: error = bias * alpha * dt / (1 - alpha).
+    assert outs[-1].angle_deg - 10.0 == pytest.approx(bias_dps * config.time_constant_s,
+                                                      rel=1e-6)
+
+
+def test_calibration_removes_bias_and_tares_rest_angle():
+    config = FilterConfig()
+    readings = rest(0.0, 2.0, 7.0, bias_dps=4.0)
+    calibrator = BiasCalibrator(config, 2.0)
+    state = FilterState()
+    for r in readings:
+        calibrator.add(r)
+        state, _ = update(config, state, r)
+    result = calibrator.evaluate()
+    assert result.ok, result.reason
+    assert result.bias_dps == pytest.approx(4.0)
+    assert result.tare_deg == pytest.approx(7.0)
+    state = apply_calibration(state, result)
+    assert state.angle_deg == pytest.approx(0.0, abs=1e-9)
+    # Flex by 30 deg over 1 s, then hold: the output reads 30 deg, bias gone.
+    t = readings[-1].t_s
+    for k in range(1, 101):
+        state, out = update(config, state, sample(t + k * DT, 7.0 + 0.3 * k, 30.0, 4.0))
+    assert out.angle_deg == pytest.approx(30.0, abs=1e-6)
+    assert out.rate_dps == pytest.approx(30.0)
+    for k in range(101, 600):
+        state, out = update(config, state, sample(t + k * DT, 37.0, 0.0, 4.0))
+    assert out.angle_deg == pytest.approx(30.0, abs=1e-6)
+
+
+def test_calibration_with_datasheet_noise_estimates_bias_within_noise():
+    rng = random.Random(7)
+    sigma_a = 400e-6 * G * math.sqrt(44.0)  # MPU6050 accel noise over the DLPF band
+    sigma_w = math.radians(0.005) * math.sqrt(44.0)
+    bias = math.radians(-2.5)
+    calibrator = BiasCalibrator(FilterConfig(), 2.0)
+    for k in range(201):
+        calibrator.add(ImuReading(k * DT, (rng.gauss(0, sigma_a), rng.gauss(0, sigma_a),
+                                           G + rng.gauss(0, sigma_a)),
+                                  (rng.gauss(0, sigma_w), bias + rng.gauss(0, sigma_w),
+                                   rng.gauss(0, sigma_w))))
+    result = calibrator.evaluate()
+    assert result.ok, result.reason
+    assert abs(result.bias_rad_s - bias) < 4 * sigma_w / math.sqrt(201)
+    assert abs(result.tare_deg) < 4 * math.degrees(sigma_a / G) / math.sqrt(201)
+
+
+def test_calibrator_refuses_when_gyro_rate_varies():
+    config = FilterConfig()
+    calibrator = BiasCalibrator(config, 1.0)
+    for k in range(101):  # a 2 Hz, +-10 deg/s wobble with the accelerometer at rest
+        calibrator.add(sample(k * DT, 0.0, rate_dps=10.0 * math.sin(4 * math.pi * k * DT)))
+    result = calibrator.evaluate()
+    assert not result.ok
+    assert 'gyro rate' in result.reason and 'rest_rate_threshold_dps' in result.reason
+    assert result.rate_dev_dps == pytest.approx(10.0, rel=0.05)
+
+
+def test_calibrator_refuses_when_acceleration_magnitude_is_off():
+    calibrator = BiasCalibrator(FilterConfig(), 1.0)
+    for k in range(101):
+        calibrator.add(sample(k * DT, 0.0, g_scale=1.0 + 0.2 * math.sin(k)))
+    result = calibrator.evaluate()
+    assert not result.ok
+    assert 'acceleration magnitude' in result.reason
+    assert 'rest_accel_threshold_g' in result.reason
+    assert result.accel_dev_g > FilterConfig().rest_accel_threshold_g
+
+
+def test_calibrator_refuses_slow_steady_rotation_that_the_gyro_mistakes_for_bias():
+    calibrator = BiasCalibrator(FilterConfig(), 1.0)
+    for k in range(101):  # 5 deg/s steady: constant gyro, drifting tilt
+        calibrator.add(sample(k * DT, 5.0 * k * DT, rate_dps=5.0))
+    result = calibrator.evaluate()
+    assert not result.ok
+    assert 'tilt drifts' in result.reason
+    assert result.tilt_rate_dps == pytest.approx(5.0, rel=0.05)
+
+
+def test_calibrator_refuses_until_window_is_full_and_gap_empties_it():
+    calibrator = BiasCalibrator(FilterConfig(), 1.0)
+    for r in rest(0.0, 0.5, 0.0):
+        calibrator.add(r)
+    assert not calibrator.evaluate().ok
+    assert 'not enough rest data' in calibrator.evaluate().reason
+    for r in rest(0.5, 0.6, 0.0):
+        calibrator.add(r)
+    assert calibrator.evaluate().ok
+    assert calibrator.covered_s == pytest.approx(1.0, abs=DT)
+    calibrator.add(sample(10.0, 0.0))  # a gap: rest is no longer proven
+    assert calibrator.covered_s == pytest.approx(DT)
+    assert not calibrator.evaluate().ok
+
+
+def test_calibrator_ignores_nonfinite_and_duplicate_samples():
+    calibrator = BiasCalibrator(FilterConfig(), 0.5)
+    for r in rest(0.0, 0.6, 3.0, bias_dps=1.0):
+        calibrator.add(r)
+        calibrator.add(r)  # duplicate stamp
+        calibrator.add(ImuReading(r.t_s + 0.001, (math.nan, 0.0, G), (0.0, 0.0, 0.0)))
+    result = calibrator.evaluate()
+    assert result.ok, result.reason
+    assert result.bias_dps == pytest.approx(1.0)
+    assert result.n_samples == 50
+
+
+def test_apply_calibration_rejects_a_refusal():
+    with pytest.raises(ConfigError, match='refused'):
+        apply_calibration(FilterState(), CalibrationResult(False, 'wrist is moving'))
+
+
+@pytest.mark.parametrize('dt', [0.0, -0.005, -1.0])
+def test_zero_negative_or_duplicate_dt_is_dropped_and_counted(dt):
+    config = FilterConfig()
+    state, _ = settle(config, 20.0, seconds=0.5)
+    before = state
+    state, out = update(config, state, sample(before.last_t_s + dt, 60.0, rate_dps=100.0))
+    assert out.status is Status.DROPPED_DT and not out.valid
+    assert state.theta_rad == before.theta_rad and state.last_t_s == before.last_t_s
+    assert state.counters.dropped_dt == 1
+    assert out.angle_deg == pytest.approx(20.0)
+
+
+def test_gap_longer_than_five_periods_reinitialises_from_accelerometer():
+    config = FilterConfig()
+    state, _ = settle(config, 20.0, seconds=0.5, bias_dps=30.0)  # biased: theta != 20
+    assert abs(state.angle_deg - 20.0) > 1.0
+    t = state.last_t_s
+    kept, out = update(config, state, sample(t + 4.5 * DT, 20.0, bias_dps=30.0))
+    assert out.status is Status.OK
+    state, out = update(config, state, sample(t + 5.5 * DT, -10.0, bias_dps=30.0))
+    assert out.status is Status.REINITIALISED and out.valid
+    assert out.angle_deg == pytest.approx(-10.0, abs=1e-9)
+    assert state.counters.reinitialised == 1
+
+
+@pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize('field', range(7))
+def test_nonfinite_value_anywhere_is_rejected_and_keeps_state(field, bad):
+    config = FilterConfig()
+    state, _ = settle(config, 12.0, seconds=0.3)
+    good = sample(state.last_t_s + DT, 50.0, rate_dps=20.0)
+    values = [good.t_s, *good.accel, *good.gyro]
+    values[field] = bad
+    reading = ImuReading(values[0], tuple(values[1:4]), tuple(values[4:7]))
+    new, out = update(config, state, reading)
+    assert out.status is Status.REJECTED_NONFINITE and not out.valid
+    assert math.isfinite(out.angle_deg) and math.isfinite(out.t_s)
+    assert out.angle_deg == pytest.approx(12.0)
+    assert new.theta_rad == state.theta_rad and new.last_t_s == state.last_t_s
+    assert new.counters.rejected_nonfinite == 1
+
+
+def test_gyro_beyond_full_scale_is_rejected():
+    config = FilterConfig()
+    state, _ = settle(config, 0.0, seconds=0.2)
+    new, out = update(config, state, sample(state.last_t_s + DT, 0.0, rate_dps=2500.0))
+    assert out.status is Status.REJECTED_RANGE and not out.valid
+    assert new.theta_rad == state.theta_rad
+
+
+def test_short_accel_norm_excursion_runs_on_gyro_only():
+    config = FilterConfig(accel_norm_timeout_s=0.5)
+    state, _ = settle(config, 0.0, seconds=0.5)
+    t = state.last_t_s
+    for k in range(1, 21):  # 0.2 s of 1.5 g while flexing at 50 deg/s
+        state, out = update(config, state, sample(t + k * DT, 0.5 * k, 50.0, g_scale=1.5))
+        assert out.status is Status.GYRO_ONLY and out.valid
+    assert out.angle_deg == pytest.approx(10.0, abs=1e-9)
+    state, out = update(config, state, sample(t + 21 * DT, 10.0))
+    assert out.status is Status.OK
+    assert state.counters.gyro_only == 20
+
+
+def test_long_accel_norm_excursion_invalidates_then_reinitialises():
+    config = FilterConfig(accel_norm_timeout_s=0.3)
+    state, _ = settle(config, 0.0, seconds=0.5)
+    t = state.last_t_s
+    statuses = []
+    for k in range(1, 61):
+        state, out = update(config, state, sample(t + k * DT, 0.0, g_scale=0.5))
+        statuses.append(out.status)
+    assert statuses[:30] == [Status.GYRO_ONLY] * 30  # up to 0.3 s after the first bad one
+    assert set(statuses[31:]) == {Status.REJECTED_ACCEL_NORM}
+    assert state.counters.rejected_accel_norm == statuses.count(Status.REJECTED_ACCEL_NORM)
+    state, out = update(config, state, sample(t + 61 * DT, 25.0))
+    assert out.status is Status.REINITIALISED
+    assert out.angle_deg == pytest.approx(25.0, abs=1e-9)
+
+
+def test_first_sample_with_bad_norm_does_not_initialise():
+    config = FilterConfig()
+    state, out = update(config, FilterState(), sample(0.0, 30.0, g_scale=2.0))
+    assert out.status is Status.REJECTED_ACCEL_NORM and not state.initialised
+    state, out = update(config, state, sample(DT, 30.0))
+    assert out.status is Status.INITIALISED
+    assert out.angle_deg == pytest.approx(30.0)
+
+
+def test_other_axes_are_selectable():
+    config = FilterConfig(accel_axis='y', gyro_axis='x')
+    th = math.radians(33.0)
+    assert math.degrees(accel_angle_rad(config, (0.0, G * math.sin(th), G * math.cos(th)))) \
+        == pytest.approx(33.0)
+    state, out = update(config, FilterState(),
+                        ImuReading(0.0, (0.0, G * math.sin(th), G * math.cos(th)),
+                                   (0.3, 0.0, 0.0)))
+    assert out.rate_dps == pytest.approx(math.degrees(0.3))
+
+
+@pytest.mark.parametrize('field,value', [
+    ('alpha', 0.0), ('alpha', 1.0), ('alpha', 1.5), ('alpha', math.nan), ('alpha', 'x'),
+    ('nominal_dt_s', 0.0), ('accel_axis', 'w'), ('gyro_axis', 'x'), ('sign', 0),
+    ('sign', 2), ('sign', True), ('sign', 1.0), ('gap_factor', 1.0),
+    ('accel_norm_tolerance_g', 0.0), ('accel_norm_timeout_s', -1.0),
+    ('rest_accel_threshold_g', 0.0), ('rest_rate_threshold_dps', -2.0),
+])
+def test_config_rejects_bad_value_naming_it(field, value):
+    with pytest.raises(ConfigError, match=field if field != 'gyro_axis' else 'gyro_axis'):
+        FilterConfig(**{field: value})
+
+
+def test_config_error_states_allowed_range():
+    with pytest.raises(ConfigError, match=r'alpha=1\.5 is out of range: allowed \(0, 1\)'):
+        FilterConfig(alpha=1.5)
+
+
+@pytest.mark.parametrize('seconds', [0.0, -1.0, 61.0])
+def test_calibrator_rejects_bad_duration(seconds):
+    with pytest.raises(ConfigError, match='calibration_s'):
+        BiasCalibrator(FilterConfig(), seconds)
+
+
+ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True)
+READING = st.builds(ImuReading, ANY_FLOAT, st.tuples(ANY_FLOAT, ANY_FLOAT, ANY_FLOAT),
+                    st.tuples(ANY_FLOAT, ANY_FLOAT, ANY_FLOAT))
+PLAUSIBLE = st.floats(-30.0, 30.0)
+NEAR_READING = st.builds(
+    lambda k, a, w: ImuReading(k * DT, a, w),
+    st.integers(-5, 500), st.tuples(PLAUSIBLE, PLAUSIBLE, PLAUSIBLE),
+    st.tuples(PLAUSIBLE, PLAUSIBLE, PLAUSIBLE))
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.one_of(READING, NEAR_READING), max_size=40))
+def test_arbitrary_inputs_never_raise_nor_produce_nan(readings):
+    config = FilterConfig()
+    calibrator = BiasCalibrator(config, 0.05)
+    state = FilterState()
+    for reading in readings:
+        calibrator.add(reading)
+        state, out = update(config, state, reading)
+        assert math.isfinite(out.angle_deg) and math.isfinite(out.rate_dps)
+        assert math.isfinite(out.t_s) and math.isfinite(state.theta_rad)
+        if out.valid:
+            assert reading.is_finite()
+        result = calibrator.evaluate()
+        if result.ok:
+            assert math.isfinite(result.bias_rad_s) and math.isfinite(result.tare_rad)
+            state = apply_calibration(state, result)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(-85.0, 85.0), st.floats(-300.0, 300.0), st.floats(0.5, 0.999))
+def test_flipped_mounting_with_sign_minus_one_reads_the_same(angle_deg, rate_dps, alpha):
+    plus, minus = FilterConfig(alpha=alpha), FilterConfig(alpha=alpha, sign=-1)
+    sp, sm = FilterState(), FilterState()
+    for k in range(3):
+        r = sample(k * DT, angle_deg + k, rate_dps)
+        flipped = ImuReading(r.t_s, (-r.accel[0], r.accel[1], r.accel[2]),
+                             (r.gyro[0], -r.gyro[1], r.gyro[2]))
+        sp, op = update(plus, sp, r)
+        sm, om = update(minus, sm, flipped)
+        assert om.angle_deg == pytest.approx(op.angle_deg, abs=1e-9)
+        assert om.rate_dps == pytest.approx(op.rate_dps, abs=1e-9)

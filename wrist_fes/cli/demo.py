@@ -1,0 +1,327 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+``wrist-fes demo``: the main job, from nothing to a report.
+
+Starts the virtual device (or uses a real port), the bridge, the angle filter,
+the recorder and the identification node as separate processes; runs the
+identification session; fits and tunes; starts the controller with the new
+subject file; commands 30 and 50 deg on ``wrist/reference``; stops every
+process; writes the report. Any failure turns stimulation off first, names
+the process and the cause, and exits non-zero.
+"""
+
+import argparse
+from dataclasses import dataclass
+import datetime
+import json
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+import time
+from typing import List, Optional
+
+from wrist_fes.cli.graph import executable, Graph, GraphError, isolated_ros_env
+from wrist_fes.core.errors import WristFesError
+
+STOP_ORDER = ['wiener_pid', 'identification', 'angle_filter', 'recorder', 'stim_bridge',
+              'virtual_device']
+GRAPH_NODES = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder']
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What one run does (counts and durations in s)."""
+
+    subject: str
+    seed: int
+    id_trials: int
+    id_rest_s: float
+    references: tuple
+    track_trials: int
+    track_s: float
+    track_rest_s: float
+    calibration_s: float
+
+    def estimate_s(self) -> float:
+        """Return a rough total duration (s) for the progress display."""
+        ramp_s = 14.2
+        ident = self.id_trials * ramp_s + (self.id_trials - 1) * self.id_rest_s + 15.0
+        track = len(self.references) * self.track_trials * (self.track_s + self.track_rest_s)
+        return 25.0 + ident + 30.0 + track + 10.0
+
+
+def plan_from_args(args: argparse.Namespace) -> Plan:
+    """Build the plan: the paper's protocol, or the short --quick one."""
+    quick = bool(args.quick)
+    return Plan(subject=args.subject, seed=args.seed,
+                id_trials=args.trials or (5 if quick else 10),
+                id_rest_s=args.rest if args.rest is not None else (4.0 if quick else 30.0),
+                references=(30.0, 50.0), track_trials=args.track_trials or (2 if quick else 5),
+                track_s=10.0, track_rest_s=3.0 if quick else 10.0, calibration_s=2.0)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Register the demo's options."""
+    parser.add_argument('--subject', choices=('S1', 'S2'), default='S1',
+                        help='virtual subject (default S1)')
+    parser.add_argument('--port', help='a real stimulator port instead of the virtual device')
+    parser.add_argument('--quick', action='store_true',
+                        help='fewer trials and shorter rests: the whole run under 5 minutes')
+    parser.add_argument('--out', type=Path, help='report folder (default runs/<timestamp>)')
+    parser.add_argument('--seed', type=int, default=0, help='virtual subject seed')
+    parser.add_argument('--trials', type=int, help='identification trials (default 10)')
+    parser.add_argument('--rest', type=float, help='rest between identification trials, s')
+    parser.add_argument('--track-trials', type=int, help='tracking trials per reference')
+
+
+class Progress:
+    """One status line: phase, step k/N, elapsed / remaining."""
+
+    def __init__(self, total_s: float) -> None:
+        self.start = time.monotonic()
+        self.total_s = total_s
+        self.phase = 'starting'
+        self._last = 0.0
+
+    def set(self, phase: str) -> None:
+        """Enter a phase and print it."""
+        self.phase = phase
+        self.show(force=True)
+
+    def show(self, detail: str = '', force: bool = False) -> None:
+        """Print the status line (at most once a second unless forced)."""
+        now = time.monotonic()
+        if not force and now - self._last < 1.0:
+            return
+        self._last = now
+        elapsed = now - self.start
+        remaining = max(self.total_s - elapsed, 0.0)
+        print(f'[{_clock(elapsed)} elapsed, ~{_clock(remaining)} left] {self.phase}'
+              f'{": " + detail if detail else ""}', flush=True)
+
+
+def _clock(seconds: float) -> str:
+    return f'{int(seconds // 60):02d}:{int(seconds % 60):02d}'
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the main job; return the exit code."""
+    plan = plan_from_args(args)
+    out = args.out or Path('runs') / datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
+    out = out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    progress = Progress(plan.estimate_s())
+    graph = Graph(isolated_ros_env(), out / 'logs')
+    print(f'wrist-fes demo: subject {plan.subject}, report in {out}', flush=True)
+    session = DemoSession(plan, out, graph, progress, port=args.port)
+    try:
+        session.execute()
+    except (GraphError, WristFesError) as err:
+        session.abort(str(err))
+        return 1
+    except KeyboardInterrupt:
+        session.abort('interrupted (Ctrl-C)')
+        return 130
+    finally:
+        session.close()
+    return session.report()
+
+
+class DemoSession:
+    """The steps of one run, with the state they share."""
+
+    def __init__(self, plan: Plan, out: Path, graph: Graph, progress: Progress,
+                 port: Optional[str]) -> None:
+        self.plan = plan
+        self.out = out
+        self.graph = graph
+        self.progress = progress
+        self.port = port
+        self.link = port or str(out / 'ttyVFES')
+        self.events = out / 'device_events.jsonl'
+        self.operator = None
+        self.subject_yaml = out / f'{plan.subject}.yaml'
+        self.tracking_window_us: List[int] = []
+        self.tune_json: dict = {}
+        self.failed: Optional[str] = None
+
+    def execute(self) -> None:
+        """Run every phase in order."""
+        self.start_graph()
+        self.identify()
+        self.fit_and_tune()
+        self.track()
+        self.stop_graph()
+
+    def start_graph(self) -> None:
+        """Start device, bridge, filter and recorder; wait until each is ready."""
+        from wrist_fes.nodes.operator import OperatorThread
+        self.progress.set('starting the graph')
+        if self.port is None:
+            self.graph.start('virtual_device', [
+                'wrist-fes', 'virtual-device', '--subject', self.plan.subject,
+                '--seed', str(self.plan.seed), '--link', self.link,
+                '--events', str(self.events)])
+            self.graph.wait_for('virtual_device', r'virtual device ready', 30)
+        self.graph.start('stim_bridge', ['stim_bridge', '--ros-args', '-p',
+                                         f'port:={self.link}'])
+        self.graph.wait_for('stim_bridge', r'configure: ok', 30)
+        self.graph.start('angle_filter', ['angle_filter', '--ros-args', '-p',
+                                          f'calibration_s:={self.plan.calibration_s}'])
+        self.graph.start('recorder', ['recorder', '--ros-args', '-p',
+                                      f'output:={self.out / "bag"}'])
+        self.operator = OperatorThread('wrist_fes_demo')
+        if not self.operator.node.wait_for_bridge(30):
+            raise GraphError('stim_bridge: services stim/arm and stim/stop did not appear')
+        if not self.operator.node.wait_for_angle(40):
+            self.graph.check_alive()
+            raise GraphError('angle_filter: no wrist/angle within 40 s:\n'
+                             + self.graph.members['angle_filter'].tail())
+
+    def identify(self) -> None:
+        """Run the identification session to its end."""
+        plan = self.plan
+        self.progress.set(f'identification: {plan.id_trials} ramp trials, '
+                          f'{plan.id_rest_s:g} s rest')
+        self.graph.start('identification', [
+            'identification', '--ros-args', '-p', f'trials:={plan.id_trials}',
+            '-p', f'rest_s:={plan.id_rest_s}', '-p', f'output_dir:={self.out / "identification"}',
+            '-p', f'subject_id:={plan.subject}', '-p', 'exit_when_done:=true',
+            '-p', f'seed:={plan.seed}'])
+        member = self.graph.members['identification']
+        while member.popen.poll() is None:
+            self.graph.check_alive(['stim_bridge', 'angle_filter', 'recorder']
+                                   + (['virtual_device'] if self.port is None else []))
+            lines = [ln for ln in member.output().splitlines() if 'trial' in ln.lower()]
+            self.progress.show(lines[-1].split(']')[-1].strip() if lines else '')
+            time.sleep(0.5)
+        if member.popen.returncode != 0:
+            raise GraphError(f'identification exited with code {member.popen.returncode}:\n'
+                             f'{member.tail()}')
+        found = sorted((self.out / 'identification').rglob(f'{plan.subject}.yaml'))
+        if not found:
+            raise GraphError('identification finished but wrote no subject YAML under '
+                             f'{self.out / "identification"}:\n{member.tail()}')
+        shutil.copyfile(found[-1], self.subject_yaml)
+
+    def fit_and_tune(self) -> None:
+        """Tune the gains on the identified model (in place in the subject YAML)."""
+        self.progress.set('tuning the controller on the identified model')
+        result = subprocess.run([executable('wrist-fes'), 'tune', str(self.subject_yaml),
+                                 '--json'], capture_output=True, text=True, timeout=600)
+        (self.out / 'tune.log').write_text(result.stdout + result.stderr)
+        if result.returncode != 0:
+            raise GraphError(f'wrist-fes tune failed ({result.returncode}):\n'
+                             f'{result.stderr[-2000:]}')
+        self.tune_json = _last_json(result.stdout)
+
+    def track(self) -> None:
+        """Start the controller and run the tracking trials."""
+        plan = self.plan
+        self.progress.set('starting wiener_pid with the new subject file')
+        self.graph.start('wiener_pid', ['wiener_pid', '--ros-args', '--params-file',
+                                        str(self.subject_yaml)])
+        node = self.operator.node
+        deadline = time.monotonic() + 30
+        while node.count_publishers('stim/pulse_width') < 1:
+            self.graph.check_alive(['wiener_pid'])
+            if time.monotonic() > deadline:
+                raise GraphError('wiener_pid: no publisher on stim/pulse_width within 30 s')
+            time.sleep(0.1)
+        self.tracking_window_us.append(_last_device_time_us(self.events))
+        total = len(plan.references) * plan.track_trials
+        k = 0
+        for reference in plan.references:
+            for _ in range(plan.track_trials):
+                k += 1
+                self._tracking_trial(reference, k, total)
+        self.tracking_window_us.append(_last_device_time_us(self.events))
+
+    def _tracking_trial(self, reference: float, k: int, total: int) -> None:
+        node = self.operator.node
+        ok, text = node.arm(True)
+        if not ok:
+            raise GraphError(f'stim_bridge refused to arm for tracking trial {k}: {text}')
+        node.reference(reference)
+        self._hold(self.plan.track_s, f'tracking trial {k}/{total}: {reference:g} deg')
+        node.reference(0.0)
+        self._hold(0.5, f'tracking trial {k}/{total}: back to 0 deg')
+        ok, text = node.arm(False)
+        if not ok:
+            raise GraphError(f'stim_bridge did not disarm after trial {k}: {text}')
+        self._hold(self.plan.track_rest_s, f'rest after tracking trial {k}/{total}')
+
+    def _hold(self, seconds: float, detail: str) -> None:
+        deadline = time.monotonic() + seconds
+        watched = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder']
+        if self.port is None:
+            watched.append('virtual_device')
+        while time.monotonic() < deadline:
+            self.graph.check_alive(watched)
+            self.progress.show(detail)
+            time.sleep(0.05)
+
+    def stop_graph(self) -> None:
+        """Stop every process cleanly (controller first) and check the exits."""
+        self.progress.set('stopping the graph')
+        for name in STOP_ORDER:
+            if name in self.graph.members:
+                code = self.graph.stop(name)
+                if code not in (0, None) and name != 'identification':
+                    print(f'warning: {name} exited with code {code}', flush=True)
+
+    def abort(self, reason: str) -> None:
+        """Turn stimulation off first, then say what failed."""
+        self.failed = reason
+        if self.operator is not None:
+            ok, text = self.operator.node.stop()
+            print(f'stimulation stop: {text}', flush=True)
+        self.graph.stop('wiener_pid')
+        self.graph.stop('identification')
+        print(f'wrist-fes demo FAILED: {reason}', file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        """End every process and the operator node."""
+        self.graph.stop_all(STOP_ORDER)
+        if self.operator is not None:
+            self.operator.close()
+            self.operator = None
+
+    def report(self) -> int:
+        """Analyse the run and write the report; return the exit code."""
+        from wrist_fes.cli.report import write_report
+        self.progress.set('writing the report')
+        path = write_report(self)
+        print(f'report: {path}', flush=True)
+        return 0
+
+
+def _last_device_time_us(events: Path) -> int:
+    """Return the device time (us) of the newest event in the log (0 if none)."""
+    try:
+        with open(events, 'rb') as handle:
+            handle.seek(0, 2)
+            size = handle.tell()
+            handle.seek(max(0, size - 4096))
+            lines = handle.read().decode('utf-8', errors='replace').splitlines()
+    except OSError:
+        return 0
+    for line in reversed(lines):
+        try:
+            return int(json.loads(line)['t_us'])
+        except (ValueError, KeyError, TypeError):
+            continue
+    return 0
+
+
+def _last_json(text: str) -> dict:
+    """Return the last JSON object printed in ``text`` ({} if none)."""
+    start = text.find('{')
+    if start < 0:
+        return {}
+    try:
+        return json.loads(text[start:])
+    except json.JSONDecodeError:
+        return {}

@@ -1,0 +1,124 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The operator's console as a node: arm, stop, command references, watch the angle.
+
+The main job (``wrist-fes demo``) and the safety tools drive the graph through
+this node, spun in a background thread of their own process. It never
+publishes ``stim/pulse_width``.
+"""
+
+import threading
+import time
+from typing import Optional, Tuple
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from std_msgs.msg import Bool, Float64
+from std_srvs.srv import SetBool, Trigger
+from wrist_fes.nodes import conversions
+
+
+class Operator(Node):
+    """Service clients for the bridge, the reference publisher and angle monitor."""
+
+    def __init__(self, name: str = 'wrist_fes_operator') -> None:
+        super().__init__(name)
+        self._arm = self.create_client(SetBool, 'stim/arm')
+        self._stop = self.create_client(Trigger, 'stim/stop')
+        self._reference = self.create_publisher(Float64, 'wrist/reference', 10)
+        self.angle_deg: Optional[float] = None
+        self.angle_time: Optional[float] = None
+        self.angle_count = 0
+        self.armed: Optional[bool] = None
+        self.create_subscription(Float64, 'wrist/angle', self._on_angle, qos_profile_sensor_data)
+        self.create_subscription(Bool, 'stim/armed', self._on_armed, 10)
+
+    def _on_angle(self, msg: Float64) -> None:
+        self.angle_deg = msg.data
+        self.angle_time = time.monotonic()
+        self.angle_count += 1
+
+    def _on_armed(self, msg: Bool) -> None:
+        self.armed = bool(msg.data)
+
+    def wait_for_bridge(self, timeout_s: float) -> bool:
+        """Wait until stim/arm and stim/stop are served."""
+        return (self._arm.wait_for_service(timeout_sec=timeout_s)
+                and self._stop.wait_for_service(timeout_sec=timeout_s))
+
+    def wait_for_angle(self, timeout_s: float) -> bool:
+        """Wait until a wrist angle has arrived."""
+        deadline = time.monotonic() + timeout_s
+        while self.angle_count == 0 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        return self.angle_count > 0
+
+    def _call(self, client, request, timeout_s: float) -> Tuple[bool, str]:
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            return False, f'service {client.srv_name} not available'
+        future = client.call_async(request)
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout_s):
+            return False, f'service {client.srv_name} did not answer within {timeout_s} s'
+        result = future.result()
+        return bool(result.success), str(result.message)
+
+    def arm(self, on: bool, timeout_s: float = 3.0) -> Tuple[bool, str]:
+        """Call stim/arm."""
+        return self._call(self._arm, SetBool.Request(data=on), timeout_s)
+
+    def stop(self, timeout_s: float = 3.0) -> Tuple[bool, str]:
+        """Call stim/stop."""
+        return self._call(self._stop, Trigger.Request(), timeout_s)
+
+    def reference(self, angle_deg: float) -> None:
+        """Publish a reference (deg) on wrist/reference."""
+        self._reference.publish(conversions.float64_msg(angle_deg))
+
+
+class OperatorThread:
+    """Run an :class:`Operator` in a background executor thread."""
+
+    def __init__(self, name: str = 'wrist_fes_operator') -> None:
+        self._owns_context = not rclpy.ok()
+        if self._owns_context:
+            rclpy.init()
+        self.node = Operator(name)
+        self._executor = SingleThreadedExecutor()
+        self._executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self._executor.spin()
+        except Exception:  # noqa: B902 - the executor ends when the context shuts down
+            pass
+
+    def close(self) -> None:
+        """Stop spinning and destroy the node."""
+        self._executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        if self._owns_context:
+            rclpy.try_shutdown()
+
+
+def main(args=None) -> int:
+    """Print the operator's view once (a node module must have a main)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Operator()
+        rclpy.spin_once(node, timeout_sec=1.0)
+        node.get_logger().info(f'angle {node.angle_deg}, armed {node.armed}')
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
