@@ -34,7 +34,7 @@ from scipy.optimize import minimize
 from wrist_fes.core.errors import ConfigError
 from wrist_fes.core.pid import PidGains
 from wrist_fes.core.subject import SCHEMA_BY_NAME
-from wrist_fes.core.tracking import trial_metrics, TrackingMetrics
+from wrist_fes.core.tracking import TrackingMetrics, trial_metrics
 from wrist_fes.core.wiener import PW_HARD_MAX_US, WienerModel
 from wrist_fes.core.wiener_pid import MODES, WienerPid, WienerPidConfig
 

@@ -34,12 +34,14 @@ from typing import Callable, List, Optional, Tuple
 
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
@@ -170,7 +172,7 @@ class Identification(Node):
         self.create_subscription(Float64, 'wrist/angle', self._on_angle, sensor, raw=True)
         self.create_subscription(Float64, 'stim/applied_pulse_width',
                                  self._recorder('stim/applied_pulse_width'), sensor, raw=True)
-        self.create_subscription(bagio_imu_type(), 'imu/data_raw',
+        self.create_subscription(Imu, 'imu/data_raw',
                                  self._recorder('imu/data_raw'), sensor, raw=True)
         self.create_subscription(Bool, 'stim/armed', self._on_armed, 10, raw=True)
         self.create_service(Trigger, 'identification/start', self._on_start)
@@ -441,14 +443,26 @@ class Identification(Node):
     # ------------------------------------------------------------------ progress
 
     def _phase_left(self, now: float) -> float:
+        """Return the time left in the current phase (s)."""
         elapsed = now - self.phase_t
         if self.phase == Phase.BASELINE:
-            return self.p['baseline_s'] - elapsed + self.ramp_s
+            return max(0.0, self.p['baseline_s'] - elapsed)
         if self.phase == Phase.RAMP:
             return (self.profile.size - self.index) * self.tick_s
         if self.phase == Phase.REST:
-            return self.p['rest_s'] - elapsed
-        return self.ramp_s if self.phase == Phase.ARMING else 0.0
+            return max(0.0, self.p['rest_s'] - elapsed)
+        return 0.0
+
+    def session_left(self, now: float) -> float:
+        """Return the time left in the session (s), arm/disarm latency not counted."""
+        left = self._phase_left(now)
+        later = self.p['trials'] - self.trial
+        per_trial = self.p['baseline_s'] + self.ramp_s
+        if self.phase == Phase.REST:
+            return left + later * per_trial + max(0, later - 1) * self.p['rest_s']
+        if self.phase in (Phase.BASELINE, Phase.ARMING):
+            left += self.ramp_s
+        return left + later * (self.p['rest_s'] + per_trial)
 
     def _progress(self, now: float) -> None:
         if self.phase not in (Phase.BASELINE, Phase.RAMP, Phase.REST):
@@ -456,12 +470,8 @@ class Identification(Node):
         if now - self.last_progress_t < PROGRESS_PERIOD_S:
             return
         self.last_progress_t = now
-        left = max(0.0, self._phase_left(now))
-        per_trial = self.p['baseline_s'] + self.ramp_s
-        later = self.p['trials'] - self.trial
-        session_left = left + later * (per_trial + self.p['rest_s'])
-        if self.phase != Phase.REST and later:
-            session_left += 0.0
+        left = self._phase_left(now)
+        session_left = self.session_left(now)
         self.get_logger().info(f'trial {self.trial}/{self.p["trials"]} {self.phase.value}: '
                                f'{left:.1f} s left in phase, session {_minutes(session_left)} '
                                'left')
@@ -599,12 +609,6 @@ class Identification(Node):
             self.pub = None
 
 
-def bagio_imu_type():
-    """Return sensor_msgs/Imu (imported here: only the node layer needs rclpy types)."""
-    from sensor_msgs.msg import Imu
-    return Imu
-
-
 def main(args=None) -> int:
     """Run the identification node; return the exit code."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -625,7 +629,7 @@ def main(args=None) -> int:
         code = node.done.result() if node.done.done() else EXIT_ABORTED
     except (KeyboardInterrupt, ExternalShutdownException):
         code = EXIT_ABORTED if node is not None and node.started else EXIT_DONE
-    except (ConfigError, BagError) as err:
+    except (ConfigError, BagError, ParameterException) as err:
         rclpy.logging.get_logger('identification').error(
             f'{err}; no stimulation was sent')
         code = EXIT_CONFIG

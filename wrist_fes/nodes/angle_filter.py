@@ -1,0 +1,267 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The ``angle_filter`` node: ``imu/data_raw`` -> the wrist flexion angle (paper Eq. 4-6).
+
+Subscribes ``imu/data_raw`` (sensor_msgs/Imu, SI, sensor-data QoS). For every sample
+that gives a valid angle it publishes ``wrist/angle`` (std_msgs/Float64, deg, flexion
+positive) and ``joint_states`` (sensor_msgs/JointState ``wrist_flexion``, rad and rad/s,
+stamped with the IMU sample's own stamp). ``diagnostics`` at 1 Hz. Service
+``angle_filter/calibrate`` (std_srvs/Trigger) recomputes gyro bias and tare from the
+last ``calibration_s`` seconds and refuses if the wrist moved in them.
+
+Start-up: with ``calibration_s`` > 0 nothing is published until the first
+``calibration_s`` seconds at rest have given a bias and a tare, so every angle the
+controller or the identification ever sees is bias-corrected and tared. The filter
+itself is :mod:`wrist_fes.core.complementary`.
+"""
+
+from dataclasses import replace
+import math
+import sys
+from typing import Any, Dict, Tuple
+
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from wrist_fes.core.complementary import (
+    apply_calibration, BiasCalibrator, CalibrationResult, FilterConfig, FilterCounters,
+    FilterState, update, VALID_STATUSES)
+from wrist_fes.core.errors import ConfigError
+from wrist_fes.nodes import conversions
+
+JOINT_NAME = 'wrist_flexion'
+# name, default, live (changeable with ros2 param set), description with unit and range
+PARAMETERS: Tuple[Tuple[str, Any, bool, str], ...] = (
+    ('alpha', 0.95, True, 'gyro weight of Eq. 4 (beta = 1 - alpha); allowed (0, 1)'),
+    ('accel_axis', 'x', False, 'accelerometer axis that carries flexion; one of x, y, z'),
+    ('gyro_axis', 'y', False, 'gyro axis of the flexion rotation; one of x, y, z, '
+     'not accel_axis'),
+    ('sign', 1, False, 'flexion sign of both axes (-1: sensor mounted reversed); -1 or 1'),
+    ('nominal_rate_hz', 100.0, False, 'nominal IMU rate, Hz; allowed [1, 1000]; a gap of '
+     'more than 5 periods re-initialises from the accelerometer'),
+    ('calibration_s', 2.0, False, 'seconds at rest for gyro bias + tare, at start and for '
+     'angle_filter/calibrate; allowed [0, 60], 0 disables'),
+    ('rest_accel_threshold_g', 0.05, True, 'calibration refuses if | |a| - 1 g | exceeds '
+     'this, g; allowed (0, 1]'),
+    ('rest_rate_threshold_dps', 2.0, True, 'calibration refuses if the gyro rate varies or '
+     'the tilt drifts faster than this, deg/s; allowed (0, 500]'),
+    ('accel_norm_tolerance_g', 0.15, True, 'accelerometer norm further than this from 1 g: '
+     'gyro only for that sample, g; allowed (0, 1]'),
+    ('accel_norm_timeout_s', 0.5, True, 'norm out of tolerance longer than this: the angle '
+     'is not published, s; allowed [0, 60]'),
+)
+PARAMETER_TEXT = {name: text for name, _, _, text in PARAMETERS}
+LIVE = frozenset(name for name, _, live, _ in PARAMETERS if live)
+TROUBLES = ('reinitialised', 'dropped_dt', 'rejected_nonfinite', 'rejected_range',
+            'rejected_accel_norm')
+CONFIG_FIELDS = ('alpha', 'accel_axis', 'gyro_axis', 'sign', 'rest_accel_threshold_g',
+                 'rest_rate_threshold_dps', 'accel_norm_tolerance_g', 'accel_norm_timeout_s')
+
+
+def _troubles(counters: FilterCounters) -> int:
+    """Return the number of samples dropped, rejected or re-initialised so far."""
+    return sum(getattr(counters, k) for k in TROUBLES)
+
+
+def config_from_parameters(values: Dict[str, Any]) -> Tuple[FilterConfig, float]:
+    """
+    Turn the node's parameter values into a filter config and the calibration time (s).
+
+    :raises ConfigError: naming the bad parameter and its allowed range.
+    """
+    rate = values['nominal_rate_hz']
+    if not (isinstance(rate, float) and math.isfinite(rate) and 1.0 <= rate <= 1000.0):
+        raise ConfigError(f'nominal_rate_hz={rate!r} is out of range: allowed [1, 1000] Hz')
+    calibration_s = values['calibration_s']
+    if not (isinstance(calibration_s, float) and math.isfinite(calibration_s)
+            and 0.0 <= calibration_s <= 60.0):
+        raise ConfigError(f'calibration_s={calibration_s!r} is out of range: '
+                          'allowed [0, 60] s (0 disables calibration)')
+    config = FilterConfig(nominal_dt_s=1.0 / rate,
+                          **{name: values[name] for name in CONFIG_FIELDS})
+    return config, calibration_s
+
+
+class AngleFilterNode(Node):
+    """The complementary filter between ``imu/data_raw`` and ``wrist/angle``."""
+
+    def __init__(self) -> None:
+        """
+        Declare and validate parameters, then wire topics, service and timer.
+
+        :raises ConfigError: if a parameter is of the wrong type or out of range.
+        """
+        super().__init__('angle_filter')
+        self._config, calibration_s = config_from_parameters(self._declare_parameters())
+        self._state = FilterState()
+        self._calibrator = (BiasCalibrator(self._config, calibration_s)
+                            if calibration_s > 0.0 else None)
+        self._calibration = 'calibrating' if self._calibrator else 'disabled'
+        self._last_calibration = CalibrationResult(False, 'not calibrated')
+        self._last_status = None
+        self._n_samples = 0
+        self._n_published = 0
+        self._diag_samples = 0
+        self._diag_counters = self._state.counters
+        self._diag_t = self.get_clock().now()
+        self._angle_pub = self.create_publisher(Float64, 'wrist/angle', 10)
+        self._joint_pub = self.create_publisher(conversions.JointState, 'joint_states', 10)
+        self._diag_pub = self.create_publisher(conversions.DiagnosticArray, 'diagnostics', 10)
+        self.create_subscription(conversions.Imu, 'imu/data_raw', self._on_imu,
+                                 qos_profile_sensor_data)
+        self.create_service(Trigger, 'angle_filter/calibrate', self._on_calibrate)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        what = (f'calibrating: keep the wrist still for {calibration_s:g} s'
+                if self._calibrator else 'calibration disabled')
+        self.get_logger().info(
+            f'angle_filter ready: alpha {self._config.alpha:g}, accel axis '
+            f'{self._config.accel_axis}, gyro axis {self._config.gyro_axis}, sign '
+            f'{self._config.sign:+d}; {what}; waiting for imu/data_raw')
+
+    def _declare_parameters(self) -> Dict[str, Any]:
+        values = {}
+        for name, default, live, text in PARAMETERS:
+            try:
+                param = self.declare_parameter(
+                    name, default, ParameterDescriptor(description=text, read_only=not live))
+            except ParameterException as err:
+                raise ConfigError(f'parameter {name}: {err}; expected {text}') from err
+            values[name] = param.value
+        return values
+
+    def _on_imu(self, msg: conversions.Imu) -> None:
+        reading = conversions.reading_from_imu_msg(msg)
+        self._n_samples += 1
+        if self._calibrator is not None:
+            self._calibrator.add(reading)
+        self._state, out = update(self._config, self._state, reading)
+        self._last_status = out.status
+        if self._calibration == 'calibrating':
+            self._try_startup_calibration()
+            return
+        if not out.valid:
+            return
+        self._angle_pub.publish(conversions.float64_msg(out.angle_deg))
+        self._joint_pub.publish(conversions.joint_state_msg_at(
+            msg.header.stamp, JOINT_NAME, math.radians(out.angle_deg),
+            math.radians(out.rate_dps)))
+        self._n_published += 1
+
+    def _try_startup_calibration(self) -> None:
+        if not self._calibrator.full:
+            return
+        result = self._calibrator.evaluate()
+        if result.ok:
+            self._apply(result)
+        else:
+            self.get_logger().warning(f'start-up calibration waiting: {result.reason}',
+                                      throttle_duration_sec=2.0)
+
+    def _apply(self, result: CalibrationResult) -> None:
+        self._state = apply_calibration(self._state, result)
+        self._last_calibration = result
+        self._calibration = 'done'
+        self.get_logger().info(
+            f'calibrated over {result.duration_s:.2f} s: gyro bias {result.bias_dps:+.3f} '
+            f'deg/s, tare {result.tare_deg:+.2f} deg (now 0 deg); publishing wrist/angle')
+
+    def _on_calibrate(self, request: Trigger.Request,
+                      response: Trigger.Response) -> Trigger.Response:
+        if self._calibrator is None:
+            response.success = False
+            response.message = 'refused: calibration is disabled (calibration_s = 0)'
+        else:
+            result = self._calibrator.evaluate()
+            response.success = result.ok
+            if result.ok:
+                self._apply(result)
+                response.message = (f'calibrated: gyro bias {result.bias_dps:+.3f} deg/s, '
+                                    f'tare {result.tare_deg:+.2f} deg')
+            else:
+                response.message = f'refused: {result.reason}'
+        log = self.get_logger().info if response.success else self.get_logger().warning
+        log(f'angle_filter/calibrate: {response.message}')
+        return response
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        changes = {p.name: p.value for p in params if p.name in PARAMETER_TEXT}
+        frozen = sorted(set(changes) - LIVE)
+        if frozen:
+            return SetParametersResult(successful=False,
+                                       reason=f'{", ".join(frozen)}: read-only, restart')
+        try:
+            config = replace(self._config, **changes)
+        except (ConfigError, TypeError) as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        self._config = config
+        if self._calibrator is not None:
+            self._calibrator.config = config
+        self.get_logger().info(f'parameters changed: {changes}')
+        return SetParametersResult(successful=True)
+
+    def _publish_diagnostics(self) -> None:
+        now = self.get_clock().now()
+        elapsed = max((now - self._diag_t).nanoseconds * 1e-9, 1e-9)
+        rate = (self._n_samples - self._diag_samples) / elapsed
+        counters = self._state.counters
+        rejected = _troubles(counters) > _troubles(self._diag_counters)
+        self._diag_t, self._diag_samples, self._diag_counters = now, self._n_samples, counters
+        level, message = self._diagnostic_level(rate, rejected)
+        values = {
+            'imu_rate_hz': f'{rate:.1f}', 'samples': self._n_samples,
+            'published': self._n_published, 'calibration': self._calibration,
+            'bias_dps': f'{math.degrees(self._state.bias_rad_s):.4f}',
+            'tare_deg': f'{math.degrees(self._state.tare_rad):.3f}',
+            'angle_deg': f'{self._state.angle_deg:.3f}',
+            'last_status': self._last_status.value if self._last_status else 'none',
+            'alpha': self._config.alpha,
+            'count_gyro_only': counters.gyro_only,
+            **{f'count_{k}': getattr(counters, k) for k in TROUBLES},
+        }
+        self._diag_pub.publish(conversions.diagnostic_array_msg(
+            now.to_msg(), [('angle_filter: wrist angle', 'imu/data_raw', level, message,
+                            values)]))
+
+    def _diagnostic_level(self, rate: float, rejected: bool) -> Tuple[str, str]:
+        if rate <= 0.0:
+            return 'STALE', 'no samples on imu/data_raw in the last second'
+        if self._calibration == 'calibrating':
+            why = self._calibrator.evaluate().reason
+            return 'WARN', f'calibrating, not publishing: {why}'
+        if self._last_status not in VALID_STATUSES:
+            return 'ERROR', f'not publishing: last sample {self._last_status.value}'
+        if rejected:
+            return 'WARN', 'samples dropped, rejected or re-initialised in the last second'
+        return 'OK', 'publishing wrist/angle'
+
+
+def main(args=None) -> int:
+    """Run the angle_filter node; return 1 on a bad parameter."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = AngleFilterNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as err:
+        rclpy.logging.get_logger('angle_filter').error(f'bad parameter: {err}')
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
