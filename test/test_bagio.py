@@ -211,7 +211,36 @@ def test_an_unclosed_part_is_not_listed_and_closed_parts_stay_readable(tmp_path)
     assert len(values) == 20
 
 
-WRITER_SCRIPT = r'''
+def _synthetic_trial(writer: bagio.BagWriter, t0_ns: int, pulses: np.ndarray) -> None:
+    """Write 1 s of rest and a ramp (50 Hz) with a lagged sigmoid wrist angle (100 Hz)."""
+    commands = np.concatenate([np.zeros(50), pulses, np.zeros(25)])
+    angle = 0.0
+    for i, pw in enumerate(commands):
+        t_ns = t0_ns + i * TICK_NS
+        writer.write('stim/pulse_width', t_ns, bagio.float64(pw))
+        target = 60.0 / (1.0 + np.exp(-(pw - 200.0) / 20.0))
+        for half in (0, 1):
+            angle += 0.1 * (target - angle)
+            writer.write('wrist/angle', t_ns + half * TICK_NS // 2 + 1, bagio.float64(angle))
+
+
+def test_wrist_fes_fit_reads_a_session_bag_after_a_crash_mid_trial(tmp_path):
+    from wrist_fes.cli.fit import fit_bags
+    bag = tmp_path / 'session'
+    writer = bagio.BagWriter(bag)
+    writer.add_topic('stim/pulse_width', bagio.FLOAT64)
+    writer.add_topic('wrist/angle', bagio.FLOAT64)
+    profile = np.concatenate([np.arange(0, 351, 5.0), np.arange(345, -1, -5.0)])
+    for k in range(3):
+        _synthetic_trial(writer, T0_NS + k * 20 * 10**9, profile)
+        writer.close_part(f'trial {k + 1}')
+    _synthetic_trial(writer, T0_NS + 3 * 20 * 10**9, profile[:60])  # trial 4: never closed
+    del writer
+    report = fit_bags([bag], seed=0, subject_id='T1', structures=('wiener1',))
+    assert len(report.trials) == 3 and not report.excluded
+
+
+WRITER_SCRIPT = r"""
 import sys
 from pathlib import Path
 from wrist_fes.core import bagio
@@ -230,7 +259,7 @@ while True:
     i += 1
     if i == 5000:
         print('trial 3 writing', flush=True)
-'''
+"""
 
 
 def test_sigkill_while_writing_keeps_every_completed_trial_readable(tmp_path):

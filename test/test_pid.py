@@ -103,19 +103,37 @@ def test_back_calculation_tracks_the_saturated_output():
     assert terms.p + pid.integral == pytest.approx(1.0)
 
 
+def _ramped(gains, steps=20):
+    pid = Pid(gains, (-1e6, 1e6))
+    for k in range(steps):
+        last = pid.update(10.0, 0.2 * k, DT)
+    return pid, last
+
+
 def test_bumpless_gain_change_keeps_the_output():
-    pid = Pid(PidGains(kp=1.0, ki=2.0, kd=0.5, n=20.0), (-1e6, 1e6))
-    for k in range(20):
-        before = pid.update(10.0, 0.2 * k, DT)
-    twin = Pid(PidGains(kp=1.0, ki=2.0, kd=0.5, n=20.0), (-1e6, 1e6))
-    for k in range(20):
-        twin.update(10.0, 0.2 * k, DT)
-    pid.set_gains(PidGains(kp=4.0, ki=2.0, kd=2.0, n=20.0))
-    changed = pid.update(10.0, 0.2 * 20, DT)
-    unchanged = twin.update(10.0, 0.2 * 20, DT)
-    assert before.output != 0.0
-    assert changed.output == pytest.approx(unchanged.output, abs=1e-9)
+    old = PidGains(kp=1.0, ki=2.0, kd=0.5, n=20.0)
+    pid, before = _ramped(old)
+    twin, _ = _ramped(old)
+    pid.set_gains(PidGains(kp=4.0, ki=3.0, kd=0.5, n=20.0))
+    m = 0.2 * 19  # the measurement holds still across the switch
+    changed = pid.update(10.0, m, DT)
+    unchanged = twin.update(10.0, m, DT)
+    naive_jump = (4.0 - 1.0) * unchanged.error
+    assert abs(naive_jump) > 10.0
+    # continuity: only the new integral increment differs, not the P jump
+    assert changed.output == pytest.approx(unchanged.output + (3.0 - 2.0) * changed.error * DT)
     assert changed.p == pytest.approx(4.0 * unchanged.error)
+    assert before.output != 0.0
+
+
+def test_bumpless_derivative_gain_change_has_no_jump():
+    pid, _ = _ramped(PidGains(kp=1.0, kd=0.5, n=20.0))
+    twin, _ = _ramped(PidGains(kp=1.0, kd=0.5, n=20.0))
+    pid.set_gains(PidGains(kp=1.0, kd=5.0, n=20.0))
+    # the ramp continues at 0.2 per step = 10 /s; a naive switch would jump (5 - 0.5) * 10
+    changed = pid.update(10.0, 0.2 * 20, DT).output
+    unchanged = twin.update(10.0, 0.2 * 20, DT).output
+    assert abs(changed - unchanged) < 0.01 * (5.0 - 0.5) * 10.0
 
 
 def test_reset_clears_integral_and_derivative_state():

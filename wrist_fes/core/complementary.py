@@ -94,8 +94,9 @@ class FilterConfig:
     accel_norm_tolerance_g: float = 0.15
     accel_norm_timeout_s: float = 0.5
     max_rate_rad_s: float = MPU6050_MAX_RATE_RAD_S
-    rest_accel_threshold_g: float = 0.05
-    rest_rate_threshold_dps: float = 2.0
+    rest_accel_threshold_g: float = 0.15
+    rest_rate_threshold_dps: float = 15.0
+    rest_drift_threshold_dps: float = 1.0
     accel_index: Tuple[int, int, int] = field(init=False, repr=False, compare=False,
                                               default=(0, 1, 2))
     gyro_index: int = field(init=False, repr=False, compare=False, default=1)
@@ -127,6 +128,8 @@ class FilterConfig:
         _check_range('rest_accel_threshold_g', self.rest_accel_threshold_g, 0.0, 1.0,
                      low_open=True, unit='g')
         _check_range('rest_rate_threshold_dps', self.rest_rate_threshold_dps, 0.0, 500.0,
+                     low_open=True, unit='deg/s')
+        _check_range('rest_drift_threshold_dps', self.rest_drift_threshold_dps, 0.0, 100.0,
                      low_open=True, unit='deg/s')
         i = AXES.index(self.accel_axis)
         others = tuple(k for k in range(3) if k != i)
@@ -311,10 +314,13 @@ class CalibrationResult:
 
     On success (``ok``) ``bias_rad_s`` is the mean gyro reading on the flexion axis
     (rad/s, sensor sign) and ``tare_rad`` the mean accelerometer tilt (rad, flexion
-    positive). ``reason`` says why a calibration was refused. The motion measures:
-    ``accel_dev_g`` = max | |a| - 1 g | (g); ``rate_dev_dps`` = max deviation of the
-    gyro vector from its window mean (deg/s); ``tilt_rate_dps`` = drift of the
-    accelerometer tilt between the two halves of the window (deg/s).
+    positive). ``reason`` says why a calibration was refused. The motion measures, each
+    against its own threshold of :class:`FilterConfig`: ``accel_dev_g`` = max deviation
+    of |a| from its window mean (g; a constant offset of the sensor does not count);
+    ``rate_dev_dps`` = max deviation of the gyro vector from its window mean (deg/s;
+    tremor shows here); ``tilt_rate_dps`` = drift of the accelerometer tilt between the
+    two halves of the window (deg/s; catches a slow steady turn the gyro alone would
+    mistake for bias).
     """
 
     ok: bool
@@ -426,9 +432,9 @@ class BiasCalibrator:
         t = np.array([r.t_s for r in self._window])
         acc = np.array([r.accel for r in self._window])
         gyr = np.array([r.gyro for r in self._window])
-        with np.errstate(over='ignore'):  # an absurd accelerometer gives inf: refused below
+        with np.errstate(over='ignore', invalid='ignore'):  # absurd values: inf or nan
             norm = np.linalg.norm(acc, axis=1)
-        accel_dev = float(np.max(np.abs(norm / STANDARD_GRAVITY - 1.0)))
+            accel_dev = float(np.max(np.abs(norm - norm.mean()))) / STANDARD_GRAVITY
         rate_dev = math.degrees(float(np.max(np.linalg.norm(gyr - gyr.mean(axis=0), axis=1))))
         i, o1, o2 = cfg.accel_index
         tilt = cfg.sign * np.arctan2(acc[:, i], np.hypot(acc[:, o1], acc[:, o2]))
@@ -449,13 +455,13 @@ class BiasCalibrator:
 def _motion_reason(cfg: FilterConfig, accel_dev: float, rate_dev: float,
                    tilt_rate: float) -> str:
     """Return why the window is not at rest, or '' if it is."""
-    if accel_dev > cfg.rest_accel_threshold_g:
-        return (f'wrist is moving: acceleration magnitude is {accel_dev:.3f} g from 1 g, '
+    if not accel_dev <= cfg.rest_accel_threshold_g:  # also catches nan
+        return (f'wrist is moving: acceleration magnitude varies by {accel_dev:.3f} g, '
                 f'above rest_accel_threshold_g {cfg.rest_accel_threshold_g:g} g')
     if rate_dev > cfg.rest_rate_threshold_dps:
         return (f'wrist is moving: gyro rate varies by {rate_dev:.2f} deg/s, above '
                 f'rest_rate_threshold_dps {cfg.rest_rate_threshold_dps:g} deg/s')
-    if tilt_rate > cfg.rest_rate_threshold_dps:
+    if tilt_rate > cfg.rest_drift_threshold_dps:
         return (f'wrist is moving: accelerometer tilt drifts at {tilt_rate:.2f} deg/s, above '
-                f'rest_rate_threshold_dps {cfg.rest_rate_threshold_dps:g} deg/s')
+                f'rest_drift_threshold_dps {cfg.rest_drift_threshold_dps:g} deg/s')
     return ''

@@ -42,6 +42,7 @@ DEFAULT_STRUCTURES = ALL_STRUCTURES
 STATUS_OK = 'ok'
 STATUS_ELECTRODE_OFF = 'electrode_off'
 STATUS_NO_ANGLE = 'no_angle'
+STATUSES = (STATUS_OK, STATUS_ELECTRODE_OFF, STATUS_NO_ANGLE)
 
 Model = Union[WienerModel, NarxModel]
 
@@ -61,6 +62,20 @@ class Trial:
     pw_us: np.ndarray
     angle_deg: np.ndarray
     status: str = STATUS_OK
+
+    def __post_init__(self) -> None:
+        """Normalise to float arrays; check lengths and status."""
+        arrays = [np.asarray(getattr(self, n), dtype=float) for n in ('t_s', 'pw_us', 'angle_deg')]
+        if any(a.ndim != 1 for a in arrays) or len({a.size for a in arrays}) != 1 \
+                or arrays[0].size < 2:
+            raise IdentificationError(f'trial {self.name}: t_s, pw_us and angle_deg must be '
+                                      '1-D of one length >= 2, got shapes '
+                                      + ', '.join(str(a.shape) for a in arrays))
+        if self.status not in STATUSES:
+            raise IdentificationError(f'trial {self.name}: status {self.status!r} unknown: '
+                                      'allowed ' + ', '.join(STATUSES))
+        for name, arr in zip(('t_s', 'pw_us', 'angle_deg'), arrays):
+            object.__setattr__(self, name, arr)
 
     @property
     def electrode_off(self) -> bool:
@@ -124,64 +139,77 @@ def _sorted_series(t_s: Sequence[float], values: Sequence[float],
     return t[order], v[order]
 
 
+def _coverage(t_src: np.ndarray, grid: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """Return True where a grid time lies between two source samples at most max_gap apart."""
+    idx = np.searchsorted(t_src, grid, side='right')
+    prev = np.clip(idx - 1, 0, len(t_src) - 1)
+    nxt = np.clip(idx, 0, len(t_src) - 1)
+    exact = t_src[prev] == grid
+    inside = (idx > 0) & (idx < len(t_src)) & (t_src[nxt] - t_src[prev] <= max_gap_s)
+    return exact | inside
+
+
 def find_trials(t_s: Sequence[float], pw_us: Sequence[float], angle_t_s: Sequence[float],
                 angle_deg: Sequence[float], sample_time_s: float = SAMPLE_TIME_S,
                 rest_before_s: float = 1.0, rest_after_s: float = 1.0,
                 min_gap_s: float = 0.5, min_duration_s: float = 0.5,
+                max_gap_s: float = 0.25,
                 min_flexion_deg: float = MIN_FLEXION_DEG) -> List[Trial]:
     """
     Cut ramp trials out of a pulse-width stream and an angle stream.
 
     Each excursion of the pulse width that leaves 0 and returns to 0 is one
-    trial (zero gaps shorter than ``min_gap_s`` are bridged; excursions shorter
-    than ``min_duration_s`` or cut by the start or end of the record are left
-    out). The pulse width is held (zero-order) and the angle interpolated
-    linearly onto a grid of ``sample_time_s``; each trial keeps up to
-    ``rest_before_s`` / ``rest_after_s`` of rest around the excursion.
+    trial: zero gaps shorter than ``min_gap_s`` are bridged; an excursion
+    shorter than ``min_duration_s``, or not seen at 0 before and after (the
+    record starts or ends, or the stream has a hole longer than ``max_gap_s``)
+    is left out. The pulse width is held (zero-order) and the angle interpolated
+    linearly onto a grid of ``sample_time_s``. Each trial keeps up to
+    ``rest_before_s`` / ``rest_after_s`` of rest around the excursion, as far as
+    both streams cover it (a session bag may record only ~1 s before a ramp).
 
     :param t_s: pulse-width times (s), e.g. bag receive times.
     :param pw_us: pulse widths (us).
     :param angle_t_s: angle times (s), same clock as ``t_s``.
     :param angle_deg: angles (deg, flexion +).
-    :returns: trials in time order, named trial01, trial02, ...; trials whose angle
-        never rises ``min_flexion_deg`` above rest get status 'electrode_off', trials
-        the angle does not cover get 'no_angle'.
-    :raises IdentificationError: if the pulse-width stream is empty.
+    :returns: trials in time order, named trial01, trial02, ...; a trial whose angle
+        never rises ``min_flexion_deg`` above rest gets status 'electrode_off', one
+        that the angle stream does not cover gets 'no_angle'.
+    :raises IdentificationError: if the pulse-width stream has fewer than 2 samples.
     """
     t_pw, pw = _sorted_series(t_s, pw_us, 'pulse width')
     t_ang, ang = _sorted_series(angle_t_s, angle_deg, 'angle')
     if t_pw.size < 2:
         raise IdentificationError(f'pulse-width stream has {t_pw.size} samples: need a ramp')
     grid = np.arange(t_pw[0], t_pw[-1] + 0.5 * sample_time_s, sample_time_s)
-    pw_grid = _hold(t_pw, pw, grid)
+    pw_ok = _coverage(t_pw, grid, max_gap_s)
+    pw_grid = np.where(pw_ok, _hold(t_pw, pw, grid), np.nan)
+    if t_ang.size >= 2:
+        ang_ok = _coverage(t_ang, grid, max_gap_s)
+        ang_grid = np.where(ang_ok, np.interp(grid, t_ang, ang), np.nan)
+    else:
+        ang_ok = np.zeros(grid.shape, dtype=bool)
+        ang_grid = np.full(grid.shape, np.nan)
     runs = _excursions(pw_grid > 0.0, max(1, int(round(min_gap_s / sample_time_s))))
     before = int(round(rest_before_s / sample_time_s))
     after = int(round(rest_after_s / sample_time_s))
+    both = pw_ok & ang_ok
     trials: List[Trial] = []
     for start, end in runs:
-        if start == 0 or end >= len(grid) or (end - start) * sample_time_s < min_duration_s:
+        if start == 0 or end >= len(grid) or not (pw_ok[start - 1] and pw_ok[end]) \
+                or not np.all(pw_ok[start:end]) or (end - start) * sample_time_s < min_duration_s:
             continue
-        lo, hi = max(0, start - before), min(len(grid), end + after)
-        t_trial = grid[lo:hi]
+        lo, hi = start, end + 1
+        while lo > max(0, start - before) and both[lo - 1] and pw_grid[lo - 1] == 0.0:
+            lo -= 1
+        while hi < min(len(grid), end + after) and both[hi] and pw_grid[hi] == 0.0:
+            hi += 1
         name = f'trial{len(trials) + 1:02d}'
-        angle, status = _angle_on(t_ang, ang, t_trial, sample_time_s)
-        trial = Trial(name, t_trial, pw_grid[lo:hi].astype(float), angle, status)
+        status = STATUS_OK if np.all(ang_ok[lo:hi]) else STATUS_NO_ANGLE
+        trial = Trial(name, grid[lo:hi], pw_grid[lo:hi], ang_grid[lo:hi], status)
         if status == STATUS_OK and not trial.max_flexion_deg >= min_flexion_deg:
-            trial = Trial(name, t_trial, trial.pw_us, angle, STATUS_ELECTRODE_OFF)
+            trial = Trial(name, trial.t_s, trial.pw_us, trial.angle_deg, STATUS_ELECTRODE_OFF)
         trials.append(trial)
     return trials
-
-
-def _angle_on(t_ang: np.ndarray, ang: np.ndarray, t_grid: np.ndarray,
-              sample_time_s: float) -> Tuple[np.ndarray, str]:
-    """Interpolate the angle onto ``t_grid``; 'no_angle' if not covered or gappy."""
-    tolerance = 5.0 * sample_time_s
-    if t_ang.size < 2 or t_ang[0] > t_grid[0] + tolerance or t_ang[-1] < t_grid[-1] - tolerance:
-        return np.full(t_grid.shape, np.nan), STATUS_NO_ANGLE
-    inside = (t_ang >= t_grid[0] - tolerance) & (t_ang <= t_grid[-1] + tolerance)
-    if np.count_nonzero(inside) < 2 or np.max(np.diff(t_ang[inside])) > 0.25:
-        return np.full(t_grid.shape, np.nan), STATUS_NO_ANGLE
-    return np.interp(t_grid, t_ang, ang), STATUS_OK
 
 
 def best_fit_percent(y: Sequence[float], y_hat: Sequence[float]) -> float:
@@ -213,7 +241,7 @@ class Split:
 
 def splits(n_trials: int, seed: int, iterations: int = 3, n_validation: int = 2) -> List[Split]:
     """
-    Return ``iterations`` random identification/validation splits (seeded).
+    Return random identification/validation splits, seeded, one per iteration.
 
     Each split holds ``n_validation`` validation trials and the rest for
     identification; validation sets differ between iterations while enough
@@ -426,6 +454,16 @@ class IdentificationReport:
     structures: Tuple[StructureResult, ...]
     kept: str
 
+    def __str__(self) -> str:
+        """Return a one-line summary: kept structure, iteration and % best fit."""
+        kept = self.kept_result
+        mean, sd = kept.held_out
+        return (f'kept {kept.name}, iteration {kept.best.iteration}: '
+                f'{kept.best.mean_percent:.2f} +- {kept.best.sd_percent:.2f} % best fit on '
+                f'{", ".join(kept.best.validation_trials)}; held-out over iterations '
+                f'{mean:.2f} +- {sd:.2f} %; {len(self.trials)} trials'
+                + (f', {len(self.excluded)} excluded' if self.excluded else ''))
+
     def structure(self, name: str) -> StructureResult:
         """
         Return the result of structure ``name``.
@@ -548,10 +586,19 @@ def _run_iteration(name: str, trials: Sequence[Trial], iteration: int, split: Sp
                            best_fit_percent=scores, fit_time_s=elapsed, model=model)
 
 
-def _default_gains(model: WienerModel) -> Dict[str, float]:
-    """Return the paper-model default gains rescaled to this model's DC gain."""
+def _default_gains(model: WienerModel, pw_mid_us: float) -> Dict[str, float]:
+    """
+    Return the paper-model default gains rescaled to this model's small-signal gain.
+
+    The gain from u to x is the DC gain times the input polynomial's slope at the
+    middle of the response range (1 for a plain Wiener model); the defaults keep
+    the paper model's loop gain. ``wrist-fes tune`` replaces them.
+    """
     paper = paper_subject('S1')
-    scale = WienerModel.paper('S1').linear.dc_gain / model.linear.dc_gain
+    slope = 0.5 * (float(model.input_map(pw_mid_us + 1.0))
+                   - float(model.input_map(pw_mid_us - 1.0)))
+    gain = model.linear.dc_gain * max(slope, 1e-3)
+    scale = WienerModel.paper('S1').linear.dc_gain / gain
     return {'control.kp': min(paper['control.kp'] * scale, 1e3),
             'control.ki': min(paper['control.ki'] * scale, 1e4),
             'control.kd': min(paper['control.kd'] * scale, 1e3),
@@ -579,7 +626,8 @@ def subject_values(report: IdentificationReport, subject_id: str,
     if base:
         values.update({k: v for k, v in base.items() if not k.startswith('model.')})
     values.update(model.to_subject_values())
-    values.update(_default_gains(model))
+    values.update(_default_gains(model, 0.5 * (summary['pw_thresh_us'][0]
+                                               + summary['pw_sat_us'][0])))
     values['subject.id'] = subject_id
     values['stimulation.pw_max_us'] = float(min(max(summary['pw_sat_us'][0], 1.0),
                                                 PW_HARD_MAX_US))

@@ -14,7 +14,7 @@ Signal chain, per integration sub-step h <= 5 ms (docs/virtual_device.md):
 
        x = softclip((pw - pw_th) / (pw_sat - pw_th)),  r = (1 - exp(-c x)) / (1 - exp(-c))
 
-   with knees smoothed over ``knee_us``; pw_th is perturbed per burst.
+   with knees smoothed over ``knee_us``; pw_th and pw_sat are perturbed per burst.
 4. Activation, slow rise and faster fall (Bobet-Stein-like direction-dependent
    rate): ``da/dt = (q r - a) / tau``, tau = tau_rise if q r > a else tau_fall.
 5. Fatigue, Riener-type fitness mu: ``dmu/dt = (mu_min - mu) a / T_fat
@@ -86,6 +86,7 @@ class SubjectProfile:
     recovery_time_s: float  # Riener T_rec (s)
     gain_sd: float  # per-burst torque gain variation, relative sd (-)
     threshold_sd_us: float  # per-burst threshold shift sd (us)
+    saturation_sd_us: float  # per-burst saturation shift sd (us), independent of the threshold
     new_burst_rest_s: float  # rest after which stimulation starts a new burst (s)
     tremor_deg: float  # tremor amplitude (deg, peak)
     tremor_hz: float  # tremor centre frequency (Hz)
@@ -115,24 +116,25 @@ class SubjectProfile:
                                   'allowed > 0')
 
 
-_COMMON = dict(
-    recruitment_curvature=0.3, knee_us=6.0, emd_fatigue_s=0.02, frequency_half_hz=16.0,
-    frequency_exponent=2.5, inertia_kgm2=0.0035, hand_mass_kg=0.45, com_m=0.075,
-    end_flexion_deg=72.0, end_extension_deg=-60.0, end_stiffness_nm_per_rad=4.0,
-    end_width_deg=6.0, fitness_min=0.2, gain_sd=0.03, threshold_sd_us=3.0,
-    new_burst_rest_s=1.0, drift_tau_s=3.0,
-)
+_COMMON = {
+    'recruitment_curvature': 0.3, 'knee_us': 6.0, 'emd_fatigue_s': 0.02,
+    'frequency_half_hz': 16.0, 'frequency_exponent': 2.5, 'inertia_kgm2': 0.0035,
+    'hand_mass_kg': 0.45, 'com_m': 0.075, 'end_flexion_deg': 72.0, 'end_extension_deg': -60.0,
+    'end_stiffness_nm_per_rad': 4.0, 'end_width_deg': 6.0, 'fitness_min': 0.2, 'gain_sd': 0.04,
+    'threshold_sd_us': 4.0, 'saturation_sd_us': 5.0, 'new_burst_rest_s': 1.0,
+    'drift_tau_s': 3.0,
+}
 
 SUBJECTS: Dict[str, SubjectProfile] = {
     'S1': SubjectProfile(
-        code='S1', pw_threshold_us=140.0, pw_saturation_us=290.0, emd_s=0.06,
-        tau_rise_s=0.22, tau_fall_s=0.12, torque_max_nm=1.62, stiffness_nm_per_rad=1.2,
+        code='S1', pw_threshold_us=132.9, pw_saturation_us=277.8, emd_s=0.06,
+        tau_rise_s=0.22, tau_fall_s=0.12, torque_max_nm=1.653, stiffness_nm_per_rad=1.2,
         neutral_deg=-12.0, damping_nms_per_rad=0.03, active_damping_nms_per_rad=0.10,
         fatigue_time_s=150.0, recovery_time_s=120.0, tremor_deg=0.06, tremor_hz=9.5,
         drift_nm=0.003, **_COMMON),
     'S2': SubjectProfile(
-        code='S2', pw_threshold_us=150.0, pw_saturation_us=280.0, emd_s=0.05,
-        tau_rise_s=0.18, tau_fall_s=0.10, torque_max_nm=1.62, stiffness_nm_per_rad=1.3,
+        code='S2', pw_threshold_us=146.5, pw_saturation_us=270.9, emd_s=0.05,
+        tau_rise_s=0.18, tau_fall_s=0.10, torque_max_nm=1.668, stiffness_nm_per_rad=1.3,
         neutral_deg=-10.0, damping_nms_per_rad=0.03, active_damping_nms_per_rad=0.10,
         fatigue_time_s=140.0, recovery_time_s=120.0, tremor_deg=0.07, tremor_hz=10.5,
         drift_nm=0.003, **_COMMON),
@@ -182,6 +184,7 @@ class VirtualWrist:
         self._fitness = 1.0
         self._gain = 1.0
         self._thr_shift = 0.0
+        self._sat_shift = 0.0
         self._quiet_s = math.inf
         self._history: deque = deque([(-math.inf, 0.0, 1.0)])
         self._drift = p.drift_nm * self._normal()
@@ -193,61 +196,66 @@ class VirtualWrist:
     # --- public state -------------------------------------------------------------
     @property
     def t_s(self) -> float:
-        """Simulated time since construction (s)."""
+        """Return the simulated time since construction (s)."""
         return self._t
 
     @property
     def angle_deg(self) -> float:
-        """True flexion angle (deg, + = flexion, 0 = hand in line with the forearm)."""
+        """Return the true flexion angle (deg, + = flexion, 0 = hand in line with the forearm)."""
         return math.degrees(self._theta) + self._tremor[0]
 
     @property
     def velocity_dps(self) -> float:
-        """True angular velocity (deg/s)."""
+        """Return the true angular velocity (deg/s)."""
         return math.degrees(self._omega) + self._tremor[1]
 
     @property
     def acceleration_dps2(self) -> float:
-        """True angular acceleration (deg/s^2)."""
+        """Return the true angular acceleration (deg/s^2)."""
         return math.degrees(self._alpha) + self._tremor[2]
 
     @property
     def activation(self) -> float:
-        """Muscle activation a (0..~1)."""
+        """Return the muscle activation a (0..~1)."""
         return self._activation
 
     @property
     def fitness(self) -> float:
-        """Riener fitness mu (1 = fresh, fitness_min = exhausted)."""
+        """Return the Riener fitness mu (1 = fresh, fitness_min = exhausted)."""
         return self._fitness
 
     @property
     def emd_s(self) -> float:
-        """Current electromechanical delay (s), longer when fatigued."""
+        """Return the current electromechanical delay (s), longer when fatigued."""
         p = self.profile
         tired = (1.0 - self._fitness) / (1.0 - p.fitness_min)
         return p.emd_s + p.emd_fatigue_s * tired
 
     @property
     def burst_gain(self) -> float:
-        """Torque gain drawn at the start of the current burst (-)."""
+        """Return the torque gain drawn at the start of the current burst (-)."""
         return self._gain
 
     @property
     def burst_threshold_shift_us(self) -> float:
-        """Threshold shift drawn at the start of the current burst (us)."""
+        """Return the threshold shift drawn at the start of the current burst (us)."""
         return self._thr_shift
 
     @property
+    def burst_saturation_shift_us(self) -> float:
+        """Return the saturation shift drawn at the start of the current burst (us)."""
+        return self._sat_shift
+
+    @property
     def rest_angle_deg(self) -> float:
-        """Static resting angle without stimulation (deg)."""
+        """Return the static resting angle without stimulation (deg)."""
         return math.degrees(self._rest_theta())
 
     def recruitment(self, pw_us: float) -> float:
         """Return the recruited fraction r (0..1) for ``pw_us`` at 25 mA (step 3)."""
         p = self.profile
         lo = p.pw_threshold_us + self._thr_shift
-        span = p.pw_saturation_us - p.pw_threshold_us
+        span = max(p.knee_us, p.pw_saturation_us + self._sat_shift - lo)
         w = p.knee_us / span
         x = (pw_us - lo) / span
         x = w * (_softplus(x / w) - _softplus((x - 1.0) / w))
@@ -303,6 +311,7 @@ class VirtualWrist:
         p = self.profile
         self._gain = max(0.5, 1.0 + p.gain_sd * self._normal())
         self._thr_shift = p.threshold_sd_us * self._normal()
+        self._sat_shift = p.saturation_sd_us * self._normal()
 
     def _delayed(self) -> tuple:
         cutoff = self._t - self.emd_s

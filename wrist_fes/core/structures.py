@@ -15,13 +15,14 @@ Structures (the first four are controller-usable, see wrist_fes.core.subject):
 - ``wiener1``: the paper's first-order linear block (nk = 1) and sigmoid.
 - ``wiener1_delay``: the same with a pure delay of ``d`` extra samples (grid).
 - ``wiener2_delay``: second-order linear block (two real poles, one zero) + delay.
-- ``hammerstein_wiener``: monotone cubic input polynomial, first-order block
-  with delay, sigmoid.
+- ``hammerstein_wiener``: monotone input polynomial (degree 5, Bernstein form),
+  first-order block with delay, sigmoid.
 - ``narx``: an outside baseline, a polynomial NARX model (degree 2) selected
   by FROLS in SysIdentPy and scored in free-run simulation (comparison only).
 """
 
 from dataclasses import dataclass
+from functools import lru_cache
 import math
 from typing import Callable, Dict, List, Sequence, Tuple
 
@@ -36,6 +37,10 @@ SAMPLE_TIME_S = 0.02  # one stimulation pulse at 50 Hz
 DELAY_GRID = (0, 1, 2, 3, 4, 5, 6, 8, 10)  # extra pure delay tried (samples)
 WIENER_STRUCTURES = ('wiener1', 'wiener1_delay', 'wiener2_delay', 'hammerstein_wiener')
 ALL_STRUCTURES = WIENER_STRUCTURES + ('narx',)
+POLY_DEGREE = 5  # degree of the Hammerstein input polynomial
+SHAPE_WEIGHT_DEG = 10.0  # ridge weight of the input polynomial shape (deg)
+NARX_LAGS = (2, 2)  # (output lag, input lag) of the NARX baseline (samples)
+NARX_TERM_COUNTS = (3, 4, 5, 6, 8)  # candidate numbers of FROLS terms
 _MAX_NFEV = 200
 _MAX_NFEV_DELAY = 40  # per delay candidate (warm-started)
 
@@ -100,10 +105,35 @@ def _pole(log_tau: float) -> float:
     return math.exp(-SAMPLE_TIME_S / math.exp(log_tau))
 
 
-def _bernstein_gain(beta1: float, frac: float) -> Tuple[float, float, float]:
-    """Return (c1, c2, c3) of v/350 = c1 s + c2 s^2 + c3 s^3 from Bernstein coefficients."""
-    beta2 = beta1 + (1.0 - beta1) * frac
-    return (3.0 * beta1, -6.0 * beta1 + 3.0 * beta2, 3.0 * beta1 - 3.0 * beta2 + 1.0)
+@lru_cache(maxsize=8)
+def _bernstein_matrix(degree: int) -> np.ndarray:
+    """Return M with power coefficients c = beta @ M of a degree-n Bernstein polynomial."""
+    m = np.zeros((degree + 1, degree + 1))
+    for k in range(degree + 1):
+        for j in range(k, degree + 1):
+            m[k, j] = math.comb(degree, k) * math.comb(degree - k, j - k) * (-1) ** (j - k)
+    return m
+
+
+def bernstein_gain(fractions: Sequence[float]) -> Tuple[float, ...]:
+    """
+    Return the input polynomial (c1 .. cn on u/350) of a monotone Bernstein shape.
+
+    Bernstein coefficients beta_0 = 0 <= beta_1 <= ... <= beta_n = 1 with
+    beta_i = beta_(i-1) + (1 - beta_(i-1)) t_i, t_i in [0, 1] (``fractions``): the
+    polynomial is non-decreasing on [0, 350] us and maps 350 us to 350.
+    """
+    beta = [0.0]
+    for frac in fractions:
+        beta.append(beta[-1] + (1.0 - beta[-1]) * float(frac))
+    beta.append(1.0)
+    coefs = np.asarray(beta) @ _bernstein_matrix(len(beta) - 1)
+    return tuple(float(c) for c in coefs[1:])
+
+
+def identity_fractions(degree: int) -> Tuple[float, ...]:
+    """Return the Bernstein fractions t_i of the identity polynomial (beta_k = k / n)."""
+    return tuple(1.0 / (degree - i + 1) for i in range(1, degree))
 
 
 @dataclass(frozen=True)
@@ -111,41 +141,64 @@ class Structure:
     """
     One Wiener-type structure: parameter vector <-> model, guess and bounds.
 
-    Parameter vectors: (ln tau1 [, ln tau2, r] [, beta1, frac], a, c, w) with tau in
-    s, r the zero's weight (B = r + (1 - r) z^-1), beta1 and frac the monotone
-    Bernstein input-polynomial shape, a in deg, c and w in us.
+    Parameter vector: (ln tau1 [, ln tau2, r] [, t_1 .. t_(n-1)], a, c, w): tau in s
+    (pole exp(-T/tau)), r the zero's weight (B ~ r + (1 - r) z^-1), t_i the
+    Bernstein fractions of the monotone input polynomial of degree n, a in deg,
+    c and w (sigmoid centre and width) in us of the static curve.
     """
 
     name: str
     order: int = 1
-    polynomial: bool = False
+    degree: int = 0
     delays: Tuple[int, ...] = (0,)
 
     @property
     def n_params(self) -> int:
-        """Return the number of continuous parameters (plus one for a delay grid)."""
-        return 4 + (2 if self.order == 2 else 0) + (2 if self.polynomial else 0) + \
+        """Return the number of parameters (a delay grid counts as one)."""
+        return 4 + (2 if self.order == 2 else 0) + max(0, self.degree - 1) + \
             (1 if len(self.delays) > 1 else 0)
 
     def initial(self, guess: InitialGuess) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Return (theta0, lower, upper) for ``guess``."""
-        lt = math.log(min(max(guess.tau_s, 0.05), 5.0))
-        theta = [lt]
+        """Return (theta0, lower, upper) for ``guess`` (identity input polynomial)."""
+        theta = [math.log(min(max(guess.tau_s, 0.05), 5.0))]
         low = [math.log(0.02)]
         high = [math.log(10.0)]
         if self.order == 2:
-            theta += [math.log(min(max(0.15 * guess.tau_s, 0.03), 1.0)), 1.0]
+            theta += [math.log(min(max(0.1 * guess.tau_s, 0.01), 1.0)), 1.0]
             low += [math.log(0.005), -2.0]
             high += [math.log(3.0), 3.0]
-        if self.polynomial:
-            theta += [1.0 / 3.0, 0.5]
-            low += [0.0, 0.0]
-            high += [1.0, 1.0]
+        if self.degree > 1:
+            theta += list(identity_fractions(self.degree))
+            low += [0.0] * (self.degree - 1)
+            high += [1.0] * (self.degree - 1)
         theta += [guess.a_deg, guess.centre_us, guess.width_us]
         low += [1.0, 0.0, 1.0]
         high += [90.0, 1000.0, 400.0]
-        theta_arr = np.clip(np.asarray(theta, dtype=float), low, high)
-        return theta_arr, np.asarray(low, dtype=float), np.asarray(high, dtype=float)
+        low_arr, high_arr = np.asarray(low), np.asarray(high)
+        return np.clip(np.asarray(theta, dtype=float), low_arr, high_arr), low_arr, high_arr
+
+    def from_first_order(self, theta1: np.ndarray, guess: InitialGuess) -> np.ndarray:
+        """Return a start for this structure that reproduces a first-order fit theta1."""
+        theta, _, _ = self.initial(InitialGuess(a_deg=theta1[1], centre_us=theta1[2],
+                                                width_us=theta1[3],
+                                                tau_s=math.exp(theta1[0])))
+        return theta
+
+    def shape_penalty(self, theta: np.ndarray) -> np.ndarray:
+        """
+        Return SHAPE_WEIGHT_DEG * (beta - beta_identity) for the interior Bernstein coefficients.
+
+        The split of the static curve between the input polynomial and the sigmoid is
+        not unique; this small ridge term picks the split nearest to a plain Wiener
+        model, so the sigmoid (which the controller inverts) carries the shape.
+        """
+        i = 3 if self.order == 2 else 1
+        beta, prev = [], 0.0
+        for frac in theta[i:i + self.degree - 1]:
+            prev = prev + (1.0 - prev) * frac
+            beta.append(prev)
+        identity = np.arange(1, self.degree) / self.degree
+        return SHAPE_WEIGHT_DEG * (np.asarray(beta) - identity)
 
     def _split(self, theta: np.ndarray) -> Tuple[np.ndarray, np.ndarray, Tuple[float, ...],
                                                  float, float, float]:
@@ -163,9 +216,9 @@ class Structure:
             num = np.array([1.0 - p1])
             den = np.array([1.0, -p1])
         gain: Tuple[float, ...] = (1.0,)
-        if self.polynomial:
-            gain = _bernstein_gain(theta[i], theta[i + 1])
-            i += 2
+        if self.degree > 1:
+            gain = bernstein_gain(theta[i:i + self.degree - 1])
+            i += self.degree - 1
         return num, den, gain, theta[i], theta[i + 1], theta[i + 2]
 
     def predict_rel(self, theta: np.ndarray, delay: int, u_us: np.ndarray) -> np.ndarray:
@@ -178,7 +231,7 @@ class Structure:
         v = u_us
         if gain != (1.0,):
             s = u_us / INPUT_SCALE_US
-            v = INPUT_SCALE_US * s * (gain[0] + s * (gain[1] + s * gain[2]))
+            v = INPUT_SCALE_US * s * np.polyval(gain[::-1], s)
         full_num = np.concatenate([np.zeros(1 + delay), num])
         z = signal.lfilter(full_num, den, v, axis=-1)
         return a * (expit((z - c) / w) - expit(-c / w))
@@ -200,7 +253,7 @@ STRUCTURES: Dict[str, Structure] = {
     'wiener1': Structure('wiener1'),
     'wiener1_delay': Structure('wiener1_delay', delays=DELAY_GRID),
     'wiener2_delay': Structure('wiener2_delay', order=2, delays=DELAY_GRID),
-    'hammerstein_wiener': Structure('hammerstein_wiener', polynomial=True, delays=DELAY_GRID),
+    'hammerstein_wiener': Structure('hammerstein_wiener', degree=POLY_DEGREE, delays=DELAY_GRID),
 }
 
 
@@ -209,7 +262,10 @@ def _residual_fn(structure: Structure, delay: int, data: FitData) -> Callable:
     target = data.y_rel_deg[mask]
 
     def residual(theta: np.ndarray) -> np.ndarray:
-        return structure.predict_rel(theta, delay, data.u_us)[mask] - target
+        error = structure.predict_rel(theta, delay, data.u_us)[mask] - target
+        if structure.degree > 1:
+            return np.concatenate([error, structure.shape_penalty(theta)])
+        return error
     return residual
 
 
@@ -217,7 +273,7 @@ def _solve(structure: Structure, delay: int, data: FitData, theta0: np.ndarray,
            bounds: Tuple[np.ndarray, np.ndarray], max_nfev: int) -> optimize.OptimizeResult:
     theta0 = np.clip(theta0, bounds[0] + 1e-9, bounds[1] - 1e-9)
     return optimize.least_squares(_residual_fn(structure, delay, data), theta0, bounds=bounds,
-                                  x_scale='jac', method='trf', max_nfev=max_nfev)
+                                  x_scale='jac', method='trf', tr_solver='lsmr', max_nfev=max_nfev)
 
 
 @dataclass(frozen=True)
@@ -234,8 +290,10 @@ def fit_wiener(name: str, data: FitData, guess: InitialGuess) -> WienerFit:
     """
     Fit structure ``name`` by output-error least squares on ``data``.
 
-    With a delay grid, the delay-free fit comes first; each delay candidate is then
-    warm-started from the best fit so far, and the lowest cost wins.
+    The paper's first-order fit (delay 0) comes first. With a delay grid, each
+    delay is tried on the first-order structure, warm-started from the best so
+    far; the richer structure is then fitted at the best delay, starting from
+    the first-order solution (so it starts where the simpler model ended).
 
     :raises IdentificationError: for an unknown structure name.
     """
@@ -243,20 +301,23 @@ def fit_wiener(name: str, data: FitData, guess: InitialGuess) -> WienerFit:
         raise IdentificationError(f'structure {name!r} unknown: allowed '
                                   + ', '.join(ALL_STRUCTURES))
     structure = STRUCTURES[name]
-    theta0, low, high = structure.initial(guess)
-    best = _solve(structure, 0, data, theta0, (low, high), _MAX_NFEV)
-    best_delay, evaluations = 0, best.nfev
-    for delay in structure.delays:
-        if delay == 0:
+    first = STRUCTURES['wiener1']
+    theta0, low, high = first.initial(guess)
+    best = _solve(first, 0, data, theta0, (low, high), _MAX_NFEV)
+    delay, evaluations = 0, best.nfev
+    for candidate in structure.delays:
+        if candidate == 0:
             continue
-        result = _solve(structure, delay, data, best.x, (low, high), _MAX_NFEV_DELAY)
+        result = _solve(first, candidate, data, best.x, (low, high), _MAX_NFEV_DELAY)
         evaluations += result.nfev
         if result.cost < best.cost:
-            best, best_delay = result, delay
-    if best_delay:
-        best = _solve(structure, best_delay, data, best.x, (low, high), _MAX_NFEV)
+            best, delay = result, candidate
+    if structure.order != 1 or structure.degree > 1:
+        start = structure.from_first_order(best.x, guess)
+        _, low, high = structure.initial(guess)
+        best = _solve(structure, delay, data, start, (low, high), _MAX_NFEV)
         evaluations += best.nfev
-    return WienerFit(model=structure.to_model(best.x, best_delay), delay_samples=best_delay,
+    return WienerFit(model=structure.to_model(best.x, delay), delay_samples=delay,
                      cost=float(best.cost), n_evaluations=int(evaluations))
 
 
@@ -290,25 +351,51 @@ class NarxModel:
                 'terms': [list(t) for t in self.terms], 'theta': list(self.theta)}
 
 
-def fit_narx(data: FitData, ylag: int = 2, xlag: int = 4, n_terms: int = 12) -> NarxModel:
-    """
-    Fit a polynomial (degree 2) NARX baseline with FROLS on the concatenated trials.
-
-    The number of terms is fixed (no information-criterion loop) to bound the time.
-    """
+def _narx_candidate(u: np.ndarray, y: np.ndarray, n_terms: int) -> object:
     from sysidentpy.basis_function import Polynomial
     from sysidentpy.model_structure_selection import FROLS
     from sysidentpy.parameter_estimation import LeastSquares
 
+    model = FROLS(order_selection=False, n_terms=n_terms, ylag=NARX_LAGS[0],
+                  xlag=NARX_LAGS[1], estimator=LeastSquares(),
+                  basis_function=Polynomial(degree=2), model_type='NARMAX')
+    model.fit(X=(u / INPUT_SCALE_US).reshape(-1, 1), y=y.reshape(-1, 1))
+    return model
+
+
+def _wrap_narx(estimator: object) -> NarxModel:
+    terms = tuple(tuple(int(c) for c in row) for row in np.asarray(estimator.final_model))
+    theta = tuple(float(v) for v in np.asarray(estimator.theta).ravel())
+    return NarxModel(estimator=estimator, max_lag=int(estimator.max_lag), terms=terms,
+                     theta=theta)
+
+
+def fit_narx(data: FitData, term_counts: Sequence[int] = NARX_TERM_COUNTS) -> NarxModel:
+    """
+    Fit the polynomial NARX baseline (degree 2, lags y 2 / u 2) with SysIdentPy's FROLS.
+
+    FROLS estimates one-step-ahead on the concatenated identification trials;
+    the number of terms is chosen from ``term_counts`` by the free-run % best
+    fit on (up to) the first two identification trials, so the choice uses no
+    validation data and the time stays bounded.
+    """
     u = np.concatenate([data.u_us[i, data.mask[i]] for i in range(data.n_trials)])
     y = np.concatenate([data.y_rel_deg[i, data.mask[i]] for i in range(data.n_trials)])
-    model = FROLS(order_selection=False, n_terms=n_terms, ylag=ylag, xlag=xlag,
-                  estimator=LeastSquares(), basis_function=Polynomial(degree=2),
-                  model_type='NARMAX')
-    model.fit(X=(u / INPUT_SCALE_US).reshape(-1, 1), y=y.reshape(-1, 1))
-    terms = tuple(tuple(int(c) for c in row) for row in np.asarray(model.final_model))
-    theta = tuple(float(v) for v in np.asarray(model.theta).ravel())
-    return NarxModel(estimator=model, max_lag=int(model.max_lag), terms=terms, theta=theta)
+    check = [(data.u_us[i, data.mask[i]], data.y_rel_deg[i, data.mask[i]])
+             for i in range(min(2, data.n_trials))]
+    best, best_score = None, -math.inf
+    for n_terms in term_counts:
+        model = _wrap_narx(_narx_candidate(u, y, n_terms))
+        score = sum(_nrmse_fit(yc, model.simulate_rel(uc)) for uc, yc in check)
+        if best is None or score > best_score:
+            best, best_score = model, score
+    assert best is not None
+    return best
+
+
+def _nrmse_fit(y: np.ndarray, y_hat: np.ndarray) -> float:
+    spread = float(np.linalg.norm(y - np.mean(y)))
+    return 100.0 * (1.0 - float(np.linalg.norm(y - y_hat)) / spread) if spread else -math.inf
 
 
 def structure_names(names: Sequence[str]) -> List[str]:

@@ -52,7 +52,10 @@ class WienerPidConfig:
     :param slew_us_per_s: largest output change per second (us/s); 0 disables it.
     :param margin_deg: clamp margin of the sigmoid inverse (deg).
     :param mode: 'wiener' (Fig. 3) or 'plain' (PID on degrees, no inverse).
-    :param anti_windup: 'back_calculation' or 'conditional'.
+    :param anti_windup: 'conditional' (default) or 'back_calculation'. Conditional
+        integration is the default: with feedforward and a large P during a step,
+        back-calculation drives the integral far negative while P alone saturates,
+        and the recovery is slow (test_wiener_pid measures both).
     :param tracking_time_s: back-calculation time constant (s); None: the gains' default.
     """
 
@@ -63,7 +66,7 @@ class WienerPidConfig:
     slew_us_per_s: float = 0.0
     margin_deg: float = 0.05
     mode: str = 'wiener'
-    anti_windup: str = 'back_calculation'
+    anti_windup: str = 'conditional'
     tracking_time_s: Optional[float] = None
 
     def __post_init__(self) -> None:
@@ -304,15 +307,26 @@ class GuardStatus:
     cause: str
 
 
+NO_ANGLE = 'no angle received yet'
+NOT_ARMED = 'stimulator not armed'
+NO_REFERENCE = 'no reference yet'
+WAIT_CAUSES = (NO_ANGLE, NOT_ARMED, NO_REFERENCE)
+
+
 class Guard:
     """
     Decides when the output must be 0 us and when control may resume.
 
     Causes (first one present wins): no angle received yet, stale feedback (newest
-    angle older than the timeout), angle above the safety limit, not armed, no
-    reference yet. Once a cause appears the guard latches: it resumes only when a
-    reference message arrives after every cause has cleared. Every finite
-    reference message counts as new (the node drops non-finite ones).
+    angle older than the timeout), a non-finite angle, angle above the safety
+    limit, not armed, no reference yet. Once a cause appears the guard latches and
+    resumes only on a reference message that arrives after the cause began (for
+    the waiting causes: no angle yet, not armed, no reference) or after it cleared
+    (for the faults: stale feedback, bad or excessive angle). So after a disarm
+    the controller resumes on the next arm plus a reference, in either order (the
+    bridge's ``stim/armed`` and the operator's reference travel on different
+    topics); after a fault a reference sent while the fault lasted does not count.
+    Every finite reference message counts as new (the node drops non-finite ones).
 
     :param feedback_timeout_s: largest allowed angle age (s), > 0.
     :param angle_max_deg: flexion above this stops stimulation (deg).
@@ -329,7 +343,8 @@ class Guard:
         self.angle_max_deg = float(angle_max_deg)
         self._references = 0
         self._references_at_cause = 0
-        self._latched = 'no reference yet'
+        self._latched = NO_REFERENCE
+        self._waiting = True  # the latched cause is a waiting cause, not a fault
 
     @property
     def references_received(self) -> int:
@@ -344,7 +359,7 @@ class Guard:
               armed: bool) -> str:
         """Return the first cause present now, '' if none (see the class docstring)."""
         if angle_deg is None or angle_time_s is None:
-            return 'no angle received yet'
+            return NO_ANGLE
         age = now_s - angle_time_s
         if not age <= self.feedback_timeout_s:
             return (f'feedback stale: newest angle is {age:.3f} s old (timeout '
@@ -355,9 +370,9 @@ class Guard:
             return (f'angle {angle_deg:.1f} deg above the safety limit '
                     f'safety.angle_max_deg={self.angle_max_deg:g} deg')
         if not armed:
-            return 'stimulator not armed'
+            return NOT_ARMED
         if self._references == 0:
-            return 'no reference yet'
+            return NO_REFERENCE
         return ''
 
     def check(self, now_s: float, angle_deg: Optional[float], angle_time_s: Optional[float],
@@ -372,8 +387,10 @@ class Guard:
         """
         cause = self.cause(now_s, angle_deg, angle_time_s, armed)
         if cause:
-            self._latched = cause
-            self._references_at_cause = self._references
+            waiting = cause in WAIT_CAUSES
+            if not waiting or not (self._latched and self._waiting):
+                self._references_at_cause = self._references
+            self._latched, self._waiting = cause, waiting
             return GuardStatus(False, cause, cause)
         if self._latched:
             if self._references > self._references_at_cause:

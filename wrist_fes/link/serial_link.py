@@ -176,7 +176,10 @@ class SerialLink:
         if not data:
             return
         for packet in self._decoder.feed(data):
-            self._on_packet(packet)
+            try:
+                self._on_packet(packet)
+            except Exception as err:  # a consumer bug must not kill the link
+                self.last_error = f'packet handler failed: {err!r}'
 
     def _close(self, reason: str) -> None:
         with self._write_lock:

@@ -187,8 +187,10 @@ class AngleFilterNode(Node):
                                     f'tare {result.tare_deg:+.2f} deg')
             else:
                 response.message = f'refused: {result.reason}'
-        log = self.get_logger().info if response.success else self.get_logger().warning
-        log(f'angle_filter/calibrate: {response.message}')
+        if response.success:  # one call site per severity: rclpy requires it
+            self.get_logger().info(f'angle_filter/calibrate: {response.message}')
+        else:
+            self.get_logger().warning(f'angle_filter/calibrate: {response.message}')
         return response
 
     def _on_set_parameters(self, params) -> SetParametersResult:

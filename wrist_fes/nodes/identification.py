@@ -143,8 +143,7 @@ class Identification(Node):
         self.tick_s = 1.0 / p['rate_hz']
         self.output_dir = Path(p['output_dir']).expanduser()
         bagio.check_writable(self.output_dir, int(p['min_free_mb']) * 1_000_000)
-        stamp = datetime.now().strftime('%Y%m%d_%H%M%S')
-        self.session_dir = self.output_dir / f'{p["subject_id"]}_{stamp}'
+        self.session_dir = self._new_session_dir(p['subject_id'])
         self.bag_path = self.session_dir / 'bag'
         self.done: Future = Future()
         self.writer: Optional[bagio.BagWriter] = None
@@ -211,6 +210,15 @@ class Identification(Node):
                               f'allowed above 0 up to peak_us={values["peak_us"]!r} us')
         return values
 
+    def _new_session_dir(self, subject_id: str) -> Path:
+        """Return a session folder path that does not exist yet: <subject>_<date_time>."""
+        base = f'{subject_id}_{datetime.now().strftime("%Y%m%d_%H%M%S")}'
+        candidate, n = self.output_dir / base, 1
+        while candidate.exists():
+            n += 1
+            candidate = self.output_dir / f'{base}_{n}'
+        return candidate
+
     @property
     def ramp_s(self) -> float:
         """Return the duration of one ramp (s)."""
@@ -222,8 +230,12 @@ class Identification(Node):
         return self.get_clock().now().nanoseconds
 
     def _record(self, topic: str, data) -> None:
-        if self.writer is not None and self.writer.part_open:
+        if self.writer is None or not self.writer.part_open:
+            return
+        try:
             self.writer.write(topic, self._now_ns(), data)
+        except BagError as err:
+            self.request_abort(f'cannot write the session bag: {err}')
 
     def _recorder(self, topic: str):
         return lambda raw: self._record(topic, raw)
@@ -422,7 +434,12 @@ class Identification(Node):
         rose = angle_rose(self.trial_baseline, self.trial_angles)
         reason = '' if rose else (f'angle never rose {RISE_THRESHOLD_DEG:g} deg above its '
                                   'baseline (electrode off?)')
-        part = self.writer.close_part(f'trial {self.trial}', excluded=not rose, reason=reason)
+        try:
+            part = self.writer.close_part(f'trial {self.trial}', excluded=not rose,
+                                          reason=reason)
+        except BagError as err:
+            self._abort(f'cannot close trial {self.trial} in the bag: {err}')
+            return
         (self.kept if rose else self.flagged).append(self.trial)
         peak = max(self.trial_angles) if self.trial_angles else float('nan')
         text = (f'trial {self.trial}/{self.p["trials"]} closed: {part.file}, '
@@ -470,6 +487,7 @@ class Identification(Node):
         if now - self.last_progress_t < PROGRESS_PERIOD_S:
             return
         self.last_progress_t = now
+        now = max(now, self.phase_t)
         left = self._phase_left(now)
         session_left = self.session_left(now)
         self.get_logger().info(f'trial {self.trial}/{self.p["trials"]} {self.phase.value}: '
@@ -488,12 +506,7 @@ class Identification(Node):
         else:
             self.pending = None
             self._call_stop()
-        part = None
-        if self.writer is not None:
-            if self.writer.part_open:
-                part = self.writer.close_part(f'trial {self.trial}', excluded=True,
-                                              reason=f'aborted: {reason}')
-            self.writer.close()
+        part = self._close_files(reason)
         if not self.started:
             self.get_logger().info(f'stopped before any trial ({reason}); nothing was '
                                    'stimulated')
@@ -504,6 +517,21 @@ class Identification(Node):
             self.get_logger().error(f'ABORTED during {was.value} of trial {self.trial}/'
                                     f'{self.p["trials"]}: {reason}. Sent 0 us and asked '
                                     f'stim/arm to disarm; {kept}{partial}.')
+
+    def _close_files(self, reason: str) -> Optional[bagio.PartInfo]:
+        """Close an open trial (flagged as aborted) and the bag; return that trial's part."""
+        part = None
+        if self.writer is None:
+            return None
+        try:
+            if self.writer.part_open:
+                part = self.writer.close_part(f'trial {self.trial}', excluded=True,
+                                              reason=f'aborted: {reason}')
+            self.writer.close()
+        except BagError as err:
+            self.get_logger().error(f'closing the session bag failed: {err}; the trials '
+                                    'closed before are still listed in its metadata.yaml')
+        return part
 
     def _tick_aborting(self, now: float) -> None:
         self._send(0.0)
@@ -561,13 +589,16 @@ class Identification(Node):
                                     'electrodes and run the session again')
             return EXIT_FIT
         yaml_path = self.session_dir / f'{self.p["subject_id"]}.yaml'
+        figures = self.session_dir / 'figures'
+        self.get_logger().info(f'fitting {len(self.kept)} trial(s) of {self.bag_path}')
         try:
-            report = fit_bags([self.bag_path], yaml_path, self.session_dir / 'figures',
-                              self.p['seed'], self.p['subject_id'])
+            report = fit_bags([self.bag_path], yaml_path, figures, self.p['seed'],
+                              self.p['subject_id'])
         except WristFesError as err:
             self.get_logger().error(f'fit failed: {err}; the bag {self.bag_path} is kept')
             return EXIT_FIT
-        self.get_logger().info(f'subject parameter file written: {yaml_path} ({report})')
+        self.get_logger().info(f'subject parameter file written: {yaml_path}; figures in '
+                               f'{figures} ({report})')
         return EXIT_DONE
 
     def _finish(self, code: int) -> None:
@@ -597,13 +628,9 @@ class Identification(Node):
                                          and future.result().success)
             if self.may_be_armed:
                 self._call_stop()
-        except Exception as err:  # noqa: B902 - the files must still be closed
+        except Exception as err:  # noqa: B902 - whatever failed, the files must be closed
             self.get_logger().error(f'stop on exit: {err}')
-        if self.writer is not None:
-            if self.writer.part_open:
-                self.writer.close_part(f'trial {self.trial}', excluded=True,
-                                       reason=f'aborted: {reason}')
-            self.writer.close()
+        self._close_files(reason)
         if self.pub is not None:
             self.destroy_publisher(self.pub)
             self.pub = None

@@ -96,12 +96,13 @@ class OperatorThread:
     def _spin(self) -> None:
         try:
             self._executor.spin()
-        except Exception:  # noqa: B902 - the executor ends when the context shuts down
+        except Exception:  # the executor ends when the context shuts down
             pass
 
     def close(self) -> None:
         """Stop spinning and destroy the node."""
         self._executor.shutdown(timeout_sec=1.0)
+        self._thread.join(timeout=2.0)
         self.node.destroy_node()
         if self._owns_context:
             rclpy.try_shutdown()

@@ -97,10 +97,15 @@ class StimBridge(Node):
         self.stim.close()
 
     def _on_event(self, level: str, text: str) -> None:
-        self._last_reason = text if level != 'INFO' else self._last_reason
-        log = {'INFO': self.get_logger().info, 'WARN': self.get_logger().warning,
-               'ERROR': self.get_logger().error}[level]
-        log(text)
+        logger = self.get_logger()
+        if level == 'INFO':
+            logger.info(text)
+            return
+        self._last_reason = text
+        if level == 'WARN':
+            logger.warning(text)
+        else:
+            logger.error(text)
 
     def _on_sample(self, sample: StampedSample) -> None:
         self._imu_pub.publish(conversions.imu_msg_from_reading(

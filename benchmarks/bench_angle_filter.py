@@ -1,0 +1,394 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+Angle accuracy, cost per sample and node delay of the complementary filter (issue 4).
+
+Samples and truth come from ``VirtualRig(subject='S1', seed=s)``. Two runs per seed,
+each starting with ``CAL_S`` seconds at rest (the calibration window):
+
+* ramp: the identification ramp (``ramp_profile()``, 0 -> 350 -> 0 us, one value per
+  20 ms pulse), then 2 s of rest;
+* tracking: a PI on the TRUE angle (the filter is not in the loop) through 10 s at
+  30 deg, 3 s rest, 10 s at 50 deg, 3 s rest.
+
+Every filter sees the same samples. Errors are taken over every sample after the
+calibration window: against the true angle without tare, and against the true angle
+minus its mean over the calibration window with tare (the tare makes rest read 0 deg).
+Medians over the seeds are printed. Run: ``.venv/bin/python benchmarks/bench_angle_filter.py``
+(``--quick``: one seed, shorter timing and delay runs; ``--no-node`` skips the node).
+"""
+
+import argparse
+from dataclasses import dataclass
+import math
+import os
+from pathlib import Path
+import random
+import signal
+import statistics
+import subprocess
+import sys
+import time
+from typing import Callable, Dict, List, Sequence, Tuple
+
+from ahrs.common.orientation import q2R
+from ahrs.filters import Complementary, Madgwick
+import imufusion
+import numpy as np
+
+from wrist_fes.core.complementary import (
+    apply_calibration, BiasCalibrator, FilterConfig, FilterState, update)
+from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
+from wrist_fes.core.ramp import ramp_profile
+from wrist_fes.core.rig import VirtualRig
+
+CAL_S = 2.0
+DT = 0.01
+ALPHAS = (0.90, 0.95, 0.98, 0.99)
+PI_KP, PI_KI, PI_U0 = 3.0, 6.0, 150.0  # us/deg, us/(deg s), us: a plain PI, tuned by hand
+TRACKING = ((30.0, 10.0), (None, 3.0), (50.0, 10.0), (None, 3.0))  # (reference deg, s)
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One run of the rig: readings (SI), the true angle (deg) per reading."""
+
+    readings: List[ImuReading]
+    truth_deg: np.ndarray
+    n_cal: int
+
+    @property
+    def rest_deg(self) -> float:
+        """Return the mean true angle over the calibration window (deg)."""
+        return float(self.truth_deg[:self.n_cal].mean())
+
+
+def _period(rig: VirtualRig, pw_us: float, out: List[Tuple[ImuReading, float]]) -> None:
+    """Run one 20 ms pulse period (what VirtualRig.pulse does), keeping truth per sample."""
+    for _ in range(2):
+        rig.advance_us(10000, pw_us)
+        out.append((rig.sample(), rig.true_angle_deg))
+
+
+def _finish(samples: List[Tuple[ImuReading, float]], n_cal: int) -> Recording:
+    return Recording([s for s, _ in samples], np.array([t for _, t in samples]), n_cal)
+
+
+def record_ramp(seed: int) -> Recording:
+    """Rest, the identification ramp, rest."""
+    rig = VirtualRig(subject='S1', seed=seed)
+    samples: List[Tuple[ImuReading, float]] = []
+    for _ in range(int(CAL_S * 50)):
+        _period(rig, 0.0, samples)
+    n_cal = len(samples)
+    for pw in ramp_profile():
+        _period(rig, float(pw), samples)
+    for _ in range(100):
+        _period(rig, 0.0, samples)
+    return _finish(samples, n_cal)
+
+
+def record_tracking(seed: int) -> Recording:
+    """Rest, then steps to 30 and 50 deg under a PI on the true angle."""
+    rig = VirtualRig(subject='S1', seed=seed)
+    samples: List[Tuple[ImuReading, float]] = []
+    for _ in range(int(CAL_S * 50)):
+        _period(rig, 0.0, samples)
+    n_cal = len(samples)
+    for reference, seconds in TRACKING:
+        integral = 0.0
+        for _ in range(int(seconds * 50)):
+            if reference is None:
+                _period(rig, 0.0, samples)
+                continue
+            error = reference - rig.true_angle_deg
+            u = PI_U0 + PI_KP * error + PI_KI * integral
+            if 0.0 < u < 350.0 or (u >= 350.0 and error < 0) or (u <= 0.0 and error > 0):
+                integral += error * 0.02  # conditional integration (anti-windup)
+            _period(rig, min(max(u, 0.0), 350.0), samples)
+    return _finish(samples, n_cal)
+
+
+def run_ours(rec: Recording, alpha: float, calibrate: bool) -> np.ndarray:
+    """Run wrist_fes.core.complementary as the node does; NaN where not valid."""
+    config = FilterConfig(alpha=alpha)
+    calibrator = BiasCalibrator(config, CAL_S)
+    state = FilterState()
+    out = np.full(len(rec.readings), np.nan)
+    for i, reading in enumerate(rec.readings):
+        state, result = update(config, state, reading)
+        if i < rec.n_cal:
+            calibrator.add(reading)
+            if i == rec.n_cal - 1 and calibrate:
+                cal = calibrator.evaluate()
+                assert cal.ok, cal.reason
+                state = apply_calibration(state, cal)
+            continue
+        if result.valid:
+            out[i] = result.angle_deg
+    return out
+
+
+def _arrays(rec: Recording, debias: bool) -> Tuple[np.ndarray, np.ndarray]:
+    """Return (gyro rad/s, accel m/s^2) arrays for the libraries, physical axes.
+
+    The virtual sensor follows the paper's signs (ax = +g sin theta with gy = +theta'),
+    which a right-handed sensor cannot have; x is flipped so that the libraries see a
+    physically consistent right-handed IMU turning about +y.
+    """
+    gyr = np.array([r.gyro for r in rec.readings])
+    acc = np.array([r.accel for r in rec.readings])
+    acc[:, 0] *= -1.0
+    if debias:
+        gyr = gyr - gyr[:rec.n_cal].mean(axis=0)
+    return gyr, acc
+
+
+def _tilt_deg(up: np.ndarray) -> np.ndarray:
+    """Flexion (deg) from the up vector in (flipped-x) sensor axes."""
+    return np.degrees(np.arctan2(-up[..., 0], np.hypot(up[..., 1], up[..., 2])))
+
+
+def lib_ahrs_complementary(rec: Recording, debias: bool) -> np.ndarray:
+    """ahrs.filters.Complementary (gain 0.95 = the paper's alpha), pitch = flexion."""
+    gyr, acc = _arrays(rec, debias)
+    return np.degrees(Complementary(gyr=gyr, acc=acc, frequency=100.0, gain=0.95).W[:, 1])
+
+
+def lib_ahrs_madgwick(rec: Recording, debias: bool) -> np.ndarray:
+    """ahrs.filters.Madgwick with its default IMU gain (0.033)."""
+    gyr, acc = _arrays(rec, debias)
+    q = Madgwick(gyr=gyr, acc=acc, frequency=100.0).Q
+    return _tilt_deg(np.array([q2R(qi).T @ (0.0, 0.0, 1.0) for qi in q]))
+
+
+def _fusion() -> imufusion.Ahrs:
+    ahrs = imufusion.Ahrs()
+    ahrs.set_settings(imufusion.AhrsSettings(
+        sample_rate=100.0, convention=imufusion.CONVENTION_NWU, gain=0.5,
+        gyroscope_range=250.0, acceleration_rejection=10.0, magnetic_rejection=0.0,
+        rejection_timeout=500))
+    return ahrs
+
+
+def lib_imufusion(rec: Recording, debias: bool) -> np.ndarray:
+    """imufusion.Ahrs (x-io Fusion), gain 0.5, acceleration rejection 10 deg."""
+    gyr, acc = _arrays(rec, debias)
+    ahrs = _fusion()
+    out = np.empty(len(gyr))
+    gyr_dps, acc_g = np.degrees(gyr), acc / STANDARD_GRAVITY
+    for i in range(len(gyr)):
+        ahrs.update_no_magnetometer(gyr_dps[i], acc_g[i])
+        out[i] = _tilt_deg(np.asarray(ahrs.get_gravity()))
+    return out
+
+
+LIBRARIES: Dict[str, Callable[[Recording, bool], np.ndarray]] = {
+    'ahrs Complementary (gain 0.95)': lib_ahrs_complementary,
+    'ahrs Madgwick (gain 0.033)': lib_ahrs_madgwick,
+    'imufusion Ahrs (gain 0.5)': lib_imufusion,
+}
+
+
+def errors(rec: Recording, estimate: np.ndarray, tare: bool) -> Tuple[float, float, int]:
+    """Return (RMSE deg, max |error| deg, invalid samples) after the calibration window."""
+    est = np.asarray(estimate, dtype=float)[rec.n_cal:]
+    if tare:
+        est = est - np.nanmean(np.asarray(estimate)[:rec.n_cal]) if np.isnan(
+            est).all() else est
+    truth = rec.truth_deg[rec.n_cal:] - (rec.rest_deg if tare else 0.0)
+    ok = np.isfinite(est)
+    err = est[ok] - truth[ok]
+    return float(np.sqrt(np.mean(err ** 2))), float(np.max(np.abs(err))), int((~ok).sum())
+
+
+def lib_tared(rec: Recording, raw: np.ndarray) -> np.ndarray:
+    """A library output tared like ours: minus its mean over the calibration window."""
+    return raw - float(np.mean(raw[:rec.n_cal]))
+
+
+def accuracy_rows(seeds: Sequence[int]) -> List[Tuple[str, str, List[float]]]:
+    """Return (filter, calibration, [ramp rmse, ramp max, track rmse, track max]) rows."""
+    recs = [(record_ramp(s), record_tracking(s)) for s in seeds]
+    cases = []
+    for alpha in ALPHAS:
+        for mode, (cal, tare) in (('none', (False, False)), ('bias + tare', (True, True))):
+            name = f'wrist_fes alpha {alpha:.2f}' + (' (default)' if alpha == 0.95 else '')
+            cases.append((name, mode, lambda r, a=alpha, c=cal: run_ours(r, a, c), tare))
+    for name, fn in LIBRARIES.items():
+        cases.append((name, 'none', lambda r, f=fn: f(r, False), False))
+        cases.append((name, 'bias + tare', lambda r, f=fn: lib_tared(r, f(r, True)), True))
+    rows = []
+    for name, mode, fn, tare in cases:
+        per_seed = []
+        for ramp, track in recs:
+            r_rmse, r_max, _ = errors(ramp, fn(ramp), tare)
+            t_rmse, t_max, _ = errors(track, fn(track), tare)
+            per_seed.append((r_rmse, r_max, t_rmse, t_max))
+        rows.append((name, mode, [statistics.median(c) for c in zip(*per_seed)]))
+    return rows
+
+
+def cost_rows(n: int, repeats: int) -> List[Tuple[str, float]]:
+    """Return (filter, median us per sample) for single-sample updates."""
+    rec = record_tracking(0)
+    readings = (rec.readings * (n // len(rec.readings) + 1))[:n]
+    readings = [ImuReading(i * DT, r.accel, r.gyro) for i, r in enumerate(readings)]
+    gyr = np.array([r.gyro for r in readings])
+    acc = np.array([r.accel for r in readings])
+    config = FilterConfig()
+
+    def ours() -> None:
+        state = FilterState()
+        for reading in readings:
+            state, _ = update(config, state, reading)
+
+    def madgwick() -> None:
+        filt, q = Madgwick(frequency=100.0), np.array([1.0, 0.0, 0.0, 0.0])
+        for i in range(n):
+            q = filt.updateIMU(q, gyr[i], acc[i])
+
+    def fusion() -> None:
+        ahrs = _fusion()
+        gd, ag = np.degrees(gyr), acc / STANDARD_GRAVITY
+        for i in range(n):
+            ahrs.update_no_magnetometer(gd[i], ag[i])
+
+    def ahrs_complementary_batch() -> None:
+        Complementary(gyr=gyr, acc=acc, frequency=100.0, gain=0.95)
+
+    out = []
+    for name, fn in (('wrist_fes update() (per sample, Python)', ours),
+                     ('ahrs Madgwick.updateIMU (per sample)', madgwick),
+                     ('imufusion Ahrs.update_no_magnetometer (per sample, C)', fusion),
+                     ('ahrs Complementary (whole array at once)', ahrs_complementary_batch)):
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            times.append((time.perf_counter() - t0) / n * 1e6)
+        out.append((name, statistics.median(times)))
+    return out
+
+
+def node_delay(seconds: float) -> Dict[str, object]:
+    """Start angle_filter as a process, publish Imu at 100 Hz, time wrist/angle and joint_states."""
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import Imu, JointState
+    from std_msgs.msg import Float64
+
+    from wrist_fes.nodes.conversions import imu_msg_from_reading
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.Random(os.getpid()).randint(101, 200)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_LOCALHOST_ONLY='1')
+    env.pop('ROS_STATIC_PEERS', None)
+    os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
+                                           'ROS_LOCALHOST_ONLY')})
+    exe = Path(sys.executable).parent / 'angle_filter'
+    proc = subprocess.Popen([str(exe), '--ros-args', '-p', 'calibration_s:=0.5'], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    rclpy.init()
+    node = Node('bench_angle_filter')
+    sent: Dict[int, float] = {}
+    joints: Dict[float, Tuple[int, float]] = {}
+    joint_delay: List[float] = []
+    angle_delay: List[float] = []
+    angles: List[Tuple[float, float]] = []
+
+    def on_joint(msg: JointState) -> None:
+        now = time.monotonic()
+        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if ns in sent:
+            joint_delay.append(now - sent[ns])
+            joints[round(math.degrees(msg.position[0]), 9)] = (ns, now)
+
+    def on_angle(msg: Float64) -> None:
+        angles.append((msg.data, time.monotonic()))
+
+    try:
+        pub = node.create_publisher(Imu, 'imu/data_raw', 10)
+        node.create_subscription(JointState, 'joint_states', on_joint, 100)
+        node.create_subscription(Float64, 'wrist/angle', on_angle, 100)
+        deadline = time.monotonic() + 30.0
+        while (pub.get_subscription_count() < 1 or node.count_publishers('wrist/angle') < 1) \
+                and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        n = int(seconds / DT)
+        next_t = time.monotonic()
+        for k in range(n):
+            th = math.radians(20.0 + 15.0 * math.sin(2 * math.pi * 0.5 * k * DT)) if k > 100 \
+                else math.radians(20.0)
+            rate = math.radians(15.0 * 2 * math.pi * 0.5 * math.cos(math.pi * k * DT)) \
+                if k > 100 else 0.0
+            g = STANDARD_GRAVITY
+            msg = imu_msg_from_reading(
+                ImuReading(1000.0 + k * DT, (g * math.sin(th), 0.0, g * math.cos(th)),
+                           (0.0, rate, 0.0)), 'imu_link', 1e-4, 1e-6)
+            ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            sent[ns] = time.monotonic()
+            pub.publish(msg)
+            next_t += DT
+            while time.monotonic() < next_t:
+                rclpy.spin_once(node, timeout_sec=max(0.0, next_t - time.monotonic()))
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5)
+    for value, t_rx in angles:
+        match = joints.get(round(value, 9))
+        if match is not None:
+            angle_delay.append(t_rx - sent[match[0]])
+    return {'sent': len(sent), 'joint': joint_delay, 'angle': angle_delay}
+
+
+def _pct(values: List[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values) * 1e3, q)) if values else math.nan
+
+
+def main(argv=None) -> int:
+    """Run the benchmark and print Markdown tables."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--quick', action='store_true', help='one seed, short runs')
+    parser.add_argument('--no-node', action='store_true', help='skip the node delay run')
+    args = parser.parse_args(argv)
+    seeds = [0] if args.quick else [0, 1, 2, 3, 4]
+    print(f'## Angle error against the virtual rig (S1, seeds {seeds}, median over seeds)\n')
+    print('Errors in deg over every sample after the 2 s calibration window; "bias + tare": '
+          'gyro bias and resting angle from that window, truth minus its resting mean.\n')
+    print('| filter | calibration | ramp RMSE | ramp max | tracking RMSE | tracking max |')
+    print('|---|---|---|---|---|---|')
+    for name, mode, (rr, rm, tr, tm) in accuracy_rows(seeds):
+        print(f'| {name} | {mode} | {rr:.3f} | {rm:.2f} | {tr:.3f} | {tm:.2f} |')
+    n, repeats = (5000, 3) if args.quick else (20000, 7)
+    print(f'\n## Cost per sample ({n} samples, median of {repeats} runs)\n')
+    print('| filter | us per sample |')
+    print('|---|---|')
+    for name, us in cost_rows(n, repeats):
+        print(f'| {name} | {us:.2f} |')
+    if not args.no_node:
+        seconds = 5.0 if args.quick else 20.0
+        result = node_delay(seconds)
+        print(f'\n## Node end-to-end delay (Imu published -> received here, 100 Hz, '
+              f'{seconds:g} s, localhost)\n')
+        print('| topic | received / sent | p50 (ms) | p99 (ms) | max (ms) |')
+        print('|---|---|---|---|---|')
+        for topic, key in (('wrist/angle', 'angle'), ('joint_states', 'joint')):
+            values = result[key]
+            print(f"| {topic} | {len(values)} / {result['sent']} | {_pct(values, 50):.2f} | "
+                  f'{_pct(values, 99):.2f} | {_pct(values, 100):.2f} |')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

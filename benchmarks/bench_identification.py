@@ -1,0 +1,191 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+Identification benchmark: held-out % best fit (Eq. 3) and fit time per structure.
+
+For each virtual subject (S1, S2) one identification session is simulated the
+way the node records it: ten ramps (wrist_fes.core.ramp.ramp_profile, 0 -> 350
+-> 0 us in 1 us steps at 50 Hz) with 30 s of rest, on
+``wrist_fes.core.rig.VirtualRig``; the IMU samples go through the paper's
+complementary filter (wrist_fes.core.complementary, calibrated at rest first),
+so the fit sees the angle the node publishes. Trials are cut with
+``find_trials`` and every structure is fitted on the same seeded 8/2 splits.
+
+Printed (Markdown): held-out % best fit per iteration (mean +- sd over its two
+validation trials), the mean +- sd over the three iterations, the fit time of
+one fit on all ten trials (median of repeats), the kept structure, and the
+paper's Table 3 values beside; then the same fit on the true angle (no IMU) for
+comparison, and the targets (kept held-out >= 90 %, fit time < 2 s).
+
+Run: ``.venv/bin/python benchmarks/bench_identification.py [--quick] [--seed N]``.
+"""
+
+import argparse
+import statistics
+import sys
+import time
+from typing import Dict, List, Tuple
+
+import numpy as np
+
+from wrist_fes.core.complementary import (apply_calibration, BiasCalibrator, FilterConfig,
+                                          FilterState, update)
+from wrist_fes.core.identification import (DEFAULT_STRUCTURES, find_trials, fit_structure,
+                                           IdentificationReport, identify,
+                                           PAPER_BEST_FIT_PERCENT, Trial)
+from wrist_fes.core.ramp import ramp_profile
+from wrist_fes.core.rig import SAMPLE_PERIOD_US, VirtualRig
+
+SUBJECTS = ('S1', 'S2')
+TARGET_PERCENT = 90.0
+TARGET_FIT_S = 2.0
+
+
+def record_session(subject: str, seed: int, trials: int, rest_s: float
+                   ) -> Tuple[List[Trial], List[Trial]]:
+    """
+    Simulate one ramp session; return trials on the filtered and on the true angle.
+
+    The pulse width is stamped at the start of each 20 ms period, the angle at each
+    10 ms IMU sample (rig clock, s).
+    """
+    rig = VirtualRig(subject, seed)
+    config = FilterConfig()
+    calibrator = BiasCalibrator(config, 2.0)
+    state = FilterState()
+    pw_t: List[float] = []
+    pw_v: List[float] = []
+    ang_t: List[float] = []
+    ang_v: List[float] = []
+    true_v: List[float] = []
+    for _ in range(30):  # rest until the calibration accepts (the wrist settles first)
+        for reading in rig.rest(1.0):
+            calibrator.add(reading)
+            state, _ = update(config, state, reading)
+        result = calibrator.evaluate()
+        if result.ok:
+            break
+    else:
+        raise RuntimeError(f'rest calibration refused for 30 s: {result.reason}')
+    state = apply_calibration(state, result)
+    true_rest = rig.true_angle_deg
+
+    def period(pw: float) -> None:
+        nonlocal state
+        pw_t.append(rig.t_s)
+        pw_v.append(pw)
+        for _ in range(2):
+            rig.advance_us(SAMPLE_PERIOD_US, pw)
+            state, out = update(config, state, rig.sample())
+            if out.valid:
+                ang_t.append(out.t_s)
+                ang_v.append(out.angle_deg)
+                true_v.append(rig.true_angle_deg - true_rest)
+
+    profile = ramp_profile()
+    rest_periods = int(round(rest_s * 50))
+    for _ in range(trials):
+        for _ in range(rest_periods):
+            period(0.0)
+        for pw in profile:
+            period(float(pw))
+    for _ in range(rest_periods):
+        period(0.0)
+    filtered = find_trials(pw_t, pw_v, ang_t, ang_v)
+    true = find_trials(pw_t, pw_v, ang_t, true_v)
+    return filtered, true
+
+
+def fit_times(trials: List[Trial], repeats: int) -> Dict[str, float]:
+    """Return the median time (s) of one fit of each structure on all usable trials."""
+    out = {}
+    for name in DEFAULT_STRUCTURES:
+        samples = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            fit_structure(name, trials)
+            samples.append(time.perf_counter() - start)
+        out[name] = statistics.median(samples)
+    return out
+
+
+def _cell(mean: float, sd: float) -> str:
+    return f'{mean:.2f} +- {sd:.2f}'
+
+
+def print_tables(reports: Dict[str, IdentificationReport],
+                 true_reports: Dict[str, IdentificationReport],
+                 times: Dict[str, Dict[str, float]], args: argparse.Namespace) -> bool:
+    """Print the Markdown tables; return True if the targets are met."""
+    n_it = len(next(iter(reports.values())).structures[0].iterations)
+    print(f'## Identification on the virtual subjects (seed {args.seed}, '
+          f'{args.trials} ramps, {args.rest:g} s rest, complementary-filter angle)\n')
+    heads = []
+    for code in reports:
+        heads += [f'{code} it{i + 1}' for i in range(n_it)]
+        heads += [f'{code} held-out', f'{code} fit time (s)']
+    print('| structure | ' + ' | '.join(heads) + ' |')
+    print('|---' * (len(heads) + 1) + '|')
+    for name in DEFAULT_STRUCTURES:
+        cells = []
+        for code, report in reports.items():
+            result = report.structure(name)
+            cells += [_cell(it.mean_percent, it.sd_percent) for it in result.iterations]
+            mark = ' (kept)' if report.kept == name else ''
+            cells += [_cell(*result.held_out) + mark, f'{times[code][name]:.3f}']
+        print(f'| {name} | ' + ' | '.join(cells) + ' |')
+    paper = []
+    for code in reports:
+        paper += [''] * n_it + [f'{PAPER_BEST_FIT_PERCENT[code]:.2f} (chosen iteration)', '']
+    print('| paper, Table 3 | ' + ' | '.join(paper) + ' |')
+    print('\nit<k>: mean +- sd of the % best fit on the two validation trials of iteration k;'
+          ' held-out: mean +- sd of the three iteration means; fit time: one fit on all '
+          f'usable trials, median of {args.repeats}.\n')
+    print('## Kept model: filtered angle vs true angle (same trials, same splits)\n')
+    print('| subject | kept | held-out, filtered angle | held-out, true angle | '
+          'best iteration (filtered) |')
+    print('|---|---|---|---|---|')
+    ok = True
+    for code, report in reports.items():
+        kept = report.kept_result
+        true_kept = true_reports[code].structure(kept.name)
+        print(f'| {code} | {kept.name} | {_cell(*kept.held_out)} | '
+              f'{_cell(*true_kept.held_out)} | {kept.best.iteration}: '
+              f'{_cell(kept.best.mean_percent, kept.best.sd_percent)} |')
+        ok &= kept.held_out[0] >= TARGET_PERCENT
+    slowest = max(t for per in times.values() for t in per.values())
+    ok_time = slowest < TARGET_FIT_S
+    print('\n## Targets\n')
+    print('| target | measured | met |')
+    print('|---|---|---|')
+    worst = min(r.kept_result.held_out[0] for r in reports.values())
+    print(f'| kept held-out >= {TARGET_PERCENT:g} % on S1 and S2 | lowest {worst:.2f} % | '
+          f'{"yes" if ok else "no"} |')
+    print(f'| fit time < {TARGET_FIT_S:g} s per structure (10 trials) | slowest {slowest:.3f} s '
+          f'| {"yes" if ok_time else "no"} |')
+    return ok and ok_time
+
+
+def main() -> int:
+    """Run the benchmark; return 0 if the targets are met, 1 otherwise."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--quick', action='store_true',
+                        help='short run: 10 s rest between ramps, one timing repeat')
+    parser.add_argument('--seed', type=int, default=0, help='seed of the rig and the splits')
+    args = parser.parse_args()
+    args.trials = 10
+    args.rest = 10.0 if args.quick else 30.0
+    args.repeats = 1 if args.quick else 3
+    reports, true_reports, times = {}, {}, {}
+    for code in SUBJECTS:
+        filtered, true = record_session(code, args.seed, args.trials, args.rest)
+        reports[code] = identify(filtered, seed=args.seed)
+        true_reports[code] = identify(true, seed=args.seed,
+                                      structures=(reports[code].kept,))
+        times[code] = fit_times([t for t in filtered if t.usable], args.repeats)
+    return 0 if print_tables(reports, true_reports, times, args) else 1
+
+
+if __name__ == '__main__':
+    np.seterr(all='ignore')
+    sys.exit(main())

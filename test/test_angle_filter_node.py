@@ -1,0 +1,214 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The angle_filter node as a process: topics, stamps, NaN handling, calibrate service.
+
+The test process plays the bridge: it publishes sensor_msgs/Imu with synthetic stamps
+(100 Hz in stamp time, sent a little faster than real time) and listens to
+``wrist/angle`` and ``joint_states``. Every wait is a spin_once loop with a deadline.
+"""
+
+import math
+import time
+from typing import List, Optional, Tuple
+
+import pytest
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
+from wrist_fes.nodes.conversions import imu_msg_from_reading
+
+G = STANDARD_GRAVITY
+DT = 0.01
+T0_SEC = 1_700_000_000  # an epoch-sized stamp: float seconds would lose nanoseconds here
+T0_NSEC = 123_456_789
+BIAS_RAD_S = 0.02  # a gyro bias the start-up calibration must remove
+
+
+def stamp_ns(k: int) -> int:
+    """Return sample k's stamp in integer nanoseconds."""
+    return T0_SEC * 1_000_000_000 + T0_NSEC + k * 10_000_000
+
+
+def imu_msg(k: int, angle_deg: float, rate_dps: float = 0.0, nan: bool = False) -> Imu:
+    """Return an Imu message at flexion ``angle_deg`` of the project's axis convention."""
+    th = math.radians(angle_deg)
+    ax = math.nan if nan else G * math.sin(th)
+    reading = ImuReading(0.0, (ax, 0.0, G * math.cos(th)),
+                         (0.0, math.radians(rate_dps) + BIAS_RAD_S, 0.0))
+    msg = imu_msg_from_reading(reading, 'imu_link', 1e-4, 1e-6)
+    ns = stamp_ns(k)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+    return msg
+
+
+class Bench(Node):
+    """Publishes imu/data_raw, records wrist/angle and joint_states, calls calibrate."""
+
+    def __init__(self) -> None:
+        super().__init__('angle_filter_test_bench')
+        self.pub = self.create_publisher(Imu, 'imu/data_raw', 10)
+        self.angles: List[float] = []
+        self.joints: List[Tuple[int, float, float]] = []  # (stamp ns, rad, rad/s)
+        self.create_subscription(Float64, 'wrist/angle', self._on_angle, 100)
+        self.create_subscription(JointState, 'joint_states', self._on_joint, 100)
+        self.client = self.create_client(Trigger, 'angle_filter/calibrate')
+        self.k = 0
+
+    def _on_angle(self, msg: Float64) -> None:
+        self.angles.append(msg.data)
+
+    def _on_joint(self, msg: JointState) -> None:
+        assert list(msg.name) == ['wrist_flexion']
+        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self.joints.append((ns, msg.position[0], msg.velocity[0]))
+
+    def spin_until(self, done, timeout: float) -> bool:
+        """Spin until ``done()`` is true or ``timeout`` (s) passes; return done()."""
+        deadline = time.monotonic() + timeout
+        while not done() and time.monotonic() < deadline:
+            rclpy.spin_once(self, timeout_sec=0.01)
+        return bool(done())
+
+    def wait_connected(self) -> None:
+        """Wait until the node's subscription and publishers have matched ours."""
+        assert self.spin_until(lambda: self.pub.get_subscription_count() >= 1
+                               and self.count_publishers('joint_states') >= 1
+                               and self.count_publishers('wrist/angle') >= 1, 20.0), \
+            'angle_filter did not connect'
+        assert self.client.wait_for_service(timeout_sec=10.0)
+
+    def feed(self, n: int, angle_deg, rate_dps: float = 0.0, nan: bool = False,
+             until=None) -> List[int]:
+        """
+        Publish ``n`` samples (fewer if ``until()`` turns true).
+
+        ``angle_deg`` and ``rate_dps`` are numbers or functions of the sample index.
+
+        :returns: the stamps (ns) sent.
+        """
+        sent = []
+        next_t = time.monotonic()
+        for _ in range(n):
+            if until is not None and until():
+                break
+            angle = angle_deg(self.k) if callable(angle_deg) else angle_deg
+            rate = rate_dps(self.k) if callable(rate_dps) else rate_dps
+            self.pub.publish(imu_msg(self.k, angle, rate, nan))
+            sent.append(stamp_ns(self.k))
+            self.k += 1
+            next_t += DT  # 100 Hz, as the bridge; replies are taken in while waiting
+            while time.monotonic() < next_t:
+                rclpy.spin_once(self, timeout_sec=max(0.0, next_t - time.monotonic()))
+        return sent
+
+    def wait_echo(self, stamp: int, timeout: float = 10.0) -> bool:
+        """Wait until joint_states carries ``stamp`` (the node has processed it)."""
+        return self.spin_until(lambda: any(j[0] == stamp for j in self.joints[-5:]), timeout)
+
+    def feed_rest_until_calibrated(self, angle_deg: float) -> List[int]:
+        """Feed rest samples until the first angle arrives (start-up calibration done)."""
+        sent = self.feed(1000, angle_deg, until=lambda: bool(self.joints))
+        assert self.joints, 'no angle after 10 s of rest samples'
+        return sent
+
+    def calibrate(self) -> Trigger.Response:
+        """Call angle_filter/calibrate and return the response."""
+        future = self.client.call_async(Trigger.Request())
+        assert self.spin_until(future.done, 10.0), 'calibrate did not answer'
+        return future.result()
+
+
+@pytest.fixture
+def bench(ros_env):
+    rclpy.init()
+    node: Optional[Bench] = None
+    try:
+        node = Bench()
+        yield node
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def start_filter(procs):
+    proc = procs.start('angle_filter', ['angle_filter', '--ros-args', '-p', 'calibration_s:=0.5'])
+    proc.wait_for(r'angle_filter ready')
+    return proc
+
+
+@pytest.mark.ros
+def test_node_publishes_tared_bias_free_angle_with_the_imu_stamp(procs, bench):
+    proc = start_filter(procs)
+    bench.wait_connected()
+    rest = bench.feed_rest_until_calibrated(5.0)  # at rest at 5 deg: becomes the 0 deg tare
+    proc.wait_for(r'calibrated over 0\.50 s', timeout=5)
+    k0 = bench.k
+    ramp_sent = bench.feed(100, lambda k: 5.0 + 0.3 * (k - k0 + 1), 30.0)  # +30 deg in 1 s
+    held = bench.feed(100, 35.0)
+    assert bench.wait_echo(held[-1])
+    sent = set(rest) | set(ramp_sent) | set(held)
+    stamps = [j[0] for j in bench.joints]
+    assert min(stamps) >= rest[50], 'an angle was published before the calibration finished'
+    assert set(stamps) <= sent, 'a joint_states stamp differs from every IMU stamp sent'
+    assert bench.angles[-1] == pytest.approx(30.0, abs=0.01)
+    assert bench.joints[-1][1] == pytest.approx(math.radians(30.0), abs=2e-4)
+    ramp = [j for j in bench.joints if rest[-1] < j[0] < held[0]]
+    assert ramp and all(v == pytest.approx(math.radians(30.0), abs=1e-6) for _, _, v in ramp)
+    assert len(bench.angles) == len(bench.joints)
+
+
+@pytest.mark.ros
+def test_nan_input_stops_the_angle_until_data_is_good_again(procs, bench):
+    start_filter(procs)
+    bench.wait_connected()
+    bench.feed_rest_until_calibrated(10.0)
+    good = bench.feed(30, 10.0)
+    nans = bench.feed(60, 10.0, nan=True)
+    again = bench.feed(30, 12.0)
+    assert bench.wait_echo(again[-1])
+    stamps = {j[0] for j in bench.joints}
+    assert stamps & set(good) and stamps & set(again)
+    assert not stamps & set(nans), 'an angle was published for a NaN sample'
+    assert len(bench.angles) == len(bench.joints)
+    assert all(math.isfinite(a) for a in bench.angles)
+
+
+@pytest.mark.ros
+def test_calibrate_service_refuses_while_moving_and_accepts_at_rest(procs, bench):
+    start_filter(procs)
+    bench.wait_connected()
+    bench.feed_rest_until_calibrated(0.0)
+    # A 2 Hz wobble of +-5 deg: rate +-63 deg/s, well above rest_rate_threshold_dps.
+    w = 4.0 * math.pi
+    wobble = bench.feed(60, lambda k: 5.0 * math.sin(w * k * DT),
+                        lambda k: 5.0 * w * math.cos(w * k * DT))
+    assert bench.wait_echo(wobble[-1])
+    refused = bench.calibrate()
+    assert not refused.success
+    assert 'moving' in refused.message and 'rest_rate_threshold_dps' in refused.message
+    still = bench.feed(60, 20.0)
+    assert bench.wait_echo(still[-1])
+    accepted = bench.calibrate()
+    assert accepted.success, accepted.message
+    assert 'tare +20.00 deg' in accepted.message
+    after = bench.feed(100, 25.0)
+    assert bench.wait_echo(after[-1])
+    assert bench.angles[-1] == pytest.approx(5.0, abs=0.1)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('arg,text', [
+    ('alpha:=1.5', r'alpha=1\.5 is out of range: allowed \(0, 1\)'),
+    ('calibration_s:=2', r'parameter calibration_s: .*allowed \[0, 60\]'),
+    ('gyro_axis:=x', r'gyro_axis=.x. equals accel_axis'),
+])
+def test_bad_parameter_exits_nonzero_naming_it(procs, arg, text):
+    proc = procs.start('angle_filter', ['angle_filter', '--ros-args', '-p', arg])
+    assert proc.wait_exit(timeout=30) != 0
+    proc.wait_for(text, timeout=1)

@@ -1,0 +1,80 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""``wrist-fes metrics BAG``: trials found from the reference, Table 4 style summary."""
+
+import json
+
+import numpy as np
+import pytest
+
+from wrist_fes.cli import main as cli
+from wrist_fes.core import bagio
+from wrist_fes.core.pid import PidGains
+from wrist_fes.core.tracking import SS_NOTE
+from wrist_fes.core.tuner import simulate_step
+from wrist_fes.core.wiener import WienerModel
+from wrist_fes.core.wiener_pid import WienerPid, WienerPidConfig
+
+S1 = WienerModel.paper('S1')
+T0_NS = 1_700_000_000 * 10 ** 9
+
+
+def _runs():
+    config = WienerPidConfig(gains=PidGains(kp=0.3, ki=0.1), pw_max_us=277.0,
+                             angle_max_deg=70.0)
+    return [simulate_step(S1, WienerPid(config, S1), ref, duration_s=10.0)
+            for ref in (30.0, 50.0, 30.0)]
+
+
+@pytest.fixture(scope='module')
+def tracking_bag(tmp_path_factory):
+    """Write three 10 s closed-loop trials (30, 50, 30 deg) with 3 s rests between."""
+    path = tmp_path_factory.mktemp('bags') / 'tracking'
+    writer = bagio.BagWriter(path)
+    writer.add_topic('wrist/reference', bagio.FLOAT64)
+    writer.add_topic('wrist/angle', bagio.FLOAT64, reliable=False)
+    start_s = 0.0
+    for run in _runs():
+        ns = T0_NS + int(start_s * 1e9)
+        writer.write('wrist/reference', ns, bagio.float64(run.reference_deg))
+        for t, y in zip(run.t_s, run.angle_deg):
+            writer.write('wrist/angle', ns + int(round(t * 1e9)) + 1, bagio.float64(y))
+        rest_ns = ns + int(10.5e9)
+        writer.write('wrist/reference', rest_ns, bagio.float64(0.0))
+        start_s += 13.0
+    writer.close()
+    return path
+
+
+def test_metrics_json_matches_the_simulated_trials(tracking_bag, capsys):
+    assert cli.main(['metrics', str(tracking_bag), '--json']) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report['note'] == SS_NOTE
+    trials = report['trials']
+    assert [t['reference_deg'] for t in trials] == [30.0, 50.0, 30.0]
+    for trial, run in zip(trials, _runs()):
+        expected = run.metrics()
+        assert trial['settling_time_s'] == pytest.approx(expected.settling_time_s, abs=0.02)
+        assert trial['overshoot_pct'] == pytest.approx(expected.overshoot_pct, abs=0.05)
+        assert trial['complete'] is True
+    by_ref = {s['reference_deg']: s for s in report['by_reference']}
+    assert by_ref[30.0]['n'] == 2 and by_ref[50.0]['n'] == 1
+    rises = [t['rise_time_s'] for t in trials if t['reference_deg'] == 30.0]
+    assert by_ref[30.0]['mean']['rise_time_s'] == pytest.approx(np.mean(rises))
+
+
+def test_metrics_text_has_trials_summary_and_the_rmse_window(tracking_bag, capsys):
+    assert cli.main(['metrics', str(tracking_bag)]) == 0
+    out = capsys.readouterr().out
+    assert out.count(SS_NOTE) == 2
+    assert '| 30 | 2 |' in out and '| 50 | 1 |' in out
+
+
+def test_metrics_names_missing_topics(tmp_path, capsys):
+    path = tmp_path / 'empty'
+    writer = bagio.BagWriter(path)
+    writer.add_topic('wrist/angle', bagio.FLOAT64)
+    writer.write('wrist/angle', T0_NS, bagio.float64(1.0))
+    writer.close()
+    assert cli.main(['metrics', str(path)]) == 2
+    assert 'wrist/reference' in capsys.readouterr().err

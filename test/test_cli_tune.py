@@ -1,0 +1,90 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""``wrist-fes tune``: in-place rewrite that keeps comments and other keys."""
+
+import json
+
+import pytest
+
+from wrist_fes.cli import main as cli
+from wrist_fes.cli.tune import gains_of, rewrite_gains
+from wrist_fes.core.errors import ConfigError
+from wrist_fes.core.pid import PidGains
+from wrist_fes.core.subject import load_subject, paper_subject, write_subject
+from wrist_fes.core.tracking import SS_NOTE
+
+GAIN_LINES = ('kp:', 'ki:', 'kd:', 'n:')
+FAST = ['--nominal', '--evaluations', '12']
+
+
+@pytest.fixture
+def subject_file(tmp_path):
+    path = write_subject(tmp_path / 'S1.yaml', paper_subject('S1'),
+                         report={'best_fit_percent': 79.06, 'trials': [1, 2, 3]},
+                         header='subject S1 (paper Table 2)\nkept: this header comment')
+    text = path.read_text().replace('    control:\n',
+                                    '    # a hand-written comment above control\n    control:\n')
+    path.write_text(text)
+    return path
+
+
+def _is_gain_line(line):
+    return line.strip().startswith(GAIN_LINES)
+
+
+def test_in_place_write_keeps_comments_and_unrelated_keys(subject_file, capsys):
+    before = subject_file.read_text()
+    assert cli.main(['tune', str(subject_file), *FAST, '--json']) == 0
+    report = json.loads(capsys.readouterr().out)
+    after = subject_file.read_text()
+    old_lines, new_lines = before.splitlines(), after.splitlines()
+    assert len(old_lines) == len(new_lines)
+    changed = [(o, n) for o, n in zip(old_lines, new_lines) if o != n]
+    assert changed, 'the gains were not rewritten'
+    for old, new in changed:
+        assert _is_gain_line(old), f'an unrelated line changed: {old!r} -> {new!r}'
+        assert old.split('#', 1)[1] == new.split('#', 1)[1]  # the unit comment stays
+    assert '# a hand-written comment above control' in after
+    assert '# kept: this header comment' in after
+    subject = load_subject(subject_file)
+    assert subject.report['best_fit_percent'] == 79.06
+    assert gains_of(subject) == PidGains(**report['after']['gains'])
+    assert report['written'] is True and report['note'] == SS_NOTE
+
+
+def test_text_report_shows_before_after_and_the_rmse_window(subject_file, capsys):
+    assert cli.main(['tune', str(subject_file), *FAST]) == 0
+    out = capsys.readouterr().out
+    assert '| before | 0.5 | 5 | 0 | 20 |' in out
+    assert '| after |' in out and SS_NOTE in out
+    assert 'time-optimal settling bound' in out
+
+
+def test_dry_run_and_plain_mode_do_not_write(subject_file, capsys):
+    before = subject_file.read_text()
+    assert cli.main(['tune', str(subject_file), *FAST, '--dry-run']) == 0
+    assert cli.main(['tune', str(subject_file), *FAST, '--mode', 'plain']) == 0
+    assert subject_file.read_text() == before
+    assert 'not written' in capsys.readouterr().out
+
+
+def test_bad_subject_is_refused_naming_the_key(tmp_path, capsys):
+    values = dict(paper_subject('S1'))
+    path = write_subject(tmp_path / 'bad.yaml', values)
+    path.write_text(path.read_text().replace('pw_max_us: 277.0', 'pw_max_us: 600.0'))
+    assert cli.main(['tune', str(path), *FAST]) == 2
+    assert 'stimulation.pw_max_us' in capsys.readouterr().err
+
+
+def test_rewrite_refuses_a_file_without_control(tmp_path):
+    path = tmp_path / 'odd.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    subject:\n      id: x\n')
+    with pytest.raises(ConfigError, match='control'):
+        rewrite_gains(path, PidGains(kp=1.0))
+    assert path.read_text().endswith('id: x\n')  # untouched
+
+
+def test_rewrite_keeps_tiny_gains_as_numbers(subject_file):
+    gains = PidGains(kp=1e-05, ki=2.5e-06, kd=0.0, n=1000.0)
+    rewrite_gains(subject_file, gains)
+    assert gains_of(load_subject(subject_file)) == gains

@@ -1,0 +1,195 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""The stim_bridge node against the virtual device, both as real processes."""
+
+import signal
+import threading
+import time
+
+import pytest
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Imu
+from std_msgs.msg import Float64
+from wrist_fes.core import realtime
+from wrist_fes.nodes.operator import OperatorThread
+
+pytestmark = pytest.mark.ros
+
+
+class Rig:
+    """Virtual device + bridge processes and an operator node in this process."""
+
+    def __init__(self, procs, tmp_path, bridge_args=(), device_args=()):
+        self.link = tmp_path / 'tty'
+        self.events = tmp_path / 'events.jsonl'
+        self.procs = procs
+        self.device = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link',
+                                           str(self.link), '--events', str(self.events),
+                                           *device_args])
+        self.device.wait_for('virtual device ready')
+        self.bridge = self.start_bridge(bridge_args)
+        self.op = OperatorThread('test_operator')
+        self.node = self.op.node
+        self.applied = []
+        self.imu = []
+        self.node.create_subscription(Float64, 'stim/applied_pulse_width',
+                                      lambda m: self.applied.append(m.data),
+                                      qos_profile_sensor_data)
+        self.node.create_subscription(Imu, 'imu/data_raw', self.imu.append,
+                                      qos_profile_sensor_data)
+        self.pub = self.node.create_publisher(Float64, 'stim/pulse_width', 10)
+        assert self.node.wait_for_bridge(20)
+        self.wait(lambda: len(self.imu) > 5, 20, 'IMU samples')
+
+    def start_bridge(self, bridge_args):
+        bridge = self.procs.start('bridge', ['stim_bridge', '--ros-args', '-p',
+                                             f'port:={self.link}', *bridge_args])
+        bridge.wait_for('configure: ok')
+        return bridge
+
+    def wait(self, predicate, timeout, what):
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < deadline, f'timed out waiting for {what}'
+            time.sleep(0.01)
+
+    def stream(self, value, seconds, period=0.02):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.pub.publish(Float64(data=float(value)))
+            time.sleep(period)
+
+    def events_now(self):
+        time.sleep(0.15)  # the device flushes its log every 50 ms
+        return realtime.read_event_log(self.events)
+
+    def close(self):
+        self.op.close()
+
+
+@pytest.fixture
+def rig(procs, tmp_path):
+    made = []
+
+    def make(**kwargs):
+        made.append(Rig(procs, tmp_path, **kwargs))
+        return made[-1]
+    yield make
+    for r in made:
+        r.close()
+
+
+def _delivered(events):
+    return realtime.delivered_pulses(events)
+
+
+def test_imu_is_si_and_stamps_are_monotonic_at_100_hz(rig):
+    r = rig()
+    r.wait(lambda: len(r.imu) > 120, 10, '120 IMU samples')
+    msgs = list(r.imu)
+    stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in msgs]
+    steps = [b - a for a, b in zip(stamps, stamps[1:])]
+    assert all(s > 0 for s in steps)
+    assert abs(sorted(steps)[len(steps) // 2] - 0.01) < 1e-6
+    norm = (msgs[-1].linear_acceleration.x ** 2 + msgs[-1].linear_acceleration.y ** 2
+            + msgs[-1].linear_acceleration.z ** 2) ** 0.5
+    assert 9.0 < norm < 10.6
+    assert msgs[-1].orientation_covariance[0] == -1.0
+    assert msgs[-1].angular_velocity_covariance[0] > 0
+
+
+def test_commands_are_clamped_sanitised_and_delivered(rig):
+    r = rig(bridge_args=['-p', 'pw_limit_us:=200.0'])
+    assert r.node.arm(True)[0]
+    r.stream(120.0, 0.3)
+    r.stream(600.0, 0.3)
+    r.stream(float('nan'), 0.2)
+    r.stream(-5.0, 0.2)
+    r.node.arm(False)
+    t, pw = _delivered(r.events_now())
+    assert max(pw) == 200
+    assert 120 in set(pw)
+    assert 'clamped' in r.bridge.output() and 'not finite' in r.bridge.output()
+    assert 'negative' in r.bridge.output()
+
+
+def test_bridge_timeout_sends_zero_and_disarms_before_the_device_watchdog(rig):
+    r = rig(bridge_args=['-p', 'watchdog_ms:=400', '-p', 'command_timeout_s:=0.1'])
+    assert r.node.arm(True)[0]
+    r.stream(150.0, 0.5)
+    r.wait(lambda: 'no pulse-width command' in r.bridge.output(), 5, 'bridge timeout')
+    events = r.events_now()
+    last_cmd = max(e['t_us'] for e in events['command'] if e['msg'] == 'SET_PULSE_WIDTH'
+                   and e['value'] > 0)
+    t, pw = _delivered(events)
+    reaction = realtime.time_to_zero_us(t, pw, last_cmd)
+    assert reaction is not None and reaction <= 100_000 + 20_000 + 20_000, reaction
+    faults = [e['fault'] for e in events.get('state', [])]
+    assert 'WATCHDOG' not in faults, 'the device watchdog acted, not the bridge'
+
+
+def test_stop_latches_until_explicit_arm(rig):
+    r = rig()
+    assert r.node.arm(True)[0]
+    threading.Thread(target=r.stream, args=(180.0, 1.0), daemon=True).start()
+    time.sleep(0.4)
+    ok, text = r.node.stop()
+    assert ok, text
+    time.sleep(0.6)
+    events = r.events_now()
+    stop_t = [e['t_us'] for e in events['command'] if e['msg'] == 'STOP'][0]
+    t, pw = _delivered(events)
+    assert realtime.time_to_zero_us(t, pw, stop_t) <= 20_000
+    assert all(p == 0 for tt, p in zip(t, pw) if tt > stop_t)
+    assert r.node.armed is False
+    assert r.node.arm(True)[0]
+    r.stream(90.0, 0.2)
+    t, pw = _delivered(r.events_now())
+    assert 90 in set(pw[t > stop_t])
+    r.node.arm(False)
+
+
+def test_second_writer_stops_stimulation_and_is_reported(rig):
+    r = rig()
+    assert r.node.arm(True)[0]
+    second = r.node.create_publisher(Float64, 'stim/pulse_width', 10)
+    try:
+        r.stream(100.0, 0.6)
+        r.wait(lambda: 'only one writer' in r.bridge.output(), 5, 'single-writer report')
+        assert r.node.arm(True)[0] is False
+    finally:
+        r.node.destroy_publisher(second)
+    assert 'publishers on stim/pulse_width' in r.bridge.output()
+
+
+def test_port_vanishing_recovers_disarmed_and_never_rearms(rig):
+    r = rig()
+    assert r.node.arm(True)[0]
+    r.stream(100.0, 0.3)
+    r.device.popen.send_signal(signal.SIGUSR1)
+    r.bridge.wait_for('link down', 10)
+    r.device.wait_for(r'virtual device ready(.|\n)*virtual device ready', 10)
+    r.bridge.wait_for(r'configure: ok(.|\n)*configure: ok', 15)
+    count = len(r.applied)
+    r.wait(lambda: len(r.applied) > count + 50, 10, 'samples after reconnect')
+    r.stream(120.0, 0.3)
+    assert r.node.armed is False
+    assert all(v == 0 for v in r.applied[count:])
+
+
+def test_device_watchdog_when_the_bridge_is_killed(rig):
+    r = rig()
+    assert r.node.arm(True)[0]
+    r.stream(160.0, 0.4)
+    r.bridge.kill9()
+    time.sleep(0.4)
+    events = r.events_now()
+    last_cmd = max(e['t_us'] for e in events['command'] if e['msg'] == 'SET_PULSE_WIDTH')
+    t, pw = _delivered(events)
+    reaction = realtime.time_to_zero_us(t, pw, last_cmd)
+    assert reaction is not None and reaction <= 100_000 + 20_000, reaction
+    assert events['state'][-1]['fault'] == 'WATCHDOG'
+    r.bridge = r.start_bridge(())
+    time.sleep(1.0)
+    t2, pw2 = _delivered(r.events_now())
+    assert all(p == 0 for p in pw2[t2 > last_cmd + 200_000])

@@ -1,0 +1,308 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""The Wiener-inverse PID (paper Fig. 3) and its guard."""
+
+import math
+
+from hypothesis import given, settings, strategies as st
+import numpy as np
+import pytest
+
+from wrist_fes.core.errors import ConfigError, ControlError
+from wrist_fes.core.pid import PidGains
+from wrist_fes.core.subject import paper_subject
+from wrist_fes.core.wiener import WienerModel
+from wrist_fes.core.wiener_pid import (Guard, scalar_inverse, WienerPid, WienerPidConfig)
+
+DT = 0.02
+MODEL = WienerModel.paper('S1')
+GAINS = PidGains(kp=0.05, ki=0.04, kd=0.002, n=20.0)
+
+
+def _controller(**overrides):
+    fields = {'gains': GAINS, 'pw_max_us': 277.0, 'angle_max_deg': 70.0, **overrides}
+    return WienerPid(WienerPidConfig(**fields), MODEL)
+
+
+def _loop(controller, reference, steps, state=None, y=None):
+    """Close the loop on the paper's S1 model; return (state, y, angles, steps)."""
+    state = MODEL.initial_state() if state is None else state
+    y = MODEL.rest_angle_deg if y is None else y
+    angles, out = [], []
+    for _ in range(steps):
+        step = controller.update(reference, y, DT)
+        state, y = MODEL.step(state, step.output_us)
+        angles.append(y)
+        out.append(step)
+    return state, y, np.asarray(angles), out
+
+
+@pytest.mark.parametrize('angle', [0.0, -5.0, -1e6])
+def test_inverse_of_angle_at_or_below_zero_is_clamped_finite(angle):
+    step = _controller().update(30.0, angle, DT)
+    assert math.isfinite(step.x_meas)
+    assert step.x_meas == pytest.approx(MODEL.sigmoid.inverse(0.05))
+
+
+@pytest.mark.parametrize('angle', [MODEL.sigmoid.a_deg, MODEL.sigmoid.a_deg + 10.0, 1e6])
+def test_inverse_of_angle_above_ceiling_is_clamped_finite(angle):
+    step = _controller().update(30.0, angle, DT)
+    assert math.isfinite(step.x_meas)
+    assert step.x_meas == pytest.approx(MODEL.sigmoid.inverse(MODEL.sigmoid.a_deg - 0.05))
+    assert step.output_us == 0.0  # far above the reference: no stimulation
+
+
+def test_scalar_inverse_agrees_with_the_model_inverse():
+    fast = scalar_inverse(MODEL.sigmoid, 0.05)
+    angles = np.linspace(-10.0, 80.0, 181)
+    expected = MODEL.sigmoid.inverse(angles, 0.05)
+    assert [fast(float(a)) for a in angles] == pytest.approx(list(expected), rel=1e-12)
+
+
+def test_pid_acts_on_the_linear_domain_error():
+    step = _controller(feedforward=False).update(30.0, 10.0, DT)
+    expected = MODEL.sigmoid.inverse(30.0) - MODEL.sigmoid.inverse(10.0)
+    assert step.error == pytest.approx(expected)
+    assert step.p == pytest.approx(GAINS.kp * expected)
+
+
+def test_feedforward_is_the_static_inverse_of_the_reference():
+    step = _controller().update(30.0, 30.0, DT)
+    assert step.feedforward_us == pytest.approx(MODEL.static_inverse(30.0))
+    assert MODEL.static_curve(step.feedforward_us) == pytest.approx(30.0, abs=1e-6)
+
+
+def test_reference_is_clamped_to_zero_and_angle_max():
+    controller = _controller(angle_max_deg=60.0)
+    assert controller.update(75.0, 10.0, DT).reference_deg == 60.0
+    assert controller.update(-3.0, 10.0, DT).reference_deg == 0.0
+
+
+def test_closed_loop_reaches_the_reference_on_the_model():
+    _, _, angles, _ = _loop(_controller(), 30.0, 500)
+    assert np.max(np.abs(angles[-100:] - 30.0)) < 0.05  # the last 2 s
+
+
+def test_output_saturates_at_pw_max_and_reports_it():
+    _, _, _, steps = _loop(_controller(gains=PidGains(kp=1.0, ki=1.0)), 60.0, 10)
+    assert steps[0].output_us == 277.0
+    assert steps[0].saturated
+
+
+def _recovery_s(anti_windup):
+    """Saturate 10 s on an unreachable 50 deg, then step to 30 deg; return time to +-1.5 deg."""
+    controller = _controller(pw_max_us=150.0, anti_windup=anti_windup)  # 50 deg needs 176 us
+    state, y, _, steps = _loop(controller, 50.0, 500)
+    assert all(s.output_us == 150.0 for s in steps[100:])
+    _, _, angles, _ = _loop(controller, 30.0, 250, state, y)
+    outside = np.nonzero(np.abs(angles - 30.0) > 1.5)[0]
+    return (outside[-1] + 1) * DT if outside.size else 0.0
+
+
+def test_anti_windup_recovers_quickly_after_long_saturation():
+    assert _recovery_s('conditional') < 1.0
+
+
+def test_conditional_default_recovers_faster_than_back_calculation():
+    # the reason conditional integration is WienerPidConfig's default
+    assert WienerPidConfig(gains=GAINS, pw_max_us=1.0, angle_max_deg=1.0).anti_windup == \
+        'conditional'
+    assert _recovery_s('conditional') < _recovery_s('back_calculation')
+
+
+def test_no_derivative_kick_on_reference_step():
+    gains = PidGains(kp=0.05, ki=0.04, kd=0.05, n=50.0)
+    stepped, held = _controller(gains=gains), _controller(gains=gains)
+    _, _, _, steps = _loop(stepped, 20.0, 50)
+    _loop(held, 20.0, 50)
+    y = steps[-1].measurement_deg
+    kicked = stepped.update(45.0, y, DT)
+    quiet = held.update(20.0, y, DT)
+    assert kicked.d == pytest.approx(quiet.d, abs=1e-12)
+    assert kicked.p > quiet.p + 100.0  # the step itself does act, through P
+
+
+def _mid_rise(controller):
+    """Run S1 to the first unsaturated step after the rise began; return that step."""
+    state, y = MODEL.initial_state(), MODEL.rest_angle_deg
+    while True:
+        step = controller.update(30.0, y, DT)
+        state, y = MODEL.step(state, step.output_us)
+        if step.measurement_deg > 5.0 and not step.saturated:
+            return step
+
+
+def test_bumpless_gain_change_keeps_the_output():
+    controller, twin = _controller(), _controller()
+    last = _mid_rise(controller)
+    _mid_rise(twin)
+    controller.reconfigure(WienerPidConfig(gains=PidGains(kp=0.5, ki=0.04, kd=0.002, n=20.0),
+                                           pw_max_us=277.0, angle_max_deg=70.0))
+    # same measurement as the last step: continuity, not a jump of (0.5 - 0.05) * error
+    changed = controller.update(30.0, last.measurement_deg, DT)
+    unchanged = twin.update(30.0, last.measurement_deg, DT)
+    assert abs(0.45 * unchanged.error) > 50.0
+    assert changed.output_us == pytest.approx(unchanged.output_us, abs=1.0)
+
+
+def test_switching_feedforward_off_is_bumpless():
+    controller = _controller()
+    state, y, _, _ = _loop(controller, 30.0, 100)
+    before = controller.last_output_us
+    controller.reconfigure(WienerPidConfig(gains=GAINS, pw_max_us=277.0, angle_max_deg=70.0,
+                                           feedforward=False))
+    after = controller.update(30.0, y, DT)
+    assert after.feedforward_us == 0.0
+    assert after.output_us == pytest.approx(before, abs=2.0)
+
+
+def test_slew_limit_bounds_each_change():
+    controller = _controller(slew_us_per_s=500.0, gains=PidGains(kp=1.0, ki=1.0))
+    _, _, _, steps = _loop(controller, 50.0, 100)
+    outputs = np.array([0.0] + [s.output_us for s in steps])
+    assert np.max(np.abs(np.diff(outputs))) <= 500.0 * DT + 1e-9
+    assert outputs[1] == pytest.approx(10.0)
+
+
+def test_plain_mode_uses_degrees_without_the_inverse():
+    config = WienerPidConfig(gains=PidGains(kp=2.0), pw_max_us=277.0, angle_max_deg=70.0,
+                             feedforward=False, mode='plain')
+    step = WienerPid(config).update(30.0, 20.0, DT)
+    assert (step.x_ref, step.x_meas, step.error) == (30.0, 20.0, 10.0)
+    assert step.output_us == pytest.approx(20.0)
+
+
+def test_wiener_mode_needs_a_model():
+    with pytest.raises(ConfigError, match='WienerModel'):
+        WienerPid(WienerPidConfig(gains=GAINS, pw_max_us=277.0, angle_max_deg=70.0))
+
+
+@pytest.mark.parametrize('field,value', [('pw_max_us', 600.0), ('pw_max_us', 0.0),
+                                         ('angle_max_deg', 120.0), ('slew_us_per_s', -1.0),
+                                         ('mode', 'linear'), ('feedforward', 1)])
+def test_config_rejects_out_of_range_values_naming_the_field(field, value):
+    with pytest.raises(ConfigError, match=field):
+        WienerPidConfig(**{'gains': GAINS, 'pw_max_us': 277.0, 'angle_max_deg': 70.0,
+                           field: value})
+
+
+def test_config_from_subject_reads_control_and_limits():
+    values = paper_subject('S2')
+    config = WienerPidConfig.from_subject(values)
+    assert config.gains == PidGains(values['control.kp'], values['control.ki'],
+                                    values['control.kd'], values['control.n'])
+    assert (config.pw_max_us, config.angle_max_deg) == (271.0, values['safety.angle_max_deg'])
+
+
+@pytest.mark.parametrize('reference,angle', [(math.nan, 10.0), (30.0, math.inf),
+                                             (30.0, math.nan), (-math.inf, 5.0)])
+def test_non_finite_input_gives_zero_and_a_reason(reference, angle):
+    controller = _controller()
+    _loop(controller, 30.0, 20)
+    step = controller.update(reference, angle, DT)
+    assert step.output_us == 0.0
+    assert 'not finite' in step.reason
+    assert controller.last_output_us == 0.0
+
+
+@pytest.mark.parametrize('dt', [0.0, -DT, math.nan])
+def test_update_rejects_bad_dt(dt):
+    with pytest.raises(ControlError, match='dt_s'):
+        _controller().update(30.0, 10.0, dt)
+
+
+_ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True)
+
+
+@settings(max_examples=150, deadline=None)
+@given(steps=st.lists(st.tuples(_ANY_FLOAT, _ANY_FLOAT), min_size=1, max_size=30),
+       kp=st.floats(0.0, 1e3), ki=st.floats(0.0, 1e4), kd=st.floats(0.0, 1e3),
+       slew=st.sampled_from([0.0, 100.0, 1e5]), feedforward=st.booleans(),
+       mode=st.sampled_from(['wiener', 'plain']))
+def test_output_is_always_within_zero_and_pw_max(steps, kp, ki, kd, slew, feedforward, mode):
+    controller = _controller(gains=PidGains(kp=kp, ki=ki, kd=kd, n=100.0), pw_max_us=277.0,
+                             slew_us_per_s=slew, feedforward=feedforward, mode=mode)
+    for reference, angle in steps:
+        out = controller.update(reference, angle, DT).output_us
+        assert math.isfinite(out) and 0.0 <= out <= 277.0
+
+
+class TestGuard:
+    """The guard: causes, latching, and resuming only on a new reference."""
+
+    def _armed_running(self):
+        guard = Guard(feedback_timeout_s=0.1, angle_max_deg=70.0)
+        guard.reference_received()
+        assert guard.check(1.0, 20.0, 1.0, armed=True).active
+        return guard
+
+    def test_starts_inactive_without_reference(self):
+        guard = Guard(0.1, 70.0)
+        status = guard.check(0.0, 10.0, 0.0, armed=True)
+        assert not status.active and status.reason == 'no reference yet'
+
+    def test_no_angle_yet_stops(self):
+        guard = Guard(0.1, 70.0)
+        guard.reference_received()
+        assert guard.check(0.0, None, None, True).reason == 'no angle received yet'
+
+    def test_stale_feedback_stops_and_names_the_age(self):
+        guard = self._armed_running()
+        status = guard.check(1.25, 20.0, 1.1, armed=True)
+        assert not status.active
+        assert 'stale' in status.reason and '0.150 s' in status.reason
+
+    def test_over_angle_stops_and_names_the_limit(self):
+        guard = self._armed_running()
+        status = guard.check(1.02, 71.0, 1.02, armed=True)
+        assert not status.active and 'safety.angle_max_deg=70' in status.reason
+
+    def test_disarmed_stops(self):
+        guard = self._armed_running()
+        assert guard.check(1.02, 20.0, 1.02, armed=False).reason == 'stimulator not armed'
+
+    def test_resumes_only_on_a_new_reference_after_the_cause_clears(self):
+        guard = self._armed_running()
+        assert not guard.check(1.25, 20.0, 1.1, True).active  # stale
+        guard.reference_received()  # arrives while still stale: does not count
+        assert not guard.check(1.26, 20.0, 1.1, True).active
+        fresh = guard.check(1.30, 20.0, 1.30, True)  # the cause cleared
+        assert not fresh.active and fresh.cause == ''
+        assert fresh.reason.startswith('waiting for a new reference after: feedback stale')
+        guard.reference_received()
+        assert guard.check(1.32, 20.0, 1.32, True).active
+
+    def test_rearm_needs_a_reference_after_arming(self):
+        guard = self._armed_running()
+        assert not guard.check(1.02, 20.0, 1.02, armed=False).active
+        assert not guard.check(1.04, 20.0, 1.04, armed=True).active  # arming alone: no
+        guard.reference_received()
+        assert guard.check(1.06, 20.0, 1.06, armed=True).active
+
+    def test_reference_sent_while_disarmed_counts_once_armed(self):
+        # the operator arms by service, then publishes; stim/armed may arrive later
+        guard = self._armed_running()
+        assert not guard.check(1.02, 20.0, 1.02, armed=False).active
+        guard.reference_received()
+        assert not guard.check(1.04, 20.0, 1.04, armed=False).active
+        assert guard.check(1.06, 20.0, 1.06, armed=True).active
+
+    def test_reference_before_the_first_angle_counts(self):
+        guard = Guard(0.1, 70.0)
+        assert guard.check(0.0, None, None, True).reason == 'no angle received yet'
+        guard.reference_received()
+        assert not guard.check(0.01, None, None, True).active
+        assert guard.check(0.02, 10.0, 0.02, True).active
+
+    def test_over_angle_needs_a_reference_after_it_cleared(self):
+        guard = self._armed_running()
+        assert not guard.check(1.02, 75.0, 1.02, True).active
+        guard.reference_received()
+        assert not guard.check(1.04, 72.0, 1.04, True).active
+        assert not guard.check(1.06, 60.0, 1.06, True).active
+        guard.reference_received()
+        assert guard.check(1.08, 60.0, 1.08, True).active
+
+    def test_rejects_bad_settings(self):
+        with pytest.raises(ConfigError, match='feedback_timeout_s'):
+            Guard(0.0, 70.0)

@@ -1,0 +1,343 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The virtual device process: the firmware model and the virtual person on a pty.
+
+``wrist-fes virtual-device --subject S1`` opens a pseudo-terminal, points a
+stable symlink (``--link``, default /tmp/wrist_fes/ttyVFES0) at its slave side,
+prints ``virtual device ready: <link> -> <slave>`` and then runs
+:class:`~wrist_fes.core.device_model.VirtualStimulator` in real time (device
+clock = microseconds since start, from time.monotonic). Options inject line
+noise, SIGUSR1 simulates the port vanishing, SIGINT/SIGTERM end it with the
+output at 0. The event log (``--events``) exposes the true angle and every
+delivered pulse on the device clock (docs/virtual_device.md).
+"""
+
+import argparse
+import fcntl
+import json
+import os
+from pathlib import Path
+import select
+import signal
+import struct
+import sys
+import termios
+import time
+import tty
+from typing import IO, Optional, Sequence
+
+import numpy as np
+
+from wrist_fes.core.device_model import VirtualStimulator
+from wrist_fes.core.errors import ConfigError, LinkError, WristFesError
+from wrist_fes.core.physiology import SUBJECTS
+
+DEFAULT_LINK = '/tmp/wrist_fes/ttyVFES0'
+TICK_S = 0.01
+EVENT_FLUSH_S = 0.05
+MAX_BACKLOG_BYTES = 512  # ~0.2 s of output unread by the host: discarded like UART bytes
+_INT = struct.Struct('i')
+READY = 'virtual device ready: {link} -> {slave}'
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Register the virtual device's options on ``parser``."""
+    parser.add_argument('--subject', default='S1', choices=sorted(SUBJECTS),
+                        help='virtual subject (default S1)')
+    parser.add_argument('--seed', type=int, default=0, help='seed of the person and the IMU')
+    parser.add_argument('--link', default=DEFAULT_LINK,
+                        help=f'symlink to the pty slave (default {DEFAULT_LINK})')
+    parser.add_argument('--events', default=None,
+                        help='JSON-lines event log (pulses, samples with true angle, commands, '
+                             'states)')
+    parser.add_argument('--garbage-fraction', type=float, default=0.0,
+                        help='fraction of outgoing bytes that are random garbage (0 to <1)')
+    parser.add_argument('--bitflip-rate', type=float, default=0.0,
+                        help='probability that each outgoing bit is flipped (0 to 0.1)')
+    parser.add_argument('--duration', type=float, default=None,
+                        help='exit after this many seconds (default: run until SIGINT)')
+    parser.add_argument('--reopen-delay', type=float, default=1.0,
+                        help='seconds without a port after SIGUSR1 (default 1.0)')
+    parser.add_argument('--clock-start-us', type=int, default=0,
+                        help='device clock at start (us), e.g. near 2^32 to test the wrap')
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    if not 0.0 <= args.garbage_fraction < 1.0:
+        raise ConfigError(f'--garbage-fraction={args.garbage_fraction!r} is out of range: '
+                          'allowed 0 to below 1')
+    if not 0.0 <= args.bitflip_rate <= 0.1:
+        raise ConfigError(f'--bitflip-rate={args.bitflip_rate!r} is out of range: '
+                          'allowed 0 to 0.1')
+    if args.duration is not None and not args.duration > 0.0:
+        raise ConfigError(f'--duration={args.duration!r} is out of range: allowed > 0 s')
+    if not 0.0 <= args.reopen_delay <= 60.0:
+        raise ConfigError(f'--reopen-delay={args.reopen_delay!r} is out of range: '
+                          'allowed 0 to 60 s')
+    if args.clock_start_us < 0:
+        raise ConfigError(f'--clock-start-us={args.clock_start_us!r} is out of range: '
+                          'allowed >= 0 us')
+
+
+class EventLog:
+    """JSON-lines writer of device events, flushed at least every 50 ms."""
+
+    def __init__(self, handle: Optional[IO[str]]) -> None:
+        self._handle = handle
+        self._last_flush = time.monotonic()
+        self._dirty = False
+
+    def __call__(self, kind: str, t_us: int, **fields) -> None:
+        """Write one event as ``{"kind": ..., "t_us": ..., **fields}``."""
+        if self._handle is None:
+            return
+        self._handle.write(json.dumps({'kind': kind, 't_us': t_us, **fields}) + '\n')
+        self._dirty = True
+
+    def maybe_flush(self, now: float, force: bool = False) -> None:
+        """Flush if dirty and 50 ms have passed (or ``force``)."""
+        if self._handle is not None and self._dirty and (
+                force or now - self._last_flush >= EVENT_FLUSH_S):
+            self._handle.flush()
+            self._dirty = False
+            self._last_flush = now
+
+
+class LineNoise:
+    """Corrupt outgoing bytes: inserted garbage and bit flips, seeded."""
+
+    def __init__(self, garbage_fraction: float, bitflip_rate: float, seed: int) -> None:
+        self._garbage = garbage_fraction
+        self._flip = bitflip_rate
+        self._rng = np.random.default_rng([int(seed), 0xBAD])
+
+    def apply(self, data: bytes) -> bytes:
+        """Return ``data`` with garbage inserted and bits flipped."""
+        if not data or (self._garbage == 0.0 and self._flip == 0.0):
+            return data
+        out = bytearray(data)
+        if self._flip > 0.0:
+            flips = int(self._rng.binomial(8 * len(out), self._flip))
+            for bit in self._rng.integers(0, 8 * len(out), flips):
+                out[bit // 8] ^= 1 << int(bit % 8)
+        if self._garbage > 0.0:
+            count = int(self._rng.poisson(len(out) * self._garbage / (1.0 - self._garbage)))
+            for pos in sorted(self._rng.integers(0, len(out) + 1, count), reverse=True):
+                out[int(pos):int(pos)] = bytes([int(self._rng.integers(0, 256))])
+        return bytes(out)
+
+
+class PtyPort:
+    """A pty whose slave is published through a symlink; the slave fd stays open."""
+
+    def __init__(self, link: Path) -> None:
+        self.link = link
+        self.master: Optional[int] = None
+        self._slave: Optional[int] = None
+        self.slave_name = ''
+
+    def publish(self) -> str:
+        """
+        Open a new pty, point the link at it and return the slave's path.
+
+        :raises LinkError: if the pty or the symlink cannot be made.
+        """
+        try:
+            master, slave = os.openpty()
+            tty.setraw(slave)
+            os.set_blocking(master, False)
+            self.master, self._slave = master, slave
+            self.slave_name = os.ttyname(slave)
+            self.link.parent.mkdir(parents=True, exist_ok=True)
+            if self.link.exists() and not self.link.is_symlink():
+                raise LinkError(f'--link {self.link} exists and is not a symlink: '
+                                'refusing to replace it')
+            tmp = self.link.with_name(f'.{self.link.name}.{os.getpid()}.tmp')
+            if tmp.is_symlink():
+                tmp.unlink()
+            os.symlink(self.slave_name, tmp)
+            os.replace(tmp, self.link)
+        except OSError as err:
+            self.close()
+            raise LinkError(f'cannot publish a pty at {self.link}: {err}') from err
+        return self.slave_name
+
+    def close(self) -> None:
+        """Close both sides (the host then sees the port vanish)."""
+        for fd in (self.master, self._slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self.master = self._slave = None
+
+    def read(self) -> bytes:
+        """Return whatever the host has written (b'' if nothing)."""
+        if self.master is None:
+            return b''
+        chunks = []
+        while True:
+            try:
+                chunk = os.read(self.master, 4096)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            if not chunk:
+                break
+            chunks.append(chunk)
+        return b''.join(chunks)
+
+    def write(self, data: bytes) -> int:
+        """
+        Write what fits; drop the rest like a UART nobody listens to.
+
+        Bytes the host leaves unread beyond :data:`MAX_BACKLOG_BYTES` are discarded,
+        so a host that opens the port late does not read stale samples.
+
+        :returns: the number of bytes written.
+        """
+        if self.master is None or not data:
+            return 0
+        try:
+            written = os.write(self.master, data)
+        except OSError:
+            written = 0
+        self._trim_backlog()
+        return written
+
+    def _trim_backlog(self) -> None:
+        try:
+            waiting = _INT.unpack(fcntl.ioctl(self._slave, termios.FIONREAD,
+                                              _INT.pack(0)))[0]
+            if waiting > MAX_BACKLOG_BYTES:
+                termios.tcflush(self._slave, termios.TCIFLUSH)
+        except (OSError, TypeError):
+            pass
+
+    def remove_link(self) -> None:
+        """Remove the symlink if it still points at this pty."""
+        try:
+            if self.link.is_symlink() and os.readlink(self.link) == self.slave_name:
+                self.link.unlink()
+        except OSError:
+            pass
+
+
+class _Flags:
+    """Signal flags set by the handlers."""
+
+    def __init__(self) -> None:
+        self.stop = False
+        self.vanish = False
+
+
+def _install_signals(flags: _Flags) -> None:
+    def on_stop(signum, frame):
+        flags.stop = True
+
+    def on_usr1(signum, frame):
+        flags.vanish = True
+
+    signal.signal(signal.SIGINT, on_stop)
+    signal.signal(signal.SIGTERM, on_stop)
+    signal.signal(signal.SIGUSR1, on_usr1)
+
+
+def _announce(port: PtyPort) -> None:
+    print(READY.format(link=port.link, slave=port.slave_name), flush=True)
+
+
+def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, log: EventLog,
+          flags: _Flags, args: argparse.Namespace) -> None:
+    t0 = time.monotonic()
+    next_tick = t0
+    reopen_at: Optional[float] = None
+    while not flags.stop:
+        now = time.monotonic()
+        if args.duration is not None and now - t0 >= args.duration:
+            break
+        if flags.vanish:
+            flags.vanish = False
+            port.close()
+            reopen_at = now + args.reopen_delay
+            print(f'virtual device: port closed (SIGUSR1), reopening in {args.reopen_delay} s',
+                  file=sys.stderr, flush=True)
+        if reopen_at is not None and now >= reopen_at:
+            reopen_at = None
+            port.publish()
+            _announce(port)
+        device_now = args.clock_start_us + int((now - t0) * 1e6)
+        data = port.read()
+        out = device.advance_to(device_now)
+        if data:
+            device.receive(data)
+            out += device.advance_to(device_now)
+        port.write(noise.apply(out))
+        log.maybe_flush(now)
+        next_tick += TICK_S
+        if next_tick < now:
+            next_tick = now + TICK_S
+        timeout = max(0.0, next_tick - time.monotonic())
+        if port.master is not None:
+            try:
+                select.select([port.master], [], [], timeout)
+            except (InterruptedError, OSError, ValueError):
+                pass
+        else:
+            time.sleep(timeout)
+
+
+def run(args: argparse.Namespace) -> int:
+    """
+    Run the virtual device until SIGINT/SIGTERM or ``--duration``; return 0.
+
+    :raises ConfigError: for an option out of range.
+    :raises LinkError: if the pty or the symlink cannot be made.
+    """
+    _check_args(args)
+    handle = None
+    if args.events:
+        try:
+            handle = open(args.events, 'w', encoding='utf-8')
+        except OSError as err:
+            raise ConfigError(f'--events {args.events}: cannot open for writing: {err}') \
+                from err
+    log = EventLog(handle)
+    flags = _Flags()
+    _install_signals(flags)
+    device = VirtualStimulator(args.subject, args.seed, on_event=log,
+                               start_us=args.clock_start_us)
+    port = PtyPort(Path(args.link))
+    try:
+        port.publish()
+        _announce(port)
+        _loop(device, port, LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed),
+              log, flags, args)
+    finally:
+        port.write(device.power_off('shutdown'))
+        log.maybe_flush(time.monotonic(), force=True)
+        port.remove_link()
+        port.close()
+        if handle is not None:
+            handle.close()
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Console script ``virtual_device``: parse the options and run."""
+    parser = argparse.ArgumentParser(prog='virtual_device',
+                                     description='simulated stimulator + wrist on a pty')
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except WristFesError as err:
+        print(f'virtual_device: error: {err}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

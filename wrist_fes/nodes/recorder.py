@@ -1,0 +1,192 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The ``recorder`` node: records topics to a rosbag2 MCAP bag without rosbag2.
+
+For installs without ``ros2 bag`` (the pip wheels): each topic of ``topics``
+is subscribed with its type (the system's topics are known; others are given
+as ``name:pkg/msg/Type``) and written as raw CDR with its receive time
+(ns) through :class:`wrist_fes.core.bagio.BagWriter`. Every ``split_s`` the
+open file is closed and metadata.yaml rewritten, so a SIGKILL loses at most
+the last ``split_s``; SIGINT/SIGTERM close the bag cleanly. The bag is
+readable by ``ros2 bag info/play`` and rosbags. Replaying a bag that holds
+``stim/pulse_width`` would drive the stimulator: see docs/recording.md.
+"""
+
+from datetime import datetime
+import importlib
+from pathlib import Path
+import sys
+from typing import Dict, List, Tuple
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data, QoSProfile
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Bool, Float64, Float64MultiArray
+
+from wrist_fes.core import bagio
+from wrist_fes.core.errors import BagError, ConfigError
+
+# topic -> (message class, sensor stream: best-effort subscription)
+KNOWN_TOPICS: Dict[str, Tuple[type, bool]] = {
+    'imu/data_raw': (Imu, True),
+    'stim/applied_pulse_width': (Float64, True),
+    'stim/armed': (Bool, False),
+    'stim/pulse_width': (Float64, False),
+    'wrist/angle': (Float64, True),
+    'joint_states': (JointState, True),
+    'wrist/reference': (Float64, False),
+    'wiener_pid/state': (Float64MultiArray, False),
+    'diagnostics': (DiagnosticArray, False),
+}
+COMMAND_TOPICS = ('stim/pulse_width', 'wrist/reference')
+RELIABLE = QoSProfile(depth=100)
+
+
+def msgtype_of(cls: type) -> str:
+    """Return the rosbag2 type name of an rclpy message class ('std_msgs/msg/Float64')."""
+    return f'{cls.__module__.split(".")[0]}/msg/{cls.__name__}'
+
+
+def message_class(msgtype: str) -> type:
+    """
+    Import the rclpy class of ``pkg/msg/Type``.
+
+    :raises ConfigError: if the type cannot be imported.
+    """
+    parts = msgtype.split('/')
+    if len(parts) != 3 or parts[1] != 'msg':
+        raise ConfigError(f'message type {msgtype!r} is not of the form pkg/msg/Type')
+    try:
+        return getattr(importlib.import_module(f'{parts[0]}.msg'), parts[2])
+    except (ImportError, AttributeError) as err:
+        raise ConfigError(f'message type {msgtype!r} cannot be imported: {err}') from err
+
+
+def parse_topics(specs: List[str]) -> List[Tuple[str, type, bool]]:
+    """
+    Return (topic, message class, sensor stream) per spec 'name' or 'name:pkg/msg/Type'.
+
+    :raises ConfigError: naming an unknown topic without a type, and the known ones.
+    """
+    result = []
+    for spec in specs:
+        name, _, msgtype = spec.strip().partition(':')
+        key = name.lstrip('/')
+        if msgtype:
+            result.append((name, message_class(msgtype), False))
+        elif key in KNOWN_TOPICS:
+            cls, sensor = KNOWN_TOPICS[key]
+            result.append((name, cls, sensor))
+        else:
+            raise ConfigError(f'parameter topics: {spec!r} is not a known topic; give its '
+                              f'type as name:pkg/msg/Type or use one of '
+                              f'{", ".join(KNOWN_TOPICS)}')
+    if not result:
+        raise ConfigError('parameter topics is empty: allowed a list of one or more topics')
+    return result
+
+
+class _TopicSink:
+    """A raw subscription's callback: hands the CDR bytes to the recorder."""
+
+    def __init__(self, recorder: 'Recorder') -> None:
+        self.recorder = recorder
+        self.topic = ''
+
+    def __call__(self, raw: bytes) -> None:
+        self.recorder.record(self.topic, raw)
+
+
+class Recorder(Node):
+    """Subscribes to topics and writes them to an MCAP session bag."""
+
+    def __init__(self) -> None:
+        super().__init__('recorder')
+        output = self.declare_parameter('output', '', ParameterDescriptor(
+            description='bag folder to create (must not exist); '
+                        "'' gives runs/record_<date_time>", read_only=True)).value
+        specs = self.declare_parameter('topics', list(KNOWN_TOPICS), ParameterDescriptor(
+            description="topics to record: 'name' (known types) or 'name:pkg/msg/Type'",
+            read_only=True)).value
+        split_s = self.declare_parameter('split_s', 60.0, ParameterDescriptor(
+            description='close a file and rewrite metadata.yaml this often, s '
+                        '(0: one file at the end; else 1 to 3600)', read_only=True)).value
+        if not (split_s == 0.0 or 1.0 <= split_s <= 3600.0):
+            raise ConfigError(f'parameter split_s={split_s!r} is out of range: allowed 0 '
+                              'or 1 to 3600 s')
+        topics = parse_topics(list(specs))
+        path = Path(output) if output else Path(
+            'runs') / f'record_{datetime.now().strftime("%Y%m%d_%H%M%S")}'
+        bagio.check_writable(path.parent, 0)
+        self.writer = bagio.BagWriter(path, custom_data={'wrist_fes.recorder': 'v1'})
+        self.count = 0
+        names = []
+        for name, cls, sensor in topics:
+            sink = _TopicSink(self)
+            sub = self.create_subscription(cls, name, sink, qos_profile_sensor_data
+                                           if sensor else RELIABLE, raw=True)
+            sink.topic = sub.topic_name  # fully resolved: '/wrist/angle'
+            self.writer.add_topic(sink.topic, msgtype_of(cls))
+            names.append(sink.topic)
+        if split_s:
+            self.create_timer(split_s, self._split)
+        self.path = path
+        self.get_logger().info(f'recording {len(names)} topics to {path}: {", ".join(names)}')
+        commands = [n for n in names if n.lstrip('/') in COMMAND_TOPICS]
+        if commands:
+            self.get_logger().warning(
+                f'this bag holds command topics ({", ".join(commands)}): `ros2 bag play` '
+                'would publish them and drive the stimulator. Play it with --topics '
+                '(leaving them out) or --remap /stim/pulse_width:=/replay/stim/pulse_width; '
+                'the bridge refuses commands while two publishers are on stim/pulse_width.')
+
+    def record(self, topic: str, raw: bytes) -> None:
+        """Write one serialized message with its receive time."""
+        self.writer.write(topic, self.get_clock().now().nanoseconds, raw)
+        self.count += 1
+
+    def _split(self) -> None:
+        part = self.writer.close_part()
+        if part is not None:
+            self.get_logger().debug(f'closed {part.file} ({part.message_count} messages)')
+
+    def close(self) -> None:
+        """Close the open file and write metadata.yaml."""
+        self.writer.close()
+        # after SIGINT the context is down: log under a name that is not the node's
+        rclpy.logging.get_logger('wrist_fes.recorder').info(
+            f'bag closed: {self.path} ({self.count} messages, '
+            f'{self.writer.parts_closed} file(s))')
+
+
+def main(args=None) -> int:
+    """Run the recorder node; return the exit code."""
+    # rclpy's own SIGINT/SIGTERM handling wakes the executor and ends spin(); the bag
+    # needs no ROS to be closed in the finally below.
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = Recorder()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ConfigError, BagError, ParameterException) as err:
+        rclpy.logging.get_logger('recorder').error(str(err))
+        code = 2
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
