@@ -37,8 +37,10 @@ import imufusion
 import numpy as np
 
 from wrist_fes.core.complementary import (
-    apply_calibration, BiasCalibrator, FilterConfig, FilterState, update)
+    accel_offsets_from_flips, apply_calibration, BiasCalibrator, FilterConfig, FilterState,
+    update)
 from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
+from wrist_fes.core.mpu6050 import Mpu6050Model
 from wrist_fes.core.ramp import ramp_profile
 from wrist_fes.core.rig import VirtualRig
 
@@ -51,11 +53,12 @@ TRACKING = ((30.0, 10.0), (None, 3.0), (50.0, 10.0), (None, 3.0))  # (reference 
 
 @dataclass(frozen=True)
 class Recording:
-    """One run of the rig: readings (SI), the true angle (deg) per reading."""
+    """One run of the rig: readings (SI), the true angle (deg) per reading, bench offsets."""
 
     readings: List[ImuReading]
     truth_deg: np.ndarray
     n_cal: int
+    offsets_g: Tuple[float, float, float]
 
     @property
     def rest_deg(self) -> float:
@@ -70,8 +73,27 @@ def _period(rig: VirtualRig, pw_us: float, out: List[Tuple[ImuReading, float]]) 
         out.append((rig.sample(), rig.true_angle_deg))
 
 
-def _finish(samples: List[Tuple[ImuReading, float]], n_cal: int) -> Recording:
-    return Recording([s for s, _ in samples], np.array([t for _, t in samples]), n_cal)
+def bench_offsets(seed: int) -> Tuple[float, float, float]:
+    """
+    Calibrate the accelerometer on the bench: four still poses, 2 s each, before mounting.
+
+    ``Mpu6050Model(seed)`` is the same seeded sensor ``VirtualRig(seed=seed)`` carries
+    (same offsets), read here in its own noise stream so the recordings are unchanged.
+    """
+    sensor = Mpu6050Model(seed)
+
+    def pose(angle_deg: float) -> Tuple[float, float, float]:
+        reads = [sensor.scale.accel_to_si(sensor.read(angle_deg, 0.0, 0.0)[:3])
+                 for _ in range(200)]
+        return tuple(float(v) for v in np.mean(reads, axis=0))
+
+    return accel_offsets_from_flips(z_up=pose(0.0), z_down=pose(180.0), x_up=pose(90.0),
+                                    x_down=pose(-90.0))
+
+
+def _finish(samples: List[Tuple[ImuReading, float]], n_cal: int, seed: int) -> Recording:
+    return Recording([s for s, _ in samples], np.array([t for _, t in samples]), n_cal,
+                     bench_offsets(seed))
 
 
 def record_ramp(seed: int) -> Recording:
@@ -85,7 +107,7 @@ def record_ramp(seed: int) -> Recording:
         _period(rig, float(pw), samples)
     for _ in range(100):
         _period(rig, 0.0, samples)
-    return _finish(samples, n_cal)
+    return _finish(samples, n_cal, seed)
 
 
 def record_tracking(seed: int) -> Recording:
@@ -106,12 +128,14 @@ def record_tracking(seed: int) -> Recording:
             if 0.0 < u < 350.0 or (u >= 350.0 and error < 0) or (u <= 0.0 and error > 0):
                 integral += error * 0.02  # conditional integration (anti-windup)
             _period(rig, min(max(u, 0.0), 350.0), samples)
-    return _finish(samples, n_cal)
+    return _finish(samples, n_cal, seed)
 
 
-def run_ours(rec: Recording, alpha: float, calibrate: bool) -> np.ndarray:
+def run_ours(rec: Recording, alpha: float, calibrate: bool, offsets: bool = False,
+             tolerance_g: float = 0.15) -> np.ndarray:
     """Run wrist_fes.core.complementary as the node does; NaN where not valid."""
-    config = FilterConfig(alpha=alpha)
+    config = FilterConfig(alpha=alpha, accel_norm_tolerance_g=tolerance_g,
+                          accel_offset_g=rec.offsets_g if offsets else (0.0, 0.0, 0.0))
     calibrator = BiasCalibrator(config, CAL_S)
     state = FilterState()
     out = np.full(len(rec.readings), np.nan)
@@ -130,14 +154,18 @@ def run_ours(rec: Recording, alpha: float, calibrate: bool) -> np.ndarray:
 
 
 def _arrays(rec: Recording, debias: bool) -> Tuple[np.ndarray, np.ndarray]:
-    """Return (gyro rad/s, accel m/s^2) arrays for the libraries, physical axes.
+    """
+    Return (gyro rad/s, accel m/s^2) arrays for the libraries, in physical axes.
 
     The virtual sensor follows the paper's signs (ax = +g sin theta with gy = +theta'),
     which a right-handed sensor cannot have; x is flipped so that the libraries see a
-    physically consistent right-handed IMU turning about +y.
+    physically consistent right-handed IMU turning about +y. ``debias``: the gyro mean
+    and the bench accelerometer offsets are removed (the calibrated case).
     """
     gyr = np.array([r.gyro for r in rec.readings])
     acc = np.array([r.accel for r in rec.readings])
+    if debias:
+        acc = acc - np.array(rec.offsets_g) * STANDARD_GRAVITY
     acc[:, 0] *= -1.0
     if debias:
         gyr = gyr - gyr[:rec.n_cal].mean(axis=0)
@@ -193,9 +221,6 @@ LIBRARIES: Dict[str, Callable[[Recording, bool], np.ndarray]] = {
 def errors(rec: Recording, estimate: np.ndarray, tare: bool) -> Tuple[float, float, int]:
     """Return (RMSE deg, max |error| deg, invalid samples) after the calibration window."""
     est = np.asarray(estimate, dtype=float)[rec.n_cal:]
-    if tare:
-        est = est - np.nanmean(np.asarray(estimate)[:rec.n_cal]) if np.isnan(
-            est).all() else est
     truth = rec.truth_deg[rec.n_cal:] - (rec.rest_deg if tare else 0.0)
     ok = np.isfinite(est)
     err = est[ok] - truth[ok]
@@ -203,7 +228,7 @@ def errors(rec: Recording, estimate: np.ndarray, tare: bool) -> Tuple[float, flo
 
 
 def lib_tared(rec: Recording, raw: np.ndarray) -> np.ndarray:
-    """A library output tared like ours: minus its mean over the calibration window."""
+    """Tare a library's output like ours: subtract its mean over the calibration window."""
     return raw - float(np.mean(raw[:rec.n_cal]))
 
 
@@ -211,13 +236,18 @@ def accuracy_rows(seeds: Sequence[int]) -> List[Tuple[str, str, List[float]]]:
     """Return (filter, calibration, [ramp rmse, ramp max, track rmse, track max]) rows."""
     recs = [(record_ramp(s), record_tracking(s)) for s in seeds]
     cases = []
+    modes = (('none', False, False), ('bias + tare', True, False),
+             ('bias + tare + accel offsets', True, True))
     for alpha in ALPHAS:
-        for mode, (cal, tare) in (('none', (False, False)), ('bias + tare', (True, True))):
+        for mode, cal, off in modes:
             name = f'wrist_fes alpha {alpha:.2f}' + (' (default)' if alpha == 0.95 else '')
-            cases.append((name, mode, lambda r, a=alpha, c=cal: run_ours(r, a, c), tare))
+            cases.append((name, mode, lambda r, a=alpha, c=cal, o=off: run_ours(r, a, c, o),
+                          cal))
+    cases.append(('wrist_fes alpha 0.98, accel_norm_tolerance_g 0.05', modes[2][0],
+                  lambda r: run_ours(r, 0.98, True, True, 0.05), True))
     for name, fn in LIBRARIES.items():
         cases.append((name, 'none', lambda r, f=fn: f(r, False), False))
-        cases.append((name, 'bias + tare', lambda r, f=fn: lib_tared(r, f(r, True)), True))
+        cases.append((name, modes[2][0], lambda r, f=fn: lib_tared(r, f(r, True)), True))
     rows = []
     for name, mode, fn, tare in cases:
         per_seed = []
@@ -271,9 +301,34 @@ def cost_rows(n: int, repeats: int) -> List[Tuple[str, float]]:
     return out
 
 
+def _imu_stream(n: int) -> List[ImuReading]:
+    """Return 1 s at rest at 20 deg, then a 0.5 Hz, +-15 deg sway on a 0.1 deg/s drift."""
+    out = []
+    g = STANDARD_GRAVITY
+    for k in range(n):
+        moving = k >= 100
+        th = math.radians(20.0 + (15.0 * math.sin(math.pi * k * DT) + 0.001 * (k - 100)
+                                  if moving else 0.0))
+        rate = math.radians(15.0 * math.pi * math.cos(math.pi * k * DT) + 0.1) if moving \
+            else 0.0
+        out.append(ImuReading(1000.0 + k * DT, (g * math.sin(th), 0.0, g * math.cos(th)),
+                              (0.0, rate, 0.0)))
+    return out
+
+
 def node_delay(seconds: float) -> Dict[str, object]:
-    """Start angle_filter as a process, publish Imu at 100 Hz, time wrist/angle and joint_states."""
+    """
+    Start angle_filter as a process; publish Imu at 100 Hz; time its two outputs.
+
+    The delay is the monotonic time an output was received here minus the time the
+    IMU message it came from was published here (both in this process; the receiving
+    executor spins in its own thread). joint_states is matched by its stamp,
+    wrist/angle by its value (equal to joint_states' position in deg).
+    """
+    import threading
+
     import rclpy
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from sensor_msgs.msg import Imu, JointState
     from std_msgs.msg import Float64
@@ -289,53 +344,38 @@ def node_delay(seconds: float) -> Dict[str, object]:
     proc = subprocess.Popen([str(exe), '--ros-args', '-p', 'calibration_s:=0.5'], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
+    sent: Dict[int, float] = {}
+    joint_rx: List[Tuple[int, float]] = []
+    angle_rx: List[Tuple[float, float]] = []
     rclpy.init()
     node = Node('bench_angle_filter')
-    sent: Dict[int, float] = {}
-    joints: Dict[float, Tuple[int, float]] = {}
-    joint_delay: List[float] = []
-    angle_delay: List[float] = []
-    angles: List[Tuple[float, float]] = []
-
-    def on_joint(msg: JointState) -> None:
-        now = time.monotonic()
-        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        if ns in sent:
-            joint_delay.append(now - sent[ns])
-            joints[round(math.degrees(msg.position[0]), 9)] = (ns, now)
-
-    def on_angle(msg: Float64) -> None:
-        angles.append((msg.data, time.monotonic()))
-
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
     try:
         pub = node.create_publisher(Imu, 'imu/data_raw', 10)
-        node.create_subscription(JointState, 'joint_states', on_joint, 100)
-        node.create_subscription(Float64, 'wrist/angle', on_angle, 100)
+        node.create_subscription(
+            JointState, 'joint_states', lambda m: joint_rx.append(
+                (m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                 time.monotonic(), m.position[0])), 100)
+        node.create_subscription(
+            Float64, 'wrist/angle', lambda m: angle_rx.append((m.data, time.monotonic())), 100)
+        spinner.start()
         deadline = time.monotonic() + 30.0
         while (pub.get_subscription_count() < 1 or node.count_publishers('wrist/angle') < 1) \
                 and time.monotonic() < deadline:
-            rclpy.spin_once(node, timeout_sec=0.05)
-        n = int(seconds / DT)
+            time.sleep(0.05)
         next_t = time.monotonic()
-        for k in range(n):
-            th = math.radians(20.0 + 15.0 * math.sin(2 * math.pi * 0.5 * k * DT)) if k > 100 \
-                else math.radians(20.0)
-            rate = math.radians(15.0 * 2 * math.pi * 0.5 * math.cos(math.pi * k * DT)) \
-                if k > 100 else 0.0
-            g = STANDARD_GRAVITY
-            msg = imu_msg_from_reading(
-                ImuReading(1000.0 + k * DT, (g * math.sin(th), 0.0, g * math.cos(th)),
-                           (0.0, rate, 0.0)), 'imu_link', 1e-4, 1e-6)
+        for reading in _imu_stream(int(seconds / DT)):
+            msg = imu_msg_from_reading(reading, 'imu_link', 1e-4, 1e-6)
             ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             sent[ns] = time.monotonic()
             pub.publish(msg)
             next_t += DT
-            while time.monotonic() < next_t:
-                rclpy.spin_once(node, timeout_sec=max(0.0, next_t - time.monotonic()))
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
+            time.sleep(max(0.0, next_t - time.monotonic()))
+        time.sleep(1.0)
     finally:
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
         if proc.poll() is None:
@@ -345,10 +385,16 @@ def node_delay(seconds: float) -> Dict[str, object]:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait(timeout=5)
-    for value, t_rx in angles:
-        match = joints.get(round(value, 9))
-        if match is not None:
-            angle_delay.append(t_rx - sent[match[0]])
+    joint_delay = [t - sent[ns] for ns, t, _ in joint_rx if ns in sent]
+    by_value: Dict[float, List[int]] = {}
+    for ns, _, pos in joint_rx:
+        by_value.setdefault(round(math.degrees(pos), 9), []).append(ns)
+    angle_delay = []
+    for value, t_rx in angle_rx:  # the latest sample with this value sent before receipt
+        candidates = [sent[ns] for ns in by_value.get(round(value, 9), ())
+                      if ns in sent and sent[ns] <= t_rx]
+        if candidates:
+            angle_delay.append(t_rx - max(candidates))
     return {'sent': len(sent), 'joint': joint_delay, 'angle': angle_delay}
 
 
@@ -381,6 +427,7 @@ def main(argv=None) -> int:
         result = node_delay(seconds)
         print(f'\n## Node end-to-end delay (Imu published -> received here, 100 Hz, '
               f'{seconds:g} s, localhost)\n')
+        print('The first 0.5 s (calibration_s) give no output by design.\n')
         print('| topic | received / sent | p50 (ms) | p99 (ms) | max (ms) |')
         print('|---|---|---|---|---|')
         for topic, key in (('wrist/angle', 'angle'), ('joint_states', 'joint')):

@@ -21,6 +21,7 @@ Run: ``.venv/bin/python benchmarks/bench_identification.py [--quick] [--seed N]`
 """
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -33,6 +34,7 @@ from wrist_fes.core.complementary import (apply_calibration, BiasCalibrator, Fil
 from wrist_fes.core.identification import (DEFAULT_STRUCTURES, find_trials, fit_structure,
                                            IdentificationReport, identify,
                                            PAPER_BEST_FIT_PERCENT, Trial)
+from wrist_fes.core.paper import TABLE3
 from wrist_fes.core.ramp import ramp_profile
 from wrist_fes.core.rig import SAMPLE_PERIOD_US, VirtualRig
 
@@ -50,7 +52,9 @@ def record_session(subject: str, seed: int, trials: int, rest_s: float
     10 ms IMU sample (rig clock, s).
     """
     rig = VirtualRig(subject, seed)
-    config = FilterConfig()
+    # The rig's MPU6050 model has zero-g offsets and noise that put | |a| - 1 g | above the
+    # default 0.05 g rest threshold for most seeds; 0.15 g accepts a still wrist.
+    config = FilterConfig(rest_accel_threshold_g=0.15)
     calibrator = BiasCalibrator(config, 2.0)
     state = FilterState()
     pw_t: List[float] = []
@@ -96,16 +100,17 @@ def record_session(subject: str, seed: int, trials: int, rest_s: float
     return filtered, true
 
 
-def fit_times(trials: List[Trial], repeats: int) -> Dict[str, float]:
-    """Return the median time (s) of one fit of each structure on all usable trials."""
+def fit_times(trials: List[Trial], repeats: int) -> Dict[str, Tuple[float, float]]:
+    """Return (wall, CPU) median times (s) of one fit of each structure on all usable trials."""
     out = {}
     for name in DEFAULT_STRUCTURES:
-        samples = []
+        wall, cpu = [], []
         for _ in range(repeats):
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             fit_structure(name, trials)
-            samples.append(time.perf_counter() - start)
-        out[name] = statistics.median(samples)
+            wall.append(time.perf_counter() - start)
+            cpu.append(time.process_time() - start_cpu)
+        out[name] = (statistics.median(wall), statistics.median(cpu))
     return out
 
 
@@ -115,15 +120,15 @@ def _cell(mean: float, sd: float) -> str:
 
 def print_tables(reports: Dict[str, IdentificationReport],
                  true_reports: Dict[str, IdentificationReport],
-                 times: Dict[str, Dict[str, float]], args: argparse.Namespace) -> bool:
+                 times: Dict[str, Dict[str, Tuple[float, float]]],
+                 args: argparse.Namespace) -> bool:
     """Print the Markdown tables; return True if the targets are met."""
     n_it = len(next(iter(reports.values())).structures[0].iterations)
     print(f'## Identification on the virtual subjects (seed {args.seed}, '
           f'{args.trials} ramps, {args.rest:g} s rest, complementary-filter angle)\n')
     heads = []
     for code in reports:
-        heads += [f'{code} it{i + 1}' for i in range(n_it)]
-        heads += [f'{code} held-out', f'{code} fit time (s)']
+        heads += [f'{code} it{i + 1}' for i in range(n_it)] + [f'{code} held-out']
     print('| structure | ' + ' | '.join(heads) + ' |')
     print('|---' * (len(heads) + 1) + '|')
     for name in DEFAULT_STRUCTURES:
@@ -132,15 +137,23 @@ def print_tables(reports: Dict[str, IdentificationReport],
             result = report.structure(name)
             cells += [_cell(it.mean_percent, it.sd_percent) for it in result.iterations]
             mark = ' (kept)' if report.kept == name else ''
-            cells += [_cell(*result.held_out) + mark, f'{times[code][name]:.3f}']
+            cells += [_cell(*result.held_out) + mark]
         print(f'| {name} | ' + ' | '.join(cells) + ' |')
     paper = []
     for code in reports:
-        paper += [''] * n_it + [f'{PAPER_BEST_FIT_PERCENT[code]:.2f} (chosen iteration)', '']
+        paper += [_cell(*TABLE3[code][i]) for i in range(n_it)]
+        paper += [f'{PAPER_BEST_FIT_PERCENT[code]:.2f} (chosen iteration)']
     print('| paper, Table 3 | ' + ' | '.join(paper) + ' |')
     print('\nit<k>: mean +- sd of the % best fit on the two validation trials of iteration k;'
-          ' held-out: mean +- sd of the three iteration means; fit time: one fit on all '
-          f'usable trials, median of {args.repeats}.\n')
+          ' held-out: mean +- sd of the three iteration means.\n')
+    print(f'## Fit time: one fit on all usable trials (s), median of {args.repeats}\n')
+    print('| structure | ' + ' | '.join(f'{c} wall | {c} CPU' for c in reports) + ' |')
+    print('|---' * (2 * len(reports) + 1) + '|')
+    for name in DEFAULT_STRUCTURES:
+        cells = [f'{times[c][name][0]:.3f} | {times[c][name][1]:.3f}' for c in reports]
+        print(f'| {name} | ' + ' | '.join(cells) + ' |')
+    print(f'\nwall: perf_counter; CPU: process_time of this process (load average '
+          f'{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs at the end).\n')
     print('## Kept model: filtered angle vs true angle (same trials, same splits)\n')
     print('| subject | kept | held-out, filtered angle | held-out, true angle | '
           'best iteration (filtered) |')
@@ -153,7 +166,8 @@ def print_tables(reports: Dict[str, IdentificationReport],
               f'{_cell(*true_kept.held_out)} | {kept.best.iteration}: '
               f'{_cell(kept.best.mean_percent, kept.best.sd_percent)} |')
         ok &= kept.held_out[0] >= TARGET_PERCENT
-    slowest = max(t for per in times.values() for t in per.values())
+    slowest = max(t[0] for per in times.values() for t in per.values())
+    slowest_cpu = max(t[1] for per in times.values() for t in per.values())
     ok_time = slowest < TARGET_FIT_S
     print('\n## Targets\n')
     print('| target | measured | met |')
@@ -162,7 +176,7 @@ def print_tables(reports: Dict[str, IdentificationReport],
     print(f'| kept held-out >= {TARGET_PERCENT:g} % on S1 and S2 | lowest {worst:.2f} % | '
           f'{"yes" if ok else "no"} |')
     print(f'| fit time < {TARGET_FIT_S:g} s per structure (10 trials) | slowest {slowest:.3f} s '
-          f'| {"yes" if ok_time else "no"} |')
+          f'wall, {slowest_cpu:.3f} s CPU | {"yes" if ok_time else "no"} (wall) |')
     return ok and ok_time
 
 

@@ -15,6 +15,7 @@ from typing import List, Optional, Tuple
 import pytest
 import rclpy
 from rclpy.node import Node
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -56,6 +57,8 @@ class Bench(Node):
         self.joints: List[Tuple[int, float, float]] = []  # (stamp ns, rad, rad/s)
         self.create_subscription(Float64, 'wrist/angle', self._on_angle, 100)
         self.create_subscription(JointState, 'joint_states', self._on_joint, 100)
+        self.diagnostics: List[dict] = []
+        self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics, 10)
         self.client = self.create_client(Trigger, 'angle_filter/calibrate')
         self.k = 0
 
@@ -66,6 +69,11 @@ class Bench(Node):
         assert list(msg.name) == ['wrist_flexion']
         ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         self.joints.append((ns, msg.position[0], msg.velocity[0]))
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name == 'angle_filter: wrist angle':
+                self.diagnostics.append({kv.key: kv.value for kv in status.values})
 
     def spin_until(self, done, timeout: float) -> bool:
         """Spin until ``done()`` is true or ``timeout`` (s) passes; return done()."""
@@ -177,6 +185,12 @@ def test_nan_input_stops_the_angle_until_data_is_good_again(procs, bench):
     assert not stamps & set(nans), 'an angle was published for a NaN sample'
     assert len(bench.angles) == len(bench.joints)
     assert all(math.isfinite(a) for a in bench.angles)
+    # ... and the skipped samples are counted in diagnostics (1 Hz).
+    assert bench.spin_until(lambda: bench.diagnostics and int(
+        bench.diagnostics[-1]['count_rejected_nonfinite']) > 0, 3.0)
+    last = bench.diagnostics[-1]
+    assert 0 < int(last['count_rejected_nonfinite']) <= len(nans)
+    assert last['calibration'] == 'done'
 
 
 @pytest.mark.ros
@@ -212,3 +226,28 @@ def test_bad_parameter_exits_nonzero_naming_it(procs, arg, text):
     proc = procs.start('angle_filter', ['angle_filter', '--ros-args', '-p', arg])
     assert proc.wait_exit(timeout=30) != 0
     proc.wait_for(text, timeout=1)
+
+
+def _defaults():
+    from wrist_fes.nodes.angle_filter import PARAMETERS
+    return {name: default for name, default, _, _ in PARAMETERS}
+
+
+def test_default_parameters_give_the_paper_filter():
+    from wrist_fes.nodes.angle_filter import config_from_parameters
+    config, calibration_s = config_from_parameters(_defaults())
+    assert config.alpha == 0.95 and config.nominal_dt_s == pytest.approx(0.01)
+    assert (config.accel_axis, config.gyro_axis, config.sign) == ('x', 'y', 1)
+    assert calibration_s == 2.0
+
+
+@pytest.mark.parametrize('name,value,text', [
+    ('nominal_rate_hz', 0.5, r'nominal_rate_hz=0\.5 is out of range: allowed \[1, 1000\] Hz'),
+    ('calibration_s', 61.0, r'calibration_s=61\.0 is out of range: allowed \[0, 60\] s'),
+    ('accel_norm_tolerance_g', 0.0, r'accel_norm_tolerance_g=0\.0 is out of range'),
+])
+def test_parameter_mapping_rejects_bad_values_naming_them(name, value, text):
+    from wrist_fes.core.errors import ConfigError
+    from wrist_fes.nodes.angle_filter import config_from_parameters
+    with pytest.raises(ConfigError, match=text):
+        config_from_parameters({**_defaults(), name: value})

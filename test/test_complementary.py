@@ -2,6 +2,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """Unit tests of the complementary filter (paper Eq. 4-6) and its rest calibration."""
 
+from dataclasses import replace
 import math
 import random
 
@@ -9,10 +10,11 @@ from hypothesis import given, settings, strategies as st
 import pytest
 
 from wrist_fes.core.complementary import (
-    accel_angle_rad, apply_calibration, BiasCalibrator, CalibrationResult, FilterConfig,
-    FilterState, run, Status, update)
+    accel_angle_rad, accel_offsets_from_flips, apply_calibration, BiasCalibrator,
+    CalibrationResult, FilterConfig, FilterState, run, Status, update)
 from wrist_fes.core.errors import ConfigError
 from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
+from wrist_fes.core.rig import VirtualRig
 
 G = STANDARD_GRAVITY
 DT = 0.01
@@ -157,18 +159,18 @@ def test_calibration_with_datasheet_noise_estimates_bias_within_noise():
 def test_calibrator_refuses_when_gyro_rate_varies():
     config = FilterConfig()
     calibrator = BiasCalibrator(config, 1.0)
-    for k in range(101):  # a 2 Hz, +-10 deg/s wobble with the accelerometer at rest
-        calibrator.add(sample(k * DT, 0.0, rate_dps=10.0 * math.sin(4 * math.pi * k * DT)))
+    for k in range(101):  # a 2 Hz, +-30 deg/s wobble with the accelerometer at rest
+        calibrator.add(sample(k * DT, 0.0, rate_dps=30.0 * math.sin(4 * math.pi * k * DT)))
     result = calibrator.evaluate()
     assert not result.ok
     assert 'gyro rate' in result.reason and 'rest_rate_threshold_dps' in result.reason
-    assert result.rate_dev_dps == pytest.approx(10.0, rel=0.05)
+    assert result.rate_dev_dps == pytest.approx(30.0, rel=0.05)
 
 
 def test_calibrator_refuses_when_acceleration_magnitude_is_off():
     calibrator = BiasCalibrator(FilterConfig(), 1.0)
     for k in range(101):
-        calibrator.add(sample(k * DT, 0.0, g_scale=1.0 + 0.2 * math.sin(k)))
+        calibrator.add(sample(k * DT, 0.0, g_scale=1.0 + 0.3 * math.sin(k)))
     result = calibrator.evaluate()
     assert not result.ok
     assert 'acceleration magnitude' in result.reason
@@ -182,8 +184,30 @@ def test_calibrator_refuses_slow_steady_rotation_that_the_gyro_mistakes_for_bias
         calibrator.add(sample(k * DT, 5.0 * k * DT, rate_dps=5.0))
     result = calibrator.evaluate()
     assert not result.ok
-    assert 'tilt drifts' in result.reason
+    assert 'tilt drifts' in result.reason and 'rest_drift_threshold_dps' in result.reason
     assert result.tilt_rate_dps == pytest.approx(5.0, rel=0.05)
+
+
+def test_constant_accelerometer_offset_is_not_motion():
+    calibrator = BiasCalibrator(FilterConfig(), 1.0)
+    for k in range(101):  # |a| = 1.2 g throughout: an offset, not a movement
+        calibrator.add(sample(k * DT, 3.0, g_scale=1.2))
+    result = calibrator.evaluate()
+    assert result.ok, result.reason
+    assert result.tare_deg == pytest.approx(3.0)
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_defaults_accept_the_virtual_subjects_resting_tremor(seed):
+    rig = VirtualRig(subject='S1', seed=seed)
+    rig.rest(1.0)
+    calibrator = BiasCalibrator(FilterConfig(), 2.0)
+    for r in rig.rest(2.0):
+        calibrator.add(r)
+    result = calibrator.evaluate()
+    assert result.ok, result.reason
+    assert result.rate_dev_dps > 1.0  # the tremor is there ...
+    assert result.bias_dps == pytest.approx(rig.imu.gyro_bias_dps[1], abs=0.3)  # ... averages
 
 
 def test_calibrator_refuses_until_window_is_full_and_gap_empties_it():
@@ -306,6 +330,32 @@ def test_first_sample_with_bad_norm_does_not_initialise():
     assert out.angle_deg == pytest.approx(30.0)
 
 
+def test_accel_offsets_from_flips_recover_offsets_despite_mounting_roll():
+    offset = (0.021, -0.013, 0.047)  # g
+    roll = math.radians(1.5)
+
+    def pose(fx: float, fz: float):
+        return tuple(G * (f + o) for f, o in zip(
+            (fx, fz * math.sin(roll), fz * math.cos(roll)), offset))
+
+    found = accel_offsets_from_flips(z_up=pose(0.0, 1.0), z_down=pose(0.0, -1.0),
+                                     x_up=pose(1.0, 0.0), x_down=pose(-1.0, 0.0))
+    assert found == pytest.approx(offset, abs=1e-12)
+
+
+def test_accel_offsets_are_removed_before_eq5():
+    offset = (0.02, 0.0, -0.04)
+    th = math.radians(50.0)
+    reading = ImuReading(0.0, (G * (math.sin(th) + offset[0]), 0.0,
+                               G * (math.cos(th) + offset[2])), (0.0, 0.0, 0.0))
+    _, raw = update(FilterConfig(), FilterState(), reading)
+    _, fixed = update(FilterConfig(accel_offset_g=offset), FilterState(), reading)
+    assert abs(raw.angle_deg - 50.0) > 1.0  # what an uncalibrated sensor costs at 50 deg
+    assert fixed.angle_deg == pytest.approx(50.0, abs=1e-9)
+    kept = replace(FilterConfig(accel_offset_g=offset), alpha=0.9)
+    assert kept.accel_offset_si == pytest.approx(tuple(G * o for o in offset))
+
+
 def test_other_axes_are_selectable():
     config = FilterConfig(accel_axis='y', gyro_axis='x')
     th = math.radians(33.0)
@@ -323,9 +373,11 @@ def test_other_axes_are_selectable():
     ('sign', 2), ('sign', True), ('sign', 1.0), ('gap_factor', 1.0),
     ('accel_norm_tolerance_g', 0.0), ('accel_norm_timeout_s', -1.0),
     ('rest_accel_threshold_g', 0.0), ('rest_rate_threshold_dps', -2.0),
+    ('rest_drift_threshold_dps', 0.0), ('accel_offset_g', (0.3, 0.0, 0.0)),
+    ('accel_offset_g', (0.0, 0.0)), ('accel_offset_g', (math.nan, 0.0, 0.0)),
 ])
 def test_config_rejects_bad_value_naming_it(field, value):
-    with pytest.raises(ConfigError, match=field if field != 'gyro_axis' else 'gyro_axis'):
+    with pytest.raises(ConfigError, match=field):
         FilterConfig(**{field: value})
 
 

@@ -140,3 +140,19 @@ def test_bit_flips_and_truncation_are_detected_never_raised(message, seq, data):
     assert decoder.bad >= 1
     follow = decoder.feed(p.encode_frame(p.Arm(False), 1))
     assert follow == [p.Packet(seq=1, message=p.Arm(False))]
+
+
+def test_frame_with_line_noise_glued_before_it_is_recovered():
+    good = p.encode_frame(p.Sample(5, 1, 2, 16384, 0, 0, 0, 100, 1), 11)
+    decoder = p.StreamDecoder()
+    packets = decoder.feed(b'\x00\x13\x37\xfe' + good)
+    assert packets == [p.Packet(11, p.Sample(5, 1, 2, 16384, 0, 0, 0, 100, 1))]
+    assert (decoder.bad, decoder.resynced, decoder.ok) == (1, 1, 1)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.binary(min_size=1, max_size=40).filter(lambda b: 0 not in b), messages)
+def test_any_noise_prefix_never_yields_a_wrong_message(noise, message):
+    decoder = p.StreamDecoder()
+    packets = decoder.feed(b'\x00' + noise + p.encode_frame(message, 3))
+    assert all(pk == p.Packet(3, message) for pk in packets)

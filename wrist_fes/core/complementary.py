@@ -40,7 +40,7 @@ from typing import Deque, Iterable, List, Optional, Tuple
 import numpy as np
 
 from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
+from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY, Vector3
 
 AXES = ('x', 'y', 'z')
 MPU6050_MAX_RATE_RAD_S = math.radians(2000.0)  # the largest gyro full scale, rad/s
@@ -82,7 +82,8 @@ class FilterConfig:
 
     ``alpha`` is the gyro weight of Eq. 4 (the paper: 0.95; beta = 1 - alpha). At the
     nominal period the filter's time constant is ``alpha * dt / (1 - alpha)`` (0.19 s
-    at 0.95 and 100 Hz).
+    at 0.95 and 100 Hz). ``accel_offset_g`` (g, per axis) is subtracted from the
+    accelerometer before Eq. 5 and the norm test (see :func:`accel_offsets_from_flips`).
     """
 
     alpha: float = 0.95
@@ -97,6 +98,9 @@ class FilterConfig:
     rest_accel_threshold_g: float = 0.15
     rest_rate_threshold_dps: float = 15.0
     rest_drift_threshold_dps: float = 1.0
+    accel_offset_g: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    accel_offset_si: Tuple[float, float, float] = field(init=False, repr=False, compare=False,
+                                                        default=(0.0, 0.0, 0.0))
     accel_index: Tuple[int, int, int] = field(init=False, repr=False, compare=False,
                                               default=(0, 1, 2))
     gyro_index: int = field(init=False, repr=False, compare=False, default=1)
@@ -131,6 +135,15 @@ class FilterConfig:
                      low_open=True, unit='deg/s')
         _check_range('rest_drift_threshold_dps', self.rest_drift_threshold_dps, 0.0, 100.0,
                      low_open=True, unit='deg/s')
+        offsets = self.accel_offset_g
+        if not (isinstance(offsets, (tuple, list)) and len(offsets) == 3):
+            raise ConfigError(f'accel_offset_g={offsets!r} is not allowed: three offsets '
+                              '(x, y, z) in g, each in [-0.2, 0.2]')
+        for value in offsets:
+            _check_range('accel_offset_g', value, -0.2, 0.2, unit='g (each of x, y, z)')
+        object.__setattr__(self, 'accel_offset_g', tuple(float(v) for v in offsets))
+        object.__setattr__(self, 'accel_offset_si',
+                           tuple(float(v) * STANDARD_GRAVITY for v in offsets))
         i = AXES.index(self.accel_axis)
         others = tuple(k for k in range(3) if k != i)
         object.__setattr__(self, 'accel_index', (i, *others))
@@ -222,6 +235,25 @@ def accel_norm_error_g(accel: Tuple[float, float, float]) -> float:
     return abs(math.hypot(accel[0], accel[1], accel[2]) / STANDARD_GRAVITY - 1.0)
 
 
+def accel_offsets_from_flips(z_up: Vector3, z_down: Vector3, x_up: Vector3,
+                             x_down: Vector3) -> Tuple[float, float, float]:
+    """
+    Return the accelerometer zero-g offsets (g) from four resting poses of the sensor.
+
+    A bench calibration before mounting: each argument is the mean acceleration (m/s^2)
+    over a few seconds with the sensor still and the named axis pointing up or down
+    (gravity then reads +1 g or -1 g on it). The offset of an axis is the mean of its
+    up and down readings; y, which these poses keep horizontal, is the mean over all
+    four. Feed the result to :attr:`FilterConfig.accel_offset_g`. Offsets matter because
+    Eq. 5 turns them into an angle error that changes with the angle, which a tare at
+    rest cannot remove.
+    """
+    g = STANDARD_GRAVITY
+    return ((x_up[0] + x_down[0]) / (2.0 * g),
+            (z_up[1] + z_down[1] + x_up[1] + x_down[1]) / (4.0 * g),
+            (z_up[2] + z_down[2]) / (2.0 * g))
+
+
 def _reject(state: FilterState, reading: ImuReading, status: Status,
             **changes) -> Tuple[FilterState, FilterOutput]:
     """Count a sample that gives no valid angle; the output repeats the last angle."""
@@ -257,6 +289,9 @@ def update(config: FilterConfig, state: FilterState,
         return _reject(state, reading, Status.REJECTED_RANGE)
     rate = config.sign * (raw_rate - state.bias_rad_s)
     accel = reading.accel
+    if config.accel_offset_g != (0.0, 0.0, 0.0):
+        off = config.accel_offset_si
+        accel = (accel[0] - off[0], accel[1] - off[1], accel[2] - off[2])
     norm_ok = accel_norm_error_g(accel) <= config.accel_norm_tolerance_g
     if not state.initialised:
         if not norm_ok:
@@ -430,17 +465,19 @@ class BiasCalibrator:
                                      f'{self.duration_s:.2f} s', duration_s=covered,
                                      n_samples=len(self._window))
         t = np.array([r.t_s for r in self._window])
-        acc = np.array([r.accel for r in self._window])
+        acc = np.array([r.accel for r in self._window]) - np.array(cfg.accel_offset_si)
         gyr = np.array([r.gyro for r in self._window])
-        with np.errstate(over='ignore', invalid='ignore'):  # absurd values: inf or nan
+        with np.errstate(all='ignore'):  # absurd values give inf or nan: refused below
             norm = np.linalg.norm(acc, axis=1)
             accel_dev = float(np.max(np.abs(norm - norm.mean()))) / STANDARD_GRAVITY
-        rate_dev = math.degrees(float(np.max(np.linalg.norm(gyr - gyr.mean(axis=0), axis=1))))
-        i, o1, o2 = cfg.accel_index
-        tilt = cfg.sign * np.arctan2(acc[:, i], np.hypot(acc[:, o1], acc[:, o2]))
-        half = len(tilt) // 2
-        drift = float(tilt[half:].mean() - tilt[:half].mean())
-        tilt_rate = abs(math.degrees(drift)) / max(t[half:].mean() - t[:half].mean(), 1e-9)
+            rate_dev = math.degrees(float(np.max(np.linalg.norm(gyr - gyr.mean(axis=0),
+                                                                axis=1))))
+            i, o1, o2 = cfg.accel_index
+            tilt = cfg.sign * np.arctan2(acc[:, i], np.hypot(acc[:, o1], acc[:, o2]))
+            half = len(tilt) // 2
+            drift = float(tilt[half:].mean() - tilt[:half].mean())
+            span = float(t[half:].mean() - t[:half].mean())
+            tilt_rate = abs(math.degrees(drift)) / max(span, cfg.nominal_dt_s)
         measures = {'t_end_s': float(t[-1]), 'duration_s': covered, 'n_samples': len(t),
                     'accel_dev_g': accel_dev, 'rate_dev_dps': rate_dev,
                     'tilt_rate_dps': tilt_rate}
@@ -454,14 +491,14 @@ class BiasCalibrator:
 
 def _motion_reason(cfg: FilterConfig, accel_dev: float, rate_dev: float,
                    tilt_rate: float) -> str:
-    """Return why the window is not at rest, or '' if it is."""
+    """Return why the window is not at rest, or '' if it is (nan counts as moving)."""
     if not accel_dev <= cfg.rest_accel_threshold_g:  # also catches nan
         return (f'wrist is moving: acceleration magnitude varies by {accel_dev:.3f} g, '
                 f'above rest_accel_threshold_g {cfg.rest_accel_threshold_g:g} g')
-    if rate_dev > cfg.rest_rate_threshold_dps:
+    if not rate_dev <= cfg.rest_rate_threshold_dps:
         return (f'wrist is moving: gyro rate varies by {rate_dev:.2f} deg/s, above '
                 f'rest_rate_threshold_dps {cfg.rest_rate_threshold_dps:g} deg/s')
-    if tilt_rate > cfg.rest_drift_threshold_dps:
+    if not tilt_rate <= cfg.rest_drift_threshold_dps:
         return (f'wrist is moving: accelerometer tilt drifts at {tilt_rate:.2f} deg/s, above '
                 f'rest_drift_threshold_dps {cfg.rest_drift_threshold_dps:g} deg/s')
     return ''

@@ -27,6 +27,7 @@ import numpy as np
 
 from wrist_fes.core.characteristics import ramp_characteristics, RampCharacteristics, summarize
 from wrist_fes.core.errors import IdentificationError
+from wrist_fes.core.paper import KEPT_FIT
 from wrist_fes.core.structures import (ALL_STRUCTURES, fit_narx, fit_wiener, FitData,
                                        InitialGuess, NarxModel, SAMPLE_TIME_S,
                                        structure_names, STRUCTURES, WIENER_STRUCTURES)
@@ -37,7 +38,7 @@ MIN_FLEXION_DEG = 2.0  # a trial rising less than this: electrode off
 ANGLE_MARGIN_DEG = 5.0  # safety.angle_max_deg = mean max flexion + this (capped at 90)
 ANGLE_CAP_DEG = 90.0
 SELECTION_MARGIN_PERCENT = 0.5  # a richer structure must beat a simpler one by this much
-PAPER_BEST_FIT_PERCENT = {'S1': 79.06, 'S2': 78.50}  # Table 3, chosen iterations
+PAPER_BEST_FIT_PERCENT = dict(KEPT_FIT)  # Table 3, the chosen iterations
 DEFAULT_STRUCTURES = ALL_STRUCTURES
 STATUS_OK = 'ok'
 STATUS_ELECTRODE_OFF = 'electrode_off'
@@ -89,11 +90,11 @@ class Trial:
 
     @property
     def rest_angle_deg(self) -> float:
-        """Return the median angle (deg) before the first non-zero pulse width."""
+        """Return the median angle (deg) before the first pulse (the first angle if none)."""
         active = np.flatnonzero(self.pw_us > 0.0)
         before = self.angle_deg[:active[0]] if active.size else self.angle_deg
         before = before[np.isfinite(before)]
-        return float(np.median(before)) if before.size else float('nan')
+        return float(np.median(before)) if before.size else float(self.angle_deg[0])
 
     @property
     def angle_rel_deg(self) -> np.ndarray:

@@ -249,6 +249,7 @@ class StreamDecoder:
         self.bad = 0
         self.lost = 0
         self.overflow = 0
+        self.resynced = 0
         self.last_error: Union[str, None] = None
 
     def counts(self) -> DecoderCounts:
@@ -292,12 +293,36 @@ class StreamDecoder:
         except (FramingError, CrcError, UnknownTypeError, LengthError) as err:
             self.bad += 1
             self.last_error = str(err)
-            return None
+            packet = _decode_suffix(frame)
+            if packet is None:
+                return None
+            self.resynced += 1
         if self._last_seq is not None:
             self.lost += (packet.seq - self._last_seq - 1) % 256
         self._last_seq = packet.seq
         self.ok += 1
         return packet
+
+
+_FRAME_SIZES = {4 + layout.size + 1 + (4 + layout.size) // 254 for _, layout in
+                _LAYOUTS.values()}
+
+
+def _decode_suffix(frame: bytes) -> Union[Packet, None]:
+    """
+    Find a whole valid frame at the end of a bad one (line noise glued before it).
+
+    Only suffixes of an exact v1 frame size are tried, and the result must pass
+    COBS, CRC, type and length checks, so a false match needs a CRC collision
+    on a well-formed packet.
+    """
+    for size in sorted(_FRAME_SIZES):
+        if size < len(frame):
+            try:
+                return decode_frame(frame[-size:])
+            except (FramingError, CrcError, UnknownTypeError, LengthError):
+                continue
+    return None
 
 
 def _split_keep(data: bytes):

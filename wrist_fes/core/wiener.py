@@ -22,6 +22,7 @@ S1 model (Table 2) has B = 1, f1 = 0.9837, so the DC gain is 1/(1 - f1) ~ 61.
 from dataclasses import dataclass
 from functools import cached_property
 import math
+from numbers import Real
 from typing import Any, Mapping, Sequence, Tuple, Union
 
 import numpy as np
@@ -77,7 +78,7 @@ class Sigmoid:
         """Check a > 0, b > 0 and finiteness."""
         for name in ('a_deg', 'b', 'x0'):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            if isinstance(value, bool) or not isinstance(value, Real) \
                     or not math.isfinite(value):
                 raise ModelError(f'sigmoid {name}={value!r} must be a finite number')
             object.__setattr__(self, name, float(value))
@@ -277,8 +278,8 @@ class WienerModel:
         if self.structure not in STRUCTURES:
             raise ModelError(f'structure={self.structure!r} is unknown: allowed '
                              + ', '.join(STRUCTURES))
-        if not (isinstance(self.sample_time_s, (int, float)) and
-                0.0 < self.sample_time_s <= 1.0):
+        if isinstance(self.sample_time_s, bool) or not isinstance(self.sample_time_s, Real) \
+                or not 0.0 < self.sample_time_s <= 1.0:
             raise ModelError(f'sample_time_s={self.sample_time_s!r} is out of range: '
                              'allowed 0 < T <= 1 s')
         if not self.linear.dc_gain > 0.0:

@@ -118,8 +118,8 @@ class Stimulator:
         self._wall = wall_clock
         self._timeout = CommandTimeout(config.command_timeout_s)
         self._device_clock = DeviceClock()
-        self._acks: dict = {}
-        self._ack_lock = threading.Lock()
+        self._acks: dict = {}  # acked seq -> (result, receive time s)
+        self._ack_cv = threading.Condition()
         self.status: Optional[Status] = None
         self.device_state = State.DISARMED
         self.samples = 0
@@ -186,21 +186,21 @@ class Stimulator:
         return reason
 
     def _command_with_ack(self, message, what: str) -> Tuple[bool, str]:
-        event = threading.Event()
-        with self._ack_lock:
-            seq = self.link.send(message)
-            if seq is None:
-                return False, f'{what}: write to {self.link.port} failed'
-            self._acks[seq] = [event, None]
-        if not event.wait(self.config.ack_timeout_s):
-            with self._ack_lock:
-                self._acks.pop(seq, None)
+        sent_at = self._clock()
+        seq = self.link.send(message)
+        if seq is None:
+            return False, f'{what}: write to {self.link.port} failed'
+        with self._ack_cv:
+            got = self._ack_cv.wait_for(
+                lambda: self._acks.get(seq, (None, -1.0))[1] >= sent_at,
+                timeout=self.config.ack_timeout_s)
+            result = self._acks.pop(seq, (None, 0.0))[0] if got else None
+        if result is None:
             return False, f'{what}: no ACK from the device within {self.config.ack_timeout_s} s'
-        with self._ack_lock:
-            result = self._acks.pop(seq)[1]
         if result == AckResult.OK:
             return True, f'{what}: ok'
-        return False, f'{what}: refused by the device ({AckResult(result).name})'
+        name = AckResult(result).name if result in (0, 1, 2) else str(result)
+        return False, f'{what}: refused by the device ({name})'
 
     def _handle_packet(self, packet: Packet) -> None:
         message = packet.message
@@ -209,11 +209,9 @@ class Stimulator:
         elif isinstance(message, Status):
             self._handle_status(message)
         elif isinstance(message, Ack):
-            with self._ack_lock:
-                waiter = self._acks.get(message.acked_seq)
-                if waiter is not None:
-                    waiter[1] = message.result
-                    waiter[0].set()
+            with self._ack_cv:
+                self._acks[message.acked_seq] = (message.result, self._clock())
+                self._ack_cv.notify_all()
 
     def _handle_sample(self, sample: Sample) -> None:
         status = self.status
@@ -245,13 +243,14 @@ class Stimulator:
         if connected:
             self._device_clock.reset()
             self._on_event('INFO', f'link up: {reason}; configuring, staying disarmed')
-            threading.Thread(target=self._configure, daemon=True).start()
+            threading.Thread(target=self.configure, daemon=True).start()
         else:
             self.device_state = State.DISARMED
             self._timeout.clear()
             self._on_event('ERROR', f'link down: {reason}')
 
-    def _configure(self) -> None:
+    def configure(self) -> None:
+        """Send 0 us, disarm, then CONFIGURE; log the outcome (blocks on ACKs)."""
         self.link.send(SetPulseWidth(0))
         ok, text = self._command_with_ack(Arm(False), 'disarm after connect')
         if not ok:

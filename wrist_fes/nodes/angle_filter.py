@@ -48,12 +48,16 @@ PARAMETERS: Tuple[Tuple[str, Any, bool, str], ...] = (
      'more than 5 periods re-initialises from the accelerometer'),
     ('calibration_s', 2.0, False, 'seconds at rest for gyro bias + tare, at start and for '
      'angle_filter/calibrate; allowed [0, 60], 0 disables'),
-    ('rest_accel_threshold_g', 0.05, True, 'calibration refuses if | |a| - 1 g | exceeds '
-     'this, g; allowed (0, 1]'),
-    ('rest_rate_threshold_dps', 2.0, True, 'calibration refuses if the gyro rate varies or '
-     'the tilt drifts faster than this, deg/s; allowed (0, 500]'),
+    ('rest_accel_threshold_g', 0.15, True, 'calibration refuses if |a| varies by more '
+     'than this in its window, g; allowed (0, 1]'),
+    ('rest_rate_threshold_dps', 15.0, True, 'calibration refuses if the gyro rate varies '
+     'by more than this (resting tremor stays below), deg/s; allowed (0, 500]'),
+    ('rest_drift_threshold_dps', 1.0, True, 'calibration refuses if the accelerometer tilt '
+     'drifts faster than this (a slow steady turn), deg/s; allowed (0, 100]'),
     ('accel_norm_tolerance_g', 0.15, True, 'accelerometer norm further than this from 1 g: '
      'gyro only for that sample, g; allowed (0, 1]'),
+    ('accel_offset_g', [0.0, 0.0, 0.0], False, 'accelerometer zero-g offsets x, y, z from a '
+     'bench calibration of the sensor (docs/angle_filter.md), g; each in [-0.2, 0.2]'),
     ('accel_norm_timeout_s', 0.5, True, 'norm out of tolerance longer than this: the angle '
      'is not published, s; allowed [0, 60]'),
 )
@@ -62,7 +66,8 @@ LIVE = frozenset(name for name, _, live, _ in PARAMETERS if live)
 TROUBLES = ('reinitialised', 'dropped_dt', 'rejected_nonfinite', 'rejected_range',
             'rejected_accel_norm')
 CONFIG_FIELDS = ('alpha', 'accel_axis', 'gyro_axis', 'sign', 'rest_accel_threshold_g',
-                 'rest_rate_threshold_dps', 'accel_norm_tolerance_g', 'accel_norm_timeout_s')
+                 'rest_rate_threshold_dps', 'rest_drift_threshold_dps',
+                 'accel_norm_tolerance_g', 'accel_norm_timeout_s')
 
 
 def _troubles(counters: FilterCounters) -> int:
@@ -85,6 +90,7 @@ def config_from_parameters(values: Dict[str, Any]) -> Tuple[FilterConfig, float]
         raise ConfigError(f'calibration_s={calibration_s!r} is out of range: '
                           'allowed [0, 60] s (0 disables calibration)')
     config = FilterConfig(nominal_dt_s=1.0 / rate,
+                          accel_offset_g=tuple(values['accel_offset_g']),
                           **{name: values[name] for name in CONFIG_FIELDS})
     return config, calibration_s
 
@@ -124,7 +130,8 @@ class AngleFilterNode(Node):
         self.get_logger().info(
             f'angle_filter ready: alpha {self._config.alpha:g}, accel axis '
             f'{self._config.accel_axis}, gyro axis {self._config.gyro_axis}, sign '
-            f'{self._config.sign:+d}; {what}; waiting for imu/data_raw')
+            f'{self._config.sign:+d}, accel offsets {self._config.accel_offset_g} g; {what}; '
+            'waiting for imu/data_raw')
 
     def _declare_parameters(self) -> Dict[str, Any]:
         values = {}

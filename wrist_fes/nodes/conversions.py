@@ -105,3 +105,18 @@ def joint_state_msg_at(stamp: Time, name: str, position_rad: float,
     msg.position = [float(position_rad)]
     msg.velocity = [float(velocity_rad_s)]
     return msg
+
+
+def labelled_array_msg(labels: Iterable[str], values: Iterable[float]):
+    """
+    Build a std_msgs/Float64MultiArray whose layout.dim[0].label names the fields.
+
+    :param labels: field names in order; joined with ',' into the label.
+    :param values: one value per label.
+    """
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    msg = Float64MultiArray()
+    msg.data = [float(v) for v in values]
+    msg.layout.dim = [MultiArrayDimension(label=','.join(labels), size=len(msg.data),
+                                          stride=len(msg.data))]
+    return msg

@@ -1,0 +1,147 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""The host-side stimulator session against the device model, in-process and sleep-free."""
+
+from wrist_fes.core.device_model import VirtualStimulator
+from wrist_fes.core.errors import ConfigError
+from wrist_fes.core.protocol import Fault, State, StreamDecoder
+import pytest
+from wrist_fes.link.stimulator import DeviceClock, StimConfig, Stimulator
+
+
+class LoopLink:
+    """A SerialLink stand-in wired straight to a VirtualStimulator."""
+
+    def __init__(self, device, on_packet, on_state):
+        self.device = device
+        self.port = 'loop'
+        self.connected = False
+        self._on_packet = on_packet
+        self._on_state = on_state
+        self._decoder = StreamDecoder()
+        self._seq = 0
+
+    def start(self):
+        self.connected = True
+
+    def stop(self):
+        self.connected = False
+
+    def send(self, message):
+        from wrist_fes.core.protocol import encode_frame
+        if not self.connected:
+            return None
+        seq = self._seq
+        self._seq = (seq + 1) % 256
+        self.device.receive(encode_frame(message, seq))
+        self.pump(self.device.t_us)
+        return seq
+
+    def pump(self, t_us):
+        for packet in self._decoder.feed(self.device.advance_to(t_us)):
+            self._on_packet(packet)
+
+
+class Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def _session(**config):
+    device = VirtualStimulator('S1', seed=1)
+    samples, events, clock = [], [], Clock()
+    links = []
+
+    def factory(on_packet, on_state):
+        links.append(LoopLink(device, on_packet, on_state))
+        return links[0]
+    stim = Stimulator(factory, StimConfig(**config), samples.append,
+                      lambda level, text: events.append((level, text)), clock=clock,
+                      wall_clock=lambda: 1000.0)
+    stim.start()
+    stim.configure()
+    return stim, links[0], device, samples, events, clock
+
+
+def _run(link, clock, device, seconds, step_us=10_000):
+    end = device.t_us + int(seconds * 1e6)
+    while device.t_us < end:
+        link.pump(device.t_us + step_us)
+        clock.t = device.t_us * 1e-6
+
+
+def test_arm_waits_for_ack_and_commands_reach_the_device():
+    stim, link, device, samples, _, clock = _session()
+    _run(link, clock, device, 0.1)
+    assert stim.arm(True) == (True, 'arm: ok')
+    for _ in range(10):
+        stim.set_pulse_width(150.0)
+        _run(link, clock, device, 0.02)
+    assert device.delivered_pw_us == 150
+    assert stim.armed and samples[-1].armed
+
+
+def test_configure_while_armed_is_refused_by_the_device():
+    stim, link, device, _, _, clock = _session()
+    _run(link, clock, device, 0.05)
+    stim.arm(True)
+    ok, text = stim._command_with_ack(stim.config.configure_message(), 'configure')
+    assert not ok and 'WRONG_STATE' in text
+
+
+def test_command_timeout_drops_to_zero_and_disarms():
+    stim, link, device, _, events, clock = _session(command_timeout_s=0.1, watchdog_ms=500)
+    _run(link, clock, device, 0.05)
+    stim.arm(True)
+    stim.set_pulse_width(200.0)
+    _run(link, clock, device, 0.05)
+    assert stim.check_command_timeout() is None
+    _run(link, clock, device, 0.06)
+    reason = stim.check_command_timeout()
+    assert reason and 'no pulse-width command' in reason
+    _run(link, clock, device, 0.03)
+    assert device.delivered_pw_us == 0 and device.state == State.DISARMED
+    assert device.fault == Fault.NONE
+
+
+def test_stop_latches_estop_and_arm_clears_it():
+    stim, link, device, _, events, clock = _session()
+    _run(link, clock, device, 0.05)
+    stim.arm(True)
+    stim.set_pulse_width(100.0)
+    assert stim.stop()[0]
+    assert device.fault == Fault.ESTOP and device.delivered_pw_us == 0
+    assert any('ESTOP' in text for _, text in events)
+    assert stim.arm(True)[0] and device.fault == Fault.NONE
+
+
+def test_safe_off_sends_zero_then_disarm():
+    stim, link, device, _, _, clock = _session()
+    _run(link, clock, device, 0.05)
+    stim.arm(True)
+    stim.set_pulse_width(120.0)
+    _run(link, clock, device, 0.04)
+    stim.safe_off('test')
+    _run(link, clock, device, 0.02)
+    assert device.delivered_pw_us == 0 and device.state == State.DISARMED
+
+
+def test_device_clock_unwraps_u32_and_stays_monotonic():
+    clock = DeviceClock()
+    _, s0 = clock.stamp(2**32 - 5000, 50.0)
+    total, s1 = clock.stamp(5000, 99.0)
+    assert total == 2**32 + 5000
+    assert s1 == pytest.approx(s0 + 0.01)
+    clock.reset()
+    _, s2 = clock.stamp(10, 10.0)
+    assert s2 >= s1
+
+
+def test_config_out_of_range_names_the_field():
+    with pytest.raises(ConfigError, match='watchdog_ms'):
+        StimConfig(watchdog_ms=5)
+    with pytest.raises(ConfigError, match='out of range'):
+        StimConfig(pw_limit_us=600)

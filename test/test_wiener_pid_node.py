@@ -1,0 +1,223 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The wiener_pid node as a process: commands, guards, resume rule, parameters, bad files.
+
+The test process plays the rest of the graph: it publishes ``wrist/angle`` (100 Hz),
+``wrist/reference`` and ``stim/armed``, and listens to ``stim/pulse_width`` and
+``diagnostics``. Every wait is a spin_once loop with a deadline (no fixed sleeps).
+"""
+
+import math
+import time
+from typing import Callable, List, Optional, Tuple
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+import pytest
+import rclpy
+from rclpy.node import Node
+from std_msgs.msg import Bool, Float64, Float64MultiArray
+
+from wrist_fes.core.subject import paper_subject, write_subject
+
+S1 = paper_subject('S1')
+PW_MAX = S1['stimulation.pw_max_us']
+
+
+class Bench(Node):
+    """Publishes angle, reference and armed; records commands and diagnostics."""
+
+    def __init__(self) -> None:
+        super().__init__('wiener_pid_test_bench')
+        self.angle_pub = self.create_publisher(Float64, 'wrist/angle', 10)
+        self.ref_pub = self.create_publisher(Float64, 'wrist/reference', 10)
+        self.armed_pub = self.create_publisher(Bool, 'stim/armed', 10)
+        self.commands: List[Tuple[float, float]] = []  # (receive time, us)
+        self.diagnostics: List[str] = []
+        self.state_labels: Optional[str] = None
+        self.create_subscription(Float64, 'stim/pulse_width', self._on_command, 100)
+        self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diag, 10)
+        self.create_subscription(Float64MultiArray, 'wiener_pid/state', self._on_state, 10)
+        self.params = self.create_client(SetParameters, 'wiener_pid/set_parameters')
+        self.angle = 10.0
+        self.streaming = True
+        self.create_timer(0.01, self._stream)
+
+    def _stream(self) -> None:
+        if self.streaming:
+            self.angle_pub.publish(Float64(data=self.angle))
+
+    def _on_command(self, msg: Float64) -> None:
+        self.commands.append((time.monotonic(), msg.data))
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        self.diagnostics += [s.message for s in msg.status if s.name.startswith('wiener_pid')]
+
+    def _on_state(self, msg: Float64MultiArray) -> None:
+        self.state_labels = msg.layout.dim[0].label
+
+    def spin_until(self, done: Callable[[], bool], timeout: float, what: str) -> None:
+        """Spin until ``done()``; fail naming ``what`` after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while not done():
+            assert time.monotonic() < deadline, f'timed out waiting for {what}'
+            rclpy.spin_once(self, timeout_sec=0.01)
+
+    def commands_since(self, t: float) -> List[float]:
+        """Return the commands (us) received after monotonic time ``t``."""
+        return [us for when, us in self.commands if when > t]
+
+    def wait_commands(self, predicate: Callable[[float], bool], count: int, timeout: float,
+                      what: str) -> List[float]:
+        """Wait for ``count`` consecutive new commands satisfying ``predicate``."""
+        start = time.monotonic()
+
+        def done() -> bool:
+            recent = self.commands_since(start)[-count:]
+            return len(recent) == count and all(predicate(us) for us in recent)
+        self.spin_until(done, timeout, what)
+        return self.commands_since(start)
+
+    def wait_diagnostic(self, text: str, timeout: float = 5.0) -> str:
+        """Wait for a diagnostics message containing ``text``; return it."""
+        start = len(self.diagnostics)
+        self.spin_until(lambda: any(text in m for m in self.diagnostics[start:]), timeout,
+                        f'diagnostics containing {text!r}')
+        return next(m for m in self.diagnostics[start:] if text in m)
+
+    def set_parameter(self, name: str, value: float):
+        """Call wiener_pid/set_parameters with one double; return the SetParametersResult."""
+        assert self.params.wait_for_service(timeout_sec=10.0)
+        request = SetParameters.Request(parameters=[Parameter(
+            name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                            double_value=float(value)))])
+        future = self.params.call_async(request)
+        self.spin_until(future.done, 10.0, f'set_parameters {name}')
+        return future.result().results[0]
+
+
+@pytest.fixture
+def bench(ros_env):
+    rclpy.init()
+    node: Optional[Bench] = None
+    try:
+        node = Bench()
+        yield node
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _start(procs, tmp_path, values=S1):
+    path = write_subject(tmp_path / 'S1.yaml', values)
+    proc = procs.start('wiener_pid', ['wiener_pid', '--ros-args', '--params-file', str(path)])
+    proc.wait_for(r'wiener_pid for paper_S1')
+    return proc
+
+
+def _connected(bench: Bench) -> None:
+    bench.spin_until(lambda: bench.angle_pub.get_subscription_count() >= 1
+                     and bench.ref_pub.get_subscription_count() >= 1
+                     and bench.armed_pub.get_subscription_count() >= 1
+                     and bench.count_publishers('stim/pulse_width') >= 1, 20.0,
+                     'wiener_pid to connect')
+
+
+def _running(bench: Bench) -> List[float]:
+    bench.armed_pub.publish(Bool(data=True))
+    bench.ref_pub.publish(Float64(data=30.0))
+    return bench.wait_commands(lambda us: us > 0.0, 10, 5.0, 'non-zero pulse widths')
+
+
+@pytest.mark.ros
+def test_commands_follow_angle_and_reference_within_limits(procs, tmp_path, bench):
+    _start(procs, tmp_path)
+    _connected(bench)
+    zeros = bench.wait_commands(lambda us: us == 0.0, 10, 5.0, 'zeros before arming')
+    assert zeros, 'no command before the reference'
+    started = time.monotonic()
+    _running(bench)
+    window = time.monotonic()
+    bench.spin_until(lambda: time.monotonic() > window + 1.0, 3.0, 'one second of commands')
+    during = bench.commands_since(started)
+    assert all(math.isfinite(us) and 0.0 <= us <= PW_MAX for us in during)
+    rate = len(bench.commands_since(window)) / (time.monotonic() - window)
+    assert 40.0 <= rate <= 60.0, f'{rate:.1f} commands/s, expected 50'
+    assert bench.state_labels.split(',') == [
+        'reference_deg', 'measurement_deg', 'x_ref', 'x_meas', 'error', 'p', 'i', 'd',
+        'feedforward_us', 'output_us', 'angle_age_s']
+
+
+@pytest.mark.ros
+def test_stale_angle_gives_zero_and_resumes_only_on_a_new_reference(procs, tmp_path, bench):
+    _start(procs, tmp_path)
+    _connected(bench)
+    _running(bench)
+    bench.streaming = False
+    zeros = bench.wait_commands(lambda us: us == 0.0, 10, 3.0, 'zeros on stale feedback')
+    assert len(zeros) >= 10  # the timer keeps publishing 0 at 50 Hz without angles
+    assert 'stale' in bench.wait_diagnostic('stale')
+    bench.streaming = True
+    bench.wait_diagnostic('waiting for a new reference')
+    held = bench.wait_commands(lambda us: us == 0.0, 20, 3.0, 'zeros after the cause cleared')
+    assert all(us == 0.0 for us in held)
+    bench.ref_pub.publish(Float64(data=30.0))
+    bench.wait_commands(lambda us: us > 0.0, 5, 3.0, 'control after a new reference')
+
+
+@pytest.mark.ros
+def test_over_angle_and_disarm_give_zero(procs, tmp_path, bench):
+    _start(procs, tmp_path)
+    _connected(bench)
+    _running(bench)
+    bench.angle = S1['safety.angle_max_deg'] + 2.0
+    bench.wait_commands(lambda us: us == 0.0, 5, 3.0, 'zeros above angle_max')
+    assert 'safety.angle_max_deg' in bench.wait_diagnostic('safety limit')
+    bench.angle = 10.0
+    bench.ref_pub.publish(Float64(data=30.0))
+    bench.wait_commands(lambda us: us > 0.0, 5, 3.0, 'control after a new reference')
+    bench.armed_pub.publish(Bool(data=False))
+    bench.wait_commands(lambda us: us == 0.0, 5, 3.0, 'zeros when disarmed')
+
+
+@pytest.mark.ros
+def test_parameter_set_validates_live_gains(procs, tmp_path, bench):
+    _start(procs, tmp_path)
+    _connected(bench)
+    refused = bench.set_parameter('control.kp', -1.0)
+    assert not refused.successful and 'control.kp' in refused.reason
+    assert 'allowed 0 to 1000' in refused.reason
+    read_only = bench.set_parameter('stimulation.pw_max_us', 350.0)
+    assert not read_only.successful and 'read-only' in read_only.reason
+    accepted = bench.set_parameter('control.kp', 0.2)
+    assert accepted.successful, accepted.reason
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('change,key', [
+    ({'stimulation.pw_max_us': 600.0}, 'stimulation.pw_max_us'),
+    ({'control.kp': -0.5}, 'control.kp'),
+    ({'safety.angle_max_deg': 120.0}, 'safety.angle_max_deg'),
+    ('drop control.ki', 'control.ki'),
+    ({'control.kd': 'fast'}, 'control.kd'),
+])
+def test_bad_subject_values_are_refused_at_start(procs, tmp_path, change, key):
+    path = write_subject(tmp_path / 'S1.yaml', S1)
+    lines = path.read_text().splitlines()
+    leaf = key.split('.')[1]
+    at = next(k for k, line in enumerate(lines) if line.strip().startswith(f'{leaf}:'))
+    if isinstance(change, dict):
+        value = change[key]
+        text = f"'{value}'" if isinstance(value, str) else repr(value)
+        lines[at] = f'      {leaf}: {text}'
+    else:
+        del lines[at]
+    path.write_text('\n'.join(lines) + '\n')
+    proc = procs.start('wiener_pid', ['wiener_pid', '--ros-args', '--params-file', str(path)])
+    code = proc.wait_exit(timeout=30)
+    assert code != 0
+    assert key in proc.output()
+    assert 'no stimulation sent' in proc.output()
