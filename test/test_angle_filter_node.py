@@ -20,7 +20,9 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
+from wrist_fes.core.errors import ConfigError
 from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
+from wrist_fes.nodes.angle_filter import config_from_parameters, PARAMETERS
 from wrist_fes.nodes.conversions import imu_msg_from_reading
 
 G = STANDARD_GRAVITY
@@ -229,12 +231,10 @@ def test_bad_parameter_exits_nonzero_naming_it(procs, arg, text):
 
 
 def _defaults():
-    from wrist_fes.nodes.angle_filter import PARAMETERS
     return {name: default for name, default, _, _ in PARAMETERS}
 
 
 def test_default_parameters_give_the_paper_filter():
-    from wrist_fes.nodes.angle_filter import config_from_parameters
     config, calibration_s = config_from_parameters(_defaults())
     assert config.alpha == 0.95 and config.nominal_dt_s == pytest.approx(0.01)
     assert (config.accel_axis, config.gyro_axis, config.sign) == ('x', 'y', 1)
@@ -247,7 +247,5 @@ def test_default_parameters_give_the_paper_filter():
     ('accel_norm_tolerance_g', 0.0, r'accel_norm_tolerance_g=0\.0 is out of range'),
 ])
 def test_parameter_mapping_rejects_bad_values_naming_them(name, value, text):
-    from wrist_fes.core.errors import ConfigError
-    from wrist_fes.nodes.angle_filter import config_from_parameters
     with pytest.raises(ConfigError, match=text):
         config_from_parameters({**_defaults(), name: value})

@@ -6,11 +6,11 @@ The ``identification`` node: the paper's ramp trials, recorded to a session bag.
 For each of ``trials`` trials it records ``baseline_s`` of rest (0 us sent),
 arms the bridge (``stim/arm``), sends :func:`wrist_fes.core.ramp.ramp_profile`
 on ``stim/pulse_width`` (us), one value per tick at ``rate_hz`` (0 -> peak -> 0
-in ``step_us`` steps, one step per stimulation pulse), sends 0, disarms, closes
-the trial's file in the session bag (:class:`wrist_fes.core.bagio.BagWriter`)
-and rests ``rest_s``. The bag holds the commanded pulse width (us, send time),
-``stim/applied_pulse_width`` (us), ``wrist/angle`` (deg), ``imu/data_raw`` and
-``stim/armed``. A trial whose angle never rises more than 2 deg above its
+in ``step_us`` steps, one step per stimulation pulse), sends 0, disarms,
+records another ``baseline_s`` of rest, closes the trial's file in the session
+bag (:class:`wrist_fes.core.bagio.BagWriter`) and rests ``rest_s``. The bag
+holds the commanded pulse width (us, send time), ``stim/applied_pulse_width``
+(us), ``wrist/angle`` (deg), ``imu/data_raw`` and ``stim/armed``. A trial whose angle never rises more than 2 deg above its
 baseline is flagged (electrode off) and left out of the fit. At the end it
 fits the model (``wrist_fes.cli.fit.fit_bags``) into
 ``<output_dir>/<session>/<subject_id>.yaml``.
@@ -62,7 +62,7 @@ RECORDED = (('stim/pulse_width', bagio.FLOAT64), ('stim/applied_pulse_width', ba
 PARAMETERS: Tuple[Tuple[str, object, str, Callable[[object], bool], str], ...] = (
     ('trials', 10, 'number of ramp trials', lambda v: 1 <= v <= 100, '1 to 100'),
     ('rest_s', 30.0, 'rest between trials, s', lambda v: 0.0 <= v <= 600.0, '0 to 600 s'),
-    ('baseline_s', 1.0, 'recorded rest (0 us, disarmed) before each ramp, s',
+    ('baseline_s', 1.0, 'recorded rest (0 us, disarmed) before and after each ramp, s',
      lambda v: 0.0 <= v <= 10.0, '0 to 10 s'),
     ('peak_us', 350.0, 'ramp peak pulse width, us', lambda v: 0.0 < v <= 350.0,
      'above 0 up to 350 us'),
@@ -102,13 +102,14 @@ class Phase(Enum):
     ARMING = 'arming'
     RAMP = 'ramp'
     DISARMING = 'disarming'
+    TAIL = 'rest after the ramp'
     REST = 'rest'
     ABORTING = 'aborting'
     DONE = 'done'
 
 
 STIMULATING = (Phase.ARMING, Phase.RAMP, Phase.DISARMING)
-IN_TRIAL = (Phase.BASELINE, Phase.ARMING, Phase.RAMP, Phase.DISARMING)
+NEEDS_FEEDBACK = (Phase.BASELINE, Phase.ARMING, Phase.RAMP)
 
 
 def angle_rose(baseline_deg: List[float], angles_deg: List[float],
@@ -296,7 +297,7 @@ class Identification(Node):
                 and not self.done.done():
             self.done.set_result(EXIT_DONE)
             return
-        if self.phase in IN_TRIAL and self.phase != Phase.DISARMING:
+        if self.phase in NEEDS_FEEDBACK:
             if self.last_angle_t is None or now - self.last_angle_t > self.p['feedback_timeout_s']:
                 age = 'never' if self.last_angle_t is None else f'{now - self.last_angle_t:.2f} s'
                 self._abort(f'lost feedback: no wrist/angle for {age} (limit '
@@ -305,7 +306,8 @@ class Identification(Node):
         handler = {
             Phase.WAITING: self._tick_waiting, Phase.BASELINE: self._tick_baseline,
             Phase.ARMING: self._tick_arming, Phase.RAMP: self._tick_ramp,
-            Phase.DISARMING: self._tick_disarming, Phase.REST: self._tick_rest,
+            Phase.DISARMING: self._tick_disarming, Phase.TAIL: self._tick_tail,
+            Phase.REST: self._tick_rest,
             Phase.ABORTING: self._tick_aborting,
         }.get(self.phase)
         if handler is not None:
@@ -425,18 +427,26 @@ class Identification(Node):
                             f'{result.message if result is not None else "no answer"}')
                 return
             self.may_be_armed = False
-            self._close_trial()
+            self._set_phase(Phase.TAIL)
         elif now - self.phase_t > self.p['arm_timeout_s']:
             self._abort(f'disarm after trial {self.trial} not answered within '
                         f'{self.p["arm_timeout_s"]:g} s')
 
-    def _close_trial(self) -> None:
+    def _close_complete_trial(self) -> Tuple[bagio.PartInfo, bool, str]:
+        """
+        Close the file of a trial whose ramp ran to its end; flag it if the angle never rose.
+
+        :raises BagError: if the file cannot be closed.
+        """
         rose = angle_rose(self.trial_baseline, self.trial_angles)
         reason = '' if rose else (f'angle never rose {RISE_THRESHOLD_DEG:g} deg above its '
                                   'baseline (electrode off?)')
+        part = self.writer.close_part(f'trial {self.trial}', excluded=not rose, reason=reason)
+        return part, rose, reason
+
+    def _close_trial(self) -> None:
         try:
-            part = self.writer.close_part(f'trial {self.trial}', excluded=not rose,
-                                          reason=reason)
+            part, rose, reason = self._close_complete_trial()
         except BagError as err:
             self._abort(f'cannot close trial {self.trial} in the bag: {err}')
             return
@@ -457,12 +467,17 @@ class Identification(Node):
         if now - self.phase_t >= self.p['rest_s']:
             self._start_trial()
 
+    def _tick_tail(self, now: float) -> None:
+        self._send(0.0)  # disarmed: 0 us, recorded, so the trial ends on a seen rest
+        if now - self.phase_t >= self.p['baseline_s']:
+            self._close_trial()
+
     # ------------------------------------------------------------------ progress
 
     def _phase_left(self, now: float) -> float:
         """Return the time left in the current phase (s)."""
         elapsed = now - self.phase_t
-        if self.phase == Phase.BASELINE:
+        if self.phase in (Phase.BASELINE, Phase.TAIL):
             return max(0.0, self.p['baseline_s'] - elapsed)
         if self.phase == Phase.RAMP:
             return (self.profile.size - self.index) * self.tick_s
@@ -474,15 +489,16 @@ class Identification(Node):
         """Return the time left in the session (s), arm/disarm latency not counted."""
         left = self._phase_left(now)
         later = self.p['trials'] - self.trial
-        per_trial = self.p['baseline_s'] + self.ramp_s
+        tail = self.p['baseline_s']
+        per_trial = 2 * tail + self.ramp_s
         if self.phase == Phase.REST:
             return left + later * per_trial + max(0, later - 1) * self.p['rest_s']
-        if self.phase in (Phase.BASELINE, Phase.ARMING):
-            left += self.ramp_s
+        left += {Phase.BASELINE: self.ramp_s + tail, Phase.ARMING: self.ramp_s + tail,
+                 Phase.RAMP: tail, Phase.DISARMING: tail}.get(self.phase, 0.0)
         return left + later * (self.p['rest_s'] + per_trial)
 
     def _progress(self, now: float) -> None:
-        if self.phase not in (Phase.BASELINE, Phase.RAMP, Phase.REST):
+        if self.phase not in (Phase.BASELINE, Phase.RAMP, Phase.TAIL, Phase.REST):
             return
         if now - self.last_progress_t < PROGRESS_PERIOD_S:
             return
@@ -506,6 +522,12 @@ class Identification(Node):
         else:
             self.pending = None
             self._call_stop()
+        if was == Phase.TAIL and self.writer is not None and self.writer.part_open:
+            try:  # the ramp ran to its end and the bridge is disarmed: a complete trial
+                _, rose, _ = self._close_complete_trial()
+                (self.kept if rose else self.flagged).append(self.trial)
+            except BagError as err:
+                self.get_logger().error(f'closing trial {self.trial} failed: {err}')
         part = self._close_files(reason)
         if not self.started:
             self.get_logger().info(f'stopped before any trial ({reason}); nothing was '

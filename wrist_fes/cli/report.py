@@ -1,0 +1,203 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The main job's report: our tables beside the paper's, figures, real-time figures.
+
+Every number comes from this run's files: the session bag (identification),
+the recorder's bag (tracking), the device's event log (real-time figures on
+the device clock) and the processes' CPU counters.
+"""
+
+import json
+import math
+from pathlib import Path
+from typing import List
+
+import matplotlib
+import numpy as np
+from wrist_fes.core import paper, realtime, tracking
+from wrist_fes.core.bagio import read_series
+from wrist_fes.core.errors import WristFesError
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402 - the backend must be chosen first
+
+TABLE1_FIELDS = (('max_flexion_deg', 'max flexion (deg)'), ('rise_time_s', 'rise time (s)'),
+                 ('pw_thresh_us', 'pw_thresh (us)'), ('pw_sat_us', 'saturation from (us)'))
+T4_FIELDS = (('rise_time_s', 'rise_s', 'rise (s)'), ('settling_time_s', 'settle_s', 'settle (s)'),
+             ('ss_rmse_deg', 'rmse_deg', 'ss RMSE (deg)'),
+             ('overshoot_pct', 'overshoot_pct', 'overshoot (%)'))
+GRAPH_NODES = ('stim_bridge', 'angle_filter', 'wiener_pid', 'recorder')
+
+
+def _f(value, digits: int = 2) -> str:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        return 'n/a'
+    return f'{value:.{digits}f}' if math.isfinite(value) else 'n/a'
+
+
+def identification_section(session, figures: Path) -> List[str]:
+    """Refit the session bag (same seed: same result as the node's) and tabulate it."""
+    from wrist_fes.cli.fit import fit_bags
+    bags = sorted(p.parent for p in (session.out / 'identification').rglob('metadata.yaml'))
+    if not bags:
+        return ['## Identification', '', 'No session bag found.', '']
+    report = fit_bags(bags[-1:], figures_dir=figures, seed=session.plan.seed,
+                      subject_id=session.plan.subject)
+    data = report.to_json()
+    (session.out / 'fit_report.json').write_text(json.dumps(data, indent=1))
+    code = session.plan.subject
+    lines = ['## Identification (Table 1 and Table 3 analogs)', '',
+             f'{len(data["trials"])} ramp trials, {len(data["excluded_trials"])} excluded. '
+             'The virtual subjects are calibrated so that the ramp reproduces the paper\'s '
+             'Table 1, so agreement in the first table is by construction; it checks '
+             'the sensor, the filter and the recording chain.', '',
+             '| characteristic | ours (mean +- sd) | paper |', '|---|---|---|']
+    mean_sd = data['characteristics']['mean_sd']
+    for key, label in TABLE1_FIELDS:
+        mean, sd = mean_sd.get(key, (math.nan, math.nan))
+        lines.append(f'| {label} | {_f(mean)} +- {_f(sd)} | {paper.TABLE1[code][key]} |')
+    lines += ['', '% best fit (Eq. 3) on the validation trials of three seeded 8/2 splits '
+              '(mean +- sd per iteration):', '',
+              '| structure | iteration 1 | iteration 2 | iteration 3 | fit time (s) |',
+              '|---|---|---|---|---|']
+    for name, result in data['structures'].items():
+        cells = [f'{_f(it["mean_percent"])} +- {_f(it["sd_percent"])}'
+                 for it in result['iterations']]
+        mark = ' (kept)' if name == data['kept']['structure'] else ''
+        lines.append(f'| {name}{mark} | ' + ' | '.join(cells) + f' | {_f(result["fit_time_s"])} |')
+    lines.append('| paper (first-order Wiener) | ' + ' | '.join(
+        f'{m} +- {s}' for m, s in paper.TABLE3[code]) + ' | - |')
+    kept = data['kept']
+    lines += ['', f'Kept: {kept["structure"]}, iteration {kept["iteration"]}, '
+              f'{_f(kept["mean_percent"])} % (paper: {paper.KEPT_FIT[code]} %).', '']
+    for png in sorted(figures.glob('*.png')):
+        lines += [f'![{png.stem}](figures/{png.name})', '']
+    return lines
+
+
+def tracking_section(session, figures: Path) -> List[str]:
+    """Tracking metrics from the recorder's bag, and the Fig. 4 analog."""
+    bag = session.out / 'bag'
+    try:
+        series = read_series([bag], ['wrist/reference', 'wrist/angle'])
+    except WristFesError as err:
+        return ['## Tracking', '', f'Could not read the tracking bag: {err}', '']
+    ref, angle = series['wrist/reference'], series['wrist/angle']
+    trials = tracking.find_tracking_trials(ref.t_s, ref.values, angle.t_s, angle.values,
+                                           duration_s=session.plan.track_s)
+    metrics = [t.metrics() for t in trials]
+    summaries = tracking.summarize_by_reference(metrics)
+    (session.out / 'tracking_report.json').write_text(
+        json.dumps(tracking.report_dict(metrics, summaries), indent=1))
+    code = session.plan.subject
+    lines = ['## Tracking (Table 4 analog)', '',
+             f'{len(metrics)} trials; {tracking.SS_NOTE}; real time, nodes as processes.', '',
+             '| reference | source | ' + ' | '.join(h for _, _, h in T4_FIELDS) + ' |',
+             '|---|---|' + '---|' * len(T4_FIELDS)]
+    for s in summaries:
+        ours = [f'{_f(s.mean[k])} +- {_f(s.sd[k])}' for k, _, _ in T4_FIELDS]
+        lines.append(f'| {s.reference_deg:g} deg | ours (n={s.n}) | ' + ' | '.join(ours) + ' |')
+        row = paper.TABLE4[code].get(float(s.reference_deg))
+        if row:
+            lines.append(f'| {s.reference_deg:g} deg | paper Table 4 | '
+                         + ' | '.join(str(row[p]) for _, p, _ in T4_FIELDS) + ' |')
+    lines += ['', tracking.format_trials(metrics, [t.start_s - ref.t_s[0] for t in trials])]
+    png = figures / 'tracking.png'
+    _tracking_figure(trials, png)
+    lines += [f'![tracking](figures/{png.name})', '']
+    return lines
+
+
+def _tracking_figure(trials, path: Path) -> None:
+    refs = sorted({round(t.reference_deg, 1) for t in trials})
+    if not refs:
+        return
+    fig, axes = plt.subplots(2, len(refs), figsize=(5 * len(refs), 6), squeeze=False,
+                             sharex=True)
+    for col, ref in enumerate(refs):
+        for trial in (t for t in trials if round(t.reference_deg, 1) == ref):
+            axes[0][col].plot(trial.t_s, trial.angle_deg, lw=1)
+            axes[1][col].plot(trial.t_s, np.abs(trial.angle_deg - ref), lw=1)
+        axes[0][col].axhline(ref, color='k', ls='--', lw=1, label='reference')
+        axes[0][col].set_title(f'reference {ref:g} deg')
+        axes[0][col].set_ylabel('angle (deg)')
+        axes[1][col].set_ylabel('|error| (deg)')
+        axes[1][col].set_xlabel('time from step (s)')
+        axes[0][col].legend(loc='lower right')
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def realtime_section(session) -> List[str]:
+    """Control period, latency (device clock) and CPU of each process."""
+    lines = ['## Real-time figures', '']
+    if session.events.exists() and len(session.tracking_window_us) == 2:
+        events = realtime.read_event_log(session.events)
+        window = tuple(session.tracking_window_us)
+        commands = realtime.command_times_us(events, window)
+        samples = realtime.sample_times_us(events, window)
+        period = realtime.period_stats(commands)
+        latency = realtime.latency_stats(samples, commands)
+        lines += ['Measured on the device clock over the tracking phase (controller writing).',
+                  '', '| figure | measured | target |', '|---|---|---|',
+                  f'| control period mean | {_f(period.mean_s * 1e3)} ms | 20 ms |',
+                  f'| control period p99 | {_f(period.p99_s * 1e3)} ms | - |',
+                  f'| control period max | {_f(period.max_s * 1e3)} ms | - |',
+                  f'| missed periods (> {_f(period.missed_threshold_s * 1e3, 0)} ms) | '
+                  f'{period.missed} of {period.count} | 0 |',
+                  f'| latency sample -> command p50 | {_f(latency.p50_s * 1e3)} ms | - |',
+                  f'| latency sample -> command p99 | {_f(latency.p99_s * 1e3)} ms | <= 5 ms |',
+                  f'| latency max | {_f(latency.max_s * 1e3)} ms | - |', '',
+                  'Latency pairs each command with the newest sample emitted before it; it '
+                  'is the loop delay while it stays below the 10 ms sample period.', '']
+    else:
+        lines += ['No device event log (real stimulator): period and latency not measured.', '']
+    lines += ['| process | CPU (% of one core) | RSS (MB) | wall (s) |', '|---|---|---|---|']
+    total = 0.0
+    for name, cpu in session.graph.cpu.items():
+        lines.append(f'| {name} | {_f(cpu["cpu_pct"], 1)} | {_f(cpu["rss_mb"], 0)} | '
+                     f'{_f(cpu["wall_s"], 0)} |')
+        if name in GRAPH_NODES:
+            total += cpu['cpu_pct']
+    lines += [f'| graph ({", ".join(GRAPH_NODES)}) | {_f(total, 1)} | | |', '',
+              'Target: the whole graph under 30 % of one core.', '']
+    return lines
+
+
+def write_report(session) -> Path:
+    """Write ``report.md`` (and figures) into the run folder; return its path."""
+    out: Path = session.out
+    figures = out / 'figures'
+    figures.mkdir(exist_ok=True)
+    plan = session.plan
+    lines = [f'# wrist_fes run: subject {plan.subject} (virtual)' if session.port is None
+             else f'# wrist_fes run: {plan.subject} on {session.port}', '',
+             f'Identification: {plan.id_trials} trials, {plan.id_rest_s:g} s rest. Tracking: '
+             f'{plan.track_trials} x {plan.track_s:g} s at '
+             + ', '.join(f'{r:g}' for r in plan.references) + ' deg. Seed '
+             f'{plan.seed}. Subject file: `{session.subject_yaml.name}`.', '']
+    if session.failed:
+        lines += [f'**The run failed: {session.failed}**', '']
+    sections = (lambda: identification_section(session, figures),
+                lambda: tracking_section(session, figures), lambda: realtime_section(session))
+    for section in sections:
+        try:
+            lines += section()
+        except (WristFesError, OSError, ValueError, KeyError) as err:
+            lines += [f'(section failed: {err!r})', '']
+    if session.tune_json:
+        lines += ['## Tuned gains', '', '```json', json.dumps(session.tune_json, indent=1)[:4000],
+                  '```', '']
+    lines += ['## Files', '', '- `bag/`: every topic of the run (recorder, MCAP)',
+              '- `identification/`: the session bag, subject file and fit figures',
+              f'- `{session.subject_yaml.name}`: the subject file the controller ran with',
+              '- `device_events.jsonl`: the virtual device\'s pulses, commands and true angle',
+              '- `logs/`: each process\'s output', '']
+    path = out / 'report.md'
+    path.write_text('\n'.join(lines), encoding='utf-8')
+    return path
+
