@@ -28,7 +28,7 @@ from wrist_fes.nodes.identification import angle_rose
 PEAK_US = 30.0
 FAST = ['-p', 'rest_s:=0.5', '-p', f'peak_us:={PEAK_US}', '-p', 'step_us:=1.0',
         '-p', 'baseline_s:=0.3', '-p', 'min_free_mb:=1', '-p', 'fit:=false',
-        '-p', 'wait_timeout_s:=30.0']
+        '-p', 'wait_timeout_s:=30.0', '-p', 'feedback_timeout_s:=2.0']  # 2 s: a loaded CI
 
 
 class FakeBridge(Node):
@@ -245,7 +245,7 @@ def test_lost_feedback_sends_zero_and_disarms_then_fails(procs, bridge_factory, 
     bridge = bridge_factory(silent_above_us=10.0)
     node = procs.start('identification', ['identification', '--ros-args', *FAST,
                                           '-p', 'trials:=2', '-p', f'output_dir:={tmp_path}/out',
-                                          '-p', 'feedback_timeout_s:=0.2'])
+                                          '-p', 'feedback_timeout_s:=0.3'])
     code = node.wait_exit(timeout=40)
     assert code != 0
     commands, arm_requests = bridge.snapshot()
@@ -254,7 +254,7 @@ def test_lost_feedback_sends_zero_and_disarms_then_fails(procs, bridge_factory, 
     assert any(us == 0.0 for t, us, _ in commands if last_nonzero < t <= arm_requests[1][0]), \
         '0 us must be sent before the disarm request'
     assert max(us for _, us, _ in commands) < PEAK_US
-    assert 'lost feedback' in node.output()
+    assert 'lost feedback' in node.output() and 'limit 0.3 s' in node.output()
     parts = bagio.bag_parts([_session_bag(tmp_path)])
     assert len(parts) == 1 and parts[0].excluded and 'aborted' in parts[0].reason
 

@@ -19,9 +19,9 @@ class Pty:
     def __init__(self, link: Path) -> None:
         self.link = link
         self.master = self.slave = -1
-        self.open()
+        self.make()
 
-    def open(self) -> None:
+    def make(self) -> None:
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         tmp = self.link.with_suffix('.new')
@@ -103,7 +103,7 @@ def test_port_vanishing_is_reported_and_link_reconnects(pty_link):
         up, why = events.get(timeout=5)
         assert up is False and str(pty_link.link) in why
         assert link.send(p.SetPulseWidth(5)) is None
-        pty_link.open()
+        pty_link.make()
         deadline_events = [events.get(timeout=5) for _ in range(1)]
         while deadline_events[-1][0] is not True:
             deadline_events.append(events.get(timeout=5))

@@ -2,10 +2,10 @@
 # SPDX-License-Identifier: Apache-2.0
 """The host-side stimulator session against the device model, in-process and sleep-free."""
 
+import pytest
 from wrist_fes.core.device_model import VirtualStimulator
 from wrist_fes.core.errors import ConfigError
 from wrist_fes.core.protocol import Fault, State, StreamDecoder
-import pytest
 from wrist_fes.link.stimulator import DeviceClock, StimConfig, Stimulator
 
 
@@ -43,6 +43,7 @@ class LoopLink:
 
 
 class Clock:
+
     def __init__(self):
         self.t = 0.0
 

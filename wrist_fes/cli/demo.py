@@ -15,6 +15,7 @@ import argparse
 from dataclasses import dataclass
 import datetime
 import json
+import os
 from pathlib import Path
 import shutil
 import subprocess
@@ -85,7 +86,7 @@ class Progress:
         self.phase = 'starting'
         self._last = 0.0
 
-    def set(self, phase: str) -> None:
+    def enter(self, phase: str) -> None:
         """Enter a phase and print it."""
         self.phase = phase
         self.show(force=True)
@@ -113,7 +114,10 @@ def run(args: argparse.Namespace) -> int:
     out = out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     progress = Progress(plan.estimate_s())
-    graph = Graph(isolated_ros_env(), out / 'logs')
+    env = isolated_ros_env()
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOCALHOST_ONLY'):
+        os.environ[key] = env[key]  # this process's operator node joins the same graph
+    graph = Graph(env, out / 'logs')
     print(f'wrist-fes demo: subject {plan.subject}, report in {out}', flush=True)
     session = DemoSession(plan, out, graph, progress, port=args.port)
     try:
@@ -158,7 +162,7 @@ class DemoSession:
     def start_graph(self) -> None:
         """Start device, bridge, filter and recorder; wait until each is ready."""
         from wrist_fes.nodes.operator import OperatorThread
-        self.progress.set('starting the graph')
+        self.progress.enter('starting the graph')
         if self.port is None:
             self.graph.start('virtual_device', [
                 'wrist-fes', 'virtual-device', '--subject', self.plan.subject,
@@ -183,8 +187,8 @@ class DemoSession:
     def identify(self) -> None:
         """Run the identification session to its end."""
         plan = self.plan
-        self.progress.set(f'identification: {plan.id_trials} ramp trials, '
-                          f'{plan.id_rest_s:g} s rest')
+        self.progress.enter(f'identification: {plan.id_trials} ramp trials, '
+                            f'{plan.id_rest_s:g} s rest')
         self.graph.start('identification', [
             'identification', '--ros-args', '-p', f'trials:={plan.id_trials}',
             '-p', f'rest_s:={plan.id_rest_s}', '-p', f'output_dir:={self.out / "identification"}',
@@ -208,7 +212,7 @@ class DemoSession:
 
     def fit_and_tune(self) -> None:
         """Tune the gains on the identified model (in place in the subject YAML)."""
-        self.progress.set('tuning the controller on the identified model')
+        self.progress.enter('tuning the controller on the identified model')
         result = subprocess.run([executable('wrist-fes'), 'tune', str(self.subject_yaml),
                                  '--json'], capture_output=True, text=True, timeout=600)
         (self.out / 'tune.log').write_text(result.stdout + result.stderr)
@@ -220,7 +224,7 @@ class DemoSession:
     def track(self) -> None:
         """Start the controller and run the tracking trials."""
         plan = self.plan
-        self.progress.set('starting wiener_pid with the new subject file')
+        self.progress.enter('starting wiener_pid with the new subject file')
         self.graph.start('wiener_pid', ['wiener_pid', '--ros-args', '--params-file',
                                         str(self.subject_yaml)])
         node = self.operator.node
@@ -265,7 +269,7 @@ class DemoSession:
 
     def stop_graph(self) -> None:
         """Stop every process cleanly (controller first) and check the exits."""
-        self.progress.set('stopping the graph')
+        self.progress.enter('stopping the graph')
         for name in STOP_ORDER:
             if name in self.graph.members:
                 code = self.graph.stop(name)
@@ -292,7 +296,7 @@ class DemoSession:
     def report(self) -> int:
         """Analyse the run and write the report; return the exit code."""
         from wrist_fes.cli.report import write_report
-        self.progress.set('writing the report')
+        self.progress.enter('writing the report')
         path = write_report(self)
         print(f'report: {path}', flush=True)
         return 0

@@ -13,14 +13,11 @@ import math
 from pathlib import Path
 from typing import List
 
-import matplotlib
+from matplotlib.figure import Figure
 import numpy as np
 from wrist_fes.core import paper, realtime, tracking
 from wrist_fes.core.bagio import read_series
 from wrist_fes.core.errors import WristFesError
-
-matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402 - the backend must be chosen first
 
 TABLE1_FIELDS = (('max_flexion_deg', 'max flexion (deg)'), ('rise_time_s', 'rise time (s)'),
                  ('pw_thresh_us', 'pw_thresh (us)'), ('pw_sat_us', 'saturation from (us)'))
@@ -51,7 +48,7 @@ def identification_section(session, figures: Path) -> List[str]:
     code = session.plan.subject
     lines = ['## Identification (Table 1 and Table 3 analogs)', '',
              f'{len(data["trials"])} ramp trials, {len(data["excluded_trials"])} excluded. '
-             'The virtual subjects are calibrated so that the ramp reproduces the paper\'s '
+             "The virtual subjects are calibrated so that the ramp reproduces the paper's "
              'Table 1, so agreement in the first table is by construction; it checks '
              'the sensor, the filter and the recording chain.', '',
              '| characteristic | ours (mean +- sd) | paper |', '|---|---|---|']
@@ -115,8 +112,8 @@ def _tracking_figure(trials, path: Path) -> None:
     refs = sorted({round(t.reference_deg, 1) for t in trials})
     if not refs:
         return
-    fig, axes = plt.subplots(2, len(refs), figsize=(5 * len(refs), 6), squeeze=False,
-                             sharex=True)
+    fig = Figure(figsize=(5 * len(refs), 6))
+    axes = fig.subplots(2, len(refs), squeeze=False, sharex=True)
     for col, ref in enumerate(refs):
         for trial in (t for t in trials if round(t.reference_deg, 1) == ref):
             axes[0][col].plot(trial.t_s, trial.angle_deg, lw=1)
@@ -129,7 +126,6 @@ def _tracking_figure(trials, path: Path) -> None:
         axes[0][col].legend(loc='lower right')
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def realtime_section(session) -> List[str]:
@@ -195,9 +191,8 @@ def write_report(session) -> Path:
     lines += ['## Files', '', '- `bag/`: every topic of the run (recorder, MCAP)',
               '- `identification/`: the session bag, subject file and fit figures',
               f'- `{session.subject_yaml.name}`: the subject file the controller ran with',
-              '- `device_events.jsonl`: the virtual device\'s pulses, commands and true angle',
-              '- `logs/`: each process\'s output', '']
+              "- `device_events.jsonl`: the virtual device's pulses, commands and true angle",
+              "- `logs/`: each process's output", '']
     path = out / 'report.md'
     path.write_text('\n'.join(lines), encoding='utf-8')
     return path
-

@@ -74,30 +74,123 @@ class ClosedLoopRun:
                              start_deg=float(self.angle_deg[0]))
 
 
+STRUCTURES = ('model', 'static_first')
+
+
+@dataclass(frozen=True)
+class PlantVariant:
+    """
+    One plant the gains must handle: the model, or a variant of it.
+
+    ``structure='model'`` is the identified model as it is. ``'static_first'``
+    keeps its static curve (the ramp data pin it down) but puts the whole
+    nonlinearity before the linear dynamics (normalised to DC gain 1): a
+    Hammerstein surrogate. Slow ramps cannot tell where the nonlinearity sits;
+    a Wiener model with a steep sigmoid answers a step from rest only after the
+    linear block has charged, while a muscle (recruitment, then activation and
+    mechanics) answers at once. ``extra_delay_samples`` adds pure command delay
+    (electromechanical delay, the filter, transport); ``gain_scale`` multiplies
+    the angle the plant gives (a weaker muscle: fatigue, identification error);
+    ``extra_lag_s`` adds a first-order lag on the angle (s), the second pole of
+    activation plus limb mechanics that a first-order model lacks (the step
+    response of a muscle is S-shaped); ``time_scale`` scales the time constants
+    of the linear block (0.5: twice as fast), so that with ``extra_lag_s`` the
+    same response time can be split into two lags.
+    """
+
+    structure: str = 'model'
+    extra_delay_samples: int = 0
+    gain_scale: float = 1.0
+    extra_lag_s: float = 0.0
+    time_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        """Check the structure name, delay >= 0 and gain > 0."""
+        if self.structure not in STRUCTURES:
+            raise ConfigError(f'structure={self.structure!r} is unknown: allowed '
+                              + ', '.join(STRUCTURES))
+        if isinstance(self.extra_delay_samples, bool) or not isinstance(
+                self.extra_delay_samples, int) or self.extra_delay_samples < 0:
+            raise ConfigError(f'extra_delay_samples={self.extra_delay_samples!r} is out of '
+                              'range: allowed an integer >= 0 samples')
+        if not (math.isfinite(self.gain_scale) and self.gain_scale > 0.0):
+            raise ConfigError(f'gain_scale={self.gain_scale!r} is out of range: allowed > 0')
+        if not (math.isfinite(self.time_scale) and self.time_scale > 0.0):
+            raise ConfigError(f'time_scale={self.time_scale!r} is out of range: allowed > 0')
+        if not (math.isfinite(self.extra_lag_s) and self.extra_lag_s >= 0.0):
+            raise ConfigError(f'extra_lag_s={self.extra_lag_s!r} is out of range: allowed '
+                              '>= 0 s')
+
+
+NOMINAL = (PlantVariant(),)
+EMD_SAMPLES = 3  # electromechanical delay of stimulated muscle, ~60 ms at 50 Hz
+
+
+def robust_variants(model: WienerModel) -> Tuple[PlantVariant, ...]:
+    """
+    Return the plants the gains must handle on a person, built from ``model``.
+
+    The model itself; a muscle-like surrogate: its static curve first, then its
+    time constant split into two equal lags (activation, then limb mechanics),
+    after an electromechanical delay of 3 samples (60 ms); and the same with one
+    more sample of delay and 15 % less gain (fatigue, a real-time graph's extra
+    sample of transport).
+    """
+    tau_s = model.linear.time_constant_samples * model.sample_time_s
+    muscle = PlantVariant('static_first', EMD_SAMPLES, 1.0, 0.5 * tau_s, 0.5)
+    return (PlantVariant(), muscle,
+            replace(muscle, extra_delay_samples=EMD_SAMPLES + 1, gain_scale=0.85))
+
+
+def _scaled_poles(f: Sequence[float], time_scale: float) -> Tuple[float, ...]:
+    """Return F(z) coefficients (f1, f2, ...) with every pole p moved to p^(1 / time_scale)."""
+    if time_scale == 1.0:
+        return tuple(float(v) for v in f)
+    poles = np.roots(np.concatenate([[1.0], -np.asarray(f, dtype=float)]))
+    moved = [p ** (1.0 / time_scale) if p.imag == 0.0 and p.real >= 0.0 else
+             abs(p) ** (1.0 / time_scale) * np.exp(1j * np.angle(p) / time_scale)
+             for p in poles.astype(complex)]
+    return tuple(float(v) for v in -np.real(np.poly(moved))[1:])
+
+
 class FastPlant:
     """
-    The model stepped with plain floats: the same equations as :meth:`WienerModel.step`.
+    A :class:`PlantVariant` of the model, stepped with plain floats.
 
-    Tuning runs the closed loop hundreds of thousands of samples; numpy's scalar
-    overhead would dominate. The test suite checks this agrees with
-    :meth:`WienerModel.simulate`.
+    ``structure='model'`` runs the same equations as :meth:`WienerModel.step` (the
+    test suite checks it against :meth:`WienerModel.simulate`). Tuning runs the
+    closed loop hundreds of thousands of samples; numpy's scalar overhead would
+    dominate.
 
     :param model: the Wiener model.
-    :param gain_scale: multiplies B(z) (a weaker or stronger muscle than identified).
+    :param variant: which plant (see :class:`PlantVariant`).
     """
 
-    def __init__(self, model: WienerModel, gain_scale: float = 1.0) -> None:
+    def __init__(self, model: WienerModel, variant: PlantVariant = PlantVariant()) -> None:
         """Start at rest (u = 0)."""
         lin = model.linear
-        self._f = tuple(lin.f)
-        self._b = tuple(gain_scale * b for b in lin.b)
+        self._static_first = variant.structure == 'static_first'
+        self._f = _scaled_poles(lin.f, variant.time_scale)
+        scale = variant.gain_scale
+        # static_first: y_lin = B/F (S(u)) / dc, S the (gain-scaled) static curve
+        # keep the DC gain of B/F when the poles move (time_scale)
+        dc_ratio = (1.0 - sum(self._f)) / (1.0 - sum(lin.f))
+        self._b = tuple(b * dc_ratio / (lin.dc_gain if self._static_first else 1.0)
+                        for b in lin.b)
+        self._scale = scale
+        self._dc = lin.dc_gain
         self._lag = 1 + lin.delay_samples
         self._identity = model.is_identity_input
         self._c = tuple(model.input_gain)
         sig = model.sigmoid
         self._a, self._sb, self._x0 = sig.a_deg, sig.b, sig.x0
-        self._x = [0.0] * len(self._f)
-        self._v = [0.0] * (self._lag + len(self._b) - 1)
+        rest = self._angle(0.0) if self._static_first else 0.0  # x and input at u = 0
+        self._x = [rest] * len(self._f)
+        self._v = [rest] * (self._lag + len(self._b) - 1)
+        self._pending = [0.0] * variant.extra_delay_samples
+        self._lag_pole = (math.exp(-model.sample_time_s / variant.extra_lag_s)
+                          if variant.extra_lag_s > 0.0 else 0.0)
+        self._y = self._raw_angle()
 
     def _input(self, u: float) -> float:
         if self._identity:
@@ -115,61 +208,62 @@ class FastPlant:
         e = math.exp(z)
         return self._a * e / (1.0 + e)
 
+    def _raw_angle(self) -> float:
+        return self._scale * (self._x[0] if self._static_first else self._angle(self._x[0]))
+
     def angle(self) -> float:
         """Return the current angle y[k] (deg)."""
-        return self._angle(self._x[0])
+        return self._y
 
     def step(self, u_us: float) -> float:
-        """Apply u[k] (us); return y[k + 1] (deg)."""
-        v = self._v
-        v.insert(0, self._input(u_us))
-        v.pop()
-        past = v[self._lag - 1:]
+        """Apply u[k] (us, after any extra delay); return y[k + 1] (deg)."""
+        if self._pending:
+            self._pending.append(u_us)
+            u_us = self._pending.pop(0)
+        v = self._input(u_us)
+        if self._static_first:
+            v = self._angle(self._dc * v)
+        hist = self._v
+        hist.insert(0, v)
+        hist.pop()
+        past = hist[self._lag - 1:]
         x_next = sum(f * x for f, x in zip(self._f, self._x)) + \
             sum(b * w for b, w in zip(self._b, past))
         self._x.insert(0, x_next)
         self._x.pop()
-        return self._angle(x_next)
+        pole = self._lag_pole
+        self._y = pole * self._y + (1.0 - pole) * self._raw_angle()
+        return self._y
 
 
 def simulate_step(model: WienerModel, controller: WienerPid, reference_deg: float,
-                  duration_s: float = 10.0, extra_delay_samples: int = 0,
-                  noise_deg: Optional[np.ndarray] = None,
-                  gain_scale: float = 1.0) -> ClosedLoopRun:
+                  duration_s: float = 10.0, variant: PlantVariant = PlantVariant(),
+                  noise_deg: Optional[np.ndarray] = None) -> ClosedLoopRun:
     """
     Run a closed-loop step from rest at the model's sample time.
 
-    At sample k the controller sees y[k] (+ noise[k]) and chooses u[k]; the model
-    applies u[k - extra_delay_samples] and gives y[k + 1].
+    At sample k the controller sees y[k] (+ noise[k]) and chooses u[k]; the plant
+    (a :class:`PlantVariant` of the model) gives y[k + 1].
 
-    :param model: the plant.
+    :param model: the model the plant is built from.
     :param controller: a controller at rest (it is not reset here).
     :param reference_deg: the step's reference (deg).
     :param duration_s: trial length (s).
-    :param extra_delay_samples: pure command delay added to the model's (samples).
+    :param variant: the plant variant (default: the model itself).
     :param noise_deg: measurement noise per sample (deg), length >= the sample count.
-    :param gain_scale: multiplies the plant's B(z) (model mismatch; the controller
-        keeps the nominal model).
     """
     dt = model.sample_time_s
     n = int(round(duration_s / dt))
-    if extra_delay_samples < 0:
-        raise ConfigError(f'extra_delay_samples={extra_delay_samples!r} is out of range: '
-                          'allowed >= 0 samples')
     if noise_deg is not None and len(noise_deg) < n:
         raise ConfigError(f'noise_deg holds {len(noise_deg)} samples: allowed >= {n}')
-    plant = FastPlant(model, gain_scale)
+    plant = FastPlant(model, variant)
     y = plant.angle()
-    pending = [0.0] * extra_delay_samples
     angles = [y]
     pws = []
     for k in range(n):
         seen = y if noise_deg is None else y + float(noise_deg[k])
         u = controller.update(reference_deg, seen, dt).output_us
         pws.append(u)
-        if extra_delay_samples:
-            pending.append(u)
-            u = pending.pop(0)
         y = plant.step(u)
         angles.append(y)
     pws.append(pws[-1] if pws else 0.0)
@@ -245,8 +339,7 @@ def _bounds() -> dict:
 @dataclass(frozen=True, eq=False)
 class _Case:
     reference_deg: float
-    delay: int
-    gain_scale: float
+    variant: PlantVariant
     noise: Optional[np.ndarray]
 
 
@@ -254,18 +347,17 @@ class _Problem:
     """The tuning objective over theta = (log10 k, log10 Ti, log10 Td, log10 N)."""
 
     def __init__(self, model: WienerModel, base: WienerPidConfig, references: Sequence[float],
-                 robustness: dict, duration_s: float, weights: CostWeights) -> None:
+                 variants: Sequence[PlantVariant], noise_deg: float, seed: int,
+                 duration_s: float, weights: CostWeights) -> None:
         self.model, self.base, self.references = model, base, tuple(references)
         self.duration_s, self.weights = duration_s, weights
         self.gain = loop_gain(model, references, base.mode)
         self.tau_s = model.linear.time_constant_samples * model.sample_time_s
         n = int(round(duration_s / model.sample_time_s))
-        rng = np.random.default_rng(robustness['seed'])
-        sd = robustness['noise_deg']
-        self.cases = [_Case(ref, int(delay), float(scale),
-                            rng.normal(0.0, sd, n) if sd > 0.0 else None)
-                      for ref in self.references for delay in robustness['extra_delays']
-                      for scale in robustness['gain_scales']]
+        rng = np.random.default_rng(seed)
+        self.cases = [_Case(ref, variant, rng.normal(0.0, noise_deg, n) if noise_deg > 0.0
+                            else None)
+                      for ref in self.references for variant in variants]
         self.evaluations = 0
         self.bounds = _bounds()
 
@@ -301,8 +393,7 @@ class _Problem:
         """Simulate one case with fresh controller state."""
         controller = WienerPid(replace(self.base, gains=gains), self.model)
         return simulate_step(self.model, controller, case.reference_deg,
-                             duration_s or self.duration_s, case.delay, case.noise,
-                             case.gain_scale)
+                             duration_s or self.duration_s, case.variant, case.noise)
 
     def __call__(self, theta: np.ndarray) -> float:
         self.evaluations += 1
@@ -316,21 +407,21 @@ class _Problem:
 
 def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30.0, 50.0),
          mode: str = 'wiener', feedforward: Optional[bool] = None,
-         angle_max_deg: Optional[float] = None, extra_delays: Sequence[int] = (0,),
-         gain_scales: Sequence[float] = (1.0,), noise_deg: float = 0.0, seed: int = 0,
-         duration_s: float = 6.0, slew_us_per_s: float = 0.0, max_evaluations: int = 300,
+         angle_max_deg: Optional[float] = None, variants: Sequence[PlantVariant] = NOMINAL,
+         noise_deg: float = 0.0, seed: int = 0, duration_s: float = 6.0,
+         slew_us_per_s: float = 0.0, max_evaluations: int = 300,
          weights: CostWeights = CostWeights()) -> TuneResult:
     """
     Choose (Kp, Ki, Kd, N) on the model for steps to ``references`` (see module docstring).
 
-    :param model: the identified model (the plant of the simulation).
+    :param model: the identified model (the plants of the simulation are built from it).
     :param pw_max_us: the saturation of the controller output (us).
     :param references: step references (deg), each from rest.
     :param mode: 'wiener' (Fig. 3) or 'plain' (PID on degrees, the baseline).
     :param feedforward: add the static inverse; default True in wiener mode, False in plain.
     :param angle_max_deg: reference clamp (deg); default min(90, model ceiling).
-    :param extra_delays: extra command delays (samples) the gains must also handle.
-    :param gain_scales: plant gain factors (model mismatch, fatigue) the gains must handle.
+    :param variants: the plants the gains must handle (:data:`NOMINAL`: the model alone,
+        as the paper; :func:`robust_variants`: also muscle-like surrogates of it).
     :param noise_deg: sd of Gaussian measurement noise in every case (deg; 0: none).
     :param seed: noise seed (the cost is deterministic for a given seed).
     :param duration_s: length of each simulated step in the cost (s); 6 s covers the
@@ -338,8 +429,8 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
     :param slew_us_per_s: slew limit of the controller (us/s, 0: none).
     :param max_evaluations: cost evaluations in total, shared by the starting points.
     :param weights: the cost weights.
-    :returns: the best gains, with metrics predicted on the nominal model (no extra
-        delay, no mismatch, no noise) over 10 s steps.
+    :returns: the best gains, with metrics predicted on the nominal model (no
+        variant, no noise) over 10 s steps.
     :raises ConfigError: for a bad mode, references outside the model's reach or budget.
     """
     if mode not in MODES:
@@ -349,17 +440,16 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
     if not references or any(not (0.0 < r < model.sigmoid.a_deg) for r in references):
         raise ConfigError(f'references={tuple(references)!r} are out of range: allowed '
                           f'0 < r < the model ceiling {model.sigmoid.a_deg:g} deg')
-    if not extra_delays or not gain_scales or min(extra_delays) < 0 or min(gain_scales) <= 0:
-        raise ConfigError(f'extra_delays={tuple(extra_delays)!r} and gain_scales='
-                          f'{tuple(gain_scales)!r}: allowed non-empty, delays >= 0, scales > 0')
+    if not variants or not all(isinstance(v, PlantVariant) for v in variants):
+        raise ConfigError(f'variants={tuple(variants)!r}: allowed a non-empty sequence of '
+                          'PlantVariant')
     started = time.perf_counter()
     ff = (mode == 'wiener') if feedforward is None else bool(feedforward)
     angle_max = min(90.0, model.sigmoid.a_deg) if angle_max_deg is None else angle_max_deg
     base = WienerPidConfig(gains=PidGains(1.0), pw_max_us=pw_max_us, angle_max_deg=angle_max,
                            feedforward=ff, slew_us_per_s=slew_us_per_s, mode=mode)
-    robustness = {'extra_delays': extra_delays, 'gain_scales': gain_scales,
-                  'noise_deg': noise_deg, 'seed': seed}
-    problem = _Problem(model, base, references, robustness, duration_s, weights)
+    problem = _Problem(model, base, references, variants, noise_deg, seed, duration_s,
+                       weights)
     starts = problem.starts()
     per_start = max(5, max_evaluations // len(starts))
     best_theta, best_cost = starts[0], math.inf
@@ -370,7 +460,8 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
         if result.fun < best_cost:
             best_theta, best_cost = result.x, float(result.fun)
     gains = problem.gains(best_theta)
-    nominal = [problem.run(gains, _Case(ref, 0, 1.0, None), 10.0) for ref in references]
+    nominal = [problem.run(gains, _Case(ref, PlantVariant(), None), 10.0)
+               for ref in references]
     return TuneResult(gains=gains, mode=mode, feedforward=ff, cost=best_cost,
                       metrics=tuple(run.metrics() for run in nominal),
                       evaluations=problem.evaluations,

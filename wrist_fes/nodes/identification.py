@@ -10,10 +10,10 @@ in ``step_us`` steps, one step per stimulation pulse), sends 0, disarms,
 records another ``baseline_s`` of rest, closes the trial's file in the session
 bag (:class:`wrist_fes.core.bagio.BagWriter`) and rests ``rest_s``. The bag
 holds the commanded pulse width (us, send time), ``stim/applied_pulse_width``
-(us), ``wrist/angle`` (deg), ``imu/data_raw`` and ``stim/armed``. A trial whose angle never rises more than 2 deg above its
-baseline is flagged (electrode off) and left out of the fit. At the end it
-fits the model (``wrist_fes.cli.fit.fit_bags``) into
-``<output_dir>/<session>/<subject_id>.yaml``.
+(us), ``wrist/angle`` (deg), ``imu/data_raw`` and ``stim/armed``. A trial
+whose angle never rises more than 2 deg above its baseline is flagged
+(electrode off) and left out of the fit. At the end it fits the model
+(``wrist_fes.cli.fit.fit_bags``) into ``<output_dir>/<session>/<subject_id>.yaml``.
 
 Every abort (SIGINT, SIGTERM, lost ``wrist/angle``, an unrequested
 ``stim/armed`` false, ``identification/stop``) sends 0 us and disarms first,

@@ -1,4 +1,4 @@
-# Copyright 2026 The wrist_fes authors
+# Copyright 2026 The wrist_fes authors  # noqa: A005 (wrist_fes.nodes.operator)
 # SPDX-License-Identifier: Apache-2.0
 """
 The operator's console as a node: arm, stop, command references, watch the angle.
@@ -76,7 +76,7 @@ class Operator(Node):
         return self._call(self._stop, Trigger.Request(), timeout_s)
 
     def reference(self, angle_deg: float) -> None:
-        """Publish a reference (deg) on wrist/reference."""
+        """Publish the angle to hold (deg) on wrist/reference."""
         self._reference.publish(conversions.float64_msg(angle_deg))
 
 
