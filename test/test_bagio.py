@@ -99,6 +99,17 @@ def test_sqlite3_bags_from_rosbags_writer_are_read_and_merged_in_time_order(tmp_
     assert parts[0].message_count == 3
 
 
+def test_a_single_mcap_file_of_a_session_is_a_bag_too(tmp_path):
+    bag = tmp_path / 'session'
+    _write_trials(bag, trials=2, samples=4).close()
+    second = bag / 'session_1.mcap'
+    values = bagio.read_series([second], ['wrist/angle'])['wrist/angle'].values
+    np.testing.assert_allclose(values, 100 + np.arange(4) * 0.5)
+    (part,) = bagio.bag_parts([second])
+    assert (part.file, part.message_count) == ('session_1.mcap', 12)
+    assert part.end_ns - part.start_ns == 3 * TICK_NS + 2  # last: the imu at t + 2 ns
+
+
 def test_missing_topics_error_names_the_bag_and_every_missing_topic(tmp_path):
     bag = tmp_path / 'session'
     _write_trials(bag, trials=1, samples=2).close()
@@ -308,3 +319,19 @@ def test_check_writable_reports_too_little_free_space(tmp_path):
     free = stat.f_bavail * stat.f_frsize
     with pytest.raises(BagError, match=r'MB free, less than the .* MB required'):
         bagio.check_writable(tmp_path, free * 2 + 10**9)
+
+
+def test_wrist_fes_fit_skips_a_trial_the_session_flagged(tmp_path):
+    from wrist_fes.cli.fit import fit_bags
+    bag = tmp_path / 'session'
+    writer = bagio.BagWriter(bag)
+    writer.add_topic('stim/pulse_width', bagio.FLOAT64)
+    writer.add_topic('wrist/angle', bagio.FLOAT64)
+    profile = np.concatenate([np.arange(0, 351, 5.0), np.arange(345, -1, -5.0)])
+    for k in range(4):
+        _synthetic_trial(writer, T0_NS + k * 20 * 10**9, profile)
+        writer.close_part(f'trial {k + 1}', excluded=(k == 1), reason='aborted' if k == 1 else '')
+    writer.close()
+    report = fit_bags([bag], seed=0, subject_id='T1', structures=('wiener1',))
+    assert len(report.trials) == 3
+    assert [reason for _, reason in report.excluded] == ['excluded_by_session']

@@ -34,7 +34,8 @@ FAST = ['-p', 'rest_s:=0.5', '-p', f'peak_us:={PEAK_US}', '-p', 'step_us:=1.0',
 class FakeBridge(Node):
     """Stands in for stim_bridge + angle_filter; records what the node sends."""
 
-    def __init__(self, context, flat_trials=(), silent_above_us=None) -> None:
+    def __init__(self, context, flat_trials=(), silent_above_us=None,
+                 disarm_above_us=None) -> None:
         super().__init__('stim_bridge', context=context)
         self.lock = threading.Lock()
         self.armed = False
@@ -43,6 +44,7 @@ class FakeBridge(Node):
         self.flat_trials = set(flat_trials)
         self.silent_above_us = silent_above_us
         self.silent = False
+        self.disarm_above_us = disarm_above_us
         self.commands: List[Tuple[float, float, bool]] = []  # (t, us, armed when received)
         self.arm_requests: List[Tuple[float, bool]] = []
         self.stops = 0
@@ -61,6 +63,12 @@ class FakeBridge(Node):
             self.commands.append((time.monotonic(), msg.data, self.armed))
             if self.silent_above_us is not None and msg.data >= self.silent_above_us:
                 self.silent = True
+            disarm = self.armed and self.disarm_above_us is not None \
+                and msg.data >= self.disarm_above_us
+            if disarm:  # as the real bridge does on its own timeout or a device fault
+                self.armed, self.pw, self.disarm_above_us = False, 0.0, None
+        if disarm:
+            self.armed_pub.publish(Bool(data=False))
 
     def _on_arm(self, request, response):
         with self.lock:
@@ -309,3 +317,16 @@ def test_fit_at_the_end_writes_the_subject_file(procs, bridge_factory, tmp_path)
     assert subject_file.is_file()
     assert f'subject parameter file written: {subject_file}' in node.output()
     assert 'T2' in subject_file.read_text()
+
+
+@pytest.mark.ros
+def test_bridge_disarming_by_itself_mid_ramp_aborts_the_session(procs, bridge_factory,
+                                                                tmp_path):
+    bridge = bridge_factory(disarm_above_us=12.0)
+    node = procs.start('identification', ['identification', '--ros-args', *FAST,
+                                          '-p', 'trials:=2', '-p', f'output_dir:={tmp_path}/out'])
+    assert node.wait_exit(timeout=40) != 0
+    assert 'stim/armed went false' in node.output()
+    commands, arm_requests = bridge.snapshot()
+    assert [on for _, on in arm_requests] == [True, False], 'no second trial, one disarm'
+    assert commands[-1][1] == 0.0

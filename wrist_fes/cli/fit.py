@@ -12,6 +12,7 @@ writes the subject YAML (ROS parameter format) and the PNG figures. The node
 """
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -23,7 +24,8 @@ from wrist_fes.core import bagio
 from wrist_fes.core.errors import BagError, ConfigError, IdentificationError
 from wrist_fes.core.identification import (DEFAULT_STRUCTURES, find_trials,
                                            IdentificationReport, identify, PAPER_BEST_FIT_PERCENT,
-                                           subject_report, subject_values, Trial)
+                                           STATUS_EXCLUDED, subject_report, subject_values,
+                                           Trial)
 from wrist_fes.core.structures import ALL_STRUCTURES, WIENER_STRUCTURES
 from wrist_fes.core.subject import write_subject
 
@@ -108,11 +110,25 @@ def load_trials(bag_paths: Sequence[PathLike], pw_topic: Optional[str] = None,
     if len(pw) < 2:
         raise IdentificationError(f'{topic} holds {len(pw)} message(s) in '
                                   f'{", ".join(map(str, paths))}: no ramp to fit')
-    trials = find_trials(pw.t_s, pw.values, angle.t_s, angle.values)
+    trials = _apply_session_flags(paths, find_trials(pw.t_s, pw.values, angle.t_s,
+                                                     angle.values))
     if not trials:
         raise IdentificationError(f'no ramp trial in {topic} of {", ".join(map(str, paths))}: '
                                   'a trial is a pulse width that leaves 0 and returns to 0')
     return trials, topic
+
+
+def _apply_session_flags(paths: Sequence[Path], trials: List[Trial]) -> List[Trial]:
+    """Mark trials that lie in a part the session bag flagged as excluded (e.g. an abort)."""
+    flagged = [part for part in bagio.bag_parts(paths) if part.excluded]
+    if not flagged:
+        return trials
+    out = []
+    for trial in trials:
+        middle = 0.5 * (float(trial.t_s[0]) + float(trial.t_s[-1]))
+        inside = any(part.start_s <= middle <= part.end_s for part in flagged)
+        out.append(dataclasses.replace(trial, status=STATUS_EXCLUDED) if inside else trial)
+    return out
 
 
 def _write_yaml(path: Path, report: IdentificationReport, subject_id: str,

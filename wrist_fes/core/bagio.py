@@ -31,6 +31,7 @@ from rosbags.interfaces import QosReliability, QosTime
 from rosbags.rosbag2 import ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.typesys import get_typestore, Stores
 from ruamel.yaml import YAML
+from ruamel.yaml.error import YAMLError
 
 from wrist_fes.core.errors import BagError, ConfigError
 
@@ -301,7 +302,7 @@ def _load_metadata(bag: Path) -> Optional[dict]:
     try:
         return YAML(typ='safe').load(meta.read_text(encoding='utf-8'))[
             'rosbag2_bagfile_information']
-    except (OSError, KeyError, TypeError) as err:
+    except (OSError, KeyError, TypeError, YAMLError) as err:
         raise BagError(f'bag {bag}: cannot read {meta}: {err}') from err
 
 
@@ -318,25 +319,30 @@ def bag_parts(bag_paths: Sequence[Path]) -> Tuple[PartInfo, ...]:
     parts: List[PartInfo] = []
     for bag in _paths(bag_paths):
         info = _load_metadata(bag)
-        if info is None:
+        if info is None or not info.get('files'):  # a single file, or metadata before v5
+            if info is not None and not info.get('relative_file_paths'):
+                continue  # a bag with no closed file yet
             reader = _open([bag])
             try:
-                parts.append(PartInfo(bag, bag.name, 0, '', reader.start_time,
-                                      max(reader.start_time, reader.end_time - 1),
-                                      reader.message_count))
+                if reader.message_count:
+                    parts.append(PartInfo(bag, bag.name, 0, '', reader.start_time,
+                                          reader.end_time - 1, reader.message_count))
             finally:
                 reader.close()
             continue
-        notes = {n['file']: n for n in json.loads((info.get('custom_data') or {}).get(
-            PARTS_KEY, '[]'))}
-        for index, entry in enumerate(info.get('files') or []):
-            name = Path(entry['path']).name
-            note = notes.get(name, {})
-            start = int(entry['starting_time']['nanoseconds_since_epoch'])
-            parts.append(PartInfo(bag, name, index, note.get('label', ''), start,
-                                  start + int(entry['duration']['nanoseconds']),
-                                  int(entry['message_count']), bool(note.get('excluded', False)),
-                                  note.get('reason', '')))
+        try:
+            notes = {n['file']: n for n in json.loads((info.get('custom_data') or {}).get(
+                PARTS_KEY, '[]'))}
+            for index, entry in enumerate(info['files']):
+                name = Path(entry['path']).name
+                note = notes.get(name, {})
+                start = int(entry['starting_time']['nanoseconds_since_epoch'])
+                parts.append(PartInfo(bag, name, index, note.get('label', ''), start,
+                                      start + int(entry['duration']['nanoseconds']),
+                                      int(entry['message_count']),
+                                      bool(note.get('excluded', False)), note.get('reason', '')))
+        except (KeyError, TypeError, ValueError) as err:
+            raise BagError(f'bag {bag}: malformed metadata.yaml: {err!r}') from err
     return tuple(sorted(parts, key=lambda p: (p.start_ns, str(p.bag), p.index)))
 
 

@@ -43,7 +43,8 @@ DEFAULT_STRUCTURES = ALL_STRUCTURES
 STATUS_OK = 'ok'
 STATUS_ELECTRODE_OFF = 'electrode_off'
 STATUS_NO_ANGLE = 'no_angle'
-STATUSES = (STATUS_OK, STATUS_ELECTRODE_OFF, STATUS_NO_ANGLE)
+STATUS_EXCLUDED = 'excluded_by_session'  # the recording flagged it (e.g. cut short)
+STATUSES = (STATUS_OK, STATUS_ELECTRODE_OFF, STATUS_NO_ANGLE, STATUS_EXCLUDED)
 
 Model = Union[WienerModel, NarxModel]
 

@@ -5,7 +5,7 @@ A small discrete PID: anti-windup, filtered derivative on the measurement, bumpl
 
 The control law at sample k (time step dt, error e = r - m)::
 
-    P = kp e
+    P = kp (beta r - m)                       (beta: setpoint weight, 1: P on the error)
     I = I_prev + ki e dt                      (backward Euler)
     d = (d_prev + N (m - m_prev)) / (1 + N dt)  (filtered dm/dt, backward Euler of N s / (s + N))
     D = -kd d                                 (derivative on the measurement: no kick)
@@ -102,12 +102,16 @@ class Pid:
     :param output_limits: (low, high), finite, low < high (caller's output units).
     :param anti_windup: 'back_calculation' or 'conditional'.
     :param tracking_time_s: back-calculation time constant Tt (s); None: the gains' default.
-    :raises ConfigError: for bad limits, strategy or tracking time.
+    :param setpoint_weight: beta in [0, 1] of P = kp (beta r - m); 0 puts P on the
+        measurement only, so a setpoint step moves the output through I alone (no
+        proportional kick), 1 is the textbook P on the error.
+    :raises ConfigError: for bad limits, strategy, tracking time or setpoint weight.
     """
 
     def __init__(self, gains: PidGains, output_limits: Tuple[float, float],
                  anti_windup: str = 'back_calculation',
-                 tracking_time_s: Optional[float] = None) -> None:
+                 tracking_time_s: Optional[float] = None,
+                 setpoint_weight: float = 1.0) -> None:
         """Create the controller at rest (integral 0, no previous measurement)."""
         low, high = output_limits
         if not (math.isfinite(low) and math.isfinite(high) and low < high):
@@ -123,6 +127,11 @@ class Pid:
         self._low, self._high = float(low), float(high)
         self._anti_windup = anti_windup
         self._tracking_time_s = tracking_time_s
+        if isinstance(setpoint_weight, bool) or not isinstance(setpoint_weight, (int, float)) \
+                or not 0.0 <= setpoint_weight <= 1.0:
+            raise ConfigError(f'setpoint_weight={setpoint_weight!r} is out of range: allowed '
+                              '0 to 1')
+        self._beta = float(setpoint_weight)
         self._gains = gains
         self.reset()
 
@@ -145,7 +154,8 @@ class Pid:
         """Forget the past: integral set to ``integral``, no previous measurement."""
         self._integral = _check_finite('integral', integral)
         self._last_measurement: Optional[float] = None
-        self._last_error = 0.0
+        self._last_setpoint = 0.0
+        self._last_p_error = 0.0
         self._derivative = 0.0
 
     def shift_integral(self, delta: float) -> None:
@@ -160,9 +170,27 @@ class Pid:
         the unsaturated output for the same error and measurement is unchanged.
         """
         if self._last_measurement is not None:
-            old, e, d = self._gains, self._last_error, self._derivative
+            old, e, d = self._gains, self._last_p_error, self._derivative
             self._integral += (old.kp - gains.kp) * e - (old.kd - gains.kd) * d
         self._gains = gains
+
+    @property
+    def setpoint_weight(self) -> float:
+        """Return beta of P = kp (beta r - m)."""
+        return self._beta
+
+    def set_setpoint_weight(self, beta: float) -> None:
+        """
+        Change the setpoint weight bumplessly (the integral absorbs the change of P).
+
+        :raises ConfigError: unless 0 <= beta <= 1.
+        """
+        if isinstance(beta, bool) or not isinstance(beta, (int, float)) or not 0 <= beta <= 1:
+            raise ConfigError(f'setpoint_weight={beta!r} is out of range: allowed 0 to 1')
+        if self._last_measurement is not None:
+            self._integral += self._gains.kp * (self._beta - beta) * self._last_setpoint
+            self._last_p_error += (beta - self._beta) * self._last_setpoint
+        self._beta = float(beta)
 
     def _tracking_factor(self, dt_s: float) -> float:
         tt = self._tracking_time_s if self._tracking_time_s is not None \
@@ -182,7 +210,7 @@ class Pid:
 
     def update(self, setpoint: float, measurement: float, dt_s: float,
                feedforward: float = 0.0, low: Optional[float] = None,
-               high: Optional[float] = None) -> PidTerms:
+               high: Optional[float] = None, integrate: bool = True) -> PidTerms:
         """
         Advance one sample and return the terms and the saturated output.
 
@@ -192,6 +220,8 @@ class Pid:
         :param feedforward: added to the output before saturation (output units).
         :param low: optional tighter lower limit for this step (e.g. a slew window).
         :param high: optional tighter upper limit for this step.
+        :param integrate: False holds the integral this step (integral separation:
+            the caller integrates only near the setpoint).
         :raises ControlError: if dt_s <= 0 or any input is not finite.
         """
         if not (math.isfinite(dt_s) and dt_s > 0.0):
@@ -208,9 +238,10 @@ class Pid:
         if self._last_measurement is not None:
             self._derivative = (self._derivative + g.n * (m - self._last_measurement)) \
                 / (1.0 + g.n * dt_s)
-        p = g.kp * e
+        p_error = self._beta * r - m
+        p = g.kp * p_error
         d = -g.kd * self._derivative
-        i = self._integral + g.ki * e * dt_s
+        i = self._integral + (g.ki * e * dt_s if integrate else 0.0)
         v = ff + p + i + d
         if self._anti_windup == 'conditional' and g.ki > 0.0 and \
                 ((v > hi and e > 0.0) or (v < lo and e < 0.0)):
@@ -222,6 +253,7 @@ class Pid:
             carried += self._tracking_factor(dt_s) * (u - v)
         self._integral = carried
         self._last_measurement = m
-        self._last_error = e
+        self._last_p_error = p_error
+        self._last_setpoint = r
         return PidTerms(error=e, p=p, i=i, d=d, feedforward=ff, unsaturated=v, output=u,
                         saturated=u != v)

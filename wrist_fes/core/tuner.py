@@ -139,7 +139,7 @@ def robust_variants(model: WienerModel) -> Tuple[PlantVariant, ...]:
     tau_s = model.linear.time_constant_samples * model.sample_time_s
     muscle = PlantVariant('static_first', EMD_SAMPLES, 1.0, 0.5 * tau_s, 0.5)
     return (PlantVariant(), muscle,
-            replace(muscle, extra_delay_samples=EMD_SAMPLES + 1, gain_scale=0.85))
+            replace(muscle, extra_delay_samples=2 * EMD_SAMPLES, gain_scale=0.85))
 
 
 def _scaled_poles(f: Sequence[float], time_scale: float) -> Tuple[float, ...]:
@@ -314,17 +314,17 @@ def loop_gain(model: WienerModel, references: Sequence[float], mode: str) -> flo
     """
     Return the DC gain K of the plant seen by the PID (linear-block units or deg per us).
 
-    Wiener mode: dx/du in steady state (the linear block's DC gain, times the
-    input polynomial's slope). Plain mode: d(static curve)/du at the references.
+    Wiener mode: the linear block's DC gain (x per input unit; the controller
+    inverts the sigmoid and any input polynomial, :class:`InputMap`). Plain mode:
+    d(static curve)/du at the references (deg per us).
     """
+    if mode != 'plain':
+        return float(model.linear.dc_gain)
     u_ops = np.asarray(model.static_inverse(np.asarray(references, dtype=float)))
     du = 1.0
-    v_slope = (np.asarray(model.input_map(u_ops + du)) - np.asarray(model.input_map(u_ops))) / du
-    gain = model.linear.dc_gain * v_slope
-    if mode == 'plain':
-        x_ops = model.linear.dc_gain * np.asarray(model.input_map(u_ops))
-        gain = gain * np.asarray(model.sigmoid.derivative(x_ops))
-    value = float(np.mean(gain))
+    slope = (np.asarray(model.static_curve(u_ops + du)) -
+             np.asarray(model.static_curve(u_ops - du))) / (2.0 * du)
+    value = float(np.mean(slope))
     if not (math.isfinite(value) and value > 0.0):
         raise ConfigError(f'the model has no positive loop gain at the references '
                           f'{tuple(references)!r} (got {value!r})')

@@ -11,6 +11,12 @@ linear block's domain (Eq. 1), where the plant B(z)/F(z) is linear::
     x_meas = F^-1(y)                                (clamped inverse, always finite)
     u      = clamp(u_ff(y_d) + PID(x_ref, x_meas), window)   (us)
 
+An identified Hammerstein-Wiener model (``model.input_gain``, a static input
+polynomial v = P(u) before the linear block) is inverted on both sides of the
+linear block: the PID computes v and the command is u = P^-1(v)
+(:class:`InputMap`), so the loop the PID sees is B(z)/F(z) alone for that
+structure too; for the paper's Wiener model P is the identity and this is Fig. 3.
+
 What a real controller needs beyond the paper, all here:
 
 * the inverse is clamped to [margin, a - margin] deg, so an angle <= 0 or at or
@@ -28,14 +34,17 @@ What a real controller needs beyond the paper, all here:
 baseline of the benchmark. :class:`Guard` decides when the output must be 0.
 """
 
+from bisect import bisect_left
 from dataclasses import dataclass, replace
 import math
 from typing import Any, Callable, Mapping, Optional, Union
 
+import numpy as np
+
 from wrist_fes.core.errors import ConfigError, ControlError
 from wrist_fes.core.pid import ANTI_WINDUP, Pid, PidGains
 from wrist_fes.core.subject import Subject
-from wrist_fes.core.wiener import PW_HARD_MAX_US, Sigmoid, WienerModel
+from wrist_fes.core.wiener import INPUT_SCALE_US, PW_HARD_MAX_US, Sigmoid, WienerModel
 
 MODES = ('wiener', 'plain')
 
@@ -57,6 +66,10 @@ class WienerPidConfig:
         back-calculation drives the integral far negative while P alone saturates,
         and the recovery is slow (test_wiener_pid measures both).
     :param tracking_time_s: back-calculation time constant (s); None: the gains' default.
+    :param setpoint_weight: beta of P = kp (beta x_ref - x_meas), 0 to 1 (default 1:
+        textbook P on the error; see :class:`Pid`).
+    :param integral_band_deg: integrate only while |reference - angle| is within this
+        band (deg; integral separation); None: always.
     """
 
     gains: PidGains
@@ -68,6 +81,8 @@ class WienerPidConfig:
     mode: str = 'wiener'
     anti_windup: str = 'conditional'
     tracking_time_s: Optional[float] = None
+    setpoint_weight: float = 1.0
+    integral_band_deg: Optional[float] = None
 
     def __post_init__(self) -> None:
         """Check ranges; every message names the field and its allowed range."""
@@ -94,6 +109,10 @@ class WienerPidConfig:
         if self.anti_windup not in ANTI_WINDUP:
             raise ConfigError(f'anti_windup={self.anti_windup!r} is unknown: allowed '
                               + ', '.join(ANTI_WINDUP))
+        beta = self.setpoint_weight
+        if isinstance(beta, bool) or not isinstance(beta, (int, float)) \
+                or not 0.0 <= beta <= 1.0:
+            raise ConfigError(f'setpoint_weight={beta!r} is out of range: allowed 0 to 1')
 
     @classmethod
     def from_subject(cls, subject: Union[Subject, Mapping[str, Any]],
@@ -119,8 +138,10 @@ class ControlStep:
     """
     One controller step, for the command and for plotting.
 
-    Angles in deg, x in linear-block units (deg in plain mode), P/I/D and
-    feedforward in us. ``reason`` is non-empty when the step was held at 0 us.
+    Angles in deg, x in linear-block units (deg in plain mode), feedforward and
+    output in us. P/I/D are in the PID's output units: us for a Wiener model (and in
+    plain mode), the input polynomial's us-like units v for a Hammerstein-Wiener
+    model. ``reason`` is non-empty when the step was held at 0 us.
     """
 
     reference_deg: float
@@ -156,6 +177,49 @@ def scalar_inverse(sigmoid: Sigmoid, margin_deg: float) -> Callable[[float], flo
     return inverse
 
 
+class InputMap:
+    """
+    The model's input polynomial v = P(u) (Hammerstein part) and its inverse, float-only.
+
+    Identity for a plain Wiener model. The inverse interpolates a 0.1 us grid of
+    :meth:`WienerModel.input_map` on [0, 350] us (the polynomial is non-decreasing
+    there; a flat stretch maps to its lowest pulse width).
+    """
+
+    def __init__(self, model: Optional[WienerModel]) -> None:
+        """Tabulate the polynomial of ``model`` (None or identity: nothing to do)."""
+        self.identity = model is None or model.is_identity_input
+        if not self.identity:
+            grid_u = np.linspace(0.0, PW_HARD_MAX_US, 3501)
+            grid_v = np.maximum.accumulate(np.asarray(model.input_map(grid_u), dtype=float))
+            self._u, self._v = grid_u.tolist(), grid_v.tolist()
+            self._scale = INPUT_SCALE_US
+            self._c = tuple(reversed(model.input_gain))
+
+    def forward(self, u_us: float) -> float:
+        """Return v = P(u) (us-like units) for u in us (the formula of the model)."""
+        if self.identity:
+            return u_us
+        s = u_us / self._scale
+        acc = 0.0
+        for c in self._c:
+            acc = acc * s + c
+        return self._scale * s * acc
+
+    def inverse(self, v: float) -> float:
+        """Return the pulse width u (us, 0 to 350) with P(u) = v (clamped to the range)."""
+        if self.identity:
+            return v
+        grid_u, grid_v = self._u, self._v
+        if v <= grid_v[0]:
+            return grid_u[0]
+        if v >= grid_v[-1]:
+            return grid_u[-1]
+        k = bisect_left(grid_v, v)
+        v0, v1 = grid_v[k - 1], grid_v[k]
+        return grid_u[k - 1] + (v - v0) / (v1 - v0) * (grid_u[k] - grid_u[k - 1])
+
+
 class WienerPid:
     """
     The Wiener-inverse PID (see the module docstring), stepped at the control rate.
@@ -170,11 +234,16 @@ class WienerPid:
         self._model = model
         self._check_model(config)
         self._config = config
-        self._pid = Pid(config.gains, (0.0, config.pw_max_us), config.anti_windup,
-                        config.tracking_time_s)
+        self._map = InputMap(model if config.mode == 'wiener' else None)
+        self._pid = self._make_pid(config)
         self._inverse = self._make_inverse(config)
         self._ff_cache = (math.nan, 0.0)
         self.reset()
+
+    def _make_pid(self, config: WienerPidConfig) -> Pid:
+        limits = (self._map.forward(0.0), self._map.forward(config.pw_max_us))
+        return Pid(config.gains, limits, config.anti_windup, config.tracking_time_s,
+                   config.setpoint_weight)
 
     def _check_model(self, config: WienerPidConfig) -> None:
         if self._model is None and (config.mode == 'wiener' or config.feedforward):
@@ -199,8 +268,9 @@ class WienerPid:
         """
         Apply a new configuration live, bumplessly.
 
-        Gain changes keep the unsaturated output continuous (:meth:`Pid.set_gains`);
-        switching feedforward on or off moves the difference into the integral.
+        Gain and setpoint-weight changes keep the unsaturated output continuous
+        (:meth:`Pid.set_gains`); switching feedforward on or off moves the difference
+        into the integral.
         A change of mode, pw_max, anti-windup or tracking time resets the controller.
         """
         self._check_model(config)
@@ -209,16 +279,17 @@ class WienerPid:
                       config.tracking_time_s) != (old.mode, old.pw_max_us, old.anti_windup,
                                                   old.tracking_time_s)
         self._config = config
+        self._map = InputMap(self._model if config.mode == 'wiener' else None)
         self._inverse = self._make_inverse(config)
         self._ff_cache = (math.nan, 0.0)
         if structural:
-            self._pid = Pid(config.gains, (0.0, config.pw_max_us), config.anti_windup,
-                            config.tracking_time_s)
+            self._pid = self._make_pid(config)
             self.reset()
             return
         self._pid.set_gains(config.gains)
+        self._pid.set_setpoint_weight(config.setpoint_weight)
         if self._stepped and old.feedforward != config.feedforward:
-            new_ff = self._feedforward(self._last_reference)
+            new_ff = self._map.forward(self._feedforward(self._last_reference))
             self._pid.shift_integral(self._last_ff - new_ff)
             self._last_ff = new_ff
 
@@ -274,19 +345,21 @@ class WienerPid:
         x_meas = self._inverse(measured_deg)
         ff = self._feedforward(reference)
         low, high = 0.0, cfg.pw_max_us
-        if cfg.slew_us_per_s > 0.0:
-            step = cfg.slew_us_per_s * dt_s
-            low = max(low, self._last_output - step)
-            high = min(high, self._last_output + step)
-        terms = self._pid.update(x_ref, x_meas, dt_s, ff, low, high)
-        output = terms.output
+        if cfg.slew_us_per_s > 0.0:  # rises only: stimulation may always drop at once
+            high = min(high, self._last_output + cfg.slew_us_per_s * dt_s)
+        to_v = self._map.forward
+        ff_v = to_v(ff)
+        band = cfg.integral_band_deg
+        integrate = band is None or abs(reference - measured_deg) <= band
+        terms = self._pid.update(x_ref, x_meas, dt_s, ff_v, to_v(low), to_v(high), integrate)
+        output = min(max(self._map.inverse(terms.output), low), high)
         if not 0.0 <= output <= cfg.pw_max_us:  # also catches NaN: never command it
             self.reset()
             return ControlStep(reference, measured_deg, x_ref, x_meas, terms.error, terms.p,
                                terms.i, terms.d, ff, 0.0, True, f'output {output!r} us is '
                                f'outside 0 to {cfg.pw_max_us:g} us: held at 0')
         self._last_output = output
-        self._last_ff = ff
+        self._last_ff = ff_v
         self._last_reference = reference
         self._stepped = True
         return ControlStep(reference, measured_deg, x_ref, x_meas, terms.error, terms.p,
