@@ -94,6 +94,23 @@ def test_consistent_gyro_and_accelerometer_track_a_ramp_exactly(sign):
     assert worst < 1e-9
 
 
+def test_gyro_sign_lets_a_right_handed_sensor_track_a_ramp():
+    # A physical right-handed MPU6050 reads ax = +g sin(theta) with gy = -dtheta/dt
+    # for our axes: gyro_sign=-1 makes the two agree again.
+    config = FilterConfig(gyro_sign=-1)
+    state = FilterState()
+    worst = 0.0
+    for k in range(250):
+        angle = -20.0 + 40.0 * k * DT
+        r = sample(k * DT, angle, rate_dps=40.0)
+        r = ImuReading(r.t_s, r.accel, (r.gyro[0], -r.gyro[1], r.gyro[2]))
+        state, out = update(config, state, r)
+        worst = max(worst, abs(out.angle_deg - angle))
+    assert worst < 1e-9
+    with pytest.raises(ConfigError, match='gyro_sign'):
+        FilterConfig(gyro_sign=0)
+
+
 def test_gyro_sign_error_would_show_as_lag():
     # The same ramp with the gyro axis read backwards lags far behind: the test above
     # therefore checks the gyro's sign and axis, not only the accelerometer.

@@ -6,7 +6,7 @@ The wrist flexion angle from one IMU: the complementary filter of the paper, Eq.
 For every sample with a usable accelerometer::
 
     theta_acc  = sign * atan2(a_ax, sqrt(a_o1^2 + a_o2^2))          (Eq. 5)
-    theta_gyro = theta_prev + sign * (g_gx - bias) * dt               (Eq. 6)
+    theta_gyro = theta_prev + sign * gyro_sign * (g_gx - bias) * dt   (Eq. 6)
     theta      = alpha * theta_gyro + (1 - alpha) * theta_acc         (Eq. 4)
 
 with ``ax`` the accelerometer axis that carries flexion (``x`` by default), ``o1, o2``
@@ -91,6 +91,7 @@ class FilterConfig:
     accel_axis: str = 'x'
     gyro_axis: str = 'y'
     sign: int = 1
+    gyro_sign: int = 1
     gap_factor: float = 5.0
     accel_norm_tolerance_g: float = 0.15
     accel_norm_timeout_s: float = 0.5
@@ -120,9 +121,10 @@ class FilterConfig:
         if self.accel_axis == self.gyro_axis:
             raise ConfigError(f'gyro_axis={self.gyro_axis!r} equals accel_axis: the flexion '
                               'rotation axis must be one of the two other axes')
-        if isinstance(self.sign, bool) or self.sign not in (-1, 1) or (
-                not isinstance(self.sign, int)):
-            raise ConfigError(f'sign={self.sign!r} is not allowed: one of -1, 1')
+        for name in ('sign', 'gyro_sign'):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value not in (-1, 1):
+                raise ConfigError(f'{name}={value!r} is not allowed: one of -1, 1')
         _check_range('gap_factor', self.gap_factor, 1.0, 1000.0, low_open=True)
         _check_range('accel_norm_tolerance_g', self.accel_norm_tolerance_g, 0.0, 1.0,
                      low_open=True, unit='g')
@@ -287,7 +289,7 @@ def update(config: FilterConfig, state: FilterState,
     raw_rate = reading.gyro[config.gyro_index]
     if abs(raw_rate) > config.max_rate_rad_s:
         return _reject(state, reading, Status.REJECTED_RANGE)
-    rate = config.sign * (raw_rate - state.bias_rad_s)
+    rate = config.sign * config.gyro_sign * (raw_rate - state.bias_rad_s)
     accel = reading.accel
     if config.accel_offset_g != (0.0, 0.0, 0.0):
         off = config.accel_offset_si

@@ -44,6 +44,8 @@ PARAMETERS: Tuple[Tuple[str, Any, bool, str], ...] = (
     ('gyro_axis', 'y', False, 'gyro axis of the flexion rotation; one of x, y, z, '
      'not accel_axis'),
     ('sign', 1, False, 'flexion sign of both axes (-1: sensor mounted reversed); -1 or 1'),
+    ('gyro_sign', 1, False, 'extra sign of the gyro axis relative to the accelerometer '
+     '(-1 for a right-handed MPU6050 whose x tilts up in flexion); -1 or 1'),
     ('nominal_rate_hz', 100.0, False, 'nominal IMU rate, Hz; allowed [1, 1000]; a gap of '
      'more than 5 periods re-initialises from the accelerometer'),
     ('calibration_s', 2.0, False, 'seconds at rest for gyro bias + tare, at start and for '
@@ -65,7 +67,7 @@ PARAMETER_TEXT = {name: text for name, _, _, text in PARAMETERS}
 LIVE = frozenset(name for name, _, live, _ in PARAMETERS if live)
 TROUBLES = ('reinitialised', 'dropped_dt', 'rejected_nonfinite', 'rejected_range',
             'rejected_accel_norm')
-CONFIG_FIELDS = ('alpha', 'accel_axis', 'gyro_axis', 'sign', 'rest_accel_threshold_g',
+CONFIG_FIELDS = ('alpha', 'accel_axis', 'gyro_axis', 'sign', 'gyro_sign', 'rest_accel_threshold_g',
                  'rest_rate_threshold_dps', 'rest_drift_threshold_dps',
                  'accel_norm_tolerance_g', 'accel_norm_timeout_s')
 
