@@ -13,7 +13,7 @@ from wrist_fes.core.pid import PidGains
 from wrist_fes.core.subject import load_subject, paper_subject, write_subject
 from wrist_fes.core.tracking import SS_NOTE
 
-GAIN_LINES = ('kp:', 'ki:', 'kd:', 'n:')
+CONTROL_LINES = ('kp:', 'ki:', 'kd:', 'n:', 'mode:', 'feedforward:')
 FAST = ['--nominal', '--evaluations', '12']
 
 
@@ -28,8 +28,8 @@ def subject_file(tmp_path):
     return path
 
 
-def _is_gain_line(line):
-    return line.strip().startswith(GAIN_LINES)
+def _is_control_line(line):
+    return line.strip().startswith(CONTROL_LINES)
 
 
 def test_in_place_write_keeps_comments_and_unrelated_keys(subject_file, capsys):
@@ -42,30 +42,42 @@ def test_in_place_write_keeps_comments_and_unrelated_keys(subject_file, capsys):
     changed = [(o, n) for o, n in zip(old_lines, new_lines) if o != n]
     assert changed, 'the gains were not rewritten'
     for old, new in changed:
-        assert _is_gain_line(old), f'an unrelated line changed: {old!r} -> {new!r}'
+        assert _is_control_line(old), f'an unrelated line changed: {old!r} -> {new!r}'
         assert old.split('#', 1)[1] == new.split('#', 1)[1]  # the unit comment stays
     assert '# a hand-written comment above control' in after
     assert '# kept: this header comment' in after
     subject = load_subject(subject_file)
     assert subject.report['best_fit_percent'] == 79.06
     assert gains_of(subject) == PidGains(**report['after']['gains'])
+    assert subject['control.mode'] == report['mode']
+    assert subject['control.feedforward'] == report['feedforward']
     assert report['written'] is True and report['note'] == SS_NOTE
+    costs = [c['cost'] for c in report['candidates']]
+    assert len(costs) == 3 and report['cost'] == min(costs)  # auto keeps the lowest cost
 
 
 def test_text_report_shows_before_after_and_the_rmse_window(subject_file, capsys):
     assert cli.main(['tune', str(subject_file), *FAST]) == 0
     out = capsys.readouterr().out
-    assert '| before | 0.5 | 5 | 0 | 20 |' in out
-    assert '| after |' in out and SS_NOTE in out
+    assert 'before: kp 0.5, ki 5, kd 0, n 20' in out
+    assert '(chosen)' in out and '| after |' in out and SS_NOTE in out
     assert 'time-optimal settling bound' in out
 
 
-def test_dry_run_and_plain_mode_do_not_write(subject_file, capsys):
+def test_dry_run_does_not_write(subject_file, capsys):
     before = subject_file.read_text()
     assert cli.main(['tune', str(subject_file), *FAST, '--dry-run']) == 0
-    assert cli.main(['tune', str(subject_file), *FAST, '--mode', 'plain']) == 0
     assert subject_file.read_text() == before
-    assert 'not written' in capsys.readouterr().out
+    assert 'nothing written' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize('mode,feedforward', [('plain', False), ('wiener', True)])
+def test_single_law_modes_write_that_law(subject_file, capsys, mode, feedforward):
+    assert cli.main(['tune', str(subject_file), *FAST, '--mode', mode, '--json']) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert [c['mode'] for c in report['candidates']] == [mode]
+    subject = load_subject(subject_file)
+    assert (subject['control.mode'], subject['control.feedforward']) == (mode, feedforward)
 
 
 def test_bad_subject_is_refused_naming_the_key(tmp_path, capsys):

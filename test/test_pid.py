@@ -181,3 +181,30 @@ def test_default_tracking_time_follows_astrom_rule():
     assert PidGains(kp=2.0, ki=4.0, kd=1.0).tracking_time_s() == pytest.approx(0.5)
     assert PidGains(kp=2.0, ki=8.0, kd=0.5).tracking_time_s() == pytest.approx(0.25)
     assert math.isinf(PidGains(kp=2.0).tracking_time_s())
+
+
+def test_setpoint_weight_zero_puts_p_on_the_measurement_only():
+    pid = Pid(PidGains(kp=2.0), (-100.0, 100.0), setpoint_weight=0.0)
+    pid.update(0.0, 1.0, DT)
+    stepped = pid.update(10.0, 1.0, DT)
+    assert stepped.p == pytest.approx(-2.0)  # the setpoint step gives no proportional kick
+    assert stepped.error == pytest.approx(9.0)
+
+
+def test_setpoint_weight_change_is_bumpless():
+    pid = Pid(PidGains(kp=2.0, ki=1.0), (-100.0, 100.0))
+    twin = Pid(PidGains(kp=2.0, ki=1.0), (-100.0, 100.0))
+    for pid_ in (pid, twin):
+        pid_.update(10.0, 1.0, DT)
+    pid.set_setpoint_weight(0.0)
+    assert pid.update(10.0, 1.0, DT).output == pytest.approx(twin.update(10.0, 1.0, DT).output)
+    with pytest.raises(ConfigError, match='setpoint_weight'):
+        pid.set_setpoint_weight(1.5)
+
+
+def test_integrate_false_holds_the_integral():
+    pid = Pid(PidGains(kp=0.0, ki=1.0), (-100.0, 100.0))
+    pid.update(1.0, 0.0, DT)
+    held = pid.integral
+    pid.update(1.0, 0.0, DT, integrate=False)
+    assert pid.integral == held and held > 0.0

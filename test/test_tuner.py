@@ -9,9 +9,9 @@ import pytest
 
 from wrist_fes.core.errors import ConfigError
 from wrist_fes.core.pid import PidGains
-from wrist_fes.core.tuner import (FastPlant, loop_gain, simulate_step, time_optimal_settling_s,
-                                  tune)
-from wrist_fes.core.wiener import LinearBlock, WienerModel
+from wrist_fes.core.tuner import (FastPlant, loop_gain, PlantVariant, robust_variants,
+                                  simulate_step, time_optimal_settling_s, tune)
+from wrist_fes.core.wiener import LinearBlock, Sigmoid, WienerModel
 from wrist_fes.core.wiener_pid import WienerPid, WienerPidConfig
 
 S1 = WienerModel.paper('S1')
@@ -77,7 +77,8 @@ def test_extra_delay_delays_the_command():
     config = WienerPidConfig(gains=PidGains(kp=0.01, ki=0.01), pw_max_us=350.0,
                              angle_max_deg=67.32)
     plain = simulate_step(S1, WienerPid(config, S1), 30.0, duration_s=1.0)
-    late = simulate_step(S1, WienerPid(config, S1), 30.0, duration_s=1.0, extra_delay_samples=2)
+    late = simulate_step(S1, WienerPid(config, S1), 30.0, duration_s=1.0,
+                         variant=PlantVariant(extra_delay_samples=2))
     assert late.angle_deg[1:3] == pytest.approx([S1.rest_angle_deg] * 2)
     assert plain.angle_deg[2] > late.angle_deg[2]
 
@@ -86,15 +87,60 @@ def test_weaker_plant_needs_the_integral_to_reach_the_reference():
     config = WienerPidConfig(gains=PidGains(kp=0.05, ki=0.0), pw_max_us=350.0,
                              angle_max_deg=67.32)
     nominal = simulate_step(S1, WienerPid(config, S1), 30.0)
-    weak = simulate_step(S1, WienerPid(config, S1), 30.0, gain_scale=0.8)
+    weak = simulate_step(S1, WienerPid(config, S1), 30.0, variant=PlantVariant(gain_scale=0.8))
     assert nominal.angle_deg[-1] == pytest.approx(30.0, abs=0.1)
     assert weak.angle_deg[-1] < 29.0  # feedforward from the nominal model falls short
+
+
+def _steps(plant, u, n):
+    return np.array([plant.step(u) for _ in range(n)])
+
+
+def test_static_first_surrogate_keeps_the_static_curve_and_answers_at_once():
+    steep = WienerModel(LinearBlock(b=(1.0,), f=(0.92,), delay_samples=1),
+                        Sigmoid(66.8, 106.0, 3429.0), input_gain=(3.9, -7.8, 7.8, -3.9, 1.0),
+                        structure='hammerstein_wiener')
+    u = float(steep.static_inverse(30.0))
+    model = _steps(FastPlant(steep), u, 400)
+    surrogate = _steps(FastPlant(steep, PlantVariant('static_first')), u, 400)
+    assert model[-1] == pytest.approx(30.0, abs=0.01)
+    assert surrogate[-1] == pytest.approx(30.0, abs=0.01)  # the same static curve
+    # a step from rest: the steep Wiener model waits for x to charge, the surrogate rises
+    assert model[10] < 1.0 < 10.0 < surrogate[10]
+
+
+def test_time_scale_and_extra_lag_keep_the_static_gain():
+    variant = PlantVariant('static_first', extra_delay_samples=3, extra_lag_s=0.1,
+                           time_scale=0.5)
+    u = float(S1.static_inverse(40.0))
+    y = _steps(FastPlant(S1, variant), u, 1500)
+    assert y[:3] == pytest.approx([S1.rest_angle_deg] * 3)  # the extra delay
+    assert y[-1] == pytest.approx(40.0, abs=0.01)
+    half = FastPlant(S1, PlantVariant('static_first', time_scale=0.5))
+    full = FastPlant(S1, PlantVariant('static_first'))
+    assert _steps(half, u, 30)[-1] > _steps(full, u, 30)[-1]  # twice as fast
+
+
+def test_robust_variants_are_muscle_like_surrogates():
+    variants = robust_variants(S1)
+    assert all(v.structure == 'static_first' and v.extra_delay_samples >= 3 for v in variants)
+    assert min(v.gain_scale for v in variants) < 1.0
+
+
+@pytest.mark.parametrize('kwargs,match', [({'structure': 'arx'}, 'structure'),
+                                          ({'extra_delay_samples': -1}, 'extra_delay'),
+                                          ({'gain_scale': 0.0}, 'gain_scale'),
+                                          ({'time_scale': math.nan}, 'time_scale'),
+                                          ({'extra_lag_s': -0.1}, 'extra_lag_s')])
+def test_plant_variant_rejects_bad_values(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        PlantVariant(**kwargs)
 
 
 @pytest.mark.parametrize('kwargs,match', [({'mode': 'lqr'}, 'mode'),
                                           ({'references': (80.0,)}, 'references'),
                                           ({'max_evaluations': 2}, 'max_evaluations'),
-                                          ({'extra_delays': (-1,)}, 'extra_delays')])
+                                          ({'variants': ()}, 'variants')])
 def test_tune_rejects_bad_arguments(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         tune(S1, 350.0, **kwargs)

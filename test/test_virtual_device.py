@@ -120,7 +120,7 @@ def test_sigusr1_makes_the_port_vanish_and_come_back(procs, tmp_path):
 
 @pytest.mark.ros
 def test_line_noise_options_corrupt_frames_but_samples_still_arrive(procs, tmp_path):
-    _, link = _start(procs, tmp_path, '--garbage-fraction', '0.01', '--bitflip-rate', '0.0001')
+    _, link = _start(procs, tmp_path, '--garbage-fraction', '0.1', '--bitflip-rate', '0.0005')
     host = Host(str(link))
     try:
         count = []

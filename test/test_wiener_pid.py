@@ -11,8 +11,9 @@ import pytest
 from wrist_fes.core.errors import ConfigError, ControlError
 from wrist_fes.core.pid import PidGains
 from wrist_fes.core.subject import paper_subject
-from wrist_fes.core.wiener import WienerModel
-from wrist_fes.core.wiener_pid import (Guard, scalar_inverse, WienerPid, WienerPidConfig)
+from wrist_fes.core.wiener import LinearBlock, Sigmoid, WienerModel
+from wrist_fes.core.wiener_pid import (Guard, InputMap, scalar_inverse, WienerPid,
+                                       WienerPidConfig)
 
 DT = 0.02
 MODEL = WienerModel.paper('S1')
@@ -156,12 +157,41 @@ def test_switching_feedforward_off_is_bumpless():
     assert after.output_us == pytest.approx(before, abs=2.0)
 
 
-def test_slew_limit_bounds_each_change():
+def test_slew_limit_bounds_each_rise_but_never_a_fall():
     controller = _controller(slew_us_per_s=500.0, gains=PidGains(kp=1.0, ki=1.0))
     _, _, _, steps = _loop(controller, 50.0, 100)
     outputs = np.array([0.0] + [s.output_us for s in steps])
-    assert np.max(np.abs(np.diff(outputs))) <= 500.0 * DT + 1e-9
+    assert np.max(np.diff(outputs)) <= 500.0 * DT + 1e-9
     assert outputs[1] == pytest.approx(10.0)
+    y = steps[-1].measurement_deg
+    dropped = controller.update(0.0, y, DT).output_us  # reference to rest: 0 at once
+    assert outputs[-1] > 100.0 and dropped == 0.0
+
+
+HW = WienerModel(LinearBlock(b=(1.0,), f=(0.92,), delay_samples=1), Sigmoid(66.8, 106.0, 3429.0),
+                 input_gain=(3.9, -7.8, 7.8, -3.9, 1.0), structure='hammerstein_wiener')
+
+
+def test_input_map_matches_the_model_polynomial_and_inverts_it():
+    imap = InputMap(HW)
+    u = np.linspace(0.0, 350.0, 71)
+    assert [imap.forward(float(x)) for x in u] == pytest.approx(list(HW.input_map(u)))
+    round_trip = [imap.inverse(imap.forward(float(x))) for x in u]
+    assert round_trip == pytest.approx(list(u), abs=0.05)
+    assert imap.inverse(-5.0) == 0.0 and imap.inverse(1e6) == 350.0
+    assert InputMap(MODEL).identity and InputMap(MODEL).inverse(123.0) == 123.0
+
+
+def test_hammerstein_wiener_model_is_controlled_to_the_reference():
+    # the PID computes v and the command is P^-1(v): P-only with feedforward converges
+    config = WienerPidConfig(gains=PidGains(kp=0.05), pw_max_us=350.0, angle_max_deg=66.0)
+    controller = WienerPid(config, HW)
+    state, y = HW.initial_state(), HW.rest_angle_deg
+    for _ in range(300):
+        state, y = HW.step(state, controller.update(40.0, y, DT).output_us)
+    assert y == pytest.approx(40.0, abs=0.05)
+    step = controller.update(40.0, y, DT)
+    assert step.feedforward_us == pytest.approx(HW.static_inverse(40.0), abs=1e-6)
 
 
 def test_plain_mode_uses_degrees_without_the_inverse():
@@ -192,6 +222,9 @@ def test_config_from_subject_reads_control_and_limits():
     assert config.gains == PidGains(values['control.kp'], values['control.ki'],
                                     values['control.kd'], values['control.n'])
     assert (config.pw_max_us, config.angle_max_deg) == (271.0, values['safety.angle_max_deg'])
+    assert config.mode == 'wiener'
+    plain = WienerPidConfig.from_subject({**values, 'control.mode': 'plain'})
+    assert plain.mode == 'plain'
 
 
 @pytest.mark.parametrize('reference,angle', [(math.nan, 10.0), (30.0, math.inf),
@@ -218,10 +251,13 @@ _ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True)
 @given(steps=st.lists(st.tuples(_ANY_FLOAT, _ANY_FLOAT), min_size=1, max_size=30),
        kp=st.floats(0.0, 1e3), ki=st.floats(0.0, 1e4), kd=st.floats(0.0, 1e3),
        slew=st.sampled_from([0.0, 100.0, 1e5]), feedforward=st.booleans(),
-       mode=st.sampled_from(['wiener', 'plain']))
-def test_output_is_always_within_zero_and_pw_max(steps, kp, ki, kd, slew, feedforward, mode):
-    controller = _controller(gains=PidGains(kp=kp, ki=ki, kd=kd, n=100.0), pw_max_us=277.0,
-                             slew_us_per_s=slew, feedforward=feedforward, mode=mode)
+       mode=st.sampled_from(['wiener', 'plain']), hammerstein=st.booleans())
+def test_output_is_always_within_zero_and_pw_max(steps, kp, ki, kd, slew, feedforward, mode,
+                                                 hammerstein):
+    config = WienerPidConfig(gains=PidGains(kp=kp, ki=ki, kd=kd, n=100.0), pw_max_us=277.0,
+                             angle_max_deg=70.0, slew_us_per_s=slew, feedforward=feedforward,
+                             mode=mode)
+    controller = WienerPid(config, HW if hammerstein else MODEL)
     for reference, angle in steps:
         out = controller.update(reference, angle, DT).output_us
         assert math.isfinite(out) and 0.0 <= out <= 277.0

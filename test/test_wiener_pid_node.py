@@ -13,9 +13,9 @@ import time
 from typing import Callable, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
+import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-import pytest
 import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, Float64MultiArray

@@ -3,18 +3,24 @@
 """
 ``wrist-fes tune SUBJECT.yaml``: tune the PID gains on the subject's model, in place.
 
-Reads and validates the subject file, tunes (Kp, Ki, Kd, N) on its Wiener model
-for 30 and 50 deg steps (wrist_fes.core.tuner), prints the gains before and
-after with the metrics each predicts on the model, and rewrites ``control.kp``,
-``control.ki``, ``control.kd`` and ``control.n`` in the same file. The rewrite
-is a ruamel.yaml round trip: comments, key order and every other key stay as
-they were. The new text is validated before it replaces the file (atomically).
+Reads and validates the subject file, tunes (Kp, Ki, Kd, N) on its model for
+30 and 50 deg steps (wrist_fes.core.tuner), prints the gains before and after
+with the metrics each predicts on the model, and rewrites ``control.kp``,
+``control.ki``, ``control.kd``, ``control.n``, ``control.mode`` and
+``control.feedforward`` in the same file. The rewrite is a ruamel.yaml round
+trip: comments, key order and every other key stay as they were; the new text
+is validated and read back before it replaces the file (atomically).
 
-By default the gains must also hold with one extra sample of delay and a
-muscle 20 % weaker than identified, with 0.2 deg measurement noise (the
-virtual person has delay, fatigue and noise); ``--nominal`` tunes on the model
-alone, as the paper did. ``--mode plain`` tunes the baseline PID on degrees and
-prints it; it never writes (the node runs only the Wiener-inverse law).
+``--mode auto`` (default) tunes three control laws with the same tuner and cost:
+the Wiener-inverse PID with and without feedforward, and a plain PID on degrees,
+and keeps the one with the lowest cost. ``--mode wiener`` tunes only the
+Wiener-inverse PID (feedforward as the file sets it); ``--mode plain`` only the
+plain PID. By default the cost is evaluated on muscle-like surrogates of the
+model (its static curve first, its time constant split into two lags, 60 ms
+and 120 ms of electromechanical delay, 15 % less gain:
+:func:`~wrist_fes.core.tuner.robust_variants`), because a ramp-identified model
+does not predict step responses on a person; ``--nominal`` tunes on the model
+alone, as the paper did.
 """
 
 import argparse
@@ -25,7 +31,7 @@ import os
 from pathlib import Path
 import sys
 import tempfile
-from typing import Any, Dict, List, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from ruamel.yaml import YAML
@@ -34,13 +40,12 @@ from wrist_fes.core.errors import ConfigError
 from wrist_fes.core.pid import PidGains
 from wrist_fes.core.subject import load_subject, Subject
 from wrist_fes.core.tracking import SS_NOTE, TrackingMetrics
-from wrist_fes.core.tuner import simulate_step, time_optimal_settling_s, tune, TuneResult
+from wrist_fes.core.tuner import (NOMINAL, robust_variants, simulate_step,
+                                  time_optimal_settling_s, tune, TuneResult)
 from wrist_fes.core.wiener import WienerModel
 from wrist_fes.core.wiener_pid import WienerPid, WienerPidConfig
 
 GAIN_KEYS = ('kp', 'ki', 'kd', 'n')
-ROBUST = {'extra_delays': (0, 1), 'gain_scales': (1.0, 0.8), 'noise_deg': 0.2}
-NOMINAL = {'extra_delays': (0,), 'gain_scales': (1.0,), 'noise_deg': 0.0}
 
 
 def _floats(text: str) -> List[float]:
@@ -68,14 +73,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the arguments of ``wrist-fes tune``."""
     parser.add_argument('subject', metavar='SUBJECT.yaml', type=Path,
                         help='subject parameter file; control.* is rewritten in place')
-    parser.add_argument('--mode', choices=('wiener', 'plain'), default='wiener',
-                        help='wiener: the Wiener-inverse PID (written); plain: the baseline '
-                        'PID on degrees (printed only)')
+    parser.add_argument('--mode', choices=('auto', 'wiener', 'plain'), default='auto',
+                        help='auto: tune the Wiener-inverse PID with and without feedforward '
+                        'and a plain PID, keep the lowest cost; wiener or plain: that law only')
     parser.add_argument('--json', action='store_true',
                         help='print one JSON object (before/after gains, predicted metrics)')
     parser.add_argument('--dry-run', action='store_true', help='tune and print; do not write')
     parser.add_argument('--nominal', action='store_true',
-                        help='tune on the model alone (no extra delay, mismatch or noise)')
+                        help='tune on the model alone, as the paper (default: on '
+                        'muscle-like surrogates of it)')
     parser.add_argument('--references', type=_floats, default=[30.0, 50.0],
                         help='step references in deg, comma-separated (default 30,50)')
     parser.add_argument('--evaluations', type=_evaluations, default=300,
@@ -115,11 +121,13 @@ def _yaml_float(yaml: YAML, value: float) -> Any:
     return yaml.load(f'v: {text}')['v']
 
 
-def rewrite_gains(path: Path, gains: PidGains) -> None:
+def rewrite_control(path: Path, gains: PidGains, mode: Optional[str] = None,
+                    feedforward: Optional[bool] = None) -> None:
     """
-    Replace control.kp/ki/kd/n in ``path``, keeping comments and every other key.
+    Replace control.kp/ki/kd/n (and mode, feedforward if given) in ``path`` in place.
 
-    The new text is validated with :func:`load_subject` before it atomically
+    Comments, key order and every other key stay (ruamel.yaml round trip). The new
+    text is validated with :func:`load_subject` and read back before it atomically
     replaces the file.
 
     :raises ConfigError: if the file lacks the control map or the result is invalid.
@@ -127,8 +135,7 @@ def rewrite_gains(path: Path, gains: PidGains) -> None:
     yaml = YAML(typ='rt')
     yaml.preserve_quotes = True
     yaml.width = 4096
-    text = path.read_text(encoding='utf-8')
-    tree = yaml.load(text)
+    tree = yaml.load(path.read_text(encoding='utf-8'))
     try:
         control = next(iter(tree.values()))['ros__parameters']['control']
     except (AttributeError, KeyError, StopIteration, TypeError) as err:
@@ -136,6 +143,11 @@ def rewrite_gains(path: Path, gains: PidGains) -> None:
                           'into') from err
     for key in GAIN_KEYS:
         control[key] = _yaml_float(yaml, getattr(gains, key))
+    expected = {}
+    if mode is not None:
+        control['mode'] = expected['control.mode'] = mode
+    if feedforward is not None:
+        control['feedforward'] = expected['control.feedforward'] = bool(feedforward)
     out = io.StringIO()
     yaml.dump(tree, out)
     handle, tmp_name = tempfile.mkstemp(prefix=f'.{path.name}.', dir=str(path.parent))
@@ -144,78 +156,112 @@ def rewrite_gains(path: Path, gains: PidGains) -> None:
         with os.fdopen(handle, 'w', encoding='utf-8') as stream:
             stream.write(out.getvalue())
         written = load_subject(tmp)
-        if gains_of(written) != gains:
-            raise ConfigError(f'{path}: the rewritten gains read back as {gains_of(written)}, '
-                              f'expected {gains}')
+        read_back = {k: written[k] for k in expected}
+        if gains_of(written) != gains or read_back != expected:
+            raise ConfigError(f'{path}: the rewrite reads back as {gains_of(written)} '
+                              f'{read_back}, expected {gains} {expected}')
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
 
 
-def _text_report(path: Path, result: TuneResult, before: PidGains,
-                 before_metrics: Sequence[TrackingMetrics], bounds: Sequence[float],
-                 written: bool, robustness: dict) -> str:
-    lines = [f'wrist-fes tune {path} (mode {result.mode}, feedforward '
-             f'{"on" if result.feedforward else "off"}; robustness: extra delays '
-             f'{list(robustness["extra_delays"])} samples, plant gain '
-             f'{list(robustness["gain_scales"])}, noise {robustness["noise_deg"]} deg)',
-             f'tuned in {result.elapsed_s:.1f} s, {result.evaluations} evaluations, '
-             f'cost {result.cost:.3f}', '',
-             '| gains | kp | ki | kd | n |', '|---|---|---|---|---|']
-    for name, g in (('before', before), ('after', result.gains)):
-        lines.append(f'| {name} | {g.kp:.6g} | {g.ki:.6g} | {g.kd:.6g} | {g.n:.6g} |')
-    lines += ['', f'Predicted on the model, 10 s steps from rest ({SS_NOTE}):', '',
+def rewrite_gains(path: Path, gains: PidGains) -> None:
+    """Replace control.kp/ki/kd/n only (see :func:`rewrite_control`)."""
+    rewrite_control(path, gains)
+
+
+def _variants_text(variants) -> str:
+    return '; '.join(f'{v.structure}, +{v.extra_delay_samples} samples, gain {v.gain_scale:g}'
+                     + (f', lag {v.extra_lag_s:.3f} s, time x{v.time_scale:g}'
+                        if v.structure == 'static_first' else '') for v in variants)
+
+
+def _law(mode: str, feedforward: bool) -> str:
+    return f'{mode}{" + feedforward" if feedforward else ""}'
+
+
+def candidates(mode: str, file_feedforward: bool) -> List[Tuple[str, bool]]:
+    """Return the (mode, feedforward) laws to tune for ``--mode``."""
+    if mode == 'wiener':
+        return [('wiener', file_feedforward)]
+    if mode == 'plain':
+        return [('plain', False)]
+    return [('wiener', True), ('wiener', False), ('plain', False)]
+
+
+def _text_report(path: Path, results: Sequence[TuneResult], chosen: TuneResult,
+                 before: PidGains, before_metrics: Sequence[TrackingMetrics],
+                 bounds: Sequence[float], written: bool, variants) -> str:
+    lines = [f'wrist-fes tune {path}; plants: {_variants_text(variants)}', '',
+             '| law | kp | ki | kd | n | cost | tuning (s) |', '|---' * 7 + '|']
+    for r in results:
+        g = r.gains
+        mark = ' (chosen)' if r is chosen else ''
+        lines.append(f'| {_law(r.mode, r.feedforward)}{mark} | {g.kp:.6g} | {g.ki:.6g} | '
+                     f'{g.kd:.6g} | {g.n:.6g} | {r.cost:.3f} | {r.elapsed_s:.1f} |')
+    g = before
+    lines += ['', f'before: kp {g.kp:.6g}, ki {g.ki:.6g}, kd {g.kd:.6g}, n {g.n:.6g}', '',
+              f'Predicted on the model, 10 s steps from rest ({SS_NOTE}):', '',
               '| gains | reference (deg) | rise (s) | settling (s) | overshoot (%) | '
               'ss RMSE (deg) | time-optimal settling bound (s) |', '|---' * 7 + '|']
-    for name, metrics in (('before', before_metrics), ('after', result.metrics)):
+    for name, metrics in (('before', before_metrics), ('after', chosen.metrics)):
         for m, bound in zip(metrics, bounds):
             lines.append(f'| {name} | {m.reference_deg:g} | {m.rise_time_s:.3f} | '
                          f'{m.settling_time_s:.3f} | {m.overshoot_pct:.2f} | '
                          f'{m.ss_rmse_deg:.3f} | {bound:.3f} |')
     lines.append('')
     if written:
-        lines.append(f'wrote control.kp/ki/kd/n to {path} (comments and other keys kept)')
-    elif result.mode == 'plain':
-        lines.append('plain-mode gains (us per deg) are not written: the node runs the '
-                     'Wiener-inverse law')
+        lines.append(f'wrote control.kp/ki/kd/n, mode={chosen.mode}, feedforward='
+                     f'{str(chosen.feedforward).lower()} to {path} (comments and other keys '
+                     'kept)')
     else:
         lines.append('dry run: nothing written')
     return '\n'.join(lines)
 
 
+def _result_dict(result: TuneResult) -> Dict[str, Any]:
+    return {'mode': result.mode, 'feedforward': result.feedforward,
+            'gains': asdict(rounded(result.gains)), 'cost': result.cost,
+            'evaluations': result.evaluations, 'elapsed_s': result.elapsed_s}
+
+
 def run(args: argparse.Namespace) -> int:
-    """Tune, print, and (wiener mode, not a dry run) rewrite the subject file."""
+    """Tune every candidate law, keep the lowest cost, and (unless a dry run) rewrite."""
     subject = load_subject(args.subject)
     model = WienerModel.from_subject(subject)
-    robustness = NOMINAL if args.nominal else ROBUST
-    base = WienerPidConfig.from_subject(subject)
-    if args.mode == 'plain':
-        base = WienerPidConfig.from_subject(subject, mode='plain', feedforward=False)
-    result = tune(model, base.pw_max_us, tuple(args.references), mode=args.mode,
-                  feedforward=base.feedforward, angle_max_deg=base.angle_max_deg,
-                  slew_us_per_s=base.slew_us_per_s, max_evaluations=args.evaluations,
-                  **robustness)
-    after = rounded(result.gains)
+    variants = NOMINAL if args.nominal else robust_variants(model)
+    file_config = WienerPidConfig.from_subject(subject)
+    results = []
+    for mode, feedforward in candidates(args.mode, file_config.feedforward):
+        results.append(tune(model, file_config.pw_max_us, tuple(args.references), mode=mode,
+                            feedforward=feedforward, angle_max_deg=file_config.angle_max_deg,
+                            slew_us_per_s=file_config.slew_us_per_s,
+                            max_evaluations=args.evaluations, variants=variants))
+    chosen = min(results, key=lambda r: r.cost)
+    after = rounded(chosen.gains)
     before = gains_of(subject)
-    before_config = WienerPidConfig.from_subject(subject)
-    before_metrics = predict(model, before_config, args.references)
-    bounds = [time_optimal_settling_s(model, ref, base.pw_max_us) for ref in args.references]
-    write = args.mode == 'wiener' and not args.dry_run
+    before_metrics = predict(model, file_config, args.references)
+    bounds = [time_optimal_settling_s(model, ref, file_config.pw_max_us)
+              for ref in args.references]
+    write = not args.dry_run
     if write:
-        rewrite_gains(args.subject, after)
+        rewrite_control(args.subject, after, chosen.mode, chosen.feedforward)
     if args.json:
-        report = {'subject': str(args.subject), 'mode': result.mode,
-                  'feedforward': result.feedforward, 'written': write,
-                  'robustness': {k: list(v) if isinstance(v, tuple) else v
-                                 for k, v in robustness.items()},
-                  'before': {'gains': asdict(before), 'predicted': _metrics_dict(before_metrics)},
-                  'after': {'gains': asdict(after), 'predicted': _metrics_dict(result.metrics)},
-                  'time_optimal_settling_s': bounds, 'note': SS_NOTE,
-                  'cost': result.cost, 'evaluations': result.evaluations,
-                  'elapsed_s': result.elapsed_s}
-        print(json.dumps(report, indent=2))
+        report = {'subject': str(args.subject), 'mode': chosen.mode,
+                  'feedforward': chosen.feedforward, 'written': write,
+                  'plants': [asdict(v) for v in variants],
+                  'candidates': [_result_dict(r) for r in results],
+                  'before': {'gains': asdict(before), 'mode': file_config.mode,
+                             'feedforward': file_config.feedforward,
+                             'predicted': _metrics_dict(before_metrics)},
+                  'after': {'gains': asdict(after), 'predicted': _metrics_dict(chosen.metrics)},
+                  'time_optimal_settling_s': [b if b == b else None for b in bounds],
+                  'note': SS_NOTE, 'cost': chosen.cost,
+                  'evaluations': sum(r.evaluations for r in results),
+                  'elapsed_s': sum(r.elapsed_s for r in results)}
+        print(json.dumps(report, indent=2, allow_nan=False))
     else:
-        print(_text_report(args.subject, result, before, before_metrics, bounds, write,
-                           robustness))
+        print(_text_report(args.subject, results, chosen, before, before_metrics, bounds,
+                           write, variants))
     sys.stdout.flush()
     return 0

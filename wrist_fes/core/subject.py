@@ -81,6 +81,9 @@ SCHEMA: Tuple[Key, ...] = (
         required=False, default=True),
     Key('control.slew_us_per_s', 'float', 0.0, 1e5, 'us/s',
         'pulse-width slew limit (0: none)', required=False, default=0.0),
+    Key('control.mode', 'str', doc='control law: wiener (sigmoid inverse, paper Fig. 3) or '
+        'plain (PID on degrees; gains in us per deg)', required=False, default='wiener',
+        choices=('wiener', 'plain')),
 )
 SCHEMA_BY_NAME: Dict[str, Key] = {k.name: k for k in SCHEMA}
 

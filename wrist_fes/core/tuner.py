@@ -54,7 +54,7 @@ class CostWeights:
     """
 
     overshoot_per_pct: float = 1.0
-    settling_per_s: float = 2.0
+    settling_per_s: float = 4.0
     steady_state_per_deg: float = 4.0
     unsettled_penalty: float = 20.0
 
@@ -130,16 +130,19 @@ def robust_variants(model: WienerModel) -> Tuple[PlantVariant, ...]:
     """
     Return the plants the gains must handle on a person, built from ``model``.
 
-    The model itself; a muscle-like surrogate: its static curve first, then its
-    time constant split into two equal lags (activation, then limb mechanics),
-    after an electromechanical delay of 3 samples (60 ms); and the same with one
-    more sample of delay and 15 % less gain (fatigue, a real-time graph's extra
-    sample of transport).
+    Ramp identification pins down the static curve and the time scale, not the
+    step dynamics (a steep identified sigmoid makes a step from rest wait for the
+    linear block to charge; a muscle answers at once). So the robust set is two
+    muscle-like surrogates: the model's static curve first, then its time
+    constant split into two equal lags (activation, then limb mechanics), after
+    an electromechanical delay of 3 samples (60 ms); and the same with twice the
+    delay and 15 % less gain (fatigue lengthens the delay and weakens the muscle;
+    a real-time graph adds transport).
     """
     tau_s = model.linear.time_constant_samples * model.sample_time_s
     muscle = PlantVariant('static_first', EMD_SAMPLES, 1.0, 0.5 * tau_s, 0.5)
-    return (PlantVariant(), muscle,
-            replace(muscle, extra_delay_samples=2 * EMD_SAMPLES, gain_scale=0.85))
+    return (muscle, replace(muscle, extra_delay_samples=2 * EMD_SAMPLES, gain_scale=0.85),
+            replace(muscle, extra_delay_samples=2 * EMD_SAMPLES, gain_scale=1.15))
 
 
 def _scaled_poles(f: Sequence[float], time_scale: float) -> Tuple[float, ...]:

@@ -27,7 +27,8 @@ What a real controller needs beyond the paper, all here:
   feedforward changes (:meth:`WienerPid.reconfigure`);
 * optional feedforward u_ff = the static inverse of the reference
   (:meth:`WienerModel.static_inverse`, us);
-* an optional slew limit (us/s): each step the output may move at most slew * dt;
+* an optional slew limit on rises (us/s): each step the output may grow by at
+  most slew * dt (a gentler onset); it may always fall at once (safety first);
 * a NaN or infinite input gives 0 us and a reset, never an exception or a NaN.
 
 ``mode='plain'`` skips the inverse (PID on degrees; gains in us per deg): the
@@ -54,11 +55,13 @@ class WienerPidConfig:
     """
     Everything the controller needs besides the model.
 
-    :param gains: PID gains (wiener mode: us per linear-block unit; plain: us per deg).
+    :param gains: PID gains (wiener mode: us, or v units of a Hammerstein-Wiener model,
+        per linear-block unit; plain mode: us per deg).
     :param pw_max_us: output ceiling (us), 0 < pw_max <= 350.
     :param angle_max_deg: references are clamped to [0, angle_max] (deg).
     :param feedforward: add the static inverse of the reference (us).
-    :param slew_us_per_s: largest output change per second (us/s); 0 disables it.
+    :param slew_us_per_s: largest output rise per second (us/s; falls are never limited);
+        0 disables it.
     :param margin_deg: clamp margin of the sigmoid inverse (deg).
     :param mode: 'wiener' (Fig. 3) or 'plain' (PID on degrees, no inverse).
     :param anti_windup: 'conditional' (default) or 'back_calculation'. Conditional
@@ -66,10 +69,6 @@ class WienerPidConfig:
         back-calculation drives the integral far negative while P alone saturates,
         and the recovery is slow (test_wiener_pid measures both).
     :param tracking_time_s: back-calculation time constant (s); None: the gains' default.
-    :param setpoint_weight: beta of P = kp (beta x_ref - x_meas), 0 to 1 (default 1:
-        textbook P on the error; see :class:`Pid`).
-    :param integral_band_deg: integrate only while |reference - angle| is within this
-        band (deg; integral separation); None: always.
     """
 
     gains: PidGains
@@ -81,8 +80,6 @@ class WienerPidConfig:
     mode: str = 'wiener'
     anti_windup: str = 'conditional'
     tracking_time_s: Optional[float] = None
-    setpoint_weight: float = 1.0
-    integral_band_deg: Optional[float] = None
 
     def __post_init__(self) -> None:
         """Check ranges; every message names the field and its allowed range."""
@@ -109,16 +106,12 @@ class WienerPidConfig:
         if self.anti_windup not in ANTI_WINDUP:
             raise ConfigError(f'anti_windup={self.anti_windup!r} is unknown: allowed '
                               + ', '.join(ANTI_WINDUP))
-        beta = self.setpoint_weight
-        if isinstance(beta, bool) or not isinstance(beta, (int, float)) \
-                or not 0.0 <= beta <= 1.0:
-            raise ConfigError(f'setpoint_weight={beta!r} is out of range: allowed 0 to 1')
 
     @classmethod
     def from_subject(cls, subject: Union[Subject, Mapping[str, Any]],
                      **overrides: Any) -> 'WienerPidConfig':
         """
-        Build the config from a validated subject (``control.*``, pw_max, angle_max).
+        Build the config from a validated subject (``control.*`` incl. mode, pw_max, angle_max).
 
         :param subject: a :class:`Subject` or its flat dotted values.
         :param overrides: fields to replace (e.g. ``mode='plain'``).
@@ -129,7 +122,8 @@ class WienerPidConfig:
         config = cls(gains=gains, pw_max_us=values['stimulation.pw_max_us'],
                      angle_max_deg=values['safety.angle_max_deg'],
                      feedforward=bool(values.get('control.feedforward', True)),
-                     slew_us_per_s=values.get('control.slew_us_per_s', 0.0))
+                     slew_us_per_s=values.get('control.slew_us_per_s', 0.0),
+                     mode=values.get('control.mode', 'wiener'))
         return replace(config, **overrides) if overrides else config
 
 
@@ -242,8 +236,7 @@ class WienerPid:
 
     def _make_pid(self, config: WienerPidConfig) -> Pid:
         limits = (self._map.forward(0.0), self._map.forward(config.pw_max_us))
-        return Pid(config.gains, limits, config.anti_windup, config.tracking_time_s,
-                   config.setpoint_weight)
+        return Pid(config.gains, limits, config.anti_windup, config.tracking_time_s)
 
     def _check_model(self, config: WienerPidConfig) -> None:
         if self._model is None and (config.mode == 'wiener' or config.feedforward):
@@ -268,9 +261,8 @@ class WienerPid:
         """
         Apply a new configuration live, bumplessly.
 
-        Gain and setpoint-weight changes keep the unsaturated output continuous
-        (:meth:`Pid.set_gains`); switching feedforward on or off moves the difference
-        into the integral.
+        Gain changes keep the unsaturated output continuous (:meth:`Pid.set_gains`);
+        switching feedforward on or off moves the difference into the integral.
         A change of mode, pw_max, anti-windup or tracking time resets the controller.
         """
         self._check_model(config)
@@ -287,7 +279,6 @@ class WienerPid:
             self.reset()
             return
         self._pid.set_gains(config.gains)
-        self._pid.set_setpoint_weight(config.setpoint_weight)
         if self._stepped and old.feedforward != config.feedforward:
             new_ff = self._map.forward(self._feedforward(self._last_reference))
             self._pid.shift_integral(self._last_ff - new_ff)
@@ -349,9 +340,7 @@ class WienerPid:
             high = min(high, self._last_output + cfg.slew_us_per_s * dt_s)
         to_v = self._map.forward
         ff_v = to_v(ff)
-        band = cfg.integral_band_deg
-        integrate = band is None or abs(reference - measured_deg) <= band
-        terms = self._pid.update(x_ref, x_meas, dt_s, ff_v, to_v(low), to_v(high), integrate)
+        terms = self._pid.update(x_ref, x_meas, dt_s, ff_v, to_v(low), to_v(high))
         output = min(max(self._map.inverse(terms.output), low), high)
         if not 0.0 <= output <= cfg.pw_max_us:  # also catches NaN: never command it
             self.reset()

@@ -52,7 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='JSON-lines event log (pulses, samples with true angle, commands, '
                              'states)')
     parser.add_argument('--garbage-fraction', type=float, default=0.0,
-                        help='fraction of outgoing bytes that are random garbage (0 to <1)')
+                        help='fraction of outgoing bytes that are random garbage inserted '
+                             'between frames (0 to <1)')
     parser.add_argument('--bitflip-rate', type=float, default=0.0,
                         help='probability that each outgoing bit is flipped (0 to 0.1)')
     parser.add_argument('--duration', type=float, default=None,
@@ -105,7 +106,15 @@ class EventLog:
 
 
 class LineNoise:
-    """Corrupt outgoing bytes: inserted garbage and bit flips, seeded."""
+    """
+    Corrupt the outgoing stream, seeded.
+
+    Bit flips hit the frames themselves (each bit flips with probability
+    ``bitflip_rate``). Garbage bytes go into the stream between frames: random
+    bursts, each closed by a 0x00, placed at random frame boundaries, so they
+    make up ``garbage_fraction`` of all bytes sent and show up at the host as bad
+    frames without destroying the real ones.
+    """
 
     def __init__(self, garbage_fraction: float, bitflip_rate: float, seed: int) -> None:
         self._garbage = garbage_fraction
@@ -113,7 +122,7 @@ class LineNoise:
         self._rng = np.random.default_rng([int(seed), 0xBAD])
 
     def apply(self, data: bytes) -> bytes:
-        """Return ``data`` with garbage inserted and bits flipped."""
+        """Return ``data`` (whole frames) with bits flipped and garbage inserted."""
         if not data or (self._garbage == 0.0 and self._flip == 0.0):
             return data
         out = bytearray(data)
@@ -123,9 +132,26 @@ class LineNoise:
                 out[bit // 8] ^= 1 << int(bit % 8)
         if self._garbage > 0.0:
             count = int(self._rng.poisson(len(out) * self._garbage / (1.0 - self._garbage)))
-            for pos in sorted(self._rng.integers(0, len(out) + 1, count), reverse=True):
-                out[int(pos):int(pos)] = bytes([int(self._rng.integers(0, 256))])
+            if count:
+                out = self._insert_bursts(out, count)
         return bytes(out)
+
+    def _insert_bursts(self, data: bytearray, count: int) -> bytearray:
+        frames = bytes(data).split(b'\x00')
+        tail = frames.pop()  # b'' when data ends with a delimiter
+        bursts: dict = {}
+        for slot in self._rng.integers(0, len(frames) + 1, count):
+            bursts[int(slot)] = bursts.get(int(slot), 0) + 1
+        out = bytearray()
+        for slot in range(len(frames) + 1):
+            size = bursts.get(slot, 0)
+            if size:
+                junk = bytearray(self._rng.integers(0, 256, size, dtype=np.uint8).tobytes())
+                junk[-1] = 0
+                out += junk
+            if slot < len(frames):
+                out += frames[slot] + b'\x00'
+        return out + tail
 
 
 class PtyPort:

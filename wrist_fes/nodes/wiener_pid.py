@@ -36,7 +36,8 @@ rejected; one outside [0, angle_max] is clamped with a warning.
 Parameters are declared from :data:`wrist_fes.core.subject.SCHEMA` (the subject
 file's dotted keys). ``control.*`` (kp, ki, kd, n, feedforward, slew_us_per_s)
 change live with ``ros2 param set`` (validated; the gain change is bumpless);
-``model.*``, ``stimulation.*``, ``safety.*`` and ``subject.id`` are read-only.
+``control.mode`` (wiener: the Fig. 3 law; plain: PID on degrees, gains in us per
+deg), ``model.*``, ``stimulation.*``, ``safety.*`` and ``subject.id`` are read-only.
 A missing, mistyped or out-of-range value at start is logged naming the key and
 its allowed range, and the process exits with code 2 without stimulating.
 Shutdown (SIGINT, SIGTERM, errors) publishes 0 us before anything else.
@@ -122,7 +123,8 @@ class WienerPidNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         g = self._controller.config.gains
         self.get_logger().info(
-            f'wiener_pid for {subject["subject.id"]}: kp {g.kp:g}, ki {g.ki:g}, kd {g.kd:g}, '
+            f'wiener_pid for {subject["subject.id"]}: mode {self._controller.config.mode}, '
+            f'kp {g.kp:g}, ki {g.ki:g}, kd {g.kd:g}, '
             f'N {g.n:g}, feedforward {self._controller.config.feedforward}, pw_max '
             f'{subject["stimulation.pw_max_us"]:g} us, angle_max '
             f'{subject["safety.angle_max_deg"]:g} deg, feedback timeout '

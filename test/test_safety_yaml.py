@@ -1,0 +1,198 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+Hard limits over the YAML path (issue 7): whatever a subject file says, never above 350 us.
+
+A subject file's ``stimulation.pw_max_us`` is either refused at load with a
+ConfigError naming the key, or accepted at or below 350 us; the bridge's limit,
+``min(pw_limit_us, stimulation.pw_max_us)``, then bounds every command. The
+process tests start the real stim_bridge with such files against the virtual device.
+"""
+
+import math
+from pathlib import Path
+import sys
+import time
+from typing import Any
+
+from hypothesis import given, HealthCheck, settings, strategies as st
+import numpy as np
+import pytest
+from std_msgs.msg import Float64
+import yaml
+
+from wrist_fes.core import realtime
+from wrist_fes.core.command_guard import sanitize_pulse_width
+from wrist_fes.core.errors import ConfigError
+from wrist_fes.core.protocol import PW_HARD_LIMIT_US
+from wrist_fes.core.subject import load_subject, paper_subject, SCHEMA_BY_NAME, subject_yaml_text
+from wrist_fes.link.stimulator import StimConfig
+from wrist_fes.nodes.operator import OperatorThread
+
+KEY = 'stimulation.pw_max_us'
+RANGE_TEXT = f'{SCHEMA_BY_NAME[KEY].range_text()} us'  # '1 to 350 us'
+S1 = paper_subject('S1')
+BIN = Path(sys.executable).parent
+
+yaml_values = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**12, 10**12),
+    st.booleans(), st.none(), st.text(max_size=8),
+    st.lists(st.floats(min_value=0.0, max_value=400.0), max_size=3),
+    st.dictionaries(st.sampled_from(['us', 'value']), st.integers(0, 400), max_size=2))
+# Scalars as a person might type them; YAML 1.1 reads some as strings (1e3), some as ints.
+yaml_literals = st.one_of(
+    st.sampled_from(['350', '350.0', '350.0000001', '351', '600', '-1', '0', '0.5', '1',
+                     '1e3', '3.5e2', '0x15E', '0o536', '.inf', '-.inf', '.nan', '~', 'null',
+                     'yes', 'off', "'200'", '"277.0"', '[277]', '{a: 1}', '277 us', '2_77']),
+    st.from_regex(r'\A-?[0-9]{1,4}(\.[0-9]{0,3})?([eE][+-]?[0-9])?\Z'))
+
+
+def _subject_text(pw_max_line: str) -> str:
+    """Return the S1 subject file with its pw_max_us line replaced by ``pw_max_line``."""
+    lines = subject_yaml_text(S1).splitlines()
+    at = next(k for k, line in enumerate(lines) if line.strip().startswith('pw_max_us:'))
+    lines[at] = f'      pw_max_us: {pw_max_line}'
+    return '\n'.join(lines) + '\n'
+
+
+def _dump(value: Any) -> str:
+    """Return ``value`` as one YAML flow scalar or collection."""
+    return yaml.safe_dump(value, default_flow_style=True, width=10**6).strip().removesuffix(
+        '\n...').strip()
+
+
+def _check_loaded(path: Path) -> None:
+    """Load a subject file: refused naming the key, or accepted within 1..350 us."""
+    try:
+        subject = load_subject(path)
+    except ConfigError as err:
+        assert KEY in str(err), f'the refusal does not name {KEY}: {err}'
+        return
+    pw_max = subject[KEY]
+    assert isinstance(pw_max, float) and math.isfinite(pw_max)
+    assert 1.0 <= pw_max <= PW_HARD_LIMIT_US
+
+
+@settings(max_examples=400, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(value=yaml_values)
+def test_any_pw_max_value_is_refused_naming_the_key_or_accepted_within_350(tmp_path, value):
+    path = tmp_path / 'subject.yaml'
+    path.write_text(_subject_text(_dump(value)), encoding='utf-8')
+    _check_loaded(path)
+
+
+@settings(max_examples=300, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(literal=yaml_literals)
+def test_any_typed_pw_max_literal_is_refused_naming_the_key_or_accepted_within_350(
+        tmp_path, literal):
+    path = tmp_path / 'subject.yaml'
+    path.write_text(_subject_text(literal), encoding='utf-8')
+    _check_loaded(path)
+    parsed = yaml.safe_load(f'v: {literal}')['v']
+    number = isinstance(parsed, (int, float)) and not isinstance(parsed, bool)
+    if number and math.isfinite(parsed) and 1.0 <= parsed <= 350.0:
+        assert load_subject(path)[KEY] == float(parsed), 'a valid value must be kept as written'
+
+
+@settings(max_examples=300, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(value=yaml_values)
+def test_a_refused_pw_max_names_the_allowed_range(tmp_path, value):
+    path = tmp_path / 'subject.yaml'
+    path.write_text(_subject_text(_dump(value)), encoding='utf-8')
+    try:
+        load_subject(path)
+    except ConfigError as err:
+        assert RANGE_TEXT in str(err), f'the refusal does not name the range {RANGE_TEXT}: {err}'
+
+
+def test_a_missing_pw_max_is_refused_naming_the_key_and_range(tmp_path):
+    lines = [line for line in subject_yaml_text(S1).splitlines()
+             if not line.strip().startswith('pw_max_us:')]
+    path = tmp_path / 'subject.yaml'
+    path.write_text('\n'.join(lines) + '\n', encoding='utf-8')
+    with pytest.raises(ConfigError, match=r'stimulation\.pw_max_us is missing') as err:
+        load_subject(path)
+    assert RANGE_TEXT in str(err.value)
+
+
+@settings(max_examples=2000, deadline=None)
+@given(pw_limit=st.floats(allow_nan=True, allow_infinity=True),
+       pw_max=st.floats(min_value=1.0, max_value=350.0),
+       command=st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                         st.integers(-10**6, 10**6)))
+def test_bridge_limit_from_pw_limit_and_subject_pw_max_bounds_every_command(
+        pw_limit, pw_max, command):
+    # The bridge's StimConfig gets min(pw_limit_us, stimulation.pw_max_us) (stim_bridge.py).
+    try:
+        config = StimConfig(pw_limit_us=min(pw_limit, pw_max))
+    except ConfigError as err:
+        assert 'out of range' in str(err)
+        return
+    assert config.pw_limit_us <= min(pw_max, PW_HARD_LIMIT_US)
+    sent = sanitize_pulse_width(command, config.pw_limit_us).pw_us
+    assert 0 <= sent <= min(pw_max, pw_limit, PW_HARD_LIMIT_US)
+    assert config.configure_message().pw_limit_us <= pw_max
+
+
+# ---------------------------------------------------------------------- the real bridge
+
+ADVERSARIAL = [350.0, 600.0, 1e308, math.inf, -math.inf, math.nan, -0.0, -1e-300, 5e-324,
+               199.4, 199.6, 200.0, 200.49, 200.5, 349.999, 350.0001, 1e6, -350.0]
+
+
+def _bridge_against_device(procs, tmp_path, subject_text: str, bridge_args=()):
+    link, events = tmp_path / 'tty', tmp_path / 'events.jsonl'
+    path = tmp_path / 'subject.yaml'
+    path.write_text(subject_text, encoding='utf-8')
+    device = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link', str(link),
+                                  '--events', str(events)])
+    device.wait_for('virtual device ready')
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '--params-file', str(path),
+                                    '-p', f'port:={link}', *bridge_args])
+    return bridge, events
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('pw_limit,pw_max,expected', [(300.0, 200.0, 200), (150.0, 200.0, 150)])
+def test_bridge_with_a_subject_file_never_delivers_above_its_limit(procs, tmp_path, pw_limit,
+                                                                     pw_max, expected):
+    bridge, events = _bridge_against_device(
+        procs, tmp_path, _subject_text(_dump(pw_max)), ['-p', f'pw_limit_us:={pw_limit}'])
+    bridge.wait_for(f'limit {expected:g} us', 30)
+    bridge.wait_for('configure: ok', 30)
+    op = OperatorThread('safety_yaml_operator')
+    try:
+        pub = op.node.create_publisher(Float64, 'stim/pulse_width', 10)
+        assert op.node.wait_for_bridge(30)
+        ok, text = op.node.arm(True)
+        assert ok, text
+        for value in ADVERSARIAL * 3:  # 100 Hz: faster than the 50 Hz pulses
+            pub.publish(Float64(data=value))
+            time.sleep(0.01)
+        op.node.arm(False)
+    finally:
+        op.close()
+    time.sleep(0.15)  # the device flushes its event log every 50 ms
+    log = realtime.read_event_log(events)
+    _, pw = realtime.delivered_pulses(log)
+    received = [e['value'] for e in log['command'] if e['msg'] == 'SET_PULSE_WIDTH']
+    assert max(received) == expected, 'the clamp did not reach the wire'
+    assert pw.max() == expected and np.all(pw <= PW_HARD_LIMIT_US)
+    configure = [e['value'] for e in log['command'] if e['msg'] == 'CONFIGURE']
+    assert configure and configure[-1]['pw_limit_us'] == expected, 'device limit not set'
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('literal', ['600.0', '-5.0', "'fast'"])
+def test_bridge_refuses_a_subject_file_with_a_bad_pw_max(procs, tmp_path, literal):
+    bridge, _ = _bridge_against_device(procs, tmp_path, _subject_text(literal))
+    deadline = time.monotonic() + 30.0
+    while bridge.popen.poll() is None and 'configure: ok' not in bridge.output():
+        assert time.monotonic() < deadline, 'stim_bridge neither started nor refused'
+        time.sleep(0.05)
+    assert bridge.popen.poll() not in (None, 0), \
+        f'stim_bridge started with pw_max_us: {literal}:\n{bridge.output()[-600:]}'
+    assert KEY in bridge.output()
