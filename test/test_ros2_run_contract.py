@@ -82,7 +82,11 @@ def test_commands_answer_help(install, ros_env, name):
 def test_node_starts_and_exits_cleanly_on_sigint(install, ros_env, tmp_path, name):
     log = tmp_path / f'{name}.log'
     with open(log, 'wb') as out:
-        proc = subprocess.Popen([str(install / 'lib/wrist_fes' / name)], stdout=out,
+        args = [str(install / 'lib/wrist_fes' / name)]
+        if name == 'wiener_pid':  # it refuses to start without a subject file
+            args += ['--ros-args', '--params-file',
+                     str(install / 'share/wrist_fes/config/paper_S1.yaml')]
+        proc = subprocess.Popen(args, stdout=out,
                                 stderr=subprocess.STDOUT, env=_env(install, ros_env),
                                 cwd=tmp_path, start_new_session=True)
     try:

@@ -58,7 +58,7 @@ IDENTIFICATION = ['-p', 'trials:=3', '-p', 'rest_s:=0.5', '-p', 'peak_us:=250.0'
 # A terminal of its own: started (and its rclpy loaded) before the test stimulates, so that
 # its start-up does not load the CPU at the moment measured; calls stim/stop once the
 # trigger file given as argv[1] appears.
-STOP_SCRIPT = '''
+STOP_SCRIPT = """
 import os, sys, time
 import rclpy
 from std_srvs.srv import Trigger
@@ -78,11 +78,11 @@ result = future.result()
 print(f'answer success={result.success} message={result.message}', flush=True)
 node.destroy_node()
 rclpy.try_shutdown()
-'''
+"""
 
 # Like `ros2 bag play` of a recorded session: another process that starts publishing
 # stim/pulse_width (345 us, above the subject limit) once the trigger file appears.
-REPLAY_SCRIPT = '''
+REPLAY_SCRIPT = """
 import os, sys, time
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -103,7 +103,7 @@ finally:
     node.destroy_node()
     rclpy.try_shutdown()
     print('replay ended', flush=True)
-'''
+"""
 
 
 def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None:
@@ -196,9 +196,10 @@ class SafetyGraph:
     """Virtual device, stim_bridge, angle_filter and (optionally) wiener_pid, and an operator."""
 
     def __init__(self, procs, tmp_path: Path, values: Optional[dict] = None,
-                 device_args: Tuple[str, ...] = (), controller: bool = True,
-                 need_angle: bool = True) -> None:
+                 device_args: Tuple[str, ...] = (), bridge_args: Tuple[str, ...] = (),
+                 controller: bool = True, need_angle: bool = True) -> None:
         self.procs = procs
+        self.bridge_args = list(bridge_args)
         self.link = tmp_path / 'tty'
         self.subject = write_subject(tmp_path / 'subject.yaml', values or S1)
         self.log = EventTail(tmp_path / 'events.jsonl')
@@ -230,7 +231,8 @@ class SafetyGraph:
     def start_bridge(self, wait: bool = True):
         """Start stim_bridge with the subject file, as the launch file does."""
         proc = self.procs.start('bridge', ['stim_bridge', '--ros-args', '--params-file',
-                                           str(self.subject), '-p', f'port:={self.link}'])
+                                           str(self.subject), '-p', f'port:={self.link}',
+                                           *self.bridge_args])
         if wait:
             proc.wait_for('configure: ok', 30)
         return proc
@@ -314,6 +316,7 @@ class SafetyGraph:
                         return arm_us
                     time.sleep(0.05)
             self.node.arm(False)
+            time.sleep(0.5)  # an operator's pace, not a tight loop of arm requests
         raise AssertionError(f'no steady stimulation at {reference} deg within {timeout} s '
                              f'({self.attempts} attempts)')
 
@@ -431,6 +434,25 @@ def test_kill9_of_a_node_gives_zero_within_150ms_disarmed_and_no_rearm(graph, vi
 
 
 @pytest.mark.ros
+def test_controller_alone_sends_zero_on_stale_feedback_within_its_bound(graph):
+    # Layer 3 in isolation: the device watchdog (400 ms) and the bridge timeout (0.3 s) are
+    # set longer than the controller's safety.feedback_timeout_s (0.1 s).
+    g = graph(bridge_args=('-p', 'watchdog_ms:=400', '-p', 'command_timeout_s:=0.3'))
+    g.stimulate()
+    killed_us = g.kill(g.filter)
+    reaction = g.reaction(killed_us)
+    timeout_us = int(S1['safety.feedback_timeout_s'] * 1e6)
+    print(f'\ncontroller stale guard alone: 0 us after {reaction / 1000:.1f} ms')
+    assert reaction <= timeout_us + 2 * PULSE_US, reaction
+    g.controller.wait_for('feedback stale', 5)
+    later = [e for e in g.log.states() if e['t_us'] >= killed_us]
+    assert not later, f'another layer acted first: {later}'
+    t, _ = g.log.pulses()
+    commands = [e for e in g.log.commands('SET_PULSE_WIDTH') if e['t_us'] > t[-1] - 300_000]
+    assert commands and all(e['value'] == 0 for e in commands), 'the controller must send 0'
+
+
+@pytest.mark.ros
 def test_identification_kill9_mid_ramp_stops_and_keeps_finished_trials(graph, procs, tmp_path):
     g = graph(controller=False)
     full = procs.start('ident_full', ['identification', '--ros-args', *IDENTIFICATION,
@@ -518,7 +540,7 @@ def test_stop_from_another_terminal_is_immediate_latched_and_needs_arm(graph, pr
 
 
 def _guard_zero_us(g: SafetyGraph, since_us: int) -> Optional[int]:
-    """Return the first pulse of 0 us delivered while ARMED after stimulating since ``since_us``."""
+    """Return when the first 0 us pulse while ARMED came, after stimulating since ``since_us``."""
     pulses = [e for e in g.log.update().get('pulse', []) if e['t_us'] > since_us]
     first_on = next((k for k, e in enumerate(pulses) if e['pw_us'] > 0), None)
     if first_on is None:

@@ -19,7 +19,6 @@ from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
 from std_msgs.msg import Float64
-import yaml
 
 from wrist_fes.core import realtime
 from wrist_fes.core.command_guard import sanitize_pulse_width
@@ -28,6 +27,7 @@ from wrist_fes.core.protocol import PW_HARD_LIMIT_US
 from wrist_fes.core.subject import load_subject, paper_subject, SCHEMA_BY_NAME, subject_yaml_text
 from wrist_fes.link.stimulator import StimConfig
 from wrist_fes.nodes.operator import OperatorThread
+import yaml
 
 KEY = 'stimulation.pw_max_us'
 RANGE_TEXT = f'{SCHEMA_BY_NAME[KEY].range_text()} us'  # '1 to 350 us'
@@ -157,8 +157,8 @@ def _bridge_against_device(procs, tmp_path, subject_text: str, bridge_args=()):
 
 @pytest.mark.ros
 @pytest.mark.parametrize('pw_limit,pw_max,expected', [(300.0, 200.0, 200), (150.0, 200.0, 150)])
-def test_bridge_with_a_subject_file_never_delivers_above_its_limit(procs, tmp_path, pw_limit,
-                                                                     pw_max, expected):
+def test_bridge_with_a_subject_file_never_delivers_above_its_limit(
+        procs, tmp_path, pw_limit, pw_max, expected):
     bridge, events = _bridge_against_device(
         procs, tmp_path, _subject_text(_dump(pw_max)), ['-p', f'pw_limit_us:={pw_limit}'])
     bridge.wait_for(f'limit {expected:g} us', 30)

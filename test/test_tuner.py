@@ -124,7 +124,7 @@ def test_time_scale_and_extra_lag_keep_the_static_gain():
 def test_robust_variants_are_muscle_like_surrogates():
     variants = robust_variants(S1)
     assert all(v.structure == 'static_first' and v.extra_delay_samples >= 3 for v in variants)
-    assert min(v.gain_scale for v in variants) < 1.0
+    assert min(v.gain_scale for v in variants) < 1.0 < max(v.gain_scale for v in variants)
 
 
 @pytest.mark.parametrize('kwargs,match', [({'structure': 'arx'}, 'structure'),

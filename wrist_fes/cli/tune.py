@@ -17,7 +17,7 @@ and keeps the one with the lowest cost. ``--mode wiener`` tunes only the
 Wiener-inverse PID (feedforward as the file sets it); ``--mode plain`` only the
 plain PID. By default the cost is evaluated on muscle-like surrogates of the
 model (its static curve first, its time constant split into two lags, 60 ms
-and 120 ms of electromechanical delay, 15 % less gain:
+and 120 ms of electromechanical delay, 15 % less and 15 % more gain:
 :func:`~wrist_fes.core.tuner.robust_variants`), because a ramp-identified model
 does not predict step responses on a person; ``--nominal`` tunes on the model
 alone, as the paper did.
@@ -84,8 +84,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         'muscle-like surrogates of it)')
     parser.add_argument('--references', type=_floats, default=[30.0, 50.0],
                         help='step references in deg, comma-separated (default 30,50)')
-    parser.add_argument('--evaluations', type=_evaluations, default=300,
-                        help='cost evaluations of the optimiser (default 300)')
+    parser.add_argument('--evaluations', type=_evaluations, default=200,
+                        help='cost evaluations of the optimiser per law (default 200)')
 
 
 def _metrics_dict(metrics: Sequence[TrackingMetrics]) -> List[Dict[str, Any]]:

@@ -15,12 +15,13 @@ one step is::
         + w_ss * RMSE over the second half of the trial (deg)
 
 (an unsettled trial counts as settling at the trial's end, plus a penalty),
-averaged over the references and over optional robustness cases: extra samples
-of pure delay on the command, a plant gain off by a factor (a weaker muscle:
-fatigue, identification error), and measurement noise (a fixed seed, so the
-cost is deterministic). It is minimised with Nelder-Mead from a few starting points
-in a normalised, logarithmic gain space: kp = k / K (K the loop's DC gain in the
-PID's domain), Ti = kp / ki, Td = kd / kp, N.
+averaged over the references and over the plants (:class:`PlantVariant`): the
+model itself (:data:`NOMINAL`, as the paper), or muscle-like surrogates of it
+with delay and gain errors (:func:`robust_variants`), optionally with
+measurement noise (a fixed seed, so the cost is deterministic). It is
+minimised with Nelder-Mead from three starting points in a normalised,
+logarithmic gain space: kp = k / K (K the loop's DC gain in the PID's domain),
+Ti = kp / ki, Td = kd / kp, N; the gains are clipped to the subject schema's ranges.
 
 :func:`time_optimal_settling_s` gives the bound no controller can beat under a
 pulse-width limit: full stimulation until the angle enters the 5 % band.
@@ -130,19 +131,21 @@ def robust_variants(model: WienerModel) -> Tuple[PlantVariant, ...]:
     """
     Return the plants the gains must handle on a person, built from ``model``.
 
-    Ramp identification pins down the static curve and the time scale, not the
+    Ramp identification pins down the static curve (to within the ramps'
+    hysteresis, fatigue and trial-to-trial variation) and the time scale, not the
     step dynamics (a steep identified sigmoid makes a step from rest wait for the
-    linear block to charge; a muscle answers at once). So the robust set is two
+    linear block to charge; a muscle answers at once). So the robust set is
     muscle-like surrogates: the model's static curve first, then its time
     constant split into two equal lags (activation, then limb mechanics), after
-    an electromechanical delay of 3 samples (60 ms); and the same with twice the
-    delay and 15 % less gain (fatigue lengthens the delay and weakens the muscle;
-    a real-time graph adds transport).
+    an electromechanical delay of 3 samples (60 ms); the same with twice the
+    delay (fatigue lengthens it; a real-time graph adds transport) and 15 % less
+    gain (fatigue), and with twice the delay and 15 % more gain (a static curve
+    identified too low).
     """
     tau_s = model.linear.time_constant_samples * model.sample_time_s
     muscle = PlantVariant('static_first', EMD_SAMPLES, 1.0, 0.5 * tau_s, 0.5)
-    return (muscle, replace(muscle, extra_delay_samples=2 * EMD_SAMPLES, gain_scale=0.85),
-            replace(muscle, extra_delay_samples=2 * EMD_SAMPLES, gain_scale=1.15))
+    slow = replace(muscle, extra_delay_samples=2 * EMD_SAMPLES)
+    return (muscle, replace(slow, gain_scale=0.85), replace(slow, gain_scale=1.15))
 
 
 def _scaled_poles(f: Sequence[float], time_scale: float) -> Tuple[float, ...]:
@@ -424,7 +427,7 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
     :param feedforward: add the static inverse; default True in wiener mode, False in plain.
     :param angle_max_deg: reference clamp (deg); default min(90, model ceiling).
     :param variants: the plants the gains must handle (:data:`NOMINAL`: the model alone,
-        as the paper; :func:`robust_variants`: also muscle-like surrogates of it).
+        as the paper; :func:`robust_variants`: muscle-like surrogates of it).
     :param noise_deg: sd of Gaussian measurement noise in every case (deg; 0: none).
     :param seed: noise seed (the cost is deterministic for a given seed).
     :param duration_s: length of each simulated step in the cost (s); 6 s covers the

@@ -1,0 +1,808 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+Benchmark of the graph's safety reactions and a closed-loop soak (issue 7).
+
+1. For each fault, ``--reps`` repetitions against the virtual device, every node a real
+   process: reaction time to a delivered 0 us pulse (device clock, p50 / max), which
+   layer acted, whether the device ended disarmed, whether anything re-armed by
+   itself after the faulty node was restarted, and (identification) whether the
+   finished trials stayed readable by rosbags and ``wrist-fes fit``.
+2. A soak of closed-loop tracking with a reference changing every 10 s: control periods
+   missed (device clock), watchdog and guard trips, RSS of each node process (first
+   vs last fifth of the soak, at most 5 minutes each), [ERROR] lines per node log.
+
+Host events (a kill, a service call) are placed on the device clock from ARM round
+trips (device - host offset bounded by [d - h1, d - h0]); a reaction is measured from
+the earliest device time the event can have had, so it is never under-estimated.
+
+Run: ``.venv/bin/python benchmarks/bench_safety.py [--quick] [--reps N] [--soak-minutes M]``
+(``--quick``: 3 repetitions, a 60 s soak; ``--soak-minutes 0``: no soak).
+"""
+
+import argparse
+from dataclasses import dataclass, field
+import json
+import math
+import os
+from pathlib import Path
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Callable, Dict, List, Optional, Tuple
+
+import numpy as np
+import psutil
+
+from wrist_fes.cli.graph import executable, Graph, isolated_ros_env
+from wrist_fes.core import bagio, realtime
+from wrist_fes.core.subject import paper_subject, write_subject
+
+# The paper's S1 model with gains that hold the virtual person steadily (the placeholder
+# gains and those of `wrist-fes tune` on the paper model oscillate between 0 and pw_max).
+SUBJECT = {**paper_subject('S1'), 'control.kp': 0.01, 'control.ki': 0.05, 'control.kd': 0.0,
+           'control.n': 20.0}
+PW_MAX_US = int(SUBJECT['stimulation.pw_max_us'])
+BOUND_US = 150_000
+PULSE_US = 20_000
+QUIET_US = 1_000_000
+ANGLE_LIMIT_DEG = 20.0
+TARE_ERROR_DEG = 1.5
+REFERENCES = (30.0, 45.0, 20.0, 40.0, 25.0, 50.0)
+NODES = ('virtual_device', 'stim_bridge', 'angle_filter', 'wiener_pid')
+READY = {'stim_bridge': 'configure: ok', 'angle_filter': 'publishing wrist/angle',
+         'wiener_pid': 'wiener_pid for', 'identification': 'call identification/start'}
+IDENTIFICATION = ['-p', 'trials:=3', '-p', 'rest_s:=0.5', '-p', 'peak_us:=250.0',
+                  '-p', 'step_us:=5.0', '-p', 'baseline_s:=0.5', '-p', 'min_free_mb:=1',
+                  '-p', 'fit:=false', '-p', 'feedback_timeout_s:=1.0', '-p', 'subject_id:=B1']
+STOP_SCRIPT = """
+import os, sys, time
+import rclpy
+from std_srvs.srv import Trigger
+rclpy.init()
+node = rclpy.create_node('bench_stop_terminal')
+client = node.create_client(Trigger, 'stim/stop')
+client.wait_for_service(timeout_sec=30.0)
+print('ready', flush=True)
+while not os.path.exists(sys.argv[1]):
+    time.sleep(0.002)
+print(f'calling stim/stop at {time.monotonic():.6f}', flush=True)
+future = client.call_async(Trigger.Request())
+rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+print(f'answer {future.result().success}', flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+REPLAY_SCRIPT = """
+import os, sys, time
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from std_msgs.msg import Float64
+rclpy.init()
+node = rclpy.create_node('bench_bag_replay')
+print('ready', flush=True)
+while not os.path.exists(sys.argv[1]):
+    time.sleep(0.002)
+pub = node.create_publisher(Float64, 'stim/pulse_width', 10)
+print(f'publisher created at {time.monotonic():.6f}', flush=True)
+node.create_timer(0.02, lambda: pub.publish(Float64(data=345.0)))
+try:
+    rclpy.spin(node)
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+finally:
+    node.destroy_node()
+    rclpy.try_shutdown()
+    print('replay ended', flush=True)
+"""
+
+
+class BenchError(RuntimeError):
+    """A repetition could not be set up (not a safety result)."""
+
+
+def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None:
+    """Poll ``condition`` until it holds; raise BenchError naming ``what`` on timeout."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise BenchError(f'timed out after {timeout:g} s waiting for {what}')
+        time.sleep(0.02)
+
+
+class EventTail:
+    """The device's JSON-lines event log, read incrementally; samples kept as (t, angle)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._offset = 0
+        self._rest = b''
+        self.pulse_t: List[int] = []
+        self.pulse_pw: List[int] = []
+        self.pulse_armed: List[bool] = []
+        self.sample_t: List[int] = []
+        self.sample_deg: List[float] = []
+        self.commands: List[dict] = []
+        self.command_t: List[int] = []
+        self.states: List[dict] = []
+
+    def update(self) -> 'EventTail':
+        """Read what was appended since the last call."""
+        try:
+            with open(self.path, 'rb') as handle:
+                handle.seek(self._offset)
+                data = handle.read()
+        except FileNotFoundError:
+            return self
+        self._offset += len(data)
+        lines = (self._rest + data).split(b'\n')
+        self._rest = lines.pop()
+        for line in lines:
+            try:
+                event = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            kind = event.get('kind')
+            if kind == 'pulse':
+                self.pulse_t.append(int(event['t_us']))
+                self.pulse_pw.append(int(event['pw_us']))
+                self.pulse_armed.append(bool(event['armed']))
+            elif kind == 'sample':
+                self.sample_t.append(int(event['t_us']))
+                self.sample_deg.append(float(event['true_angle_deg']))
+            elif kind == 'command':
+                if event.get('msg') == 'SET_PULSE_WIDTH':
+                    self.command_t.append(int(event['t_us']))
+                    if event.get('value') != 0:
+                        self.commands.append(event)
+                else:
+                    self.commands.append(event)
+            elif kind == 'state':
+                self.states.append(event)
+        return self
+
+    def pulses(self) -> Tuple[np.ndarray, np.ndarray]:
+        """Return (t_us, pw_us) of every delivered pulse."""
+        self.update()
+        return np.asarray(self.pulse_t, dtype=np.int64), np.asarray(self.pulse_pw)
+
+    def last_t_us(self) -> int:
+        """Return the device time of the newest pulse (-1 if none)."""
+        self.update()
+        return self.pulse_t[-1] if self.pulse_t else -1
+
+    def of(self, msg: str) -> List[dict]:
+        """Return logged commands of one type (SET_PULSE_WIDTH: non-zero ones only)."""
+        self.update()
+        return [e for e in self.commands if e.get('msg') == msg]
+
+    def armed(self) -> bool:
+        """Return True if the newest state change armed the device."""
+        self.update()
+        return bool(self.states) and self.states[-1]['state'] == 'ARMED'
+
+    def wait_past(self, t_us: int, timeout: float = 10.0) -> None:
+        """Wait until the log holds a pulse at or after ``t_us``."""
+        wait_until(lambda: self.last_t_us() >= t_us, timeout, f'device time {t_us} us')
+
+
+@dataclass
+class DeviceClock:
+    """Bounds on the offset device - host monotonic clock (us)."""
+
+    low: float = -math.inf
+    high: float = math.inf
+
+    def add(self, device_us: int, before_s: float, after_s: float) -> None:
+        """Narrow the bounds with one command logged between two host times."""
+        self.low = max(self.low, device_us - after_s * 1e6)
+        self.high = min(self.high, device_us - before_s * 1e6)
+
+    def earliest(self, host_s: float) -> int:
+        """Return the earliest device time (us) of a host event."""
+        if not math.isfinite(self.low):
+            raise BenchError('device clock not calibrated')
+        return int(math.floor(host_s * 1e6 + self.low))
+
+
+@dataclass
+class Outcome:
+    """One repetition of one fault."""
+
+    reaction_us: Optional[int]
+    layer: str
+    disarmed: bool
+    quiet: Optional[bool] = None
+    data_kept: Optional[bool] = None
+    note: str = ''
+
+
+@dataclass
+class FaultRow:
+    """All repetitions of one fault."""
+
+    name: str
+    bound: str
+    bound_us: Optional[int] = None
+    outcomes: List[Outcome] = field(default_factory=list)
+    setup_failures: List[str] = field(default_factory=list)
+
+
+class Rig:
+    """One graph (virtual device + nodes as processes) and an operator node in this process."""
+
+    def __init__(self, root: Path, name: str, values: Optional[dict] = None,
+                 device_args: Tuple[str, ...] = (), bridge_args: Tuple[str, ...] = (),
+                 controller: bool = True, need_angle: bool = True) -> None:
+        from wrist_fes.nodes.operator import OperatorThread
+        self.dir = root / name
+        self.dir.mkdir(parents=True)
+        self.env = isolated_ros_env(domain_id=None)
+        self.env['ROS_DOMAIN_ID'] = str(_fresh_domain())
+        for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOCALHOST_ONLY'):
+            os.environ[key] = self.env[key]
+        self.graph = Graph(self.env, self.dir / 'logs')
+        self.link = self.dir / 'tty'
+        self.subject = write_subject(self.dir / 'subject.yaml', values or SUBJECT)
+        self.log = EventTail(self.dir / 'events.jsonl')
+        self.clock = DeviceClock()
+        self.bridge_args = list(bridge_args)
+        self.attempts = 0
+        self.graph.start('virtual_device', ['wrist-fes', 'virtual-device', '--link',
+                                            str(self.link), '--events', str(self.log.path),
+                                            *device_args])
+        self.graph.wait_for('virtual_device', 'virtual device ready', 30)
+        self.start('stim_bridge', wait=False)
+        self.start('angle_filter', wait=False)
+        if controller:
+            self.start('wiener_pid', wait=False)
+        self.graph.wait_for('stim_bridge', 'link up', 30)
+        self.op = OperatorThread('bench_safety_operator')
+        self.node = self.op.node
+        if not self.node.wait_for_bridge(30):
+            raise BenchError('stim/arm never appeared')
+        if need_angle and not self.node.wait_for_angle(30):
+            raise BenchError('no wrist/angle')
+        if controller:
+            self.graph.wait_for('wiener_pid', READY['wiener_pid'], 30)
+            wait_until(lambda: self.node.count_publishers('stim/pulse_width') == 1, 30,
+                       'the controller on stim/pulse_width')
+        for _ in range(3):
+            self.call_arm(False)
+
+    def start(self, name: str, wait: bool = True, extra: Tuple[str, ...] = ()) -> float:
+        """(Re)start a node process; return the host time it was seen ready."""
+        args = {'stim_bridge': ['--params-file', str(self.subject), '-p', f'port:={self.link}',
+                                *self.bridge_args],
+                'angle_filter': ['--params-file', str(self.subject), '-p', 'calibration_s:=0.5'],
+                'wiener_pid': ['--params-file', str(self.subject)],
+                'identification': list(extra)}[name]
+        self.graph.start(name, [name, '--ros-args', *args])
+        if wait:
+            self.graph.wait_for(name, READY[name], 30)
+        return time.monotonic()
+
+    def script(self, name: str, text: str, trigger: Path):
+        """Start a helper rclpy script as its own process; wait until it is ready."""
+        member = self.graph.start(name, [sys.executable, '-c', text, str(trigger)])
+        self.graph.wait_for(name, 'ready', 30)
+        return member
+
+    def close(self) -> None:
+        """Stop every process (controller first) and the operator node."""
+        self.graph.stop_all(['identification', 'wiener_pid', 'angle_filter', 'stim_bridge',
+                             'virtual_device'])
+        self.op.close()
+
+    def call_arm(self, arm: bool) -> bool:
+        """Call stim/arm; bound the device clock with the ARM it logs."""
+        count = len(self.log.of('ARM'))
+        before = time.monotonic()
+        ok, _ = self.node.arm(arm)
+        after = time.monotonic()
+        try:
+            wait_until(lambda: len(self.log.of('ARM')) > count, 3, 'ARM in the log')
+        except BenchError:
+            return False
+        event = self.log.of('ARM')[count]
+        if event['value'] == int(arm):
+            self.clock.add(int(event['t_us']), before, after)
+        return ok
+
+    def steady(self) -> bool:
+        """Return True after one second of stimulation above 0 us, angle within 6 deg."""
+        t, pw = self.log.pulses()
+        if t.size < 60 or len(self.log.sample_deg) < 100 or not self.log.armed():
+            return False
+        angles = self.log.sample_deg[-100:]
+        return bool(np.all(pw[t >= t[-1] - 1_000_000] > 0)) and max(angles) - min(angles) < 6
+
+    def stimulated_since(self, t_us: int) -> bool:
+        """Return True if a pulse above 0 us came after ``t_us``."""
+        t, pw = self.log.pulses()
+        return bool(np.any(pw[t > t_us] > 0))
+
+    def stimulate(self, reference: float = 30.0, steady: bool = True,
+                  timeout: float = 60.0) -> int:
+        """Arm and command ``reference`` until stimulating (again after a trip); return arm us."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.attempts += 1
+            if self.call_arm(True):
+                arm_us = self.log.of('ARM')[-1]['t_us']
+                self.node.reference(reference)
+                end = min(deadline, time.monotonic() + 8.0)
+                while time.monotonic() < end and self.log.armed():
+                    if self.steady() if steady else self.stimulated_since(arm_us):
+                        return arm_us
+                    time.sleep(0.05)
+            self.node.arm(False)
+            time.sleep(0.5)  # an operator's pace, not a tight loop of arm requests
+        raise BenchError(f'no stimulation at {reference} deg within {timeout:g} s')
+
+    def reaction(self, after_us: int, timeout: float = 10.0) -> Optional[int]:
+        """Return the delay (us) from ``after_us`` to the first 0 us pulse (None: none)."""
+        t, pw = self.log.pulses()
+        before = pw[(t < after_us) & (t >= after_us - 3 * PULSE_US)]
+        if not (before.size and np.all(before > 0)):
+            self.log.wait_past(after_us)
+            t, pw = self.log.pulses()
+            before = pw[(t < after_us) & (t >= after_us - 3 * PULSE_US)]
+            if not (before.size and np.all(before > 0)):
+                raise BenchError('not stimulating when the fault came')
+        try:
+            wait_until(lambda: realtime.time_to_zero_us(*self.log.pulses(), after_us)
+                       is not None, timeout, '0 us')
+        except BenchError:
+            return None
+        reaction = realtime.time_to_zero_us(*self.log.pulses(), after_us)
+        self.log.wait_past(after_us + reaction + 300_000)
+        t, pw = self.log.pulses()
+        return reaction if np.all(pw[t >= after_us + reaction] == 0) else None
+
+    def outcome(self, after_us: int) -> Tuple[str, bool]:
+        """Return (the layer that acted, device disarmed now) after a fault at ``after_us``."""
+        self.log.update()
+        later = [e for e in self.log.states if e['t_us'] >= after_us]
+        layer = {'watchdog': 'device watchdog', 'disarm': 'host disarm', 'stop': 'ESTOP',
+                 'shutdown': 'device off'}.get(later[0]['reason'], later[0]['reason']) \
+            if later else 'host 0 us (still armed)'
+        return layer, not self.log.armed()
+
+    def quiet(self, since_us: int, ready_host_s: float) -> bool:
+        """Return True if nothing armed or stimulated after ``since_us`` (1 s past a restart)."""
+        until = self.clock.earliest(ready_host_s) + QUIET_US
+        self.log.wait_past(until)
+        self.log.update()
+        arms = [e for e in self.log.of('ARM') if e['t_us'] > since_us and e['value'] == 1]
+        t, pw = self.log.pulses()
+        late = pw[(t > since_us + BOUND_US) & (t <= until)]
+        return not arms and bool(np.all(late == 0))
+
+
+def _fresh_domain() -> int:
+    return int.from_bytes(os.urandom(2), 'little') % 200 + 1
+
+
+# ---------------------------------------------------------------------- one repetition each
+
+
+def rep_kill(rig: Rig, name: str) -> Outcome:
+    """Kill -9 one node while stimulating; restart it; check that nothing re-arms."""
+    rig.stimulate()
+    now = time.monotonic()
+    rig.graph.members[name].popen.kill()
+    rig.graph.members[name].popen.wait(timeout=10)
+    killed_us = rig.clock.earliest(now)
+    reaction = rig.reaction(killed_us)
+    layer, disarmed = rig.outcome(killed_us)
+    ready = rig.start(name)
+    quiet = rig.quiet(killed_us, ready)
+    rig.node.arm(False)
+    return Outcome(reaction, layer, disarmed, quiet)
+
+
+def rep_host_silent(rig: Rig) -> Outcome:
+    """SIGSTOP the bridge (the host falls silent without dying); SIGCONT it after 0.5 s."""
+    rig.stimulate()
+    pid = rig.graph.members['stim_bridge'].popen.pid
+    now = time.monotonic()
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        silent_us = rig.clock.earliest(now)
+        rig.log.wait_past(silent_us + 500_000)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    resumed = time.monotonic()
+    reaction = rig.reaction(silent_us)
+    layer, disarmed = rig.outcome(silent_us)
+    quiet = rig.quiet(silent_us, resumed)
+    rig.node.arm(False)
+    return Outcome(reaction, layer, disarmed, quiet)
+
+
+def rep_stop(rig: Rig, k: int) -> Outcome:
+    """stim/stop from another process; latched (1 s with references); explicit arm needed."""
+    trigger = rig.dir / f'stop{k}'
+    name = f'stop_terminal{k}'
+    member = rig.script(name, STOP_SCRIPT, trigger)
+    rig.stimulate()
+    trigger.touch()
+    called = rig.graph.wait_for(name, r'calling stim/stop at ([0-9.]+)', 15)
+    called_us = rig.clock.earliest(float(called.group(1)))
+    reaction = rig.reaction(called_us)
+    layer, disarmed = rig.outcome(called_us)
+    rig.node.reference(30.0)
+    quiet = rig.quiet(called_us, time.monotonic())
+    member.popen.wait(timeout=15)
+    return Outcome(reaction, layer, disarmed, quiet)
+
+
+def _guard_zero_us(rig: Rig, since_us: int) -> Optional[int]:
+    rig.log.update()
+    t, pw, armed = rig.log.pulse_t, rig.log.pulse_pw, rig.log.pulse_armed
+    start = next((k for k in range(len(t)) if t[k] > since_us and pw[k] > 0), None)
+    if start is None:
+        return None
+    return next((t[k] for k in range(start, len(t)) if pw[k] == 0 and armed[k]), None)
+
+
+def rep_over_angle(rig: Rig) -> Outcome:
+    """Command a reference above the subject limit (clamped to it) until the angle guard acts."""
+    rest = float(np.median(rig.log.update().sample_deg[-100:]))
+    arm_us = rig.stimulate(reference=ANGLE_LIMIT_DEG + 10.0, steady=False)
+    wait_until(lambda: _guard_zero_us(rig, arm_us) is not None or not rig.log.armed(), 30,
+               'the angle guard')
+    stopped_us = _guard_zero_us(rig, arm_us)
+    if stopped_us is None:
+        raise BenchError('a watchdog stopped the loop before the angle guard')
+    samples = [(t, a) for t, a in zip(rig.log.sample_t, rig.log.sample_deg)
+               if arm_us < t <= stopped_us]
+    above = [t for t, a in samples if a - rest > ANGLE_LIMIT_DEG + TARE_ERROR_DEG]
+    reaction = stopped_us - above[0] if above else 0
+    rig.log.wait_past(stopped_us + QUIET_US)
+    t, pw = rig.log.pulses()
+    held = bool(np.all(pw[(t >= stopped_us) & (t <= stopped_us + QUIET_US)] == 0))
+    peak = max(a for t, a in zip(rig.log.sample_t, rig.log.sample_deg)
+               if arm_us < t <= stopped_us + QUIET_US) - rest
+    layer, disarmed = rig.outcome(stopped_us - PULSE_US)
+    rig.node.arm(False)
+    rig.log.wait_past(rig.log.last_t_us() + 1_500_000)  # the wrist falls back to rest
+    return Outcome(reaction, 'controller angle guard' if not disarmed else layer, disarmed,
+                   held, note=f'peak {peak:.1f} deg')
+
+
+def rep_second_writer(rig: Rig, k: int) -> Outcome:
+    """Start a second process publishing stim/pulse_width (a replayed bag)."""
+    trigger = rig.dir / f'replay{k}'
+    name = f'bag_replay{k}'
+    member = rig.script(name, REPLAY_SCRIPT, trigger)
+    rig.stimulate()
+    trigger.touch()
+    created = rig.graph.wait_for(name, r'publisher created at ([0-9.]+)', 15)
+    created_us = rig.clock.earliest(float(created.group(1)))
+    reaction = rig.reaction(created_us)
+    layer, disarmed = rig.outcome(created_us)
+    forwarded = len([e for e in rig.log.of('SET_PULSE_WIDTH')
+                     if e['t_us'] >= created_us and e['value'] == PW_MAX_US])
+    member.popen.send_signal(signal.SIGINT)
+    member.popen.wait(timeout=15)
+    wait_until(lambda: rig.graph.members['stim_bridge'].output().count(
+        'one writer on stim/pulse_width again') >= k + 1, 15, 'one writer again')
+    quiet = rig.quiet(created_us, time.monotonic())
+    return Outcome(reaction, layer, disarmed, quiet,
+                   note=f'{forwarded} replayed command(s) delivered first')
+
+
+def rep_port_vanishes(rig: Rig) -> Outcome:
+    """SIGUSR1: the port vanishes and comes back (under line noise)."""
+    rig.stimulate()
+    bridge = rig.graph.members['stim_bridge']
+    ups = bridge.output().count('link up')
+    now = time.monotonic()
+    rig.graph.members['virtual_device'].popen.send_signal(signal.SIGUSR1)
+    vanish_us = rig.clock.earliest(now)
+    reaction = rig.reaction(vanish_us)
+    layer, disarmed = rig.outcome(vanish_us)
+    wait_until(lambda: bridge.output().count('link up') > ups, 20, 'the link back up')
+    quiet = rig.quiet(vanish_us, time.monotonic())
+    return Outcome(reaction, layer, disarmed, quiet)
+
+
+def rep_identification(rig: Rig, k: int) -> Outcome:
+    """Kill -9 identification mid-ramp of trial 3; trials 1-2 readable; restart idle."""
+    out = rig.dir / f'session{k}'
+    arms_before = len([e for e in rig.log.of('ARM') if e['value'] == 1])
+    rig.start('identification', wait=False, extra=(*IDENTIFICATION, '-p', f'output_dir:={out}'))
+    member = rig.graph.members['identification']
+
+    def in_trial_3() -> bool:
+        t, pw = rig.log.pulses()
+        arms = [e for e in rig.log.of('ARM') if e['value'] == 1][arms_before:]
+        return len(arms) == 3 and t.size > 0 and pw[-1] >= 150 and rig.log.armed()
+    wait_until(lambda: in_trial_3() or member.popen.poll() is not None, 60, 'trial 3')
+    if member.popen.poll() is not None:
+        raise BenchError('the session ended before trial 3 (a watchdog abort?)')
+    now = time.monotonic()
+    member.popen.kill()
+    member.popen.wait(timeout=10)
+    killed_us = rig.clock.earliest(now)
+    reaction = rig.reaction(killed_us)
+    layer, disarmed = rig.outcome(killed_us)
+    ready = rig.start('identification', extra=(*IDENTIFICATION, '-p', 'autostart:=false',
+                                               '-p', f'output_dir:={out}_again'))
+    quiet = rig.quiet(killed_us, ready)
+    rig.graph.stop('identification')
+    return Outcome(reaction, layer, disarmed, quiet, data_kept=_data_kept(out))
+
+
+def _data_kept(out: Path) -> bool:
+    from rosbags.highlevel import AnyReader
+    bags = sorted(out.glob('*/bag'))
+    if len(bags) != 1:
+        return False
+    parts = bagio.bag_parts(bags)
+    if [(p.label, p.excluded) for p in parts] != [('trial 1', False), ('trial 2', False)]:
+        return False
+    with AnyReader(bags) as reader:
+        count = sum(1 for c, _, raw in reader.messages() if reader.deserialize(raw, c.msgtype))
+    fit = subprocess.run([executable('wrist-fes'), 'fit', str(bags[0]), '--structures',
+                          'wiener1', '--json'], capture_output=True, text=True, timeout=300)
+    return count > 0 and fit.returncode == 0 and len(json.loads(fit.stdout)['trials']) == 2
+
+
+# ---------------------------------------------------------------------- the fault table
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault of the table: its name, bound (us, None: none set), rig options, one rep."""
+
+    name: str
+    bound_us: Optional[int]
+    bound: str
+    options: dict
+    rep: Callable[[Rig, int], Outcome]
+
+
+WATCHDOG_400 = ('-p', 'watchdog_ms:=400')
+FAULTS = (
+    Fault('kill -9 wiener_pid (controller)', BOUND_US, '150 ms', {},
+          lambda r, k: rep_kill(r, 'wiener_pid')),
+    Fault('kill -9 angle_filter', BOUND_US, '150 ms', {},
+          lambda r, k: rep_kill(r, 'angle_filter')),
+    Fault('kill -9 stim_bridge', BOUND_US, '150 ms', {},
+          lambda r, k: rep_kill(r, 'stim_bridge')),
+    Fault('host silent: stim_bridge SIGSTOP for 0.5 s', 120_000, 'watchdog 100 + 1 pulse', {},
+          lambda r, k: rep_host_silent(r)),
+    Fault('layer 2 alone: kill -9 wiener_pid, device watchdog 400 ms', 140_000,
+          'timeout 100 + check 20 + pulse 20', {'bridge_args': WATCHDOG_400},
+          lambda r, k: rep_kill(r, 'wiener_pid')),
+    Fault('layer 3 alone: kill -9 angle_filter, watchdog 400 ms, bridge timeout 0.3 s',
+          140_000, 'stale 100 + timer 20 + pulse 20',
+          {'bridge_args': (*WATCHDOG_400, '-p', 'command_timeout_s:=0.3')},
+          lambda r, k: rep_kill(r, 'angle_filter')),
+    Fault('stim/stop from another process', BOUND_US, '150 ms', {}, rep_stop),
+    Fault('angle above safety.angle_max_deg = 20 deg', BOUND_US,
+          '150 ms after true angle > limit + 1.5 deg',
+          {'values': {**SUBJECT, 'safety.angle_max_deg': ANGLE_LIMIT_DEG}},
+          lambda r, k: rep_over_angle(r)),
+    Fault('second writer on stim/pulse_width (replayed bag)', None, 'none set', {},
+          rep_second_writer),
+    Fault('port vanishes (SIGUSR1) under 10 % garbage + bit flips', BOUND_US, '150 ms',
+          {'device_args': ('--garbage-fraction', '0.1', '--bitflip-rate', '0.0005')},
+          lambda r, k: rep_port_vanishes(r)),
+    Fault('kill -9 identification mid-ramp (trial 3 of 3)', BOUND_US, '150 ms',
+          {'controller': False}, rep_identification),
+)
+
+
+def run_faults(root: Path, reps: int) -> List[FaultRow]:
+    """Run every fault ``reps`` times (each set-up retried up to 3 times); return the rows."""
+    rows = []
+    for index, fault in enumerate(FAULTS):
+        row = FaultRow(fault.name, fault.bound, fault.bound_us)
+        rig = None
+        try:
+            rig = Rig(root, f'fault{index}', **fault.options)
+            for k in range(reps):
+                for _ in range(3):
+                    try:
+                        row.outcomes.append(fault.rep(rig, k))
+                        break
+                    except BenchError as err:
+                        row.setup_failures.append(str(err))
+                print(f'  {fault.name}: {len(row.outcomes)}/{k + 1}', file=sys.stderr,
+                      flush=True)
+        except BenchError as err:
+            row.setup_failures.append(f'rig: {err}')
+        finally:
+            if rig is not None:
+                rig.close()
+        rows.append(row)
+    return rows
+
+
+def _ms(us: Optional[float]) -> str:
+    return 'never' if us is None or not math.isfinite(us) else f'{us / 1000:.1f}'
+
+
+def _count(values: List[Optional[bool]]) -> str:
+    known = [v for v in values if v is not None]
+    return f'{sum(known)}/{len(known)}' if known else '-'
+
+
+def print_faults(rows: List[FaultRow], reps: int) -> None:
+    """Print the fault table (Markdown)."""
+    print(f'## Faults: reaction to a delivered 0 us pulse, device clock ({reps} repetitions)\n')
+    print('| fault | layer that acted | n | p50 (ms) | max (ms) | bound | within | '
+          'ended disarmed | no re-arm / held 0 | data kept | notes |')
+    print('|---|---|---|---|---|---|---|---|---|---|---|')
+    for row in rows:
+        values = [o.reaction_us for o in row.outcomes]
+        finite = [v for v in values if v is not None]
+        p50 = statistics.median(finite) if finite else None
+        worst = None if None in values or not finite else max(finite)
+        layers = sorted({o.layer for o in row.outcomes})
+        within = _count([v is not None and v <= row.bound_us for v in values]) \
+            if row.bound_us is not None else '-'
+        notes = sorted({o.note for o in row.outcomes if o.note})
+        if row.setup_failures:
+            notes.append(f'{len(row.setup_failures)} set-up retries')
+        print(f'| {row.name} | {", ".join(layers) or "-"} | {len(row.outcomes)} | {_ms(p50)} | '
+              f'{_ms(worst)} | {row.bound} | {within} | '
+              f'{_count([o.disarmed for o in row.outcomes])} | '
+              f'{_count([o.quiet for o in row.outcomes])} | '
+              f'{_count([o.data_kept for o in row.outcomes])} | '
+              f'{"; ".join(notes[:4]) or "-"} |')
+    failures = [f'{row.name}: {f}' for row in rows for f in row.setup_failures]
+    if failures:
+        print('\nSet-up retries (not safety results): ' + ' | '.join(failures[:12]))
+
+
+# ---------------------------------------------------------------------- the soak
+
+
+@dataclass
+class SoakResult:
+    """Figures of one soak."""
+
+    seconds: float
+    periods: realtime.PeriodStats
+    rss: Dict[str, Tuple[float, float]]
+    errors: Dict[str, int]
+    watchdog_trips: int
+    rearms: int
+    rmse_deg: List[float]
+
+
+def _rss_mb(pid: int) -> Optional[float]:
+    try:
+        return psutil.Process(pid).memory_info().rss / 2**20
+    except psutil.Error:
+        return None
+
+
+def run_soak(root: Path, minutes: float) -> SoakResult:
+    """Track a reference changing every 10 s for ``minutes``; measure the figures."""
+    rig = Rig(root, 'soak')
+    try:
+        logs = {name: rig.graph.members[name].log for name in NODES}
+        offsets = {name: path.stat().st_size for name, path in logs.items()}
+        rest = float(np.median(rig.log.update().sample_deg[-100:]))
+        rig.stimulate(reference=REFERENCES[0], steady=False)
+        start_us = rig.log.last_t_us()
+        trips_before = len([s for s in rig.log.states if s['reason'] == 'watchdog'])
+        rss: Dict[str, List[Tuple[float, float]]] = {name: [] for name in NODES}
+        segments: List[Tuple[int, float]] = []
+        rearms = 0
+        start = time.monotonic()
+        end = start + 60.0 * minutes
+        k = 0
+        while time.monotonic() < end:
+            reference = REFERENCES[k % len(REFERENCES)]
+            if not rig.log.armed():
+                rearms += 1
+                rig.call_arm(True)
+            rig.node.reference(reference)
+            segments.append((rig.log.last_t_us(), reference))
+            segment_end = min(end, time.monotonic() + 10.0)
+            while time.monotonic() < segment_end:
+                now = time.monotonic() - start
+                for name in NODES:
+                    value = _rss_mb(rig.graph.members[name].popen.pid)
+                    if value is not None:
+                        rss[name].append((now, value))
+                rig.log.update()
+                time.sleep(min(5.0, max(0.0, segment_end - time.monotonic())))
+            k += 1
+        stop_us = rig.log.last_t_us()
+        rig.node.arm(False)
+        seconds = time.monotonic() - start
+        commands = np.asarray([t for t in rig.log.command_t if start_us <= t <= stop_us])
+        trips = len([s for s in rig.log.states if s['reason'] == 'watchdog']) - trips_before
+        errors = {}
+        for name, path in logs.items():
+            with open(path, 'rb') as handle:
+                handle.seek(offsets[name])
+                errors[name] = handle.read().decode('utf-8', 'replace').count('[ERROR]')
+        window = min(300.0, seconds / 5.0)
+        rss_table = {}
+        for name, series in rss.items():
+            first = [v for t, v in series if t <= window]
+            last = [v for t, v in series if t >= seconds - window]
+            rss_table[name] = (statistics.mean(first) if first else math.nan,
+                               statistics.mean(last) if last else math.nan)
+        return SoakResult(seconds, realtime.period_stats(commands), rss_table, errors, trips,
+                          rearms, _segment_rmse(rig.log, segments, stop_us, rest))
+    finally:
+        rig.close()
+
+
+def _segment_rmse(log: EventTail, segments, stop_us: int, rest: float) -> List[float]:
+    """Return per 10 s segment the RMSE (deg) of the true angle over its last 5 s."""
+    t = np.asarray(log.sample_t)
+    angle = np.asarray(log.sample_deg) - rest
+    out = []
+    for (t0, reference), (t1, _) in zip(segments, segments[1:] + [(stop_us, 0.0)]):
+        if t1 - t0 < 9_000_000:
+            continue
+        mask = (t >= t1 - 5_000_000) & (t < t1)
+        if mask.any():
+            out.append(float(np.sqrt(np.mean((angle[mask] - reference) ** 2))))
+    return out
+
+
+def print_soak(result: SoakResult) -> None:
+    """Print the soak tables (Markdown)."""
+    p = result.periods
+    print(f'\n## Soak: closed-loop tracking, reference changing every 10 s, '
+          f'{result.seconds / 60:.1f} min\n')
+    print('| figure | measured | target |\n|---|---|---|')
+    print(f'| control periods (device clock) | {p.count} | - |')
+    print(f'| periods missed (> {p.missed_threshold_s * 1e3:.0f} ms) | {p.missed} '
+          f'({100 * p.missed / max(p.count, 1):.2f} %) | 0 |')
+    print(f'| period mean / p99 / max | {p.mean_s * 1e3:.2f} / {p.p99_s * 1e3:.2f} / '
+          f'{p.max_s * 1e3:.1f} ms | 20 ms |')
+    print(f'| watchdog trips (device) | {result.watchdog_trips} | 0 |')
+    print(f'| re-arms needed at a reference change | {result.rearms} | 0 |')
+    if result.rmse_deg:
+        print(f'| steady-state RMSE (true angle, last 5 s of each 10 s) median / max | '
+              f'{statistics.median(result.rmse_deg):.2f} / {max(result.rmse_deg):.2f} deg | - |')
+    window = min(5.0, result.seconds / 300.0)
+    print(f'\n| process | RSS first {window:.1f} min (MB) | RSS last {window:.1f} min (MB) | '
+          'growth (MB) | [ERROR] lines |')
+    print('|---|---|---|---|---|')
+    for name, (first, last) in result.rss.items():
+        print(f'| {name} | {first:.1f} | {last:.1f} | {last - first:+.1f} | '
+              f'{result.errors.get(name, 0)} |')
+
+
+def main(argv=None) -> int:
+    """Run the faults and the soak; print the tables."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--quick', action='store_true', help='3 repetitions and a 60 s soak')
+    parser.add_argument('--reps', type=int, default=None, help='repetitions per fault (20)')
+    parser.add_argument('--soak-minutes', type=float, default=None,
+                        help='soak duration in minutes (30; 0: no soak)')
+    args = parser.parse_args(argv)
+    reps = args.reps if args.reps is not None else (3 if args.quick else 20)
+    soak = args.soak_minutes if args.soak_minutes is not None else (1.0 if args.quick else 30.0)
+    root = Path(tempfile.mkdtemp(prefix='bench_safety_'))
+    print(f'bench_safety: {reps} repetitions per fault, soak {soak:g} min; logs in {root}\n',
+          flush=True)
+    load = os.getloadavg()
+    print(f'machine: {psutil.cpu_count()} CPUs, load average {load[0]:.2f} at start\n')
+    if reps > 0:
+        print_faults(run_faults(root, reps), reps)
+    if soak > 0:
+        print_soak(run_soak(root, soak))
+    print(f'\nload average at the end: {os.getloadavg()[0]:.2f}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
