@@ -439,6 +439,7 @@ def test_controller_alone_sends_zero_on_stale_feedback_within_its_bound(graph):
     # set longer than the controller's safety.feedback_timeout_s (0.1 s).
     g = graph(bridge_args=('-p', 'watchdog_ms:=400', '-p', 'command_timeout_s:=0.3'))
     g.stimulate()
+    bridge_log_at_kill = len(g.bridge.output())
     killed_us = g.kill(g.filter)
     reaction = g.reaction(killed_us)
     timeout_us = int(S1['safety.feedback_timeout_s'] * 1e6)
@@ -446,7 +447,11 @@ def test_controller_alone_sends_zero_on_stale_feedback_within_its_bound(graph):
     assert reaction <= timeout_us + 2 * PULSE_US, reaction
     g.controller.wait_for('feedback stale', 5)
     later = [e for e in g.log.states() if e['t_us'] >= killed_us]
-    assert not later, f'another layer acted first: {later}'
+    # The controller then asks the bridge to disarm (a plain 'disarm', no fault): that is
+    # still layer 3; the device watchdog or the bridge timeout must not have acted.
+    assert all(e['reason'] == 'disarm' and e['fault'] == 'NONE' for e in later), \
+        f'another layer acted: {later}'
+    assert 'no pulse-width command' not in g.bridge.output()[bridge_log_at_kill:]
     t, _ = g.log.pulses()
     commands = [e for e in g.log.commands('SET_PULSE_WIDTH') if e['t_us'] > t[-1] - 300_000]
     assert commands and all(e['value'] == 0 for e in commands), 'the controller must send 0'
@@ -540,13 +545,19 @@ def test_stop_from_another_terminal_is_immediate_latched_and_needs_arm(graph, pr
 
 
 def _guard_zero_us(g: SafetyGraph, since_us: int) -> Optional[int]:
-    """Return when the first 0 us pulse while ARMED came, after stimulating since ``since_us``."""
+    """Return when the host first brought the output to 0 us after ``since_us`` (no fault)."""
     pulses = [e for e in g.log.update().get('pulse', []) if e['t_us'] > since_us]
     first_on = next((k for k, e in enumerate(pulses) if e['pw_us'] > 0), None)
     if first_on is None:
         return None
-    return next((int(e['t_us']) for e in pulses[first_on:] if e['pw_us'] == 0 and e['armed']),
-                None)
+    zero = next((int(e['t_us']) for e in pulses[first_on:] if e['pw_us'] == 0), None)
+    if zero is None:
+        return None
+    # 0 us from the host side: armed at 0, or disarmed on request ('disarm', no fault)
+    # by the controller's guard; a watchdog trip is another layer, not the guard.
+    faults = [e for e in g.log.update().get('state', [])
+              if since_us < e['t_us'] <= zero and e['fault'] != 'NONE']
+    return None if faults else zero
 
 
 @pytest.mark.ros

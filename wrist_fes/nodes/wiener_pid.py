@@ -60,6 +60,7 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool, Float64, Float64MultiArray
+from std_srvs.srv import SetBool
 
 from wrist_fes.core.errors import ConfigError, WristFesError
 from wrist_fes.core.pid import PidGains
@@ -118,6 +119,7 @@ class WienerPidNode(Node):
         self.create_subscription(Float64, 'wrist/reference', self._on_reference, 10)
         self.create_subscription(Float64, 'wrist/angle', self._on_angle, qos_profile_sensor_data)
         self.create_subscription(Bool, 'stim/armed', self._on_armed, 10)
+        self._arm_client = self.create_client(SetBool, 'stim/arm')
         self.create_timer(CONTROL_PERIOD_S, self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -253,8 +255,19 @@ class WienerPidNode(Node):
             logger.info(f'control running: reference {self._reference:g} deg')
         elif cause and cause not in WAIT_CAUSES:
             logger.error(f'0 us: {reason}')
+            self._request_disarm(reason)
         else:
             logger.info(f'0 us: {reason}')
+
+    def _request_disarm(self, reason: str) -> None:
+        """After a fault (stale or over-limit angle), also ask the bridge to disarm."""
+        if not self._armed:
+            return
+        if not self._arm_client.service_is_ready():
+            self.get_logger().error(f'cannot disarm after "{reason}": stim/arm not available')
+            return
+        self._arm_client.call_async(SetBool.Request(data=False))
+        self.get_logger().warning(f'disarm requested after: {reason}')
 
     def publish_zero(self) -> None:
         """Publish 0 us now (shutdown path) and wait briefly until it is delivered."""
