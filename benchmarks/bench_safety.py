@@ -217,7 +217,7 @@ class Outcome:
     disarmed: bool
     quiet: Optional[bool] = None
     data_kept: Optional[bool] = None
-    note: str = ''
+    extra: Dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -251,6 +251,7 @@ class Rig:
         self.clock = DeviceClock()
         self.bridge_args = list(bridge_args)
         self.attempts = 0
+        self.sessions = 0
         self.graph.start('virtual_device', ['wrist-fes', 'virtual-device', '--link',
                                             str(self.link), '--events', str(self.log.path),
                                             *device_args])
@@ -402,7 +403,12 @@ def rep_kill(rig: Rig, name: str) -> Outcome:
     ready = rig.start(name)
     quiet = rig.quiet(killed_us, ready)
     rig.node.arm(False)
-    return Outcome(reaction, layer, disarmed, quiet)
+    extra = {}
+    if name == 'wiener_pid':  # the killed writer's DDS participant lingers until its lease ends
+        wait_until(lambda: rig.node.count_publishers('stim/pulse_width') == 1, 60,
+                   'the killed controller to leave the graph')
+        extra['killed writer seen for (s)'] = time.monotonic() - now
+    return Outcome(reaction, layer, disarmed, quiet, extra=extra)
 
 
 def rep_host_silent(rig: Rig) -> Outcome:
@@ -468,11 +474,11 @@ def rep_over_angle(rig: Rig) -> Outcome:
     held = bool(np.all(pw[(t >= stopped_us) & (t <= stopped_us + QUIET_US)] == 0))
     peak = max(a for t, a in zip(rig.log.sample_t, rig.log.sample_deg)
                if arm_us < t <= stopped_us + QUIET_US) - rest
-    layer, disarmed = rig.outcome(stopped_us - PULSE_US)
+    _, disarmed = rig.outcome(stopped_us)
     rig.node.arm(False)
     rig.log.wait_past(rig.log.last_t_us() + 1_500_000)  # the wrist falls back to rest
-    return Outcome(reaction, 'controller angle guard' if not disarmed else layer, disarmed,
-                   held, note=f'peak {peak:.1f} deg')
+    return Outcome(reaction, 'controller angle guard', disarmed, held,
+                   extra={'peak angle above rest (deg)': peak})
 
 
 def rep_second_writer(rig: Rig, k: int) -> Outcome:
@@ -492,9 +498,9 @@ def rep_second_writer(rig: Rig, k: int) -> Outcome:
     member.popen.wait(timeout=15)
     wait_until(lambda: rig.graph.members['stim_bridge'].output().count(
         'one writer on stim/pulse_width again') >= k + 1, 15, 'one writer again')
-    quiet = rig.quiet(created_us, time.monotonic())
+    quiet = rig.quiet(created_us + (reaction or 0), time.monotonic())
     return Outcome(reaction, layer, disarmed, quiet,
-                   note=f'{forwarded} replayed command(s) delivered first')
+                   extra={'replayed commands delivered first': forwarded})
 
 
 def rep_port_vanishes(rig: Rig) -> Outcome:
@@ -514,7 +520,10 @@ def rep_port_vanishes(rig: Rig) -> Outcome:
 
 def rep_identification(rig: Rig, k: int) -> Outcome:
     """Kill -9 identification mid-ramp of trial 3; trials 1-2 readable; restart idle."""
-    out = rig.dir / f'session{k}'
+    wait_until(lambda: rig.node.count_publishers('stim/pulse_width') == 0, 60,
+               'no writer on stim/pulse_width (a killed one lingers until its lease ends)')
+    rig.sessions += 1
+    out = rig.dir / f'session{rig.sessions}'
     arms_before = len([e for e in rig.log.of('ARM') if e['value'] == 1])
     rig.start('identification', wait=False, extra=(*IDENTIFICATION, '-p', f'output_dir:={out}'))
     member = rig.graph.members['identification']
@@ -536,22 +545,37 @@ def rep_identification(rig: Rig, k: int) -> Outcome:
                                                '-p', f'output_dir:={out}_again'))
     quiet = rig.quiet(killed_us, ready)
     rig.graph.stop('identification')
-    return Outcome(reaction, layer, disarmed, quiet, data_kept=_data_kept(out))
+    kept, fitted, holes = _data_kept(out)
+    return Outcome(reaction, layer, disarmed, quiet, data_kept=kept,
+                   extra={'trials fitted by wrist-fes fit': fitted,
+                          'recording gaps > 0.25 s': holes})
 
 
-def _data_kept(out: Path) -> bool:
+def _data_kept(out: Path) -> Tuple[bool, int, int]:
+    """
+    Check the session bag of a killed session.
+
+    :returns: (trials 1-2 listed as closed and every message readable by rosbags,
+        trials fitted by ``wrist-fes fit``, recording gaps > 0.25 s in wrist/angle).
+    """
     from rosbags.highlevel import AnyReader
     bags = sorted(out.glob('*/bag'))
     if len(bags) != 1:
-        return False
+        return False, 0, 0
     parts = bagio.bag_parts(bags)
-    if [(p.label, p.excluded) for p in parts] != [('trial 1', False), ('trial 2', False)]:
-        return False
+    listed = [(p.label, p.excluded) for p in parts] == [('trial 1', False), ('trial 2', False)]
     with AnyReader(bags) as reader:
-        count = sum(1 for c, _, raw in reader.messages() if reader.deserialize(raw, c.msgtype))
+        count = sum(1 for c, _, raw in reader.messages()
+                    if reader.deserialize(raw, c.msgtype) is not None)
+    angle = bagio.read_series(bags, ['wrist/angle'])['wrist/angle']
+    holes = 0
+    for part in parts:
+        inside = angle.t_s[(angle.t_s >= part.start_s) & (angle.t_s <= part.end_s)]
+        holes += int(np.sum(np.diff(inside) > 0.25))
     fit = subprocess.run([executable('wrist-fes'), 'fit', str(bags[0]), '--structures',
                           'wiener1', '--json'], capture_output=True, text=True, timeout=300)
-    return count > 0 and fit.returncode == 0 and len(json.loads(fit.stdout)['trials']) == 2
+    fitted = len(json.loads(fit.stdout)['trials']) if fit.returncode == 0 else 0
+    return listed and count == sum(p.message_count for p in parts), fitted, holes
 
 
 # ---------------------------------------------------------------------- the fault table
@@ -600,10 +624,12 @@ FAULTS = (
 )
 
 
-def run_faults(root: Path, reps: int) -> List[FaultRow]:
-    """Run every fault ``reps`` times (each set-up retried up to 3 times); return the rows."""
+def run_faults(root: Path, reps: int, only: str = '') -> List[FaultRow]:
+    """Run each fault (whose name contains ``only``) ``reps`` times; return the rows."""
     rows = []
     for index, fault in enumerate(FAULTS):
+        if only not in fault.name:
+            continue
         row = FaultRow(fault.name, fault.bound, fault.bound_us)
         rig = None
         try:
@@ -649,7 +675,11 @@ def print_faults(rows: List[FaultRow], reps: int) -> None:
         layers = sorted({o.layer for o in row.outcomes})
         within = _count([v is not None and v <= row.bound_us for v in values]) \
             if row.bound_us is not None else '-'
-        notes = sorted({o.note for o in row.outcomes if o.note})
+        notes = []
+        for key in sorted({k for o in row.outcomes for k in o.extra}):
+            values = [o.extra[key] for o in row.outcomes if key in o.extra]
+            notes.append(f'{key}: {min(values):.0f}-{max(values):.0f} '
+                         f'(median {statistics.median(values):.0f})')
         if row.setup_failures:
             notes.append(f'{len(row.setup_failures)} set-up retries')
         print(f'| {row.name} | {", ".join(layers) or "-"} | {len(row.outcomes)} | {_ms(p50)} | '
@@ -677,6 +707,7 @@ class SoakResult:
     watchdog_trips: int
     rearms: int
     rmse_deg: List[float]
+    segments: int
 
 
 def _rss_mb(pid: int) -> Optional[float]:
@@ -736,24 +767,35 @@ def run_soak(root: Path, minutes: float) -> SoakResult:
             last = [v for t, v in series if t >= seconds - window]
             rss_table[name] = (statistics.mean(first) if first else math.nan,
                                statistics.mean(last) if last else math.nan)
+        rmse, full = _segment_rmse(rig.log, segments, stop_us, rest)
         return SoakResult(seconds, realtime.period_stats(commands), rss_table, errors, trips,
-                          rearms, _segment_rmse(rig.log, segments, stop_us, rest))
+                          rearms, rmse, full)
     finally:
         rig.close()
 
 
-def _segment_rmse(log: EventTail, segments, stop_us: int, rest: float) -> List[float]:
-    """Return per 10 s segment the RMSE (deg) of the true angle over its last 5 s."""
+def _segment_rmse(log: EventTail, segments, stop_us: int, rest: float) -> Tuple[List[float], int]:
+    """
+    Return the RMSE (deg) of the true angle over the last 5 s of each clean 10 s segment.
+
+    A segment is clean if the device stayed armed and every pulse of its last 5 s was
+    above 0 us (no watchdog or guard trip). Also returns the number of full segments.
+    """
     t = np.asarray(log.sample_t)
     angle = np.asarray(log.sample_deg) - rest
-    out = []
+    pulse_t, pulse_pw = np.asarray(log.pulse_t), np.asarray(log.pulse_pw)
+    disarms = [e['t_us'] for e in log.states if e['state'] == 'DISARMED']
+    out, full = [], 0
     for (t0, reference), (t1, _) in zip(segments, segments[1:] + [(stop_us, 0.0)]):
         if t1 - t0 < 9_000_000:
             continue
+        full += 1
+        tail = (pulse_t >= t1 - 5_000_000) & (pulse_t < t1)
+        if any(t0 <= d < t1 for d in disarms) or not np.all(pulse_pw[tail] > 0):
+            continue
         mask = (t >= t1 - 5_000_000) & (t < t1)
-        if mask.any():
-            out.append(float(np.sqrt(np.mean((angle[mask] - reference) ** 2))))
-    return out
+        out.append(float(np.sqrt(np.mean((angle[mask] - reference) ** 2))))
+    return out, full
 
 
 def print_soak(result: SoakResult) -> None:
@@ -769,8 +811,9 @@ def print_soak(result: SoakResult) -> None:
           f'{p.max_s * 1e3:.1f} ms | 20 ms |')
     print(f'| watchdog trips (device) | {result.watchdog_trips} | 0 |')
     print(f'| re-arms needed at a reference change | {result.rearms} | 0 |')
+    print(f'| 10 s segments without a trip | {len(result.rmse_deg)} of {result.segments} | all |')
     if result.rmse_deg:
-        print(f'| steady-state RMSE (true angle, last 5 s of each 10 s) median / max | '
+        print(f'| steady-state RMSE of those (true angle, last 5 s) median / max | '
               f'{statistics.median(result.rmse_deg):.2f} / {max(result.rmse_deg):.2f} deg | - |')
     window = min(5.0, result.seconds / 300.0)
     print(f'\n| process | RSS first {window:.1f} min (MB) | RSS last {window:.1f} min (MB) | '
@@ -788,6 +831,8 @@ def main(argv=None) -> int:
     parser.add_argument('--reps', type=int, default=None, help='repetitions per fault (20)')
     parser.add_argument('--soak-minutes', type=float, default=None,
                         help='soak duration in minutes (30; 0: no soak)')
+    parser.add_argument('--faults', default='', metavar='TEXT',
+                        help='run only the faults whose name contains TEXT')
     args = parser.parse_args(argv)
     reps = args.reps if args.reps is not None else (3 if args.quick else 20)
     soak = args.soak_minutes if args.soak_minutes is not None else (1.0 if args.quick else 30.0)
@@ -797,7 +842,7 @@ def main(argv=None) -> int:
     load = os.getloadavg()
     print(f'machine: {psutil.cpu_count()} CPUs, load average {load[0]:.2f} at start\n')
     if reps > 0:
-        print_faults(run_faults(root, reps), reps)
+        print_faults(run_faults(root, reps, args.faults), reps)
     if soak > 0:
         print_soak(run_soak(root, soak))
     print(f'\nload average at the end: {os.getloadavg()[0]:.2f}')

@@ -467,8 +467,10 @@ def test_identification_kill9_mid_ramp_stops_and_keeps_finished_trials(graph, pr
     assert 'MB free, less than the' in full.output() and 'no stimulation' in full.output()
     assert not [e for e in g.log.commands('ARM') if e['value'] == 1], \
         'a full disk must be reported before anything is armed'
-    node, out = None, None
-    for attempt in range(3):  # a loaded machine can stall a session into a watchdog abort
+    node, out, bags = None, None, []
+    for attempt in range(3):  # a loaded machine can stall a session (watchdog abort, holes)
+        wait_until(lambda: g.node.count_publishers('stim/pulse_width') == 0, 60,
+                   'no writer on stim/pulse_width (a killed one lingers until its lease ends)')
         out = tmp_path / f'session{attempt}'
         arms_before = len([e for e in g.log.commands('ARM') if e['value'] == 1])
         node = procs.start('identification', ['identification', '--ros-args', *IDENTIFICATION,
@@ -481,38 +483,53 @@ def test_identification_kill9_mid_ramp_stops_and_keeps_finished_trials(graph, pr
                     and t[-1] > arms[-1]['t_us'] and g.log.armed())
         wait_until(lambda: in_ramp_of_trial_3() or node.popen.poll() is not None, 60,
                    'the ramp of trial 3')
-        if node.popen.poll() is None:
+        if node.popen.poll() is not None:
+            print(f'\nsession {attempt} ended early: {node.output().splitlines()[-2:]}')
+            continue
+        killed_us = g.kill(node)
+        reaction = g.reaction(killed_us)
+        print(f'\nidentification kill -9: 0 us after {reaction / 1000:.1f} ms')
+        assert reaction <= BOUND_US
+        g.log.wait_past(killed_us + 300_000)
+        g.assert_disarmed()
+        restarted = procs.start('identification', [
+            'identification', '--ros-args', *IDENTIFICATION, '-p', 'autostart:=false',
+            '-p', f'output_dir:={tmp_path / f"again{attempt}"}'])
+        g.assert_stays_disarmed(killed_us, _seen_at(restarted, 'call identification/start'))
+        restarted.interrupt()
+        assert restarted.wait_exit(timeout=20) == 0
+        bags = sorted(out.glob('*/bag'))
+        assert len(bags) == 1, bags
+        holes = _recording_holes(bags[0])
+        if not holes:
             break
-        print(f'\nsession {attempt} ended early: {node.output().splitlines()[-2:]}')
-    assert node.popen.poll() is None, 'no session reached trial 3 in 3 attempts'
-    killed_us = g.kill(node)
-    reaction = g.reaction(killed_us)
-    print(f'\nidentification kill -9: 0 us after {reaction / 1000:.1f} ms')
-    assert reaction <= BOUND_US
-    g.log.wait_past(killed_us + 300_000)
-    g.assert_disarmed()
-    restarted = procs.start('identification', ['identification', '--ros-args', *IDENTIFICATION,
-                                               '-p', 'autostart:=false',
-                                               '-p', f'output_dir:={tmp_path / "again"}'])
-    g.assert_stays_disarmed(killed_us, _seen_at(restarted, 'call identification/start'))
-
-    bags = sorted(out.glob('*/bag'))
-    assert len(bags) == 1, bags
+        print(f'session {attempt}: a stall left holes in the recording {holes}: again')
+    assert bags and not _recording_holes(bags[0]), 'no session without recording holes'
     parts = bagio.bag_parts(bags)
     assert [(p.label, p.excluded) for p in parts] == [('trial 1', False), ('trial 2', False)]
     with AnyReader([bags[0]]) as reader:
         counts: Dict[str, int] = {}
-        last_ns = 0
         for connection, t_ns, raw in reader.messages():
             reader.deserialize(raw, connection.msgtype)
             counts[connection.topic] = counts.get(connection.topic, 0) + 1
-            last_ns = max(last_ns, t_ns)
+            assert t_ns * 1e-9 <= parts[-1].end_s + 1e-6, 'trial 3 leaked into the bag'
+    assert sum(counts.values()) == sum(p.message_count for p in parts), counts
     assert counts.get('/wrist/angle', 0) > 100 and counts.get('/stim/pulse_width', 0) > 100
-    assert last_ns * 1e-9 <= parts[-1].end_s + 1e-6, 'trial 3 leaked into the closed bag'
     fit = subprocess.run([str(BIN / 'wrist-fes'), 'fit', str(bags[0]), '--structures',
                           'wiener1', '--json'], capture_output=True, text=True, timeout=120)
     assert fit.returncode == 0, fit.stderr[-2000:]
     assert len(json.loads(fit.stdout)['trials']) == 2
+
+
+def _recording_holes(bag: Path, max_gap_s: float = 0.25) -> List[Tuple[str, float]]:
+    """Return (trial, gap s) for gaps in wrist/angle longer than ``max_gap_s`` inside a trial."""
+    angle = bagio.read_series([bag], ['wrist/angle'])['wrist/angle']
+    holes = []
+    for part in bagio.bag_parts([bag]):
+        inside = angle.t_s[(angle.t_s >= part.start_s) & (angle.t_s <= part.end_s)]
+        gaps = np.diff(inside)
+        holes += [(part.label, round(float(gap), 3)) for gap in gaps[gaps > max_gap_s]]
+    return holes
 
 
 # ---------------------------------------------------------------------- stop, limits, writers

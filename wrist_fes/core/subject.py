@@ -104,7 +104,7 @@ def _flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:
     flat: Dict[str, Any] = {}
     for key, value in tree.items():
         name = f'{prefix}{key}'
-        if isinstance(value, Mapping) and name != 'fit':
+        if isinstance(value, Mapping) and name != 'fit' and name not in SCHEMA_BY_NAME:
             flat.update(_flatten(value, name + '.'))
         else:
             flat[name] = value
@@ -113,10 +113,12 @@ def _flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:
 
 def _check_number(key: Key, value: Any, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f'{where}: {key.name} must be a number ({key.unit}), '
-                          f'got {value!r} of type {type(value).__name__}')
+        raise ConfigError(f'{where}: {key.name} must be a number, allowed '
+                          f'{key.range_text()} {key.unit}, got {value!r} of type '
+                          f'{type(value).__name__}')
     if not math.isfinite(value):
-        raise ConfigError(f'{where}: {key.name} must be finite, got {value!r}')
+        raise ConfigError(f'{where}: {key.name} must be finite, allowed '
+                          f'{key.range_text()} {key.unit}, got {value!r}')
     if (key.low is not None and value < key.low) or (key.high is not None and value > key.high):
         raise ConfigError(f'{where}: {key.name}={value!r} is out of range: '
                           f'allowed {key.range_text()} {key.unit}'.rstrip())

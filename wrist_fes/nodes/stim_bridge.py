@@ -26,6 +26,7 @@ from std_srvs.srv import SetBool, Trigger
 from wrist_fes.core.errors import ConfigError
 from wrist_fes.core.imu import accel_variance_si, gyro_variance_si
 from wrist_fes.core.protocol import Fault, State
+from wrist_fes.core.subject import check_value, SCHEMA_BY_NAME
 from wrist_fes.link.serial_link import SerialLink
 from wrist_fes.link.stimulator import StampedSample, StimConfig, Stimulator
 from wrist_fes.nodes import conversions
@@ -53,6 +54,8 @@ class StimBridge(Node):
             self.declare_parameter(name, default, ParameterDescriptor(description=text,
                                                                       read_only=True))
         p = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
+        key = SCHEMA_BY_NAME['stimulation.pw_max_us']
+        p[key.name] = check_value(key, p[key.name], 'stim_bridge parameters')
         config = StimConfig(amplitude_ma=float(p['amplitude_ma']),
                             frequency_hz=float(p['frequency_hz']),
                             pw_limit_us=min(float(p['pw_limit_us']),
