@@ -513,9 +513,13 @@ def rep_port_vanishes(rig: Rig) -> Outcome:
     vanish_us = rig.clock.earliest(now)
     reaction = rig.reaction(vanish_us)
     layer, disarmed = rig.outcome(vanish_us)
-    wait_until(lambda: bridge.output().count('link up') > ups, 20, 'the link back up')
+    wait_until(lambda: bridge.output().count('link up') > ups or bridge.popen.poll() is not None,
+               20, 'the link back up')
+    crashed = bridge.popen.poll() is not None
+    if crashed:  # counted, then restarted so that the next repetition can run
+        rig.start('stim_bridge')
     quiet = rig.quiet(vanish_us, time.monotonic())
-    return Outcome(reaction, layer, disarmed, quiet)
+    return Outcome(reaction, layer, disarmed, quiet, extra={'bridge crashed': int(crashed)})
 
 
 def rep_identification(rig: Rig, k: int) -> Outcome:

@@ -16,9 +16,8 @@ import time
 
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
@@ -80,10 +79,10 @@ class StimBridge(Node):
             lambda on_packet, on_state: SerialLink(port, baud, on_packet, on_state),
             config, self._on_sample, self._on_event)
         self.create_subscription(Float64, 'stim/pulse_width', self._on_command, 10)
-        self.create_service(SetBool, 'stim/arm', self._on_arm,
-                            callback_group=MutuallyExclusiveCallbackGroup())
-        self.create_service(Trigger, 'stim/stop', self._on_stop,
-                            callback_group=MutuallyExclusiveCallbackGroup())
+        # The services wait for the device's ACK (about 1 ms; at most ack_timeout_s):
+        # the reader thread delivers it, so a single-threaded executor is enough.
+        self.create_service(SetBool, 'stim/arm', self._on_arm)
+        self.create_service(Trigger, 'stim/stop', self._on_stop)
         self.create_timer(0.02, self._check_timeout)
         self.create_timer(0.1, self._check_writers)
         self.create_timer(0.5, self._publish_armed)
@@ -197,7 +196,7 @@ def main(args=None) -> int:
     code = 0
     try:
         node = StimBridge()
-        executor = MultiThreadedExecutor(num_threads=3)
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
