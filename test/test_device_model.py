@@ -322,3 +322,12 @@ def test_time_never_runs_backwards():
     h.run_to(10_000)
     with pytest.raises(ConfigError, match='before'):
         h.dev.advance_to(5_000)
+
+
+def test_next_event_is_the_next_sample_pulse_or_status():
+    device = VirtualStimulator('S1', seed=0)
+    device.advance_to(12_345)
+    nxt = device.next_event_us
+    assert 12_345 < nxt <= 22_345
+    device.advance_to(nxt)
+    assert device.next_event_us > nxt

@@ -229,10 +229,11 @@ class DemoSession:
                                         str(self.subject_yaml)])
         node = self.operator.node
         deadline = time.monotonic() + 30
-        while node.count_publishers('stim/pulse_width') < 1:
+        while node.count_publishers('stim/pulse_width') < 1 or not node.reference_matched():
             self.graph.check_alive(['wiener_pid'])
             if time.monotonic() > deadline:
-                raise GraphError('wiener_pid: no publisher on stim/pulse_width within 30 s')
+                raise GraphError('wiener_pid: not connected (stim/pulse_width publisher, '
+                                 'wrist/reference subscription) within 30 s')
             time.sleep(0.1)
         self.tracking_window_us.append(_last_device_time_us(self.events))
         total = len(plan.references) * plan.track_trials

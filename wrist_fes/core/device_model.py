@@ -162,6 +162,13 @@ class VirtualStimulator:
             else:
                 self._unexpected += 1
 
+    @property
+    def next_event_us(self) -> int:
+        """Return the device time (us) of the next pulse, sample, STATUS or watchdog deadline."""
+        deadline = self._deadline if self._state == State.ARMED else None
+        return int(min(self._next_pulse, self._next_sample, self._next_status,
+                       deadline if deadline is not None else math.inf))
+
     def advance_to(self, t_us: int) -> bytes:
         """
         Run the device until ``t_us``; return the wire bytes produced, in time order.

@@ -279,7 +279,6 @@ def _announce(port: PtyPort) -> None:
 def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, log: EventLog,
           flags: _Flags, args: argparse.Namespace) -> None:
     t0 = time.monotonic()
-    next_tick = t0
     reopen_at: Optional[float] = None
     while not flags.stop:
         now = time.monotonic()
@@ -303,10 +302,10 @@ def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, log: Event
             out += device.advance_to(device_now)
         port.write(noise.apply(out))
         log.maybe_flush(now)
-        next_tick += TICK_S
-        if next_tick < now:
-            next_tick = now + TICK_S
-        timeout = max(0.0, next_tick - time.monotonic())
+        # Wake for the next host byte or the device's next due event (a SAMPLE is
+        # written at its own time, not at the next coarse tick), at least every tick.
+        due = t0 + (device.next_event_us - args.clock_start_us) * 1e-6
+        timeout = max(0.0, min(due, time.monotonic() + TICK_S) - time.monotonic())
         if port.master is not None:
             try:
                 select.select([port.master], [], [], timeout)

@@ -75,6 +75,10 @@ class Operator(Node):
         """Call stim/stop."""
         return self._call(self._stop, Trigger.Request(), timeout_s)
 
+    def reference_matched(self) -> bool:
+        """Return True once a subscriber (the controller) matched wrist/reference."""
+        return self._reference.get_subscription_count() > 0
+
     def reference(self, angle_deg: float) -> None:
         """Publish the angle to hold (deg) on wrist/reference."""
         self._reference.publish(conversions.float64_msg(angle_deg))
