@@ -24,7 +24,8 @@ def test_written_file_is_ros_parameter_format_and_round_trips(tmp_path):
 
 
 @pytest.mark.parametrize('key,value,needle', [
-    ('stimulation.pw_max_us', 600.0, 'stimulation.pw_max_us=600.0 is out of range: allowed 1 to 350 us'),
+    ('stimulation.pw_max_us', 600.0,
+     'stimulation.pw_max_us=600.0 is out of range: allowed 1 to 350 us'),
     ('control.kp', -1.0, 'control.kp=-1.0 is out of range'),
     ('safety.angle_max_deg', 120.0, 'safety.angle_max_deg=120.0 is out of range: allowed 5 to 90'),
     ('control.ki', 'fast', 'control.ki must be a number, allowed 0 to 10000'),

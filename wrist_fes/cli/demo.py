@@ -229,12 +229,16 @@ class DemoSession:
                                         str(self.subject_yaml)])
         node = self.operator.node
         deadline = time.monotonic() + 30
-        while node.count_publishers('stim/pulse_width') < 1 or not node.reference_matched():
+        while not node.node_on_topics('wiener_pid', 'stim/pulse_width', 'wrist/reference'):
             self.graph.check_alive(['wiener_pid'])
             if time.monotonic() > deadline:
                 raise GraphError('wiener_pid: not connected (stim/pulse_width publisher, '
                                  'wrist/reference subscription) within 30 s')
             time.sleep(0.1)
+        self.graph.wait_for('wiener_pid', r'0 us until armed and a reference', 30)
+        # A new process makes discovery traffic and a short CPU burst in every node:
+        # let the graph settle so the first trial does not start in it.
+        self._hold(3.0, 'letting the graph settle with the controller running')
         self.tracking_window_us.append(_last_device_time_us(self.events))
         total = len(plan.references) * plan.track_trials
         k = 0

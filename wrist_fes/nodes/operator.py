@@ -75,9 +75,12 @@ class Operator(Node):
         """Call stim/stop."""
         return self._call(self._stop, Trigger.Request(), timeout_s)
 
-    def reference_matched(self) -> bool:
-        """Return True once a subscriber (the controller) matched wrist/reference."""
-        return self._reference.get_subscription_count() > 0
+    def node_on_topics(self, name: str, publishes: str, subscribes: str) -> bool:
+        """Return True once node ``name`` is seen publishing one topic and subscribing another."""
+        pubs = self.get_publishers_info_by_topic(publishes)
+        subs = self.get_subscriptions_info_by_topic(subscribes)
+        return (any(info.node_name == name for info in pubs)
+                and any(info.node_name == name for info in subs))
 
     def reference(self, angle_deg: float) -> None:
         """Publish the angle to hold (deg) on wrist/reference."""
