@@ -448,12 +448,19 @@ def rep_stop(rig: Rig, k: int) -> Outcome:
 
 
 def _guard_zero_us(rig: Rig, since_us: int) -> Optional[int]:
+    """Return when the host first brought the output to 0 us after ``since_us`` (no fault)."""
     rig.log.update()
-    t, pw, armed = rig.log.pulse_t, rig.log.pulse_pw, rig.log.pulse_armed
+    t, pw = rig.log.pulse_t, rig.log.pulse_pw
     start = next((k for k in range(len(t)) if t[k] > since_us and pw[k] > 0), None)
     if start is None:
         return None
-    return next((t[k] for k in range(start, len(t)) if pw[k] == 0 and armed[k]), None)
+    zero = next((t[k] for k in range(start, len(t)) if pw[k] == 0), None)
+    if zero is None:
+        return None
+    # armed at 0 us, or disarmed on the controller's request ('disarm', no fault); a
+    # watchdog trip is another layer, not the angle guard
+    faults = [e for e in rig.log.states if since_us < e['t_us'] <= zero and e['fault'] != 'NONE']
+    return None if faults else zero
 
 
 def rep_over_angle(rig: Rig) -> Outcome:

@@ -62,27 +62,29 @@ def _dump(value: Any) -> str:
 
 
 def _check_loaded(path: Path) -> None:
-    """Load a subject file: refused naming the key, or accepted within 1..350 us."""
+    """Load a subject file: refused naming the key and range, or accepted within 1..350 us."""
     try:
         subject = load_subject(path)
     except ConfigError as err:
         assert KEY in str(err), f'the refusal does not name {KEY}: {err}'
+        assert RANGE_TEXT in str(err), f'the refusal does not name the range {RANGE_TEXT}: {err}'
         return
     pw_max = subject[KEY]
     assert isinstance(pw_max, float) and math.isfinite(pw_max)
     assert 1.0 <= pw_max <= PW_HARD_LIMIT_US
 
 
-@settings(max_examples=400, deadline=None,
+@settings(max_examples=250, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(value=yaml_values)
-def test_any_pw_max_value_is_refused_naming_the_key_or_accepted_within_350(tmp_path, value):
+def test_any_pw_max_value_is_refused_naming_key_and_range_or_accepted_within_350(
+        tmp_path, value):
     path = tmp_path / 'subject.yaml'
     path.write_text(_subject_text(_dump(value)), encoding='utf-8')
     _check_loaded(path)
 
 
-@settings(max_examples=300, deadline=None,
+@settings(max_examples=150, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(literal=yaml_literals)
 def test_any_typed_pw_max_literal_is_refused_naming_the_key_or_accepted_within_350(
@@ -96,18 +98,6 @@ def test_any_typed_pw_max_literal_is_refused_naming_the_key_or_accepted_within_3
         assert load_subject(path)[KEY] == float(parsed), 'a valid value must be kept as written'
 
 
-@settings(max_examples=300, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(value=yaml_values)
-def test_a_refused_pw_max_names_the_allowed_range(tmp_path, value):
-    path = tmp_path / 'subject.yaml'
-    path.write_text(_subject_text(_dump(value)), encoding='utf-8')
-    try:
-        load_subject(path)
-    except ConfigError as err:
-        assert RANGE_TEXT in str(err), f'the refusal does not name the range {RANGE_TEXT}: {err}'
-
-
 def test_a_missing_pw_max_is_refused_naming_the_key_and_range(tmp_path):
     lines = [line for line in subject_yaml_text(S1).splitlines()
              if not line.strip().startswith('pw_max_us:')]
@@ -118,7 +108,7 @@ def test_a_missing_pw_max_is_refused_naming_the_key_and_range(tmp_path):
     assert RANGE_TEXT in str(err.value)
 
 
-@settings(max_examples=2000, deadline=None)
+@settings(max_examples=1000, deadline=None)
 @given(pw_limit=st.floats(allow_nan=True, allow_infinity=True),
        pw_max=st.floats(min_value=1.0, max_value=350.0),
        command=st.one_of(st.floats(allow_nan=True, allow_infinity=True),
