@@ -147,3 +147,21 @@ def procs(ros_env, tmp_path):
         yield manager
     finally:
         manager.close()
+
+
+@pytest.fixture
+def rclpy_nodes(ros_env):
+    """
+    Initialise rclpy in this process (isolated env); destroy listed nodes and shut down after.
+
+    Append each node the test creates; they are destroyed before ``rclpy.try_shutdown()``.
+    """
+    import rclpy
+    rclpy.init()
+    nodes: list = []
+    try:
+        yield nodes
+    finally:
+        for node in reversed(nodes):
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -10,7 +10,7 @@ The test process plays the bridge: it publishes sensor_msgs/Imu with synthetic s
 
 import math
 import time
-from typing import List, Optional, Tuple
+from typing import List, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 import pytest
@@ -134,16 +134,9 @@ class Bench(Node):
 
 
 @pytest.fixture
-def bench(ros_env):
-    rclpy.init()
-    node: Optional[Bench] = None
-    try:
-        node = Bench()
-        yield node
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def bench(rclpy_nodes):
+    rclpy_nodes.append(Bench())
+    return rclpy_nodes[-1]
 
 
 def start_filter(procs):

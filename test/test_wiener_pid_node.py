@@ -99,16 +99,9 @@ class Bench(Node):
 
 
 @pytest.fixture
-def bench(ros_env):
-    rclpy.init()
-    node: Optional[Bench] = None
-    try:
-        node = Bench()
-        yield node
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def bench(rclpy_nodes):
+    rclpy_nodes.append(Bench())
+    return rclpy_nodes[-1]
 
 
 def _start(procs, tmp_path, values=S1):
