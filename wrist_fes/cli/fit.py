@@ -20,6 +20,7 @@ from pathlib import Path
 import sys
 from typing import Any, List, Optional, Sequence, Tuple, Union
 
+from wrist_fes.cli.arguments import int_at_least
 from wrist_fes.core import bagio
 from wrist_fes.core.errors import BagError, ConfigError, IdentificationError
 from wrist_fes.core.identification import (DEFAULT_STRUCTURES, find_trials,
@@ -47,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='print the fit report as one JSON object on stdout')
     parser.add_argument('--figures', metavar='DIR', type=Path, default=None,
                         help='write PNG figures (validation trials, static curve) here')
-    parser.add_argument('--seed', type=_non_negative_int, default=0,
+    parser.add_argument('--seed', type=int_at_least(0), default=0,
                         help='seed of the random identification/validation splits (>= 0)')
     parser.add_argument('--subject-id', default='subject',
                         help='subject code written as subject.id (a code, never a name)')
@@ -60,16 +61,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--keep', default=AUTO,
                         help='structure to keep for the controller: auto (best held-out '
                         'fit) or one of ' + ', '.join(WIENER_STRUCTURES))
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'{text!r} is not an integer (>= 0)') from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f'{value} is out of range: allowed >= 0')
-    return value
 
 
 def _resolve_pw_topic(paths: Sequence[Path], pw_topic: Optional[str],

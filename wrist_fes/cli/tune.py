@@ -36,6 +36,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from ruamel.yaml import YAML
 
+from wrist_fes.cli.arguments import int_at_least
 from wrist_fes.core.errors import ConfigError
 from wrist_fes.core.pid import PidGains
 from wrist_fes.core.subject import load_subject, Subject
@@ -59,16 +60,6 @@ def _floats(text: str) -> List[float]:
     return values
 
 
-def _evaluations(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'{text!r} is not an integer (>= 10)') from None
-    if value < 10:
-        raise argparse.ArgumentTypeError(f'{value} is out of range: allowed >= 10')
-    return value
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the arguments of ``wrist-fes tune``."""
     parser.add_argument('subject', metavar='SUBJECT.yaml', type=Path,
@@ -84,7 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         'muscle-like surrogates of it)')
     parser.add_argument('--references', type=_floats, default=[30.0, 50.0],
                         help='step references in deg, comma-separated (default 30,50)')
-    parser.add_argument('--evaluations', type=_evaluations, default=200,
+    parser.add_argument('--evaluations', type=int_at_least(10), default=200,
                         help='cost evaluations of the optimiser per law (default 200)')
 
 
