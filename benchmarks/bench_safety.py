@@ -545,7 +545,10 @@ def rep_identification(rig: Rig, k: int) -> Outcome:
         return len(arms) == 3 and t.size > 0 and pw[-1] >= 150 and rig.log.armed()
     wait_until(lambda: in_trial_3() or member.popen.poll() is not None, 60, 'trial 3')
     if member.popen.poll() is not None:
-        raise BenchError('the session ended before trial 3 (a watchdog abort?)')
+        aborts = [line.split(']: ')[-1] for line in member.output().splitlines()
+                  if 'ABORTED' in line]
+        raise BenchError('the session ended before trial 3: '
+                         + (aborts[-1][:140] if aborts else f'exit {member.popen.returncode}'))
     now = time.monotonic()
     member.popen.kill()
     member.popen.wait(timeout=10)

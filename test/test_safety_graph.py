@@ -624,7 +624,9 @@ def test_second_writer_from_another_process_stops_and_is_reported(graph, procs, 
                 if e['t_us'] >= created_us and e['value'] == PW_MAX_US]
     print(f'\nsecond writer: 0 us {reaction / 1000:.1f} ms after its publisher was created; '
           f'{len(replayed)} replayed command(s) reached the device first')
-    assert reaction <= 1_000_000, 'discovery of the second writer took more than 1 s'
+    # No bound is set for this fault; the time is DDS discovery (benchmark: p50 77 ms, max
+    # 1.1 s over 20 repetitions): 2 s catches a check that stopped working.
+    assert reaction <= 2_000_000, 'discovery of the second writer took more than 2 s'
     t, pw = g.log.pulses()
     assert pw.max() <= PW_MAX_US, 'a replayed 345 us passed the subject limit'
     g.assert_disarmed()
