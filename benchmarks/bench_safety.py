@@ -735,10 +735,10 @@ def run_soak(root: Path, minutes: float) -> SoakResult:
     """Track a reference changing every 10 s for ``minutes``; measure the figures."""
     rig = Rig(root, 'soak')
     try:
-        logs = {name: rig.graph.members[name].log for name in NODES}
-        offsets = {name: path.stat().st_size for name, path in logs.items()}
         rest = float(np.median(rig.log.update().sample_deg[-100:]))
         rig.stimulate(reference=REFERENCES[0], steady=False)
+        logs = {name: rig.graph.members[name].log for name in NODES}
+        offsets = {name: path.stat().st_size for name, path in logs.items()}  # soak only
         start_us = rig.log.last_t_us()
         trips_before = len([s for s in rig.log.states if s['reason'] == 'watchdog'])
         rss: Dict[str, List[Tuple[float, float]]] = {name: [] for name in NODES}

@@ -123,3 +123,32 @@ def test_missing_port_reports_error_naming_it(tmp_path):
         assert up is False and 'nothing-here' in why
     finally:
         link.stop()
+
+
+class _BrokenPort:
+    """A port whose flush fails the way a vanished pty does (termios.error)."""
+
+    def write(self, data):
+        return len(data)
+
+    def flush(self):
+        import termios
+        raise termios.error(5, 'Input/output error')
+
+    def reset_input_buffer(self):
+        pass
+
+    def close(self):
+        pass
+
+
+def test_termios_error_on_write_closes_the_port_instead_of_raising():
+    events = queue.Queue()
+    link = SerialLink('fake', 921600, lambda p: None, lambda up, why: events.put((up, why)),
+                      opener=lambda port, baud: _BrokenPort())
+    assert link._try_open()
+    assert link.send(p.SetPulseWidth(10)) is None
+    assert link.connected is False and link.tx_errors == 1
+    events.get(timeout=1)
+    up, why = events.get(timeout=1)
+    assert up is False and 'write failed' in why

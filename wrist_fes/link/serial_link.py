@@ -10,6 +10,7 @@ link never sends anything by itself: no keep-alive, no re-sent command.
 """
 
 from dataclasses import dataclass
+import termios
 import threading
 from typing import Callable, Optional
 
@@ -122,7 +123,7 @@ class SerialLink:
             try:
                 port.write(encode_frame(message, seq))
                 port.flush()
-            except (serial.SerialException, OSError) as err:
+            except (serial.SerialException, OSError, termios.error) as err:
                 self.tx_errors += 1
                 self.last_error = f'write failed on {self.port}: {err}'
                 failed = True
@@ -170,7 +171,7 @@ class SerialLink:
             return
         try:
             data = port.read(port.in_waiting or 1)
-        except (serial.SerialException, OSError, TypeError) as err:
+        except (serial.SerialException, OSError, TypeError, termios.error) as err:
             self._close(f'read failed on {self.port}: {err}')
             return
         if not data:
@@ -188,7 +189,7 @@ class SerialLink:
             return
         try:
             port.close()
-        except (serial.SerialException, OSError):
+        except (serial.SerialException, OSError, termios.error):
             pass
         self.disconnects += 1
         self.last_error = reason
