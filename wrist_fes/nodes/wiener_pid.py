@@ -46,6 +46,7 @@ Shutdown (SIGINT, SIGTERM, errors) publishes 0 us before anything else.
 import array
 from dataclasses import replace
 import math
+import re
 import signal
 import sys
 from typing import Any, Dict, Optional
@@ -84,6 +85,9 @@ EXIT_CONFIG = 2
 def _plain(value: Any) -> Any:
     """Return a parameter value with arrays as lists (rclpy may give array.array)."""
     return list(value) if isinstance(value, (array.array, tuple)) else value
+
+
+_NUMBERS = re.compile(r'[-+]?\d+(\.\d+)?')
 
 
 class WienerPidNode(Node):
@@ -247,9 +251,12 @@ class WienerPidNode(Node):
         self._log_reason(reason, cause)
 
     def _log_reason(self, reason: str, cause: str) -> None:
-        if reason == self._reason:
-            return
+        # Log (and disarm) once per kind of reason: the numbers in it (the angle's age,
+        # the angle) change every period, the kind does not.
+        same_kind = _NUMBERS.sub('#', reason) == _NUMBERS.sub('#', self._reason)
         self._reason = reason
+        if same_kind:
+            return
         logger = self.get_logger()
         if not reason:
             logger.info(f'control running: reference {self._reference:g} deg')
