@@ -52,6 +52,6 @@ def test_imports_point_one_way(layer, forbidden):
 
 def test_every_node_module_has_a_main():
     nodes = _modules('nodes')
-    missing = [p.name for p in nodes if p.name != 'conversions.py'
+    missing = [p.name for p in nodes if p.name not in ('conversions.py', 'spinning.py')
                and 'def main(' not in p.read_text(encoding='utf-8')]
     assert not missing, f'node modules without main(): {missing}'

@@ -35,6 +35,7 @@ from wrist_fes.core.complementary import (
     FilterState, update, VALID_STATUSES)
 from wrist_fes.core.errors import ConfigError
 from wrist_fes.nodes import conversions
+from wrist_fes.nodes.spinning import spin_until_shutdown
 
 JOINT_NAME = 'wrist_flexion'
 # name, default, live (changeable with ros2 param set), description with unit and range
@@ -261,7 +262,7 @@ def main(args=None) -> int:
     code = 0
     try:
         node = AngleFilterNode()
-        rclpy.spin(node)
+        spin_until_shutdown(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as err:

@@ -31,6 +31,7 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray
 
 from wrist_fes.core import bagio
 from wrist_fes.core.errors import BagError, ConfigError
+from wrist_fes.nodes.spinning import spin_until_shutdown
 
 # topic -> (message class, sensor stream: best-effort subscription)
 KNOWN_TOPICS: Dict[str, Tuple[type, bool]] = {
@@ -174,7 +175,7 @@ def main(args=None) -> int:
     code = 0
     try:
         node = Recorder()
-        rclpy.spin(node)
+        spin_until_shutdown(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, BagError, ParameterException) as err:

@@ -17,7 +17,7 @@ import time
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
@@ -29,6 +29,7 @@ from wrist_fes.core.subject import check_value, SCHEMA_BY_NAME
 from wrist_fes.link.serial_link import SerialLink
 from wrist_fes.link.stimulator import StampedSample, StimConfig, Stimulator
 from wrist_fes.nodes import conversions
+from wrist_fes.nodes.spinning import spin_until_shutdown
 
 DEFAULT_PORT = '/tmp/wrist_fes/ttyVFES0'
 PARAMETERS = (
@@ -196,9 +197,7 @@ def main(args=None) -> int:
     code = 0
     try:
         node = StimBridge()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
+        spin_until_shutdown(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, ParameterException) as err:
