@@ -17,14 +17,16 @@ trial-to-trial variation, noise, the MPU6050; the complementary filter in the
 loop): a ramp identification session is simulated and fitted
 (wrist_fes.core.identification, the kept structure), the controllers are tuned
 on the identified model by the same tuner (robust: muscle-like surrogates,
-:func:`wrist_fes.core.tuner.robust_variants`), then run on a fresh person with
-the same seed: 5 trials x 10 s per reference (30 deg first, then 50 deg), 0 us
-and 10 s rest between trials, a controller reset at each trial (the node resets
-on disarm). Controllers: the Wiener-inverse PID with feedforward (the node's
-default), the same without feedforward, and a plain PID on degrees without the
-inverse. ``wrist-fes tune`` (``--mode auto``) keeps the law with the lowest tuning
-cost; that choice is marked. Metrics on the filtered angle (what ``wrist-fes
-metrics`` reads from a bag): mean +- sd per reference, beside the paper's Table 4.
+:func:`wrist_fes.core.tuner.robust_variants`), then run on a fresh person of the
+same subject (seed + 1): 5 trials x 10 s per reference (30 deg first, then 50
+deg), 0 us and 10 s rest between trials, a controller reset at each trial (the
+node resets on disarm). Controllers: the Wiener-inverse PID with feedforward (the
+node's default), the same without feedforward but with a tuned dead-zone offset
+(``control.offset_us``), a plain PID on degrees without the inverse with a tuned
+offset, and the plain PID without the offset. ``wrist-fes tune`` (``--mode auto``)
+compares the first three and keeps the lowest tuning cost; that choice is marked.
+Metrics on the filtered angle (what ``wrist-fes metrics`` reads from a bag): mean +-
+sd per reference, beside the paper's Table 4.
 Target, for the kept law: steady-state RMSE <= 0.5 deg, overshoot <= 3 %,
 settling <= 1.5 s at both angles and both subjects.
 
@@ -61,8 +63,13 @@ SUBJECTS = ('S1', 'S2')
 REFERENCES = (30.0, 50.0)
 DT = 0.02
 TRIAL_S = 10.0
-CONTROLLERS = (('wiener + ff', 'wiener', True), ('wiener, no ff', 'wiener', False),
-               ('plain PID', 'plain', False))
+# label, mode, feedforward, tune the dead-zone offset; the first three are the laws
+# `wrist-fes tune --mode auto` compares, the last is the plain PID without the offset
+CONTROLLERS = (('wiener + ff', 'wiener', True, False),
+               ('wiener + offset', 'wiener', False, True),
+               ('plain PID + offset', 'plain', False, True),
+               ('plain PID', 'plain', False, False))
+AUTO_LAWS = ('wiener + ff', 'wiener + offset', 'plain PID + offset')
 TARGET_BOUND_RATIO = 1.2
 TARGET_OS1_PCT = 1.0
 TARGET_RMSE_DEG = 0.5
@@ -210,14 +217,14 @@ def part2(args: argparse.Namespace) -> List[Part2Row]:
         values = subject_values(report, f'virtual_{code}')
         model = WienerModel.from_subject(values)
         fit = report.kept_result.held_out[0]
-        for label, mode, feedforward in CONTROLLERS:
+        for label, mode, feedforward, offset in CONTROLLERS:
             base = WienerPidConfig.from_subject(values, mode=mode, feedforward=feedforward)
             tuned = tune(model, base.pw_max_us, REFERENCES, mode=mode, feedforward=feedforward,
                          angle_max_deg=base.angle_max_deg, variants=robust_variants(model),
-                         max_evaluations=args.evaluations)
+                         max_evaluations=args.evaluations, offset=offset)
             config = WienerPidConfig(gains=tuned.gains, pw_max_us=base.pw_max_us,
                                      angle_max_deg=base.angle_max_deg, feedforward=feedforward,
-                                     mode=mode)
+                                     mode=mode, offset_us=tuned.offset_us)
             metrics = track(code, args.seed + 1, config, model, args.trials, args.rest)
             rows.append(Part2Row(code, label, report.kept, fit, tuned,
                                  tuple(summarize_by_reference(metrics))))
@@ -230,7 +237,8 @@ def _pm(summary: ReferenceSummary, name: str, digits: int = 2) -> str:
 
 def chosen_rows(rows: List[Part2Row]) -> List[Part2Row]:
     """Return, per subject, the law ``wrist-fes tune --mode auto`` keeps (lowest cost)."""
-    return [min((r for r in rows if r.subject == code), key=lambda r: r.tuned.cost)
+    return [min((r for r in rows if r.subject == code and r.label in AUTO_LAWS),
+                key=lambda r: r.tuned.cost)
             for code in SUBJECTS if any(r.subject == code for r in rows)]
 
 
@@ -261,13 +269,13 @@ def print_part2(rows: List[Part2Row], args: argparse.Namespace) -> bool:
                        and s.mean['settling_time_s'] <= TARGET_SETTLE_S
                        and s.n_unsettled == 0)
     print('\n| subject | kept model (held-out fit %) | controller | kp | ki | kd | N | '
-          'tuning cost | tuning time (s) |')
-    print('|---' * 9 + '|')
+          'offset (us) | tuning cost | tuning time (s) |')
+    print('|---' * 10 + '|')
     for row in rows:
         g = row.tuned.gains
         print(f'| {row.subject} | {row.kept} ({row.fit_percent:.1f}) | {row.label} | '
-              f'{g.kp:.4g} | {g.ki:.4g} | {g.kd:.4g} | {g.n:.4g} | {row.tuned.cost:.2f} | '
-              f'{row.tuned.elapsed_s:.1f} |')
+              f'{g.kp:.4g} | {g.ki:.4g} | {g.kd:.4g} | {g.n:.4g} | {row.tuned.offset_us:.1f} | '
+              f'{row.tuned.cost:.2f} | {row.tuned.elapsed_s:.1f} |')
     print()
     return ok
 

@@ -7,13 +7,13 @@ import json
 import pytest
 
 from wrist_fes.cli import main as cli
-from wrist_fes.cli.tune import gains_of, rewrite_gains
+from wrist_fes.cli.tune import gains_of, rewrite_control, rewrite_gains
 from wrist_fes.core.errors import ConfigError
 from wrist_fes.core.pid import PidGains
 from wrist_fes.core.subject import load_subject, paper_subject, write_subject
 from wrist_fes.core.tracking import SS_NOTE
 
-CONTROL_LINES = ('kp:', 'ki:', 'kd:', 'n:', 'mode:', 'feedforward:')
+CONTROL_LINES = ('kp:', 'ki:', 'kd:', 'n:', 'mode:', 'feedforward:', 'offset_us:')
 FAST = ['--nominal', '--evaluations', '12']
 
 
@@ -51,6 +51,7 @@ def test_in_place_write_keeps_comments_and_unrelated_keys(subject_file, capsys):
     assert gains_of(subject) == PidGains(**report['after']['gains'])
     assert subject['control.mode'] == report['mode']
     assert subject['control.feedforward'] == report['feedforward']
+    assert subject['control.offset_us'] == report['offset_us']
     assert report['written'] is True and report['note'] == SS_NOTE
     costs = [c['cost'] for c in report['candidates']]
     assert len(costs) == 3 and report['cost'] == min(costs)  # auto keeps the lowest cost
@@ -100,3 +101,25 @@ def test_rewrite_keeps_tiny_gains_as_numbers(subject_file):
     gains = PidGains(kp=1e-05, ki=2.5e-06, kd=0.0, n=1000.0)
     rewrite_gains(subject_file, gains)
     assert gains_of(load_subject(subject_file)) == gains
+
+
+def test_laws_without_feedforward_tune_the_offset_unless_told_not_to(subject_file, capsys):
+    assert cli.main(['tune', str(subject_file), *FAST, '--mode', 'plain', '--json']) == 0
+    report = json.loads(capsys.readouterr().out)
+    offset = report['candidates'][0]['offset_us']
+    assert 0.0 <= offset <= load_subject(subject_file)['stimulation.pw_max_us']
+    assert load_subject(subject_file)['control.offset_us'] == offset
+    assert cli.main(['tune', str(subject_file), *FAST, '--mode', 'plain', '--no-offset',
+                     '--json']) == 0
+    assert json.loads(capsys.readouterr().out)['candidates'][0]['offset_us'] == 0.0
+    assert load_subject(subject_file)['control.offset_us'] == 0.0
+
+
+def test_rewrite_adds_the_offset_to_a_file_written_before_it_existed(subject_file):
+    text = ''.join(line for line in subject_file.read_text().splitlines(keepends=True)
+                   if 'offset_us:' not in line)
+    subject_file.write_text(text)
+    assert load_subject(subject_file)['control.offset_us'] == 0.0  # the default
+    rewrite_control(subject_file, PidGains(kp=1.0), 'plain', False, 110.5)
+    subject = load_subject(subject_file)
+    assert subject['control.offset_us'] == 110.5 and subject['control.mode'] == 'plain'

@@ -81,6 +81,21 @@ def test_optional_keys_get_defaults_and_writer_validates_first(tmp_path):
         _write(tmp_path, {**values, 'stimulation.pw_max_us': 351.0})
 
 
+@pytest.mark.parametrize('changes, needle', [
+    ({'control.feedforward': False, 'control.offset_us': 277.0},
+     'control.offset_us=277.0 is out of range: allowed 0 up to below stimulation.pw_max_us'),
+    ({'control.feedforward': True, 'control.offset_us': 100.0},
+     'control.offset_us=100.0 needs control.feedforward false'),
+    ({'control.feedforward': False, 'control.offset_us': 351.0},
+     'control.offset_us=351.0 is out of range: allowed 0 to 350 us'),
+])
+def test_dead_zone_offset_is_checked_against_pw_max_and_feedforward(changes, needle):
+    with pytest.raises(ConfigError, match=needle):
+        s.validate({**s.paper_subject('S1'), **changes})
+    assert s.validate({**s.paper_subject('S1'), 'control.feedforward': False,
+                       'control.offset_us': 120.0})['control.offset_us'] == 120.0
+
+
 def test_angle_limit_far_above_model_ceiling_is_refused():
     values = {**s.paper_subject('S1'), 'model.sigmoid_a_deg': 30.0, 'safety.angle_max_deg': 70.0}
     with pytest.raises(ConfigError, match='far above the model ceiling'):

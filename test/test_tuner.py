@@ -65,6 +65,16 @@ def test_tuning_beats_its_starting_point(tuned_s1):
     assert tuned_s1.metrics[0].settling_time_s < run.settling_time_s
 
 
+def test_offset_is_tuned_within_the_threshold_and_predicted_with_it():
+    result = tune(S1, 277.0, mode='plain', duration_s=5.0, max_evaluations=40, offset=True)
+    assert 0.0 <= result.offset_us <= min(S1.threshold_us(), 0.95 * 277.0)
+    config = WienerPidConfig(gains=result.gains, pw_max_us=277.0, angle_max_deg=67.32,
+                             feedforward=False, mode='plain', offset_us=result.offset_us)
+    again = simulate_step(S1, WienerPid(config, S1), 30.0).metrics()
+    assert again.settling_time_s == pytest.approx(result.metrics[0].settling_time_s)
+    assert tune(S1, 277.0, mode='plain', duration_s=5.0, max_evaluations=12).offset_us == 0.0
+
+
 def test_plain_mode_tunes_gains_in_us_per_deg():
     result = tune(S1, 277.0, mode='plain', duration_s=5.0, max_evaluations=30)
     assert result.mode == 'plain' and not result.feedforward
@@ -140,7 +150,9 @@ def test_plant_variant_rejects_bad_values(kwargs, match):
 @pytest.mark.parametrize('kwargs,match', [({'mode': 'lqr'}, 'mode'),
                                           ({'references': (80.0,)}, 'references'),
                                           ({'max_evaluations': 2}, 'max_evaluations'),
-                                          ({'variants': ()}, 'variants')])
+                                          ({'variants': ()}, 'variants'),
+                                          ({'offset': True, 'feedforward': True},
+                                           'needs feedforward=False')])
 def test_tune_rejects_bad_arguments(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         tune(S1, 350.0, **kwargs)

@@ -162,6 +162,17 @@ def test_static_inverse_undoes_the_static_curve_in_the_response_range():
         assert np.allclose(model.static_inverse(model.static_curve(u)), u, atol=0.05)
 
 
+def test_threshold_is_where_the_static_curve_passes_five_percent_of_its_span():
+    model = WienerModel.paper('S1')
+    rest, a = model.rest_angle_deg, model.sigmoid.a_deg
+    threshold = model.threshold_us()
+    assert model.static_curve(threshold) == pytest.approx(rest + 0.05 * (a - rest), abs=1e-6)
+    assert 0.0 < threshold < model.threshold_us(0.5) < 350.0
+    for bad in (0.0, 1.0, -0.1, math.nan, 1):
+        with pytest.raises(ModelError, match='fraction='):
+            model.threshold_us(bad)
+
+
 def test_static_inverse_is_clamped_to_the_stimulator_range():
     # Centre at x0 / dc_gain = 600 us: angles above rest need more than 350 us.
     model = WienerModel(LinearBlock((1.0,), (0.98,)), Sigmoid(60.0, 100.0, 30000.0))

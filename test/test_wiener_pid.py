@@ -157,6 +157,46 @@ def test_switching_feedforward_off_is_bumpless():
     assert after.output_us == pytest.approx(before, abs=2.0)
 
 
+def test_offset_is_added_only_while_the_reference_is_above_zero():
+    controller = _controller(feedforward=False, offset_us=100.0, gains=PidGains(kp=0.0))
+    up = controller.update(30.0, 0.0, DT)
+    assert up.feedforward_us == 100.0 and up.output_us == pytest.approx(100.0)
+    rest = controller.update(0.0, 0.0, DT)
+    assert rest.feedforward_us == 0.0 and rest.output_us == 0.0
+
+
+def test_offset_shortens_the_dead_time_of_a_plain_pid_on_the_model():
+    def first_move_s(offset):
+        controller = _controller(mode='plain', feedforward=False, offset_us=offset,
+                                 gains=PidGains(kp=1.0, ki=5.0))
+        _, _, angles, _ = _loop(controller, 30.0, 250)
+        return np.argmax(angles > MODEL.rest_angle_deg + 1.0) * DT
+    threshold = MODEL.threshold_us()
+    assert first_move_s(0.8 * threshold) < first_move_s(0.0) - 0.2
+
+
+def test_changing_the_offset_live_is_bumpless():
+    controller = _controller(feedforward=False, offset_us=50.0)
+    state, y, _, _ = _loop(controller, 30.0, 100)
+    before = controller.last_output_us
+    controller.reconfigure(WienerPidConfig(gains=GAINS, pw_max_us=277.0, angle_max_deg=70.0,
+                                           feedforward=False, offset_us=120.0))
+    after = controller.update(30.0, y, DT)
+    assert after.feedforward_us == 120.0
+    assert after.output_us == pytest.approx(before, abs=2.0)
+
+
+@pytest.mark.parametrize('fields, text', [
+    ({'offset_us': 277.0, 'feedforward': False}, 'offset_us=277.0 is out of range'),
+    ({'offset_us': -1.0, 'feedforward': False}, 'offset_us=-1.0 is out of range'),
+    ({'offset_us': math.nan, 'feedforward': False}, 'offset_us=nan is out of range'),
+    ({'offset_us': 50.0, 'feedforward': True}, 'needs feedforward=false'),
+])
+def test_config_rejects_a_bad_offset(fields, text):
+    with pytest.raises(ConfigError, match=text):
+        WienerPidConfig(gains=GAINS, pw_max_us=277.0, angle_max_deg=70.0, **fields)
+
+
 def test_slew_limit_bounds_each_rise_but_never_a_fall():
     controller = _controller(slew_us_per_s=500.0, gains=PidGains(kp=1.0, ki=1.0))
     _, _, _, steps = _loop(controller, 50.0, 100)
@@ -251,12 +291,13 @@ _ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True)
 @given(steps=st.lists(st.tuples(_ANY_FLOAT, _ANY_FLOAT), min_size=1, max_size=30),
        kp=st.floats(0.0, 1e3), ki=st.floats(0.0, 1e4), kd=st.floats(0.0, 1e3),
        slew=st.sampled_from([0.0, 100.0, 1e5]), feedforward=st.booleans(),
-       mode=st.sampled_from(['wiener', 'plain']), hammerstein=st.booleans())
+       mode=st.sampled_from(['wiener', 'plain']), hammerstein=st.booleans(),
+       offset=st.sampled_from([0.0, 130.0, 276.9]))
 def test_output_is_always_within_zero_and_pw_max(steps, kp, ki, kd, slew, feedforward, mode,
-                                                 hammerstein):
+                                                 hammerstein, offset):
     config = WienerPidConfig(gains=PidGains(kp=kp, ki=ki, kd=kd, n=100.0), pw_max_us=277.0,
                              angle_max_deg=70.0, slew_us_per_s=slew, feedforward=feedforward,
-                             mode=mode)
+                             mode=mode, offset_us=0.0 if feedforward else offset)
     controller = WienerPid(config, HW if hammerstein else MODEL)
     for reference, angle in steps:
         out = controller.update(reference, angle, DT).output_us

@@ -87,12 +87,15 @@ class Bench(Node):
                         f'diagnostics containing {text!r}')
         return next(m for m in self.diagnostics[start:] if text in m)
 
-    def set_parameter(self, name: str, value: float):
-        """Call wiener_pid/set_parameters with one double; return the SetParametersResult."""
+    def set_parameter(self, name: str, value):
+        """Call wiener_pid/set_parameters with one double or bool; return the result."""
         assert self.params.wait_for_service(timeout_sec=10.0)
-        request = SetParameters.Request(parameters=[Parameter(
-            name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
-                                            double_value=float(value)))])
+        if isinstance(value, bool):
+            typed = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+        else:
+            typed = ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                   double_value=float(value))
+        request = SetParameters.Request(parameters=[Parameter(name=name, value=typed)])
         future = self.params.call_async(request)
         self.spin_until(future.done, 10.0, f'set_parameters {name}')
         return future.result().results[0]
@@ -187,6 +190,12 @@ def test_parameter_set_validates_live_gains(procs, tmp_path, bench):
     assert not read_only.successful and 'read-only' in read_only.reason
     accepted = bench.set_parameter('control.kp', 0.2)
     assert accepted.successful, accepted.reason
+    with_ff = bench.set_parameter('control.offset_us', 100.0)  # the file has feedforward on
+    assert not with_ff.successful and 'needs feedforward=false' in with_ff.reason
+    assert bench.set_parameter('control.feedforward', False).successful
+    assert bench.set_parameter('control.offset_us', 100.0).successful
+    too_big = bench.set_parameter('control.offset_us', 300.0)
+    assert not too_big.successful and 'below pw_max_us=277' in too_big.reason
 
 
 @pytest.mark.ros

@@ -6,14 +6,16 @@
 Reads and validates the subject file, tunes (Kp, Ki, Kd, N) on its model for
 30 and 50 deg steps (wrist_fes.core.tuner), prints the gains before and after
 with the metrics each predicts on the model, and rewrites ``control.kp``,
-``control.ki``, ``control.kd``, ``control.n``, ``control.mode`` and
-``control.feedforward`` in the same file. The rewrite is a ruamel.yaml round
-trip: comments, key order and every other key stay as they were; the new text
-is validated and read back before it replaces the file (atomically).
+``control.ki``, ``control.kd``, ``control.n``, ``control.mode``,
+``control.feedforward`` and ``control.offset_us`` in the same file. The rewrite is a
+ruamel.yaml round trip: comments, key order and every other key stay as they were;
+the new text is validated and read back before it replaces the file (atomically).
 
 ``--mode auto`` (default) tunes three control laws with the same tuner and cost:
 the Wiener-inverse PID with and without feedforward, and a plain PID on degrees,
-and keeps the one with the lowest cost. ``--mode wiener`` tunes only the
+and keeps the one with the lowest cost. The laws without feedforward also tune
+their dead-zone offset (``control.offset_us``, 0 up to the model's recruitment
+threshold) unless ``--no-offset`` is given. ``--mode wiener`` tunes only the
 Wiener-inverse PID (feedforward as the file sets it); ``--mode plain`` only the
 plain PID. By default the cost is evaluated on muscle-like surrogates of the
 model (its static curve first, its time constant split into two lags, 60 ms
@@ -77,6 +79,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='step references in deg, comma-separated (default 30,50)')
     parser.add_argument('--evaluations', type=int_at_least(10), default=200,
                         help='cost evaluations of the optimiser per law (default 200)')
+    parser.add_argument('--no-offset', action='store_true',
+                        help='keep control.offset_us at 0 (default: the laws without '
+                        'feedforward tune it)')
 
 
 def _metrics_dict(metrics: Sequence[TrackingMetrics]) -> List[Dict[str, Any]]:
@@ -113,9 +118,10 @@ def _yaml_float(yaml: YAML, value: float) -> Any:
 
 
 def rewrite_control(path: Path, gains: PidGains, mode: Optional[str] = None,
-                    feedforward: Optional[bool] = None) -> None:
+                    feedforward: Optional[bool] = None,
+                    offset_us: Optional[float] = None) -> None:
     """
-    Replace control.kp/ki/kd/n (and mode, feedforward if given) in ``path`` in place.
+    Replace control.kp/ki/kd/n (and mode, feedforward, offset_us if given) in ``path``.
 
     Comments, key order and every other key stay (ruamel.yaml round trip). The new
     text is validated with :func:`load_subject` and read back before it atomically
@@ -139,6 +145,9 @@ def rewrite_control(path: Path, gains: PidGains, mode: Optional[str] = None,
         control['mode'] = expected['control.mode'] = mode
     if feedforward is not None:
         control['feedforward'] = expected['control.feedforward'] = bool(feedforward)
+    if offset_us is not None:
+        control['offset_us'] = _yaml_float(yaml, offset_us)
+        expected['control.offset_us'] = float(offset_us)
     out = io.StringIO()
     yaml.dump(tree, out)
     handle, tmp_name = tempfile.mkstemp(prefix=f'.{path.name}.', dir=str(path.parent))
@@ -167,17 +176,20 @@ def _variants_text(variants) -> str:
                         if v.structure == 'static_first' else '') for v in variants)
 
 
-def _law(mode: str, feedforward: bool) -> str:
-    return f'{mode}{" + feedforward" if feedforward else ""}'
+def _law(mode: str, feedforward: bool, offset_us: float = 0.0) -> str:
+    extra = ' + feedforward' if feedforward else (
+        f' + offset {offset_us:g} us' if offset_us > 0.0 else '')
+    return f'{mode}{extra}'
 
 
-def candidates(mode: str, file_feedforward: bool) -> List[Tuple[str, bool]]:
-    """Return the (mode, feedforward) laws to tune for ``--mode``."""
+def candidates(mode: str, file_feedforward: bool,
+               offset: bool = True) -> List[Tuple[str, bool, bool]]:
+    """Return the (mode, feedforward, tune the offset) laws to tune for ``--mode``."""
     if mode == 'wiener':
-        return [('wiener', file_feedforward)]
+        return [('wiener', file_feedforward, offset and not file_feedforward)]
     if mode == 'plain':
-        return [('plain', False)]
-    return [('wiener', True), ('wiener', False), ('plain', False)]
+        return [('plain', False, offset)]
+    return [('wiener', True, False), ('wiener', False, offset), ('plain', False, offset)]
 
 
 def _text_report(path: Path, results: Sequence[TuneResult], chosen: TuneResult,
@@ -188,8 +200,9 @@ def _text_report(path: Path, results: Sequence[TuneResult], chosen: TuneResult,
     for r in results:
         g = r.gains
         mark = ' (chosen)' if r is chosen else ''
-        lines.append(f'| {_law(r.mode, r.feedforward)}{mark} | {g.kp:.6g} | {g.ki:.6g} | '
-                     f'{g.kd:.6g} | {g.n:.6g} | {r.cost:.3f} | {r.elapsed_s:.1f} |')
+        lines.append(f'| {_law(r.mode, r.feedforward, r.offset_us)}{mark} | {g.kp:.6g} | '
+                     f'{g.ki:.6g} | {g.kd:.6g} | {g.n:.6g} | {r.cost:.3f} | '
+                     f'{r.elapsed_s:.1f} |')
     g = before
     lines += ['', f'before: kp {g.kp:.6g}, ki {g.ki:.6g}, kd {g.kd:.6g}, n {g.n:.6g}', '',
               f'Predicted on the model, 10 s steps from rest ({SS_NOTE}):', '',
@@ -203,8 +216,8 @@ def _text_report(path: Path, results: Sequence[TuneResult], chosen: TuneResult,
     lines.append('')
     if written:
         lines.append(f'wrote control.kp/ki/kd/n, mode={chosen.mode}, feedforward='
-                     f'{str(chosen.feedforward).lower()} to {path} (comments and other keys '
-                     'kept)')
+                     f'{str(chosen.feedforward).lower()}, offset_us={chosen.offset_us:g} to '
+                     f'{path} (comments and other keys kept)')
     else:
         lines.append('dry run: nothing written')
     return '\n'.join(lines)
@@ -212,7 +225,8 @@ def _text_report(path: Path, results: Sequence[TuneResult], chosen: TuneResult,
 
 def _result_dict(result: TuneResult) -> Dict[str, Any]:
     return {'mode': result.mode, 'feedforward': result.feedforward,
-            'gains': asdict(rounded(result.gains)), 'cost': result.cost,
+            'offset_us': result.offset_us, 'gains': asdict(rounded(result.gains)),
+            'cost': result.cost,
             'evaluations': result.evaluations, 'elapsed_s': result.elapsed_s}
 
 
@@ -223,11 +237,13 @@ def run(args: argparse.Namespace) -> int:
     variants = NOMINAL if args.nominal else robust_variants(model)
     file_config = WienerPidConfig.from_subject(subject)
     results = []
-    for mode, feedforward in candidates(args.mode, file_config.feedforward):
+    laws = candidates(args.mode, file_config.feedforward, offset=not args.no_offset)
+    for mode, feedforward, offset in laws:
         results.append(tune(model, file_config.pw_max_us, tuple(args.references), mode=mode,
                             feedforward=feedforward, angle_max_deg=file_config.angle_max_deg,
                             slew_us_per_s=file_config.slew_us_per_s,
-                            max_evaluations=args.evaluations, variants=variants))
+                            max_evaluations=args.evaluations, variants=variants,
+                            offset=offset))
     chosen = min(results, key=lambda r: r.cost)
     after = rounded(chosen.gains)
     before = gains_of(subject)
@@ -236,10 +252,12 @@ def run(args: argparse.Namespace) -> int:
               for ref in args.references]
     write = not args.dry_run
     if write:
-        rewrite_control(args.subject, after, chosen.mode, chosen.feedforward)
+        rewrite_control(args.subject, after, chosen.mode, chosen.feedforward,
+                        chosen.offset_us)
     if args.json:
         report = {'subject': str(args.subject), 'mode': chosen.mode,
-                  'feedforward': chosen.feedforward, 'written': write,
+                  'feedforward': chosen.feedforward, 'offset_us': chosen.offset_us,
+                  'written': write,
                   'plants': [asdict(v) for v in variants],
                   'candidates': [_result_dict(r) for r in results],
                   'before': {'gains': asdict(before), 'mode': file_config.mode,

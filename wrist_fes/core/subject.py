@@ -84,6 +84,10 @@ SCHEMA: Tuple[Key, ...] = (
     Key('control.mode', 'str', doc='control law: wiener (sigmoid inverse, paper Fig. 3) or '
         'plain (PID on degrees; gains in us per deg)', required=False, default='wiener',
         choices=('wiener', 'plain')),
+    Key('control.offset_us', 'float', 0.0, 350.0, 'us',
+        'dead-zone offset: pulse width added under the PID while the reference is above 0 '
+        'deg (recruitment threshold compensation; needs feedforward false, below pw_max)',
+        required=False, default=0.0),
 )
 SCHEMA_BY_NAME: Dict[str, Key] = {k.name: k for k in SCHEMA}
 
@@ -177,6 +181,13 @@ def _check_consistency(values: Mapping[str, Any], where: str) -> None:
         raise ConfigError(f'{where}: model.linear_f must hold at least one coefficient')
     if not values['model.linear_b']:
         raise ConfigError(f'{where}: model.linear_b must hold at least one coefficient')
+    offset, pw_max = values['control.offset_us'], values['stimulation.pw_max_us']
+    if offset >= pw_max:
+        raise ConfigError(f'{where}: control.offset_us={offset} is out of range: allowed 0 up '
+                          f'to below stimulation.pw_max_us={pw_max} us')
+    if offset > 0.0 and values['control.feedforward']:
+        raise ConfigError(f'{where}: control.offset_us={offset} needs control.feedforward '
+                          'false: the static inverse already covers the dead zone')
     angle_max, ceiling = values['safety.angle_max_deg'], values['model.sigmoid_a_deg']
     if angle_max > ceiling + 30.0:
         raise ConfigError(f'{where}: safety.angle_max_deg={angle_max} is far above the model '

@@ -22,6 +22,9 @@ measurement noise (a fixed seed, so the cost is deterministic). It is
 minimised with Nelder-Mead from three starting points in a normalised,
 logarithmic gain space: kp = k / K (K the loop's DC gain in the PID's domain),
 Ti = kp / ki, Td = kd / kp, N; the gains are clipped to the subject schema's ranges.
+A law without feedforward may also tune its dead-zone offset (``offset=True``): a
+fifth coordinate, the offset as a fraction in [0, 1] of the model's recruitment
+threshold (:meth:`WienerModel.threshold_us`), searched with the gains.
 
 :func:`time_optimal_settling_s` gives the bound no controller can beat under a
 pulse-width limit: full stimulation until the angle enters the 5 % band.
@@ -314,6 +317,7 @@ class TuneResult:
     metrics: Tuple[TrackingMetrics, ...]
     evaluations: int
     elapsed_s: float
+    offset_us: float = 0.0
 
 
 def loop_gain(model: WienerModel, references: Sequence[float], mode: str) -> float:
@@ -350,12 +354,18 @@ class _Case:
 
 
 class _Problem:
-    """The tuning objective over theta = (log10 k, log10 Ti, log10 Td, log10 N)."""
+    """
+    The tuning objective over theta = (log10 k, log10 Ti, log10 Td, log10 N[, f]).
+
+    ``f``, present when the offset is tuned, is the dead-zone offset as a fraction
+    of ``threshold_us`` (clipped to [0, 1]; the offset stays below pw_max).
+    """
 
     def __init__(self, model: WienerModel, base: WienerPidConfig, references: Sequence[float],
                  variants: Sequence[PlantVariant], noise_deg: float, seed: int,
-                 duration_s: float, weights: CostWeights) -> None:
+                 duration_s: float, weights: CostWeights, threshold_us: float = 0.0) -> None:
         self.model, self.base, self.references = model, base, tuple(references)
+        self.threshold_us = min(threshold_us, 0.95 * base.pw_max_us)
         self.duration_s, self.weights = duration_s, weights
         self.gain = loop_gain(model, references, base.mode)
         self.tau_s = model.linear.time_constant_samples * model.sample_time_s
@@ -369,7 +379,7 @@ class _Problem:
 
     def gains(self, theta: np.ndarray) -> PidGains:
         """Map theta to gains clipped to the subject schema's ranges."""
-        k, ti, td, n = (10.0 ** float(v) for v in theta)
+        k, ti, td, n = (10.0 ** float(v) for v in theta[:4])
         kp = k / self.gain
         ki = kp / ti
         kd = 0.0 if td < TD_ZERO_S else kp * td
@@ -394,21 +404,33 @@ class _Problem:
         return (rmse + w.overshoot_per_pct * m.overshoot_pct + w.settling_per_s * settling
                 + w.steady_state_per_deg * late + (w.unsettled_penalty if unsettled else 0.0))
 
-    def run(self, gains: PidGains, case: _Case,
+    def offset_us(self, theta: np.ndarray) -> float:
+        """Map theta to the dead-zone offset (us); 0 when the offset is not tuned."""
+        if len(theta) < 5:
+            return 0.0
+        return round(min(max(float(theta[4]), 0.0), 1.0) * self.threshold_us, 1)
+
+    def config(self, theta: np.ndarray) -> WienerPidConfig:
+        """Return the controller configuration that ``theta`` stands for."""
+        return replace(self.base, gains=self.gains(theta), offset_us=self.offset_us(theta))
+
+    def run(self, config: WienerPidConfig, case: _Case,
             duration_s: Optional[float] = None) -> ClosedLoopRun:
         """Simulate one case with fresh controller state."""
-        controller = WienerPid(replace(self.base, gains=gains), self.model)
+        controller = WienerPid(config, self.model)
         return simulate_step(self.model, controller, case.reference_deg,
                              duration_s or self.duration_s, case.variant, case.noise)
 
     def __call__(self, theta: np.ndarray) -> float:
         self.evaluations += 1
-        gains = self.gains(theta)
-        return float(np.mean([self.case_cost(self.run(gains, case)) for case in self.cases]))
+        config = self.config(theta)
+        return float(np.mean([self.case_cost(self.run(config, case)) for case in self.cases]))
 
     def starts(self) -> list:
         ti = math.log10(max(self.tau_s, 0.05))
-        return [np.array([math.log10(k), ti, -3.0, math.log10(20.0)]) for k in (2.0, 8.0, 30.0)]
+        tail = [0.5] if self.threshold_us > 0.0 else []
+        return [np.array([math.log10(k), ti, -3.0, math.log10(20.0)] + tail)
+                for k in (2.0, 8.0, 30.0)]
 
 
 def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30.0, 50.0),
@@ -416,7 +438,7 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
          angle_max_deg: Optional[float] = None, variants: Sequence[PlantVariant] = NOMINAL,
          noise_deg: float = 0.0, seed: int = 0, duration_s: float = 6.0,
          slew_us_per_s: float = 0.0, max_evaluations: int = 300,
-         weights: CostWeights = CostWeights()) -> TuneResult:
+         weights: CostWeights = CostWeights(), offset: bool = False) -> TuneResult:
     """
     Choose (Kp, Ki, Kd, N) on the model for steps to ``references`` (see module docstring).
 
@@ -435,9 +457,12 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
     :param slew_us_per_s: slew limit of the controller (us/s, 0: none).
     :param max_evaluations: cost evaluations in total, shared by the starting points.
     :param weights: the cost weights.
-    :returns: the best gains, with metrics predicted on the nominal model (no
-        variant, no noise) over 10 s steps.
-    :raises ConfigError: for a bad mode, references outside the model's reach or budget.
+    :param offset: also tune the dead-zone offset (0 to the model's recruitment
+        threshold, :meth:`WienerModel.threshold_us`); only without feedforward.
+    :returns: the best gains (and offset), with metrics predicted on the nominal model
+        (no variant, no noise) over 10 s steps.
+    :raises ConfigError: for a bad mode, references outside the model's reach or budget,
+        or an offset asked for with feedforward.
     """
     if mode not in MODES:
         raise ConfigError(f'mode={mode!r} is unknown: allowed ' + ', '.join(MODES))
@@ -451,11 +476,14 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
                           'PlantVariant')
     started = time.perf_counter()
     ff = (mode == 'wiener') if feedforward is None else bool(feedforward)
+    if offset and ff:
+        raise ConfigError('offset=True needs feedforward=False: the static inverse already '
+                          'covers the dead zone')
     angle_max = min(90.0, model.sigmoid.a_deg) if angle_max_deg is None else angle_max_deg
     base = WienerPidConfig(gains=PidGains(1.0), pw_max_us=pw_max_us, angle_max_deg=angle_max,
                            feedforward=ff, slew_us_per_s=slew_us_per_s, mode=mode)
     problem = _Problem(model, base, references, variants, noise_deg, seed, duration_s,
-                       weights)
+                       weights, model.threshold_us() if offset else 0.0)
     starts = problem.starts()
     per_start = max(5, max_evaluations // len(starts))
     best_theta, best_cost = starts[0], math.inf
@@ -465,16 +493,22 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
                                    'initial_simplex': _simplex(theta0)})
         if result.fun < best_cost:
             best_theta, best_cost = result.x, float(result.fun)
-    gains = problem.gains(best_theta)
-    nominal = [problem.run(gains, _Case(ref, PlantVariant(), None), 10.0)
+    config = problem.config(best_theta)
+    nominal = [problem.run(config, _Case(ref, PlantVariant(), None), 10.0)
                for ref in references]
-    return TuneResult(gains=gains, mode=mode, feedforward=ff, cost=best_cost,
+    return TuneResult(gains=config.gains, mode=mode, feedforward=ff, cost=best_cost,
                       metrics=tuple(run.metrics() for run in nominal),
                       evaluations=problem.evaluations,
-                      elapsed_s=time.perf_counter() - started)
+                      elapsed_s=time.perf_counter() - started, offset_us=config.offset_us)
 
 
 def _simplex(theta0: np.ndarray) -> np.ndarray:
-    """Return a starting simplex with steps of half a decade (k, Ti, N) and one (Td)."""
-    steps = np.array([0.5, 0.5, 1.0, 0.5])
-    return np.vstack([theta0] + [theta0 + np.eye(4)[i] * steps[i] for i in range(4)])
+    """
+    Return a starting simplex.
+
+    Steps of half a decade (k, Ti, N), one decade (Td) and, when the offset is tuned,
+    0.3 of the threshold (f).
+    """
+    steps = np.array([0.5, 0.5, 1.0, 0.5, 0.3])[:len(theta0)]
+    eye = np.eye(len(theta0))
+    return np.vstack([theta0] + [theta0 + eye[i] * steps[i] for i in range(len(theta0))])

@@ -363,6 +363,22 @@ class WienerModel:
         u = np.clip(u, 0.0, PW_HARD_MAX_US)
         return float(u) if np.ndim(u) == 0 else u
 
+    def threshold_us(self, fraction: float = 0.05) -> float:
+        """
+        Return the model's recruitment threshold pulse width (us).
+
+        That is the constant pulse width whose steady-state angle is the rest angle
+        plus ``fraction`` of the span to the ceiling. With the default 5 % this is
+        the model's analog of Table 1's pw_thresh (the pulse width where the ramp's
+        angle first exceeds 5 %).
+
+        :raises ModelError: unless 0 < fraction < 1.
+        """
+        if not (isinstance(fraction, float) and 0.0 < fraction < 1.0):
+            raise ModelError(f'fraction={fraction!r} is out of range: allowed 0 < f < 1')
+        rest = self.rest_angle_deg
+        return float(self.static_inverse(rest + fraction * (self.sigmoid.a_deg - rest)))
+
     @classmethod
     def from_subject(cls, subject_or_values: Union[Subject, Mapping[str, Any]]) -> 'WienerModel':
         """

@@ -26,7 +26,11 @@ What a real controller needs beyond the paper, all here:
 * derivative on the measurement (no kick on a reference step), bumpless gain and
   feedforward changes (:meth:`WienerPid.reconfigure`);
 * optional feedforward u_ff = the static inverse of the reference
-  (:meth:`WienerModel.static_inverse`, us);
+  (:meth:`WienerModel.static_inverse`, us), or instead a dead-zone offset: a
+  constant pulse width (``offset_us``, below the recruitment threshold) under the
+  PID while the reference is above 0 deg, so the PID does not spend the first
+  few hundred ms integrating through the threshold where the muscle does not
+  answer (dead-zone compensation, a common FES practice);
 * an optional slew limit on rises (us/s): each step the output may grow by at
   most slew * dt (a gentler onset); it may always fall at once (safety first);
 * a NaN or infinite input gives 0 us and a reset, never an exception or a NaN.
@@ -60,6 +64,8 @@ class WienerPidConfig:
     :param pw_max_us: output ceiling (us), 0 < pw_max <= 350.
     :param angle_max_deg: references are clamped to [0, angle_max] (deg).
     :param feedforward: add the static inverse of the reference (us).
+    :param offset_us: dead-zone offset (us), added while the reference is above 0 deg;
+        0 <= offset < pw_max, and only without feedforward (which covers the dead zone).
     :param slew_us_per_s: largest output rise per second (us/s; falls are never limited);
         0 disables it.
     :param margin_deg: clamp margin of the sigmoid inverse (deg).
@@ -80,6 +86,7 @@ class WienerPidConfig:
     mode: str = 'wiener'
     anti_windup: str = 'conditional'
     tracking_time_s: Optional[float] = None
+    offset_us: float = 0.0
 
     def __post_init__(self) -> None:
         """Check ranges; every message names the field and its allowed range."""
@@ -101,6 +108,15 @@ class WienerPidConfig:
             object.__setattr__(self, name, float(value))
         if not isinstance(self.feedforward, bool):
             raise ConfigError(f'feedforward={self.feedforward!r} must be true or false')
+        offset = self.offset_us
+        if isinstance(offset, bool) or not isinstance(offset, (int, float)) \
+                or not (math.isfinite(offset) and 0.0 <= offset < self.pw_max_us):
+            raise ConfigError(f'offset_us={offset!r} is out of range: allowed 0 up to below '
+                              f'pw_max_us={self.pw_max_us:g} us')
+        if offset > 0.0 and self.feedforward:
+            raise ConfigError(f'offset_us={offset!r} needs feedforward=false: the static '
+                              'inverse already covers the dead zone')
+        object.__setattr__(self, 'offset_us', float(offset))
         if self.mode not in MODES:
             raise ConfigError(f'mode={self.mode!r} is unknown: allowed ' + ', '.join(MODES))
         if self.anti_windup not in ANTI_WINDUP:
@@ -123,7 +139,8 @@ class WienerPidConfig:
                      angle_max_deg=values['safety.angle_max_deg'],
                      feedforward=bool(values.get('control.feedforward', True)),
                      slew_us_per_s=values.get('control.slew_us_per_s', 0.0),
-                     mode=values.get('control.mode', 'wiener'))
+                     mode=values.get('control.mode', 'wiener'),
+                     offset_us=values.get('control.offset_us', 0.0))
         return replace(config, **overrides) if overrides else config
 
 
@@ -262,7 +279,8 @@ class WienerPid:
         Apply a new configuration live, bumplessly.
 
         Gain changes keep the unsaturated output continuous (:meth:`Pid.set_gains`);
-        switching feedforward on or off moves the difference into the integral.
+        switching feedforward on or off, or changing the offset, moves the difference
+        into the integral.
         A change of mode, pw_max, anti-windup or tracking time resets the controller.
         """
         self._check_model(config)
@@ -279,7 +297,8 @@ class WienerPid:
             self.reset()
             return
         self._pid.set_gains(config.gains)
-        if self._stepped and old.feedforward != config.feedforward:
+        if self._stepped and (old.feedforward, old.offset_us) != (config.feedforward,
+                                                                  config.offset_us):
             new_ff = self._map.forward(self._feedforward(self._last_reference))
             self._pid.shift_integral(self._last_ff - new_ff)
             self._last_ff = new_ff
@@ -303,8 +322,9 @@ class WienerPid:
         return min(max(reference_deg, 0.0), self._config.angle_max_deg)
 
     def _feedforward(self, reference_deg: float) -> float:
+        """Return the static inverse of the reference, or the dead-zone offset (us)."""
         if not self._config.feedforward:
-            return 0.0
+            return self._config.offset_us if reference_deg > 0.0 else 0.0
         cached_ref, cached_ff = self._ff_cache
         if cached_ref != reference_deg:
             cached_ff = float(self._model.static_inverse(reference_deg, self._config.margin_deg))
