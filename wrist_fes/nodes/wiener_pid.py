@@ -34,7 +34,7 @@ yet) or after it cleared (stale or excessive angle). A NaN/inf reference is
 rejected; one outside [0, angle_max] is clamped with a warning.
 
 Parameters are declared from :data:`wrist_fes.core.subject.SCHEMA` (the subject
-file's dotted keys). ``control.*`` (kp, ki, kd, n, feedforward, slew_us_per_s)
+file's dotted keys). ``control.*`` (kp, ki, kd, n, feedforward, slew_us_per_s, offset_us)
 change live with ``ros2 param set`` (validated; the gain change is bumpless);
 ``control.mode`` (wiener: the Fig. 3 law; plain: PID on degrees, gains in us per
 deg), ``model.*``, ``stimulation.*``, ``safety.*`` and ``subject.id`` are read-only.
@@ -70,6 +70,7 @@ from wrist_fes.core.wiener import WienerModel
 from wrist_fes.core.wiener_pid import (ControlStep, Guard, WAIT_CAUSES, WienerPid,
                                        WienerPidConfig)
 from wrist_fes.nodes import conversions
+from wrist_fes.nodes.spinning import spin_until_shutdown
 
 CONTROL_PERIOD_S = 0.02  # the paper's sample time: 50 Hz
 MIN_STEP_INTERVAL_S = 0.015  # step on the first angle at least this long after the last step
@@ -78,7 +79,7 @@ MAX_DT_S = 0.1  # a longer gap since the last step restarts with the nominal per
 STATE_FIELDS = ('reference_deg', 'measurement_deg', 'x_ref', 'x_meas', 'error', 'p', 'i', 'd',
                 'feedforward_us', 'output_us', 'angle_age_s')
 LIVE_KEYS = ('control.kp', 'control.ki', 'control.kd', 'control.n', 'control.feedforward',
-             'control.slew_us_per_s')
+             'control.slew_us_per_s', 'control.offset_us')
 EXIT_CONFIG = 2
 
 
@@ -131,7 +132,8 @@ class WienerPidNode(Node):
         self.get_logger().info(
             f'wiener_pid for {subject["subject.id"]}: mode {self._controller.config.mode}, '
             f'kp {g.kp:g}, ki {g.ki:g}, kd {g.kd:g}, '
-            f'N {g.n:g}, feedforward {self._controller.config.feedforward}, pw_max '
+            f'N {g.n:g}, feedforward {self._controller.config.feedforward}, offset '
+            f'{self._controller.config.offset_us:g} us, pw_max '
             f'{subject["stimulation.pw_max_us"]:g} us, angle_max '
             f'{subject["safety.angle_max_deg"]:g} deg, feedback timeout '
             f'{subject["safety.feedback_timeout_s"]:g} s; 0 us until armed and a reference')
@@ -168,7 +170,8 @@ class WienerPidNode(Node):
                              gains=PidGains(values['control.kp'], values['control.ki'],
                                             values['control.kd'], values['control.n']),
                              feedforward=values['control.feedforward'],
-                             slew_us_per_s=values['control.slew_us_per_s'])
+                             slew_us_per_s=values['control.slew_us_per_s'],
+                             offset_us=values['control.offset_us'])
         except (ConfigError, TypeError) as err:
             return SetParametersResult(successful=False, reason=str(err))
         self._controller.reconfigure(config)
@@ -310,6 +313,7 @@ class WienerPidNode(Node):
             'output_us': 'none' if last is None else f'{last.output_us:.1f}',
             'steps': self._steps, 'kp': g.kp, 'ki': g.ki, 'kd': g.kd, 'n': g.n,
             'feedforward': self._controller.config.feedforward,
+            'offset_us': self._controller.config.offset_us,
         }
         self._diag_pub.publish(conversions.diagnostic_array_msg(
             self.get_clock().now().to_msg(),
@@ -337,7 +341,7 @@ def main(args=None) -> int:
         node = WienerPidNode()
         if not spinning['stop']:
             spinning['now'] = True
-            rclpy.spin(node)
+            spin_until_shutdown(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (WristFesError, ParameterException) as err:
