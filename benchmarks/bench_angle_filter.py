@@ -11,6 +11,12 @@ each starting with ``CAL_S`` seconds at rest (the calibration window):
 * tracking: a PI on the TRUE angle (the filter is not in the loop) through 10 s at
   30 deg, 3 s rest, 10 s at 50 deg, 3 s rest.
 
+In-situ offsets (issue 4): a third run per seed is a whole session on one rig: rest,
+``n`` identification ramps with ``SESSION_REST_S`` rests, rest, then the tracking profile.
+Right before tracking (at rest) the filter is recalibrated as the node's calibrate
+service does (:func:`calibrate_at_rest`): bias + tare only, or also the accelerometer
+offsets fitted to the ramps' arc (:class:`ArcAccumulator`), or with the bench offsets.
+
 Every filter sees the same samples. Errors are taken over every sample after the
 calibration window: against the true angle without tare, and against the true angle
 minus its mean over the calibration window with tare (the tare makes rest read 0 deg).
@@ -37,8 +43,8 @@ import imufusion
 import numpy as np
 
 from wrist_fes.core.complementary import (
-    accel_offsets_from_flips, apply_calibration, BiasCalibrator, FilterConfig, FilterState,
-    update)
+    accel_offsets_from_flips, apply_calibration, ArcAccumulator, BiasCalibrator,
+    calibrate_at_rest, FilterConfig, FilterState, update)
 from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
 from wrist_fes.core.mpu6050 import Mpu6050Model
 from wrist_fes.core.ramp import ramp_profile
@@ -49,6 +55,7 @@ DT = 0.01
 ALPHAS = (0.90, 0.95, 0.98, 0.99)
 PI_KP, PI_KI, PI_U0 = 3.0, 6.0, 150.0  # us/deg, us/(deg s), us: a plain PI, tuned by hand
 TRACKING = ((30.0, 10.0), (None, 3.0), (50.0, 10.0), (None, 3.0))  # (reference deg, s)
+SESSION_REST_S = 4.0  # rest between the session's ramps (the quick demo's), s
 
 
 @dataclass(frozen=True)
@@ -129,6 +136,111 @@ def record_tracking(seed: int) -> Recording:
                 integral += error * 0.02  # conditional integration (anti-windup)
             _period(rig, min(max(u, 0.0), 350.0), samples)
     return _finish(samples, n_cal, seed)
+
+
+def _track(rig: VirtualRig, samples: List[Tuple[ImuReading, float]]) -> None:
+    """Run the tracking profile under the PI on the true angle."""
+    for reference, seconds in TRACKING:
+        integral = 0.0
+        for _ in range(int(seconds * 50)):
+            if reference is None:
+                _period(rig, 0.0, samples)
+                continue
+            error = reference - rig.true_angle_deg
+            u = PI_U0 + PI_KP * error + PI_KI * integral
+            if 0.0 < u < 350.0 or (u >= 350.0 and error < 0) or (u <= 0.0 and error > 0):
+                integral += error * 0.02  # conditional integration (anti-windup)
+            _period(rig, min(max(u, 0.0), 350.0), samples)
+
+
+@dataclass(frozen=True)
+class Session:
+    """Rest, ramps, rest, tracking on one rig; ``track_start``: first tracking sample."""
+
+    readings: List[ImuReading]
+    truth_deg: np.ndarray
+    n_cal: int
+    track_start: int
+    bench_offsets_g: Tuple[float, float, float]
+    true_offsets_g: Tuple[float, float, float]
+
+
+def record_session(seed: int, n_ramps: int) -> Session:
+    """Rest (start-up calibration), ``n_ramps`` ramps, rest, then the tracking run."""
+    rig = VirtualRig(subject='S1', seed=seed)
+    samples: List[Tuple[ImuReading, float]] = []
+    for _ in range(int(CAL_S * 50)):
+        _period(rig, 0.0, samples)
+    n_cal = len(samples)
+    for k in range(n_ramps):
+        for pw in ramp_profile():
+            _period(rig, float(pw), samples)
+        for _ in range(int(SESSION_REST_S * 50)):
+            _period(rig, 0.0, samples)
+    for _ in range(int(CAL_S * 50)):  # the rest window of the calibrate call
+        _period(rig, 0.0, samples)
+    track_start = len(samples)
+    _track(rig, samples)
+    return Session([s for s, _ in samples], np.array([t for _, t in samples]), n_cal,
+                   track_start, bench_offsets(seed), rig.imu.accel_offset_g)
+
+
+def run_session(rec: Session, offsets: str):
+    """
+    Run the session as the node does; recalibrate at rest right before tracking.
+
+    :param offsets: 'none' (bias + tare only), 'arc' (plus the arc offsets) or 'bench'.
+    :returns: (angle per sample after track_start, NaN where not valid; the arc fit).
+    """
+    config = FilterConfig(accel_offset_g=rec.bench_offsets_g if offsets == 'bench'
+                          else (0.0, 0.0, 0.0))
+    calibrator = BiasCalibrator(config, CAL_S)
+    arc = ArcAccumulator(config) if offsets == 'arc' else None
+    state = FilterState()
+    out = np.full(len(rec.readings) - rec.track_start, np.nan)
+    fit = None
+    for i, reading in enumerate(rec.readings):
+        calibrator.add(reading)
+        if arc is not None:
+            arc.add(reading, state.bias_rad_s)
+        state, result = update(config, state, reading)
+        if i == rec.n_cal - 1 or i == rec.track_start - 1:
+            done = calibrate_at_rest(config, calibrator, arc, offsets_fixed=offsets == 'bench')
+            assert done.ok, done.calibration.reason
+            config = done.config
+            calibrator.config = config
+            state = apply_calibration(state, done.calibration)
+            fit = done.arc if done.arc is not None else fit
+        elif i >= rec.track_start and result.valid:
+            out[i - rec.track_start] = result.angle_deg
+    return out, fit
+
+
+def session_rows(seeds: Sequence[int], n_ramps: int) -> List[Tuple[str, List[float]]]:
+    """Return (workflow, [track rmse, track max, |dx| mg, |dz| mg, span, fits ok])."""
+    sessions = [record_session(s, n_ramps) for s in seeds]
+    rows = []
+    for name, mode in (('default (alpha 0.95, bias + tare)', 'none'),
+                       ('default + arc offsets from the ramps', 'arc'),
+                       ('default + bench offsets (four poses)', 'bench')):
+        per_seed = []
+        for rec in sessions:
+            est, fit = run_session(rec, mode)
+            window = rec.truth_deg[rec.track_start - rec.n_cal:rec.track_start]
+            truth = rec.truth_deg[rec.track_start:] - float(window.mean())
+            ok = np.isfinite(est)
+            err = est[ok] - truth[ok]
+            used = (fit.offset_g if mode == 'arc' and fit is not None and fit.ok
+                    else rec.bench_offsets_g if mode == 'bench' else (0.0, 0.0, 0.0))
+            per_seed.append((float(np.sqrt(np.mean(err ** 2))), float(np.max(np.abs(err))),
+                             1e3 * abs(used[0] - rec.true_offsets_g[0]),
+                             1e3 * abs(used[2] - rec.true_offsets_g[2]),
+                             fit.span_deg if fit is not None else math.nan,
+                             1.0 if fit is not None and fit.ok else 0.0))
+        medians = [statistics.median(c) for c in zip(*per_seed[:])]
+        medians[5] = sum(p[5] for p in per_seed)  # fits ok: a count, not a median
+        rows.append((name, medians))
+    return rows
 
 
 def run_ours(rec: Recording, alpha: float, calibrate: bool, offsets: bool = False,
@@ -416,6 +528,20 @@ def main(argv=None) -> int:
     print('|---|---|---|---|---|---|')
     for name, mode, (rr, rm, tr, tm) in accuracy_rows(seeds):
         print(f'| {name} | {mode} | {rr:.3f} | {rm:.2f} | {tr:.3f} | {tm:.2f} |')
+    n_ramps = 3 if args.quick else 5
+    print(f'\n## In-situ accelerometer offsets: session of {n_ramps} identification ramps, then '
+          f'tracking (S1, seeds {seeds}, median over seeds)\n')
+    print('One rig per seed: 2 s rest (start-up calibration), the ramps with '
+          f'{SESSION_REST_S:g} s rests, 2 s rest, calibrate at rest (as angle_filter/calibrate),'
+          ' then the tracking run. Errors in deg over the tracking run, against the truth '
+          'minus its mean over the calibrate window; offset errors |fitted - true| in mg.\n')
+    print('| workflow | tracking RMSE | tracking max | offset error x (mg) | '
+          'offset error z (mg) | arc span (deg) | arc fits ok |')
+    print('|---|---|---|---|---|---|---|')
+    for name, (tr, tm, ex, ez, span, n_ok) in session_rows(seeds, n_ramps):
+        span_text = '-' if math.isnan(span) else f'{span:.1f}'
+        fits = f'{int(n_ok)} / {len(seeds)}' if 'arc' in name else '-'
+        print(f'| {name} | {tr:.3f} | {tm:.2f} | {ex:.1f} | {ez:.1f} | {span_text} | {fits} |')
     n, repeats = (5000, 3) if args.quick else (20000, 7)
     print(f'\n## Cost per sample ({n} samples, median of {repeats} runs)\n')
     print('| filter | us per sample |')

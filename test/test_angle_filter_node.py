@@ -9,6 +9,7 @@ The test process plays the bridge: it publishes sensor_msgs/Imu with synthetic s
 """
 
 import math
+import re
 import time
 from typing import List, Tuple
 
@@ -37,11 +38,12 @@ def stamp_ns(k: int) -> int:
     return T0_SEC * 1_000_000_000 + T0_NSEC + k * 10_000_000
 
 
-def imu_msg(k: int, angle_deg: float, rate_dps: float = 0.0, nan: bool = False) -> Imu:
-    """Return an Imu message at flexion ``angle_deg`` of the project's axis convention."""
+def imu_msg(k: int, angle_deg: float, rate_dps: float = 0.0, nan: bool = False,
+            offset_g=(0.0, 0.0, 0.0)) -> Imu:
+    """Return an Imu message at flexion ``angle_deg``; ``offset_g``: zero-g offsets (g)."""
     th = math.radians(angle_deg)
-    ax = math.nan if nan else G * math.sin(th)
-    reading = ImuReading(0.0, (ax, 0.0, G * math.cos(th)),
+    ax = math.nan if nan else G * (math.sin(th) + offset_g[0])
+    reading = ImuReading(0.0, (ax, G * offset_g[1], G * (math.cos(th) + offset_g[2])),
                          (0.0, math.radians(rate_dps) + BIAS_RAD_S, 0.0))
     msg = imu_msg_from_reading(reading, 'imu_link', 1e-4, 1e-6)
     ns = stamp_ns(k)
@@ -63,6 +65,7 @@ class Bench(Node):
         self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics, 10)
         self.client = self.create_client(Trigger, 'angle_filter/calibrate')
         self.k = 0
+        self.offset_g = (0.0, 0.0, 0.0)  # zero-g offsets of the simulated sensor, g
 
     def _on_angle(self, msg: Float64) -> None:
         self.angles.append(msg.data)
@@ -108,7 +111,7 @@ class Bench(Node):
                 break
             angle = angle_deg(self.k) if callable(angle_deg) else angle_deg
             rate = rate_dps(self.k) if callable(rate_dps) else rate_dps
-            self.pub.publish(imu_msg(self.k, angle, rate, nan))
+            self.pub.publish(imu_msg(self.k, angle, rate, nan, self.offset_g))
             sent.append(stamp_ns(self.k))
             self.k += 1
             next_t += DT  # 100 Hz, as the bridge; replies are taken in while waiting
@@ -242,3 +245,93 @@ def test_default_parameters_give_the_paper_filter():
 def test_parameter_mapping_rejects_bad_values_naming_them(name, value, text):
     with pytest.raises(ConfigError, match=text):
         config_from_parameters({**_defaults(), name: value})
+
+
+SENSOR_OFFSET_G = (0.025, 0.0, -0.040)
+
+
+def hold(bench: Bench, angle_deg: float) -> float:
+    """Hold ``angle_deg`` for 2 s (10 filter time constants); return the last angle."""
+    held = bench.feed(200, angle_deg)
+    assert bench.wait_echo(held[-1])
+    return bench.angles[-1]
+
+
+def feed_slow_arc(bench: Bench, peak_deg: float = 60.0, rate_dps: float = 30.0) -> float:
+    """
+    Flex slowly 0 -> peak -> 0 deg (what the identification ramps do), then rest 1 s.
+
+    The gyro reads the same motion as the accelerometer (a physical movement).
+
+    :returns: the angle published at the end of 1 s at the peak (deg).
+    """
+    n = int(round(peak_deg / rate_dps * 100))
+    k0 = bench.k
+    bench.feed(n, lambda k: rate_dps * (k - k0) * DT, rate_dps)
+    top = bench.feed(100, peak_deg)
+    assert bench.wait_echo(top[-1])
+    at_peak = bench.angles[-1]
+    k1 = bench.k
+    bench.feed(n, lambda k: peak_deg - rate_dps * (k - k1) * DT, -rate_dps)
+    still = bench.feed(100, 0.0)
+    assert bench.wait_echo(still[-1])
+    return at_peak
+
+
+@pytest.mark.ros
+def test_calibrate_applies_arc_offsets_and_rest_stays_zero(procs, bench):
+    proc = start_filter(procs)
+    bench.wait_connected()
+    bench.offset_g = SENSOR_OFFSET_G
+    bench.feed_rest_until_calibrated(0.0)
+    assert abs(feed_slow_arc(bench) - 60.0) > 1.0  # the offsets bend the angle at 60 deg
+    answer = bench.calibrate()
+    assert answer.success, answer.message
+    found = re.search(r'accel offsets from the arc applied: x ([-+.\d]+) mg, y ([-+.\d]+) mg, '
+                      r'z ([-+.\d]+) mg \(span ([.\d]+) deg', answer.message)
+    assert found, answer.message
+    x, y, z, span = (float(v) for v in found.groups())
+    assert x == pytest.approx(25.0, abs=1.0) and z == pytest.approx(-40.0, abs=1.0)
+    assert y == 0.0 and span == pytest.approx(60.0, abs=2.0)
+    proc.wait_for(r'angle_filter/calibrate: calibrated: .*accel offsets from the arc applied')
+    rest = bench.feed(30, 0.0)
+    assert bench.wait_echo(rest[-1])
+    assert bench.angles[-1] == pytest.approx(0.0, abs=0.05)  # no jump at rest
+    assert hold(bench, 40.0) == pytest.approx(40.0, abs=0.1)
+    assert bench.spin_until(lambda: bench.diagnostics and bench.diagnostics[-1].get(
+        'accel_offsets_source') == 'arc', 3.0)
+    last = bench.diagnostics[-1]
+    assert last['arc_offsets'] == 'arc offsets on' and 'applied' in last['arc_last_calibrate']
+
+
+@pytest.mark.ros
+def test_bench_offsets_parameter_wins_over_the_arc(procs, bench):
+    proc = procs.start('angle_filter', [
+        'angle_filter', '--ros-args', '-p', 'calibration_s:=0.5',
+        '-p', 'accel_offset_g:=[0.025, 0.0, -0.04]'])
+    proc.wait_for(r'angle_filter ready.*arc offsets not applied: accel_offset_g is set')
+    bench.wait_connected()
+    bench.offset_g = SENSOR_OFFSET_G
+    bench.feed_rest_until_calibrated(0.0)
+    feed_slow_arc(bench)
+    answer = bench.calibrate()
+    assert answer.success, answer.message
+    assert 'arc offsets not applied: accel_offset_g is set' in answer.message
+    assert 'applied: x' not in answer.message
+    assert hold(bench, 40.0) == pytest.approx(40.0, abs=0.1)
+    assert bench.spin_until(lambda: bench.diagnostics and bench.diagnostics[-1].get(
+        'accel_offsets_source') == 'parameter', 3.0)
+    assert bench.diagnostics[-1]['accel_offset_mg'] == '+25.0, +0.0, -40.0'
+
+
+@pytest.mark.ros
+def test_calibrate_without_enough_arc_keeps_offsets_and_says_why(procs, bench):
+    start_filter(procs)
+    bench.wait_connected()
+    bench.offset_g = SENSOR_OFFSET_G
+    bench.feed_rest_until_calibrated(0.0)
+    feed_slow_arc(bench, peak_deg=20.0)  # 20 deg: below the 30 deg the fit needs
+    answer = bench.calibrate()
+    assert answer.success, answer.message
+    assert 'arc offsets not applied: not enough arc' in answer.message
+    assert abs(hold(bench, 40.0) - 40.0) > 0.5  # offsets unchanged (none)

@@ -10,8 +10,9 @@ from hypothesis import given, settings, strategies as st
 import pytest
 
 from wrist_fes.core.complementary import (
-    accel_angle_rad, accel_offsets_from_flips, apply_calibration, BiasCalibrator,
-    CalibrationResult, FilterConfig, FilterState, run, Status, update)
+    accel_angle_rad, accel_offsets_from_arc, accel_offsets_from_flips, apply_calibration,
+    ArcAccumulator, BiasCalibrator, calibrate_at_rest, CalibrationResult, FilterConfig,
+    FilterState, run, Status, update)
 from wrist_fes.core.errors import ConfigError
 from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
 from wrist_fes.core.rig import VirtualRig
@@ -451,3 +452,234 @@ def test_flipped_mounting_with_sign_minus_one_reads_the_same(angle_deg, rate_dps
         sm, om = update(minus, sm, flipped)
         assert om.angle_deg == pytest.approx(op.angle_deg, abs=1e-9)
         assert om.rate_dps == pytest.approx(op.rate_dps, abs=1e-9)
+
+
+# --- accelerometer offsets from the flexion arc ---------------------------------------
+
+ARC_OFFSET = (0.021, 0.0, -0.037)  # g: x, (y not observable), z
+
+
+def arc_session(offset=ARC_OFFSET, scale: float = 1.0, peak_deg: float = 70.0,
+                rate_dps: float = 10.0, ramps: int = 3, noise_g: float = 0.0,
+                tremor_deg: float = 0.0, radius_m: float = 0.07, seed: int = 1):
+    """
+    Return readings of rest, ``ramps`` slow flexions 0 -> peak -> 0 deg, rest (100 Hz).
+
+    The accelerometer reads ``scale`` times gravity plus the hand's tangential and
+    centripetal acceleration at ``radius_m``, plus ``offset`` (g) and white noise; an
+    optional 9.5 Hz tremor of ``tremor_deg`` rides on the angle.
+    """
+    rng = random.Random(seed)
+    angles = [0.0] * 200
+    for _ in range(ramps):
+        n = int(round(peak_deg / rate_dps / DT))
+        angles += [peak_deg * k / n for k in range(n)] + [peak_deg] * 100
+        angles += [peak_deg * (1.0 - k / n) for k in range(n)] + [0.0] * 200
+    w = 2.0 * math.pi * 9.5
+    out = []
+    for k, base in enumerate(angles):
+        t = k * DT
+        th = math.radians(base + tremor_deg * math.sin(w * t))
+        prev, nxt = angles[max(k - 1, 0)], angles[min(k + 1, len(angles) - 1)]
+        rate = math.radians((nxt - prev) / (2 * DT) + tremor_deg * w * math.cos(w * t))
+        acc = math.radians((nxt - 2 * base + prev) / DT ** 2 - tremor_deg * w * w
+                           * math.sin(w * t))
+        fx = scale * math.sin(th) + radius_m * rate * rate / G
+        fz = scale * math.cos(th) - radius_m * acc / G
+        out.append(ImuReading(t, tuple(G * (f + o + rng.gauss(0.0, noise_g))
+                                       for f, o in zip((fx, 0.0, fz), offset)),
+                              (0.0, rate, 0.0)))
+    return out
+
+
+def accumulate(readings, **kwargs) -> ArcAccumulator:
+    arc = ArcAccumulator(FilterConfig(), **kwargs)
+    for r in readings:
+        arc.add(r)
+    return arc
+
+
+@pytest.mark.parametrize('scale', [0.97, 1.0, 1.03])
+def test_arc_fit_recovers_offsets_with_noise_tremor_and_scale_error(scale):
+    readings = arc_session(scale=scale, noise_g=0.0027, tremor_deg=0.07)  # MPU6050 noise
+    fit = accumulate(readings).fit()
+    assert fit.ok, fit.reason
+    assert abs(fit.offset_g[0] - ARC_OFFSET[0]) < 0.003
+    assert abs(fit.offset_g[2] - ARC_OFFSET[2]) < 0.003
+    assert fit.offset_g[1] == 0.0
+    assert fit.radius_g == pytest.approx(scale, abs=0.004)
+    assert fit.span_deg == pytest.approx(70.0, abs=3.0)
+    assert fit.residual_g < 0.002
+
+
+@pytest.mark.parametrize('scale', [0.97, 1.03])
+def test_free_radius_fit_is_exact_on_a_scaled_circle(scale):
+    pts = [tuple(G * v for v in (scale * math.sin(th) + ARC_OFFSET[0], 0.0,
+                                 scale * math.cos(th) + ARC_OFFSET[2]))
+           for th in (math.radians(a) for a in range(0, 61))]
+    fit = accel_offsets_from_arc(FilterConfig(), pts, out_of_plane_offset_g=0.004)
+    assert fit.ok, fit.reason
+    assert fit.offset_g == pytest.approx((ARC_OFFSET[0], 0.004, ARC_OFFSET[2]), abs=1e-9)
+    assert fit.radius_g == pytest.approx(scale, abs=1e-9)
+    assert fit.span_deg == pytest.approx(60.0, abs=1e-6)
+    # A fit with the radius fixed at 1 g would be wrong by about the scale error:
+    # the offsets it implies put these points 30 mg off a unit circle.
+    assert abs(fit.radius_g - 1.0) > 0.02
+
+
+def test_tremor_without_smoothing_would_bias_the_fit():
+    # The same session with a 1-sample "moving average" keeps the tremor's acceleration.
+    readings = arc_session(tremor_deg=0.3)
+    smoothed = accumulate(readings).fit()
+    raw = accumulate(readings, smooth_s=0.02, max_angular_accel_dps2=1e5).fit()
+    assert smoothed.ok, smoothed.reason
+    err = max(abs(smoothed.offset_g[0] - ARC_OFFSET[0]), abs(smoothed.offset_g[2]
+                                                             - ARC_OFFSET[2]))
+    err_raw = max(abs(raw.offset_g[0] - ARC_OFFSET[0]), abs(raw.offset_g[2] - ARC_OFFSET[2]))
+    assert err < 0.003 and err_raw > 2 * err
+
+
+def test_arc_fit_refuses_a_short_arc_naming_the_span():
+    fit = accumulate(arc_session(peak_deg=20.0)).fit()
+    assert not fit.ok and not fit.enough_arc
+    assert fit.reason.startswith('not enough arc: span 2')
+    assert 'need at least 30 deg' in fit.reason
+
+
+def test_arc_fit_refuses_too_few_samples():
+    pts = [(G * math.sin(th), 0.0, G * math.cos(th))
+           for th in (math.radians(a) for a in range(0, 60, 6))]
+    fit = accel_offsets_from_arc(FilterConfig(), pts)
+    assert not fit.ok and not fit.enough_arc
+    assert fit.reason.startswith('not enough arc samples: 10 points, need at least 20')
+    assert not accumulate([]).fit().ok
+
+
+def test_arc_fit_refuses_an_implausible_radius():
+    fit = accumulate(arc_session(scale=1.15, offset=(0.0, 0.0, 0.0))).fit()
+    assert not fit.ok and fit.enough_arc
+    assert 'fitted radius 1.1' in fit.reason and '0.9 to 1.1 g' in fit.reason
+    assert fit.radius_g == pytest.approx(1.15, abs=0.005)
+
+
+def test_arc_fit_refuses_points_off_a_circle():
+    rng = random.Random(3)
+    pts = [(G * (math.sin(th) + rng.gauss(0, 0.02)), 0.0, G * (math.cos(th) + rng.gauss(0, 0.02)))
+           for th in (math.radians(a / 2) for a in range(0, 140))]
+    fit = accel_offsets_from_arc(FilterConfig(), pts)
+    assert not fit.ok and fit.enough_arc
+    assert 'fit residual' in fit.reason and 'above 5 mg' in fit.reason
+
+
+def test_arc_fit_refuses_offsets_outside_the_parameter_range():
+    pts = [(G * (math.sin(th) + 0.25), 0.0, G * math.cos(th))
+           for th in (math.radians(a) for a in range(0, 61))]
+    fit = accel_offsets_from_arc(FilterConfig(), pts)
+    assert not fit.ok
+    assert 'offset x = +0.250 g is out of range: allowed [-0.2, 0.2] g' in fit.reason
+
+
+def test_arc_accumulator_rejects_fast_movement():
+    w = 2.0 * math.pi * 1.5  # a 1.5 Hz, +-20 deg swing: far above the rate gates
+    readings = [ImuReading(k * DT, (G * math.sin(math.radians(20.0 * math.sin(w * k * DT))),
+                                    0.0, G * math.cos(math.radians(20.0 * math.sin(w * k * DT)))),
+                           (0.0, math.radians(20.0 * w * math.cos(w * k * DT)), 0.0))
+                for k in range(1000)]
+    arc = accumulate(readings)
+    assert arc.n_rejected_motion > 0.9 * (arc.n_kept + arc.n_rejected_motion)
+
+
+def test_arc_accumulator_memory_stays_bounded_over_a_long_session():
+    arc = ArcAccumulator(FilterConfig(), bin_deg=2.0, bin_memory=50)
+    rng = random.Random(5)
+    angle = 0.0
+    for k in range(60000):  # 10 min at 100 Hz of a slow random walk over +-170 deg
+        angle = max(-170.0, min(170.0, angle + rng.uniform(-0.1, 0.1)))
+        th = math.radians(angle)
+        arc.add(ImuReading(k * DT, (G * math.sin(th), 0.0, G * math.cos(th)), (0.0, 0.0, 0.0)))
+    assert 0 < arc.n_bins <= 180
+    assert len(arc._window) == arc.window_n
+    assert max(arc.weights()) <= 50.0
+    assert arc.n_kept > 50000
+
+
+def test_arc_accumulator_ignores_nonfinite_and_gaps_restart_the_average():
+    arc = ArcAccumulator(FilterConfig())
+    for r in rest(0.0, 1.0, 10.0):
+        arc.add(r)
+    kept = arc.n_kept
+    arc.add(ImuReading(1.0, (math.nan, 0.0, G), (0.0, 0.0, 0.0)))
+    for r in rest(1.01, 0.2, 10.0):  # fewer than a window: nothing new is kept
+        arc.add(r)
+    assert arc.n_kept == kept
+    assert len(arc._window) == 20
+
+
+@pytest.mark.parametrize('field,value', [('smooth_s', 0.0), ('bin_deg', 20.0),
+                                         ('max_rate_dps', 0.0), ('norm_tolerance_g', 2.0)])
+def test_arc_accumulator_rejects_bad_settings_naming_them(field, value):
+    with pytest.raises(ConfigError, match=field):
+        ArcAccumulator(FilterConfig(), **{field: value})
+
+
+def _session_with_rest_window(readings, config=FilterConfig()):
+    calibrator = BiasCalibrator(config, 2.0)
+    arc = ArcAccumulator(config)
+    state = FilterState()
+    for r in readings:
+        calibrator.add(r)
+        arc.add(r)
+        state, _ = update(config, state, r)
+    return calibrator, arc, state
+
+
+def _hold(config, state, t0, angle_deg, seconds=3.0, offset=ARC_OFFSET):
+    th = math.radians(angle_deg)
+    for k in range(int(seconds / DT)):
+        state, out = update(config, state, ImuReading(
+            t0 + k * DT, (G * (math.sin(th) + offset[0]), 0.0, G * (math.cos(th) + offset[2])),
+            (0.0, 0.0, 0.0)))
+    return state, out
+
+
+def test_calibrate_at_rest_applies_arc_offsets_and_keeps_rest_at_zero():
+    readings = arc_session(noise_g=0.0027, tremor_deg=0.07)
+    calibrator, arc, state = _session_with_rest_window(readings)
+    done = calibrate_at_rest(FilterConfig(), calibrator, arc)
+    assert done.ok and done.arc_applied, done.arc_note
+    assert done.config.accel_offset_g == done.arc.offset_g
+    assert 'accel offsets from the arc applied: x +2' in done.arc_note
+    state = apply_calibration(state, done.calibration)
+    assert state.angle_deg == pytest.approx(0.0, abs=1e-9)
+    t = readings[-1].t_s + DT
+    _, out = _hold(done.config, state, t, 0.0)
+    assert out.angle_deg == pytest.approx(0.0, abs=0.05)
+    _, out = _hold(done.config, state, t, 50.0)
+    assert out.angle_deg == pytest.approx(50.0, abs=0.3)
+    # ... where the same calibration without the arc offsets is off by over a degree:
+    plain = calibrate_at_rest(FilterConfig(), calibrator, None)
+    assert not plain.arc_applied and plain.arc_note == 'arc offsets off'
+    _, out = _hold(plain.config, apply_calibration(state, plain.calibration), t, 50.0)
+    assert abs(out.angle_deg - 50.0) > 1.0
+
+
+def test_calibrate_at_rest_keeps_bench_offsets_and_refuses_while_moving():
+    readings = arc_session()
+    bench = FilterConfig(accel_offset_g=ARC_OFFSET)
+    calibrator, arc, _ = _session_with_rest_window(readings, bench)
+    done = calibrate_at_rest(bench, calibrator, arc, offsets_fixed=True)
+    assert done.ok and not done.arc_applied and done.config is bench
+    assert 'accel_offset_g is set' in done.arc_note
+    moving = BiasCalibrator(FilterConfig(), 1.0)
+    for k in range(101):
+        moving.add(sample(k * DT, 5.0 * k * DT, rate_dps=5.0))
+    done = calibrate_at_rest(FilterConfig(), moving, arc)
+    assert not done.ok and not done.arc_applied and done.config == FilterConfig()
+
+
+def test_calibrate_at_rest_reports_a_refused_arc_and_keeps_the_offsets():
+    calibrator, arc, _ = _session_with_rest_window(arc_session(peak_deg=25.0))
+    done = calibrate_at_rest(FilterConfig(), calibrator, arc)
+    assert done.ok and not done.arc_applied
+    assert done.arc_note.startswith('arc offsets not applied: not enough arc: span')
+    assert done.config == FilterConfig()

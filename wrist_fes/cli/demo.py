@@ -156,6 +156,7 @@ class DemoSession:
         self.start_graph()
         self.identify()
         self.fit_and_tune()
+        self.calibrate_angle()
         self.track()
         self.stop_graph()
 
@@ -220,6 +221,22 @@ class DemoSession:
             raise GraphError(f'wrist-fes tune failed ({result.returncode}):\n'
                              f'{result.stderr[-2000:]}')
         self.tune_json = _last_json(result.stdout)
+
+    def calibrate_angle(self) -> None:
+        """
+        Recalibrate the angle at rest (0 us) before tracking: bias, tare, arc offsets.
+
+        angle_filter fits the accelerometer offsets to the identification ramps' arc and
+        applies them here; "not enough arc" is only reported, any other refusal fails.
+        """
+        self.progress.enter('calibrating the angle at rest (bias, tare, arc offsets)')
+        ok, text = self.operator.node.calibrate_angle()
+        print(f'angle_filter/calibrate: {text}', flush=True)
+        if not ok:
+            raise GraphError(f'angle_filter/calibrate refused before tracking: {text}')
+        if 'arc offsets not applied' in text and 'not enough arc' not in text \
+                and 'accel_offset_g is set' not in text:
+            raise GraphError(f'angle_filter/calibrate: the arc offsets were refused: {text}')
 
     def track(self) -> None:
         """Start the controller and run the tracking trials."""

@@ -14,12 +14,21 @@ Start-up: with ``calibration_s`` > 0 nothing is published until the first
 ``calibration_s`` seconds at rest have given a bias and a tare, so every angle the
 controller or the identification ever sees is bias-corrected and tared. The filter
 itself is :mod:`wrist_fes.core.complementary`.
+
+Accelerometer offsets in situ (``arc_offsets``, default true): every reading also goes
+into an :class:`~wrist_fes.core.complementary.ArcAccumulator`, which keeps slow,
+smoothed samples in bins of angle (bounded memory). When ``angle_filter/calibrate``
+succeeds at rest and the circle fit to that arc is good (e.g. after the identification
+ramps), the fitted offsets are applied too and bias and tare are recomputed with them,
+so the angle at rest stays 0 deg. The offsets change nowhere else. The response and the
+log say what was applied (mg, arc span) or why not. A nonzero ``accel_offset_g`` (bench
+calibration) wins: the arc fit is then never applied.
 """
 
 from dataclasses import replace
 import math
 import sys
-from typing import Any, Dict, Tuple
+from typing import Any, Dict, Optional, Tuple
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
@@ -31,8 +40,9 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from wrist_fes.core.complementary import (
-    apply_calibration, BiasCalibrator, CalibrationResult, FilterConfig, FilterCounters,
-    FilterState, update, VALID_STATUSES)
+    apply_calibration, arc_plane_axes, ArcAccumulator, ArcFit, BiasCalibrator,
+    calibrate_at_rest, CalibrationResult, FilterConfig, FilterCounters, FilterState, update,
+    VALID_STATUSES)
 from wrist_fes.core.errors import ConfigError
 from wrist_fes.nodes import conversions
 from wrist_fes.nodes.spinning import spin_until_shutdown
@@ -63,7 +73,11 @@ PARAMETERS: Tuple[Tuple[str, Any, bool, str], ...] = (
      'bench calibration of the sensor (docs/angle_filter.md), g; each in [-0.2, 0.2]'),
     ('accel_norm_timeout_s', 0.5, True, 'norm out of tolerance longer than this: the angle '
      'is not published, s; allowed [0, 60]'),
+    ('arc_offsets', True, False, 'fit the accelerometer offsets to the arc of slow flexion '
+     '(identification ramps) and apply them in angle_filter/calibrate at rest; a nonzero '
+     'accel_offset_g wins; true or false'),
 )
+ARC_FIT_PERIOD_S = 5.0  # diagnostics refit the arc at most this often, s
 PARAMETER_TEXT = {name: text for name, _, _, text in PARAMETERS}
 LIVE = frozenset(name for name, _, live, _ in PARAMETERS if live)
 TROUBLES = ('reinitialised', 'dropped_dt', 'rejected_nonfinite', 'rejected_range',
@@ -108,10 +122,21 @@ class AngleFilterNode(Node):
         :raises ConfigError: if a parameter is of the wrong type or out of range.
         """
         super().__init__('angle_filter')
-        self._config, calibration_s = config_from_parameters(self._declare_parameters())
+        values = self._declare_parameters()
+        self._config, calibration_s = config_from_parameters(values)
+        arc_on = values['arc_offsets']
+        if not isinstance(arc_on, bool):
+            raise ConfigError(f'arc_offsets={arc_on!r} is not allowed: true or false')
         self._state = FilterState()
         self._calibrator = (BiasCalibrator(self._config, calibration_s)
                             if calibration_s > 0.0 else None)
+        self._offsets_fixed = self._config.accel_offset_g != (0.0, 0.0, 0.0)
+        self._offsets_source = 'parameter' if self._offsets_fixed else 'none'
+        self._arc = (ArcAccumulator(self._config)
+                     if arc_on and self._calibrator is not None else None)
+        self._arc_fit: Optional[ArcFit] = None
+        self._arc_fit_t: Optional[float] = None
+        self._arc_note = 'no calibrate call yet'
         self._calibration = 'calibrating' if self._calibrator else 'disabled'
         self._last_calibration = CalibrationResult(False, 'not calibrated')
         self._last_status = None
@@ -133,8 +158,8 @@ class AngleFilterNode(Node):
         self.get_logger().info(
             f'angle_filter ready: alpha {self._config.alpha:g}, accel axis '
             f'{self._config.accel_axis}, gyro axis {self._config.gyro_axis}, sign '
-            f'{self._config.sign:+d}, accel offsets {self._config.accel_offset_g} g; {what}; '
-            'waiting for imu/data_raw')
+            f'{self._config.sign:+d}, accel offsets {self._config.accel_offset_g} g '
+            f'({self._arc_mode()}); {what}; waiting for imu/data_raw')
 
     def _declare_parameters(self) -> Dict[str, Any]:
         values = {}
@@ -152,6 +177,8 @@ class AngleFilterNode(Node):
         self._n_samples += 1
         if self._calibrator is not None:
             self._calibrator.add(reading)
+        if self._arc is not None:
+            self._arc.add(reading, self._state.bias_rad_s)
         self._state, out = update(self._config, self._state, reading)
         self._last_status = out.status
         if self._calibration == 'calibrating':
@@ -189,19 +216,59 @@ class AngleFilterNode(Node):
             response.success = False
             response.message = 'refused: calibration is disabled (calibration_s = 0)'
         else:
-            result = self._calibrator.evaluate()
+            done = calibrate_at_rest(self._config, self._calibrator, self._arc,
+                                     self._offsets_fixed)
+            result = done.calibration
             response.success = result.ok
             if result.ok:
+                if done.arc_applied:  # the only place the offsets ever change
+                    self._config = done.config
+                    self._calibrator.config = done.config
+                    self._offsets_source = 'arc'
+                if done.arc is not None:
+                    self._arc_fit, self._arc_fit_t = done.arc, self._now_s()
+                self._arc_note = done.arc_note
                 self._apply(result)
                 response.message = (f'calibrated: gyro bias {result.bias_dps:+.3f} deg/s, '
-                                    f'tare {result.tare_deg:+.2f} deg')
+                                    f'tare {result.tare_deg:+.2f} deg; {done.arc_note}')
             else:
-                response.message = f'refused: {result.reason}'
+                response.message = f'refused: {result.reason} (offsets unchanged)'
         if response.success:  # one call site per severity: rclpy requires it
             self.get_logger().info(f'angle_filter/calibrate: {response.message}')
         else:
             self.get_logger().warning(f'angle_filter/calibrate: {response.message}')
         return response
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _arc_mode(self) -> str:
+        if self._arc is None:
+            return 'arc offsets off'
+        if self._offsets_fixed:
+            return 'arc offsets not applied: accel_offset_g is set'
+        return 'arc offsets on'
+
+    def _arc_values(self) -> Dict[str, Any]:
+        """Return the arc fit's diagnostic keys (refit at most every ARC_FIT_PERIOD_S)."""
+        values: Dict[str, Any] = {
+            'arc_offsets': self._arc_mode(), 'accel_offsets_source': self._offsets_source,
+            'accel_offset_mg': ', '.join(f'{1e3 * v:+.1f}' for v in self._config.accel_offset_g),
+            'arc_last_calibrate': self._arc_note}
+        if self._arc is None:
+            return values
+        now = self._now_s()
+        if self._arc_fit_t is None or now - self._arc_fit_t >= ARC_FIT_PERIOD_S:
+            j = arc_plane_axes(self._config)[2]
+            self._arc_fit = self._arc.fit(out_of_plane_offset_g=self._config.accel_offset_g[j])
+            self._arc_fit_t = now
+        fit = self._arc_fit
+        values.update({
+            'arc_fit': fit.reason, 'arc_span_deg': f'{fit.span_deg:.1f}',
+            'arc_points': fit.n_samples, 'arc_radius_g': f'{fit.radius_g:.4f}',
+            'arc_residual_mg': f'{1e3 * fit.residual_g:.2f}',
+            'arc_fit_offset_mg': ', '.join(f'{v:+.1f}' for v in fit.offset_mg)})
+        return values
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         changes = {p.name: p.value for p in params if p.name in PARAMETER_TEXT}
@@ -237,6 +304,7 @@ class AngleFilterNode(Node):
             'alpha': self._config.alpha,
             'count_gyro_only': counters.gyro_only,
             **{f'count_{k}': getattr(counters, k) for k in TROUBLES},
+            **self._arc_values(),
         }
         self._diag_pub.publish(conversions.diagnostic_array_msg(
             now.to_msg(), [('angle_filter: wrist angle', 'imu/data_raw', level, message,

@@ -28,6 +28,7 @@ class Operator(Node):
         super().__init__(name)
         self._arm = self.create_client(SetBool, 'stim/arm')
         self._stop = self.create_client(Trigger, 'stim/stop')
+        self._calibrate = self.create_client(Trigger, 'angle_filter/calibrate')
         self._reference = self.create_publisher(Float64, 'wrist/reference', 10)
         self.angle_deg: Optional[float] = None
         self.angle_time: Optional[float] = None
@@ -74,6 +75,10 @@ class Operator(Node):
     def stop(self, timeout_s: float = 3.0) -> Tuple[bool, str]:
         """Call stim/stop."""
         return self._call(self._stop, Trigger.Request(), timeout_s)
+
+    def calibrate_angle(self, timeout_s: float = 5.0) -> Tuple[bool, str]:
+        """Call angle_filter/calibrate (the wrist must be at rest); return (success, message)."""
+        return self._call(self._calibrate, Trigger.Request(), timeout_s)
 
     def node_on_topics(self, name: str, publishes: str, subscribes: str) -> bool:
         """Return True once node ``name`` is seen publishing one topic and subscribing another."""
