@@ -124,17 +124,7 @@ def record_tracking(seed: int) -> Recording:
     for _ in range(int(CAL_S * 50)):
         _period(rig, 0.0, samples)
     n_cal = len(samples)
-    for reference, seconds in TRACKING:
-        integral = 0.0
-        for _ in range(int(seconds * 50)):
-            if reference is None:
-                _period(rig, 0.0, samples)
-                continue
-            error = reference - rig.true_angle_deg
-            u = PI_U0 + PI_KP * error + PI_KI * integral
-            if 0.0 < u < 350.0 or (u >= 350.0 and error < 0) or (u <= 0.0 and error > 0):
-                integral += error * 0.02  # conditional integration (anti-windup)
-            _period(rig, min(max(u, 0.0), 350.0), samples)
+    _track(rig, samples)
     return _finish(samples, n_cal, seed)
 
 

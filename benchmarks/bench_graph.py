@@ -32,7 +32,7 @@ import tempfile
 import time
 from typing import Dict, List
 
-from bench_safety import Rig
+from bench_safety import Rig, TRACKING_CONTROL
 import numpy as np
 
 from wrist_fes.core import realtime
@@ -40,11 +40,6 @@ from wrist_fes.core import realtime
 KINDS = ('events', 'single')
 NODES = ('stim_bridge', 'angle_filter', 'wiener_pid', 'recorder')
 GRAPH = ('stim_bridge', 'angle_filter', 'wiener_pid')
-# Gains of `wrist-fes tune` (plain PID on degrees) for virtual S1 in an offline run of
-# the main job's path: they hold the virtual person; tracking quality is not measured here.
-SUBJECT_CONTROL = {'control.mode': 'plain', 'control.kp': 0.95, 'control.ki': 4.4,
-                   'control.kd': 0.026, 'control.n': 8.8, 'control.feedforward': False,
-                   'control.offset_us': 110.0}
 REFERENCES = (30.0, 50.0)
 TARGET_LATENCY_P99_MS = 5.0
 TARGET_CPU_PCT = 30.0
@@ -54,7 +49,7 @@ def run_once(root: Path, kind: str, rep: int, seconds: float) -> Dict[str, float
     """Run the graph with executor ``kind`` for ``seconds`` of tracking; return figures."""
     from wrist_fes.core.subject import paper_subject
     os.environ['WRIST_FES_EXECUTOR'] = kind
-    rig = Rig(root, f'{kind}_{rep}', values={**paper_subject('S1'), **SUBJECT_CONTROL})
+    rig = Rig(root, f'{kind}_{rep}', values={**paper_subject('S1'), **TRACKING_CONTROL})
     try:
         bag = rig.dir / 'bag'
         rig.graph.start('recorder', ['recorder', '--ros-args', '-p', f'output:={bag}'])

@@ -45,6 +45,11 @@ from wrist_fes.core.subject import paper_subject, write_subject
 # gains and those of `wrist-fes tune` on the paper model oscillate between 0 and pw_max).
 SUBJECT = {**paper_subject('S1'), 'control.kp': 0.01, 'control.ki': 0.05, 'control.kd': 0.0,
            'control.n': 20.0}
+# The soak tracks with the law `wrist-fes tune` keeps for virtual S1 (a plain PID on
+# degrees with a dead-zone offset; gains from an offline run of the main job's path).
+TRACKING_CONTROL = {'control.mode': 'plain', 'control.kp': 0.95, 'control.ki': 4.4,
+                    'control.kd': 0.026, 'control.n': 8.8, 'control.feedforward': False,
+                    'control.offset_us': 110.0}
 PW_MAX_US = int(SUBJECT['stimulation.pw_max_us'])
 BOUND_US = 150_000
 PULSE_US = 20_000
@@ -733,7 +738,7 @@ def _rss_mb(pid: int) -> Optional[float]:
 
 def run_soak(root: Path, minutes: float) -> SoakResult:
     """Track a reference changing every 10 s for ``minutes``; measure the figures."""
-    rig = Rig(root, 'soak')
+    rig = Rig(root, 'soak', values={**SUBJECT, **TRACKING_CONTROL})
     try:
         rest = float(np.median(rig.log.update().sample_deg[-100:]))
         rig.stimulate(reference=REFERENCES[0], steady=False)
