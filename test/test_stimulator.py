@@ -146,3 +146,72 @@ def test_config_out_of_range_names_the_field():
         StimConfig(watchdog_ms=5)
     with pytest.raises(ConfigError, match='out of range'):
         StimConfig(pw_limit_us=600)
+
+
+class DroppingLink(LoopLink):
+    """A LoopLink that loses the device's answers to the first ``drop`` CONFIGURE frames."""
+
+    def __init__(self, device, on_packet, on_state, drop):
+        super().__init__(device, on_packet, on_state)
+        self.drop = drop
+
+    def send(self, message):
+        from wrist_fes.core.protocol import Configure
+        if isinstance(message, Configure) and self.drop > 0:
+            self.drop -= 1
+            seq = self._seq
+            self._seq = (seq + 1) % 256
+            return seq  # written, but the frame (and so its ACK) is lost on the line
+        return super().send(message)
+
+
+def _dropping_session(drop, attempts=3):
+    device = VirtualStimulator('S1', seed=1)
+    events, clock = [], Clock()
+    links = []
+
+    def factory(on_packet, on_state):
+        links.append(DroppingLink(device, on_packet, on_state, drop))
+        return links[0]
+    stim = Stimulator(factory, StimConfig(ack_timeout_s=0.001), lambda s: None,
+                      lambda level, text: events.append((level, text)), clock=clock,
+                      wall_clock=lambda: 1000.0)
+    stim.start()
+    return stim, stim.configure(attempts), events
+
+
+def test_arm_is_refused_until_configure_is_acknowledged():
+    device = VirtualStimulator('S1', seed=1)
+    stim = Stimulator(lambda on_packet, on_state: LoopLink(device, on_packet, on_state),
+                      StimConfig(), lambda s: None, lambda level, text: None,
+                      clock=Clock(), wall_clock=lambda: 1000.0)
+    stim.start()
+    ok, text = stim.arm(True)
+    assert not ok and 'has not acknowledged CONFIGURE' in text
+    assert stim.arm(False)[0]  # disarming is always allowed
+    assert stim.configure() and stim.configured
+    assert stim.arm(True) == (True, 'arm: ok')
+
+
+def test_a_lost_configure_ack_is_retried():
+    stim, ok, events = _dropping_session(drop=1)
+    assert ok and stim.configured
+    assert ('WARN', 'configure: no ACK from the device within 0.001 s (attempt 1 of 3)') in events
+    assert events[-1] == ('INFO', 'configure: ok')
+
+
+def test_configure_gives_up_after_its_attempts_and_arming_stays_refused():
+    stim, ok, events = _dropping_session(drop=5, attempts=3)
+    assert not ok and not stim.configured
+    assert events[-1][0] == 'ERROR' and 'configure failed 3 times' in events[-1][1]
+    assert not stim.arm(True)[0]
+
+
+def test_a_reconnect_needs_a_new_configure():
+    stim, link, device, _, _, clock = _session()
+    assert stim.configured
+    stim._handle_link_state(False, 'port vanished')  # the link object itself stays open
+    assert not stim.configured
+    ok, text = stim.arm(True)
+    assert not ok and 'has not acknowledged CONFIGURE' in text
+    assert stim.configure() and stim.arm(True)[0]

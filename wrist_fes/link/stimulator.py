@@ -3,7 +3,8 @@
 """
 Host-side session with one stimulator over a :class:`SerialLink` (no rclpy).
 
-It configures the device on every (re)connect and leaves it disarmed, turns
+It configures the device on every (re)connect and leaves it disarmed (retrying a
+lost or refused CONFIGURE ACK, and refusing to arm until one came), turns
 SAMPLE frames into SI readings with jitter-free stamps from the device clock,
 sanitises every pulse-width command, waits for ACKs, and drops the output
 to 0 us and disarms when no fresh command comes for ``command_timeout_s``.
@@ -21,6 +22,8 @@ from wrist_fes.core.imu import ImuReading, ImuScale
 from wrist_fes.core.protocol import (Ack, AckResult, Arm, Configure, Fault, Packet, Sample,
                                      SetPulseWidth, State, Status, Stop)
 from wrist_fes.link.serial_link import SerialLink
+
+CONFIGURE_ATTEMPTS = 3  # CONFIGURE tries per connect; after that, arming stays refused
 
 
 @dataclass(frozen=True)
@@ -123,6 +126,7 @@ class Stimulator:
         self.status: Optional[Status] = None
         self.device_state = State.DISARMED
         self.samples = 0
+        self.configured = False  # CONFIGURE acknowledged since the last connect
         self.link = link_factory(self._handle_packet, self._handle_link_state)
 
     @property
@@ -152,6 +156,10 @@ class Stimulator:
         """Arm or disarm; wait for the ACK. Returns (ok, message)."""
         if not self.link.connected:
             return False, f'link to {self.link.port} is down: cannot {"arm" if on else "disarm"}'
+        if on and not self.configured:
+            return False, ('arm refused: the device has not acknowledged CONFIGURE since the '
+                           'link came up (its limits and watchdog are unknown); wait for '
+                           '"configure: ok" or reconnect the device')
         if on:
             self._timeout.feed(self._clock())
         else:
@@ -240,6 +248,7 @@ class Stimulator:
                                     'this host speaks v1')
 
     def _handle_link_state(self, connected: bool, reason: str) -> None:
+        self.configured = False
         if connected:
             self._device_clock.reset()
             self._on_event('INFO', f'link up: {reason}; configuring, staying disarmed')
@@ -249,11 +258,29 @@ class Stimulator:
             self._timeout.clear()
             self._on_event('ERROR', f'link down: {reason}')
 
-    def configure(self) -> None:
-        """Send 0 us, disarm, then CONFIGURE; log the outcome (blocks on ACKs)."""
-        self.link.send(SetPulseWidth(0))
-        ok, text = self._command_with_ack(Arm(False), 'disarm after connect')
-        if not ok:
-            self._on_event('WARN', text)
-        ok, text = self._command_with_ack(self.config.configure_message(), 'configure')
-        self._on_event('INFO' if ok else 'ERROR', text)
+    def configure(self, attempts: int = CONFIGURE_ATTEMPTS) -> bool:
+        """
+        Send 0 us, disarm, then CONFIGURE; retry on a lost or refused ACK; log the outcome.
+
+        Blocks on the ACKs (at most ``attempts`` x 2 x ack_timeout_s). Until one
+        CONFIGURE is acknowledged, :meth:`arm` refuses to arm.
+
+        :returns: True once the device acknowledged CONFIGURE.
+        """
+        for attempt in range(1, attempts + 1):
+            if not self.link.connected:
+                self._on_event('WARN', 'configure: link down, not configured')
+                return False
+            self.link.send(SetPulseWidth(0))
+            ok, text = self._command_with_ack(Arm(False), 'disarm after connect')
+            if not ok:
+                self._on_event('WARN', text)
+            ok, text = self._command_with_ack(self.config.configure_message(), 'configure')
+            if ok:
+                self.configured = True
+                self._on_event('INFO', text)
+                return True
+            self._on_event('WARN', f'{text} (attempt {attempt} of {attempts})')
+        self._on_event('ERROR', f'configure failed {attempts} times: arming is refused until '
+                                'the link reconnects')
+        return False
