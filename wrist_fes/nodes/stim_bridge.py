@@ -119,6 +119,11 @@ class StimBridge(Node):
             self._publish_armed()
 
     def _on_command(self, msg: Float64) -> None:
+        # The graph is asked on every command too (a local cache lookup, not network
+        # traffic): a second writer's first messages then meet the refusal at once
+        # instead of up to one 0.1 s writer check later.
+        if self._writers_ok:
+            self._check_writers()
         if not self._writers_ok:
             return
         self.stim.set_pulse_width(msg.data)
