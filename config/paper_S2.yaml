@@ -1,6 +1,8 @@
 # Subject file for the paper's identified S2 model (Table 2 of the paper).
 # Use with: ros2 run wrist_fes wiener_pid --ros-args --params-file <this file>
-# Gains: from `wrist-fes tune` on this model.
+# Gains: placeholders (kp 0.5, ki 5.0), NOT tuned; on the virtual person they oscillate
+# between 0 us and pw_max. Before any use, tune a copy (`wrist-fes tune <copy>`) or, better,
+# identify the person (identification node or `wrist-fes demo`) and use that subject file.
 /**:
   ros__parameters:
     subject:

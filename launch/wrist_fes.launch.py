@@ -4,12 +4,10 @@
 Bridge, angle filter and controller for one subject, on a real ROS 2 install.
 
 ros2 launch wrist_fes wrist_fes.launch.py subject:=/path/S1.yaml port:=/dev/ttyACM0
+``subject`` is required: the subject file identified for this person.
 Discovery is localhost-only unless you change it (see docs/safety.md).
 """
 
-import os
-
-from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
 from launch.substitutions import LaunchConfiguration
@@ -18,13 +16,13 @@ from launch_ros.actions import Node
 
 def generate_launch_description():
     """Declare the three nodes with one subject YAML and the serial port."""
-    default_subject = os.path.join(get_package_share_directory('wrist_fes'), 'config',
-                                   'paper_S1.yaml')
     subject = LaunchConfiguration('subject')
     port = LaunchConfiguration('port')
     return LaunchDescription([
-        DeclareLaunchArgument('subject', default_value=default_subject,
-                              description='subject YAML (ROS parameter format)'),
+        # No default: the file must be the one identified for this person (the shipped
+        # config/paper_S*.yaml hold the paper's models with untuned placeholder gains).
+        DeclareLaunchArgument('subject',
+                              description='subject YAML (ROS parameter format), required'),
         DeclareLaunchArgument('port', default_value='/tmp/wrist_fes/ttyVFES0',
                               description='stimulator serial port or virtual device link'),
         SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'),

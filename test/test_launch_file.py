@@ -39,6 +39,15 @@ def test_files_the_launch_file_passes_exist_and_are_installed():
     assert "glob('config/*.yaml')" in setup and "glob('launch/*.launch.py')" in setup
 
 
+def test_the_subject_file_has_no_default():
+    tree = ast.parse(LAUNCH.read_text())
+    declared = {ast.literal_eval(n.args[0]): {k.arg for k in n.keywords}
+                for n in ast.walk(tree) if isinstance(n, ast.Call)
+                and getattr(n.func, 'id', '') == 'DeclareLaunchArgument'}
+    assert 'subject' in declared and 'default_value' not in declared['subject']
+    assert 'default_value' in declared['port']
+
+
 def test_launch_defaults_to_localhost_discovery():
     text = LAUNCH.read_text()
     assert "SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')" in text
