@@ -214,6 +214,23 @@ def test_calibrate_service_refuses_while_moving_and_accepts_at_rest(procs, bench
     assert bench.angles[-1] == pytest.approx(5.0, abs=0.1)
 
 
+def test_calibrate_refuses_while_stimulation_is_delivered(procs, bench):
+    start_filter(procs)
+    bench.wait_connected()
+    bench.feed_rest_until_calibrated(0.0)
+    applied = bench.create_publisher(Float64, 'stim/applied_pulse_width', 10)
+    assert bench.spin_until(lambda: applied.get_subscription_count() >= 1, 10.0)
+    applied.publish(Float64(data=150.0))  # the wrist held still at 20 deg by stimulation
+    held = bench.feed(60, 20.0)
+    assert bench.wait_echo(held[-1])
+    refused = bench.calibrate()
+    assert not refused.success
+    assert 'stimulation was delivered' in refused.message and 'unchanged' in refused.message
+    after = bench.feed(100, 20.0)  # the filter has settled on the step from 0 deg
+    assert bench.wait_echo(after[-1])
+    assert bench.angles[-1] == pytest.approx(20.0, abs=0.2)  # the tare did not change
+
+
 @pytest.mark.ros
 @pytest.mark.parametrize('arg,text', [
     ('alpha:=1.5', r'alpha=1\.5 is out of range: allowed \(0, 1\)'),

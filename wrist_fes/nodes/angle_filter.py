@@ -8,7 +8,8 @@ that gives a valid angle it publishes ``wrist/angle`` (std_msgs/Float64, deg, fl
 positive) and ``joint_states`` (sensor_msgs/JointState ``wrist_flexion``, rad and rad/s,
 stamped with the IMU sample's own stamp). ``diagnostics`` at 1 Hz. Service
 ``angle_filter/calibrate`` (std_srvs/Trigger) recomputes gyro bias and tare from the
-last ``calibration_s`` seconds and refuses if the wrist moved in them.
+last ``calibration_s`` seconds and refuses if the wrist moved in them, or if a pulse
+above 0 us was delivered (``stim/applied_pulse_width``) within them plus 0.5 s.
 
 Start-up: with ``calibration_s`` > 0 nothing is published until the first
 ``calibration_s`` seconds at rest have given a bias and a tare, so every angle the
@@ -77,6 +78,7 @@ PARAMETERS: Tuple[Tuple[str, Any, bool, str], ...] = (
      '(identification ramps) and apply them in angle_filter/calibrate at rest; a nonzero '
      'accel_offset_g wins; true or false'),
 )
+STIM_QUIET_S = 0.5  # calibrate refuses if a pulse > 0 us came within window + this, s
 ARC_FIT_PERIOD_S = 5.0  # diagnostics refit the arc at most this often, s
 PARAMETER_TEXT = {name: text for name, _, _, text in PARAMETERS}
 LIVE = frozenset(name for name, _, live, _ in PARAMETERS if live)
@@ -151,6 +153,10 @@ class AngleFilterNode(Node):
         self.create_subscription(conversions.Imu, 'imu/data_raw', self._on_imu,
                                  qos_profile_sensor_data)
         self.create_service(Trigger, 'angle_filter/calibrate', self._on_calibrate)
+        # Calibrating under stimulation would tare a held flexion as 0 deg; the bridge's
+        # delivered pulse width tells when that was (see _stimulated_recently).
+        self._last_stim_s: Optional[float] = None
+        self.create_subscription(Float64, 'stim/applied_pulse_width', self._on_applied, 10)
         self.create_timer(1.0, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         what = (f'calibrating: keep the wrist still for {calibration_s:g} s'
@@ -210,11 +216,29 @@ class AngleFilterNode(Node):
             f'calibrated over {result.duration_s:.2f} s: gyro bias {result.bias_dps:+.3f} '
             f'deg/s, tare {result.tare_deg:+.2f} deg (now 0 deg); publishing wrist/angle')
 
+    def _on_applied(self, msg: Float64) -> None:
+        if msg.data > 0.0:
+            self._last_stim_s = self._now_s()
+
+    def _stimulated_recently(self) -> Optional[float]:
+        """Return how long ago (s) a pulse above 0 us was delivered, if within the window."""
+        if self._last_stim_s is None or self._calibrator is None:
+            return None
+        age = self._now_s() - self._last_stim_s
+        return age if age <= self._calibrator.duration_s + STIM_QUIET_S else None
+
     def _on_calibrate(self, request: Trigger.Request,
                       response: Trigger.Response) -> Trigger.Response:
+        stim_age = self._stimulated_recently()
         if self._calibrator is None:
             response.success = False
             response.message = 'refused: calibration is disabled (calibration_s = 0)'
+        elif stim_age is not None:
+            response.success = False
+            response.message = (f'refused: stimulation was delivered {stim_age:.2f} s ago '
+                                '(stim/applied_pulse_width > 0 us); calibrate only with the '
+                                'stimulator at 0 us for the whole window (offsets, bias and '
+                                'tare unchanged)')
         else:
             done = calibrate_at_rest(self._config, self._calibrator, self._arc,
                                      self._offsets_fixed)
