@@ -32,7 +32,7 @@ import tempfile
 import time
 from typing import Dict, List
 
-from bench_safety import Rig, TRACKING_CONTROL
+from bench_safety import Rig, SUBJECT, TRACKING_CONTROL
 import numpy as np
 
 from wrist_fes.core import realtime
@@ -47,9 +47,8 @@ TARGET_CPU_PCT = 30.0
 
 def run_once(root: Path, kind: str, rep: int, seconds: float) -> Dict[str, float]:
     """Run the graph with executor ``kind`` for ``seconds`` of tracking; return figures."""
-    from wrist_fes.core.subject import paper_subject
     os.environ['WRIST_FES_EXECUTOR'] = kind
-    rig = Rig(root, f'{kind}_{rep}', values={**paper_subject('S1'), **TRACKING_CONTROL})
+    rig = Rig(root, f'{kind}_{rep}', values={**SUBJECT, **TRACKING_CONTROL})  # the soak's
     try:
         bag = rig.dir / 'bag'
         rig.graph.start('recorder', ['recorder', '--ros-args', '-p', f'output:={bag}'])

@@ -6,9 +6,9 @@ Spin a node until shutdown, on the cheapest executor this rclpy has.
 The executor is rclpy's EventsExecutor where it exists (``rclpy.experimental``:
 Jazzy from rclpy 7.1.4, Kilted), else the SingleThreadedExecutor that every
 distribution has (Humble). The EventsExecutor dispatches each message from the
-middleware's event instead of rebuilding a wait set over every entity, so a node
-at 100 Hz costs about a quarter of the CPU (benchmarks/bench_link.py and the main
-job's report measure it). ``WRIST_FES_EXECUTOR=single`` forces the classic
+middleware's event instead of rebuilding a wait set over every entity: in the
+closed-loop graph each node costs 0.30-0.45 of the CPU it costs on the classic
+executor (benchmarks/bench_graph.py measures both side by side). ``WRIST_FES_EXECUTOR=single`` forces the classic
 executor; the test suite runs the nodes with both.
 
 The loop returns to Python every 0.1 s at most, so Python signal handlers (Ctrl-C,
