@@ -8,8 +8,9 @@ Jazzy from rclpy 7.1.4, Kilted), else the SingleThreadedExecutor that every
 distribution has (Humble). The EventsExecutor dispatches each message from the
 middleware's event instead of rebuilding a wait set over every entity: in the
 closed-loop graph each node costs 0.30-0.45 of the CPU it costs on the classic
-executor (benchmarks/bench_graph.py measures both side by side). ``WRIST_FES_EXECUTOR=single`` forces the classic
-executor; the test suite runs the nodes with both.
+executor (benchmarks/bench_graph.py measures both side by side).
+``WRIST_FES_EXECUTOR=single`` forces the classic executor; the test suite runs the
+nodes with both.
 
 The loop returns to Python every 0.1 s at most, so Python signal handlers (Ctrl-C,
 SIGTERM) run promptly on either executor.
