@@ -29,6 +29,8 @@ EXAMPLES = [
     ('StartChannelListModeAck busy (-8)', 2, 33, b'\xf8', 'f0 81 de 81 56 02 21 f8 0f'),
     ('StopChannelListMode', 4, 34, b'', 'f0 81 ef 81 57 04 22 0f'),
     ('StimulationError electrode (-2)', 5, 38, b'\xfe', 'f0 81 b1 81 56 05 26 fe 0f'),
+    ('Watchdog whose stuffed checksum is the stop byte', 220, 4, b'', 'f0 81 0f 81 57 dc 04 0f'),
+    ('Watchdog whose stuffed checksum is the start byte', 196, 4, b'', 'f0 81 f0 81 57 c4 04 0f'),
 ]
 
 
@@ -102,7 +104,7 @@ def test_stream_decoder_resynchronises_and_reports_errors():
     b = sm2.encode(2, 32, bytes.fromhex('0000f019'))
     corrupt = bytearray(sm2.encode(3, 4))
     corrupt[6] ^= 0x01
-    stream = b'junk' + a + a[:4] + b + bytes(corrupt) + b[:3]
+    stream = b'junk' + a + a[:6] + b + bytes(corrupt) + b[:3]  # a cut inside its body
     items = dec.feed(stream[:7]) + dec.feed(stream[7:])
     packets = [i.packet for i in items if i.packet is not None]
     errors = [i.error for i in items if i.error is not None]
@@ -111,6 +113,13 @@ def test_stream_decoder_resynchronises_and_reports_errors():
     assert dec.counts().ok == 2 and dec.counts().bad == 3  # plus the junk before the first
     rest = dec.feed(b[3:])
     assert [i.packet for i in rest] == [sm2.Packet(2, 32, bytes.fromhex('0000f019'))]
+
+
+@pytest.mark.parametrize('what,number,command,data,wire', EXAMPLES, ids=[e[0] for e in EXAMPLES])
+def test_stream_decoder_reads_every_example_byte_by_byte(what, number, command, data, wire):
+    dec = sm2.StreamDecoder()
+    items = [i for b in bytes.fromhex(wire) for i in dec.feed(bytes((b,)))]
+    assert [i.packet for i in items] == [sm2.Packet(number, command, data)]
 
 
 def test_result_parsing_is_signed():

@@ -12,27 +12,43 @@ link never sends anything by itself: no keep-alive, no re-sent command.
 from dataclasses import dataclass
 import termios
 import threading
-from typing import Callable, Optional
+from typing import Any, Callable, Optional, Protocol
 
 import serial
 
 from wrist_fes.core.errors import LinkError
-from wrist_fes.core.protocol import DecoderCounts, encode_frame, Message, Packet, StreamDecoder
+from wrist_fes.core.protocol import DecoderCounts, encode_frame, Message, StreamDecoder
 
-PacketCallback = Callable[[Packet], None]
+PacketCallback = Callable[[Any], None]
 StateCallback = Callable[[bool, str], None]
 
 
-def open_serial(port: str, baud: int) -> serial.SerialBase:
-    """
-    Open ``port`` (a device path, a pty link or a pyserial URL) in 8N1.
+class Decoder(Protocol):
+    """What the link needs of a stream decoder (protocol v1's or ScienceMode2's)."""
 
+    last_error: Optional[str]
+
+    def feed(self, data: bytes) -> list:
+        """Return the frames completed by ``data``."""
+
+    def counts(self) -> Any:
+        """Return the decoder's counters (ok, bad, lost, overflow)."""
+
+    def reset_sequence(self) -> None:
+        """Forget the stream's state after a reconnect."""
+
+
+def open_serial(port: str, baud: int, parity: str = serial.PARITY_NONE) -> serial.SerialBase:
+    """
+    Open ``port`` (a device path, a pty link or a pyserial URL), 8 data bits, 1 stop bit.
+
+    :param parity: pyserial parity, 'N' (protocol v1) or 'E' (ScienceMode2).
     :raises LinkError: naming the port and the cause.
     """
     try:
         if '://' in port:
-            return serial.serial_for_url(port, baudrate=baud, timeout=0.05)
-        return serial.Serial(port, baudrate=baud, timeout=0.05, exclusive=True)
+            return serial.serial_for_url(port, baudrate=baud, parity=parity, timeout=0.05)
+        return serial.Serial(port, baudrate=baud, parity=parity, timeout=0.05, exclusive=True)
     except (serial.SerialException, OSError, ValueError) as err:
         raise LinkError(f'cannot open serial port {port!r}: {err}') from err
 
@@ -59,12 +75,15 @@ class SerialLink:
     :param on_packet: called from the reader thread with each good packet.
     :param on_state: called with (connected, reason) on every link change.
     :param opener: injectable port factory (tests).
+    :param decoder: the stream decoder (default: protocol v1's); ``on_packet`` gets
+        whatever its ``feed`` returns, item by item.
     """
 
     def __init__(self, port: str, baud: int, on_packet: PacketCallback,
                  on_state: StateCallback,
                  opener: Callable[[str, int], serial.SerialBase] = open_serial,
-                 backoff_s: float = 0.1, backoff_max_s: float = 2.0) -> None:
+                 backoff_s: float = 0.1, backoff_max_s: float = 2.0,
+                 decoder: Optional[Decoder] = None) -> None:
         self.port = port
         self.baud = baud
         self._on_packet = on_packet
@@ -72,7 +91,7 @@ class SerialLink:
         self._opener = opener
         self._backoff_min = backoff_s
         self._backoff_max = backoff_max_s
-        self._decoder = StreamDecoder()
+        self._decoder: Decoder = decoder if decoder is not None else StreamDecoder()
         self._serial: Optional[serial.SerialBase] = None
         self._write_lock = threading.Lock()
         self._stop = threading.Event()
@@ -115,26 +134,42 @@ class SerialLink:
         A failed write closes the port (the reader then reconnects).
         """
         with self._write_lock:
-            port = self._serial
-            if port is None:
-                self.tx_errors += 1
-                return None
             seq = self._tx_seq
-            try:
-                port.write(encode_frame(message, seq))
-                port.flush()
-            except (serial.SerialException, OSError, termios.error) as err:
-                self.tx_errors += 1
-                self.last_error = f'write failed on {self.port}: {err}'
-                failed = True
-            else:
-                failed = False
+            ok = self._write_locked(encode_frame(message, seq))
+            if ok:
                 self._tx_seq = (seq + 1) % 256
-                self.tx_frames += 1
-        if failed:
-            self._close(self.last_error)
+        if not ok:
+            if self.connected:
+                self._close(self.last_error)
             return None
         return seq
+
+    def send_bytes(self, data: bytes) -> bool:
+        """
+        Write one already encoded frame; return True if it went out.
+
+        A failed write closes the port (the reader then reconnects).
+        """
+        with self._write_lock:
+            ok = self._write_locked(data)
+        if not ok and self.connected:
+            self._close(self.last_error)
+        return ok
+
+    def _write_locked(self, data: bytes) -> bool:
+        port = self._serial
+        if port is None:
+            self.tx_errors += 1
+            return False
+        try:
+            port.write(data)
+            port.flush()
+        except (serial.SerialException, OSError, termios.error) as err:
+            self.tx_errors += 1
+            self.last_error = f'write failed on {self.port}: {err}'
+            return False
+        self.tx_frames += 1
+        return True
 
     def _run(self) -> None:
         backoff = self._backoff_min

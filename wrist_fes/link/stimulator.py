@@ -21,6 +21,7 @@ from wrist_fes.core.errors import ConfigError
 from wrist_fes.core.imu import ImuReading, ImuScale
 from wrist_fes.core.protocol import (Ack, AckResult, Arm, Configure, Fault, Packet, Sample,
                                      SetPulseWidth, State, Status, Stop)
+from wrist_fes.link.backend import BackendDiagnostics
 from wrist_fes.link.serial_link import SerialLink
 
 CONFIGURE_ATTEMPTS = 3  # CONFIGURE tries per connect; after that, arming stays refused
@@ -97,9 +98,31 @@ class DeviceClock:
         return self._total, self._last_stamp
 
 
+class SampleStamper:
+    """Turn SAMPLE frames into SI readings stamped from the device clock."""
+
+    def __init__(self, wall_clock: Callable[[], float] = time.time) -> None:
+        self._wall = wall_clock
+        self.clock = DeviceClock()
+
+    def reading(self, sample: Sample, status: Optional[Status]) -> Tuple[ImuReading, int]:
+        """Return (reading in SI with its host stamp, unwrapped device time us)."""
+        scale = (ImuScale(status.accel_fs_g, status.gyro_fs_dps) if status is not None
+                 else ImuScale())
+        dev_us, stamp = self.clock.stamp(sample.t_us, self._wall())
+        reading = ImuReading(t_s=stamp, accel=scale.accel_to_si((sample.ax, sample.ay, sample.az)),
+                             gyro=scale.gyro_to_si((sample.gx, sample.gy, sample.gz)))
+        return reading, dev_us
+
+
+def fault_name(fault: int) -> str:
+    """Return the name of a protocol v1 fault code (or the number)."""
+    return Fault(fault).name if fault in Fault._value2member_map_ else str(fault)
+
+
 class Stimulator:
     """
-    One stimulator session.
+    One stimulator session over protocol v1 (the backend of the custom STM32 board).
 
     :param link_factory: builds the SerialLink given (on_packet, on_state).
     :param config: stimulation settings.
@@ -120,7 +143,7 @@ class Stimulator:
         self._clock = clock
         self._wall = wall_clock
         self._timeout = CommandTimeout(config.command_timeout_s)
-        self._device_clock = DeviceClock()
+        self._stamper = SampleStamper(wall_clock)
         self._acks: dict = {}  # acked seq -> (result, receive time s)
         self._ack_cv = threading.Condition()
         self.status: Optional[Status] = None
@@ -133,6 +156,40 @@ class Stimulator:
     def armed(self) -> bool:
         """Return True if the device last reported ARMED."""
         return self.device_state == State.ARMED
+
+    @property
+    def port(self) -> str:
+        """Return the stimulator's port."""
+        return self.link.port
+
+    def describe(self) -> str:
+        """Return the start-up log line."""
+        c = self.config
+        return (f'protocol v1 on {self.link.port}: limit {c.pw_limit_us:g} us, '
+                f'{c.amplitude_ma:g} mA, {c.frequency_hz:g} Hz, watchdog {c.watchdog_ms} ms, '
+                f'command timeout {c.command_timeout_s} s')
+
+    def diagnostics(self) -> BackendDiagnostics:
+        """Return the link status: ERROR while down or faulted, WARN on bad/lost frames."""
+        stats = self.link.stats()
+        status = self.status
+        fault = fault_name(status.fault) if status else 'unknown'
+        level = 'OK'
+        if not stats.connected or fault != 'NONE':
+            level = 'ERROR'
+        elif stats.decoder.bad or stats.decoder.lost:
+            level = 'WARN'
+        values = {
+            'link': 'up' if stats.connected else 'down', 'port': self.link.port,
+            'state': State(self.device_state).name, 'fault': fault,
+            'frames_ok': stats.decoder.ok, 'frames_bad': stats.decoder.bad,
+            'frames_lost': stats.decoder.lost, 'tx_frames': stats.tx_frames,
+            'tx_errors': stats.tx_errors, 'connects': stats.connects,
+            'disconnects': stats.disconnects, 'pw_limit_us': self.config.pw_limit_us,
+            'last_error': stats.last_error,
+        }
+        message = 'link up' if stats.connected else f'link down: {stats.last_error}'
+        return BackendDiagnostics(level, message, values)
 
     def start(self) -> None:
         """Open the link (in the background)."""
@@ -222,12 +279,7 @@ class Stimulator:
                 self._ack_cv.notify_all()
 
     def _handle_sample(self, sample: Sample) -> None:
-        status = self.status
-        scale = (ImuScale(status.accel_fs_g, status.gyro_fs_dps) if status is not None
-                 else ImuScale())
-        dev_us, stamp = self._device_clock.stamp(sample.t_us, self._wall())
-        reading = ImuReading(t_s=stamp, accel=scale.accel_to_si((sample.ax, sample.ay, sample.az)),
-                             gyro=scale.gyro_to_si((sample.gx, sample.gy, sample.gz)))
+        reading, dev_us = self._stamper.reading(sample, self.status)
         self.device_state = State(sample.state) if sample.state in (0, 1) else State.DISARMED
         self.samples += 1
         self._on_sample(StampedSample(reading=reading, device_t_us=dev_us, pw_us=sample.pw_us,
@@ -239,9 +291,8 @@ class Stimulator:
         self.device_state = State(status.state) if status.state in (0, 1) else State.DISARMED
         if previous is None or previous.fault != status.fault:
             if status.fault != Fault.NONE:
-                name = Fault(status.fault).name if status.fault in Fault._value2member_map_ \
-                    else str(status.fault)
-                self._on_event('ERROR', f'device fault {name}: output is 0 and disarmed')
+                self._on_event('ERROR', f'device fault {fault_name(status.fault)}: output is 0 '
+                                        'and disarmed')
         if status.protocol_version != 1 and (previous is None or
                                              previous.protocol_version != status.protocol_version):
             self._on_event('ERROR', f'device speaks protocol v{status.protocol_version}, '
@@ -250,7 +301,7 @@ class Stimulator:
     def _handle_link_state(self, connected: bool, reason: str) -> None:
         self.configured = False
         if connected:
-            self._device_clock.reset()
+            self._stamper.clock.reset()
             self._on_event('INFO', f'link up: {reason}; configuring, staying disarmed')
             threading.Thread(target=self.configure, daemon=True).start()
         else:

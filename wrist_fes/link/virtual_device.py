@@ -11,6 +11,12 @@ clock = microseconds since start, from time.monotonic). Options inject line
 noise, SIGUSR1 simulates the port vanishing, SIGINT/SIGTERM end it with the
 output at 0. The event log (``--events``) exposes the true angle and every
 delivered pulse on the device clock (docs/virtual_device.md).
+
+``--device rehastim2`` runs :class:`~wrist_fes.sim.rehastim2_device.Rehastim2Device`
+instead: a RehaStim2 speaking ScienceMode2 at ``--link`` and the IMU-only
+device streaming protocol v1 SAMPLE frames on a second pty (``--imu-link``,
+announced as ``virtual IMU ready: <link> -> <slave>``). SIGUSR2 raises the
+stimulation error chosen by ``--signal-error`` (docs/rehastim2.md).
 """
 
 import argparse
@@ -32,8 +38,11 @@ import numpy as np
 from wrist_fes.core.device_model import VirtualStimulator
 from wrist_fes.core.errors import ConfigError, LinkError, WristFesError
 from wrist_fes.core.physiology import SUBJECTS
+from wrist_fes.protocol import sciencemode2 as sm2
+from wrist_fes.sim.rehastim2_device import Rehastim2Device
 
 DEFAULT_LINK = '/tmp/wrist_fes/ttyVFES0'
+IMU_READY = 'virtual IMU ready: {link} -> {slave}'
 TICK_S = 0.01
 EVENT_FLUSH_S = 0.05
 MAX_BACKLOG_BYTES = 512  # ~0.2 s of output unread by the host: discarded like UART bytes
@@ -62,6 +71,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='seconds without a port after SIGUSR1 (default 1.0)')
     parser.add_argument('--clock-start-us', type=int, default=0,
                         help='device clock at start (us), e.g. near 2^32 to test the wrap')
+    parser.add_argument('--device', choices=('protocol_v1', 'rehastim2'), default='protocol_v1',
+                        help='what to emulate: the protocol v1 board (default) or a RehaStim2 '
+                             '(ScienceMode2) with a separate IMU')
+    parser.add_argument('--imu-link', default=None,
+                        help='rehastim2: symlink to the IMU pty (default: --link + "_imu")')
+    parser.add_argument('--channel', type=int, default=1,
+                        help='rehastim2: the channel whose electrodes are on the wrist (1-8)')
+    parser.add_argument('--no-init', action='store_true',
+                        help='rehastim2: never send Init (a device that does not answer)')
+    parser.add_argument('--signal-error', default='ELECTRODE',
+                        choices=[e.name for e in sm2.StimulationError],
+                        help='rehastim2: the stimulation error SIGUSR2 raises')
 
 
 def _check_args(args: argparse.Namespace) -> None:
@@ -111,15 +132,18 @@ class LineNoise:
 
     Bit flips hit the frames themselves (each bit flips with probability
     ``bitflip_rate``). Garbage bytes go into the stream between frames: random
-    bursts, each closed by a 0x00, placed at random frame boundaries, so they
-    make up ``garbage_fraction`` of all bytes sent and show up at the host as bad
-    frames without destroying the real ones.
+    bursts, each closed by the frame delimiter (0x00 in protocol v1, the stop byte
+    0x0F in ScienceMode2), placed at random frame boundaries, so they make up
+    ``garbage_fraction`` of all bytes sent and show up at the host as bad frames
+    without destroying the real ones.
     """
 
-    def __init__(self, garbage_fraction: float, bitflip_rate: float, seed: int) -> None:
+    def __init__(self, garbage_fraction: float, bitflip_rate: float, seed: int,
+                 delimiter: int = 0) -> None:
         self._garbage = garbage_fraction
         self._flip = bitflip_rate
-        self._rng = np.random.default_rng([int(seed), 0xBAD])
+        self._delimiter = delimiter
+        self._rng = np.random.default_rng([int(seed), 0xBAD, delimiter])
 
     def apply(self, data: bytes) -> bytes:
         """Return ``data`` (whole frames) with bits flipped and garbage inserted."""
@@ -137,7 +161,8 @@ class LineNoise:
         return bytes(out)
 
     def _insert_bursts(self, data: bytearray, count: int) -> bytearray:
-        frames = bytes(data).split(b'\x00')
+        delimiter = bytes((self._delimiter,))
+        frames = bytes(data).split(delimiter)
         tail = frames.pop()  # b'' when data ends with a delimiter
         bursts: dict = {}
         for slot in self._rng.integers(0, len(frames) + 1, count):
@@ -147,10 +172,10 @@ class LineNoise:
             size = bursts.get(slot, 0)
             if size:
                 junk = bytearray(self._rng.integers(0, 256, size, dtype=np.uint8).tobytes())
-                junk[-1] = 0
+                junk[-1] = self._delimiter
                 out += junk
             if slot < len(frames):
-                out += frames[slot] + b'\x00'
+                out += frames[slot] + delimiter
         return out + tail
 
 
@@ -258,6 +283,7 @@ class _Flags:
     def __init__(self) -> None:
         self.stop = False
         self.vanish = False
+        self.error = False
 
 
 def _install_signals(flags: _Flags) -> None:
@@ -267,17 +293,22 @@ def _install_signals(flags: _Flags) -> None:
     def on_usr1(signum, frame):
         flags.vanish = True
 
+    def on_usr2(signum, frame):
+        flags.error = True
+
     signal.signal(signal.SIGINT, on_stop)
     signal.signal(signal.SIGTERM, on_stop)
     signal.signal(signal.SIGUSR1, on_usr1)
+    signal.signal(signal.SIGUSR2, on_usr2)
 
 
 def _announce(port: PtyPort) -> None:
     print(READY.format(link=port.link, slave=port.slave_name), flush=True)
 
 
-def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, log: EventLog,
-          flags: _Flags, args: argparse.Namespace) -> None:
+def _loop(device, port: PtyPort, noise: LineNoise, log: EventLog,
+          flags: _Flags, args: argparse.Namespace, imu: Optional[tuple] = None) -> None:
+    """Run ``device`` in real time; ``imu`` = (PtyPort, LineNoise) of a rehastim2's IMU."""
     t0 = time.monotonic()
     reopen_at: Optional[float] = None
     while not flags.stop:
@@ -290,6 +321,11 @@ def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, log: Event
             reopen_at = now + args.reopen_delay
             print(f'virtual device: port closed (SIGUSR1), reopening in {args.reopen_delay} s',
                   file=sys.stderr, flush=True)
+        if flags.error and isinstance(device, Rehastim2Device):
+            flags.error = False
+            device.inject_error(sm2.StimulationError[args.signal_error])
+            print(f'virtual device: stimulation error {args.signal_error} (SIGUSR2)',
+                  file=sys.stderr, flush=True)
         if reopen_at is not None and now >= reopen_at:
             reopen_at = None
             port.publish()
@@ -301,6 +337,8 @@ def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, log: Event
             device.receive(data)
             out += device.advance_to(device_now)
         port.write(noise.apply(out))
+        if imu is not None:
+            imu[0].write(imu[1].apply(device.take_imu()))
         log.maybe_flush(now)
         # Wake for the next host byte or the device's next due event (a SAMPLE is
         # written at its own time, not at the next coarse tick), at least every tick.
@@ -333,19 +371,34 @@ def run(args: argparse.Namespace) -> int:
     log = EventLog(handle)
     flags = _Flags()
     _install_signals(flags)
-    device = VirtualStimulator(args.subject, args.seed, on_event=log,
-                               start_us=args.clock_start_us)
+    device: VirtualStimulator | Rehastim2Device
+    imu = None
+    noise = LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed)
+    if args.device == 'rehastim2':
+        device = Rehastim2Device(args.subject, args.seed, on_event=log,
+                                 start_us=args.clock_start_us, channel=args.channel,
+                                 send_init=not args.no_init)
+        imu = (PtyPort(Path(args.imu_link or args.link + '_imu')),
+               LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed + 1))
+        noise = LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed, sm2.STOP)
+    else:
+        device = VirtualStimulator(args.subject, args.seed, on_event=log,
+                                   start_us=args.clock_start_us)
     port = PtyPort(Path(args.link))
     try:
+        if imu is not None:
+            imu[0].publish()
+            print(IMU_READY.format(link=imu[0].link, slave=imu[0].slave_name), flush=True)
         port.publish()
         _announce(port)
-        _loop(device, port, LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed),
-              log, flags, args)
+        _loop(device, port, noise, log, flags, args, imu)
     finally:
         port.write(device.power_off('shutdown'))
         log.maybe_flush(time.monotonic(), force=True)
-        port.remove_link()
-        port.close()
+        for pty in (port, imu[0] if imu is not None else None):
+            if pty is not None:
+                pty.remove_link()
+                pty.close()
         if handle is not None:
             handle.close()
     return 0

@@ -24,17 +24,22 @@ from std_srvs.srv import SetBool, Trigger
 
 from wrist_fes.core.errors import ConfigError
 from wrist_fes.core.imu import accel_variance_si, gyro_variance_si
-from wrist_fes.core.protocol import Fault, State
 from wrist_fes.core.subject import check_value, SCHEMA_BY_NAME
-from wrist_fes.link.serial_link import SerialLink
-from wrist_fes.link.stimulator import StampedSample, StimConfig, Stimulator
+from wrist_fes.link.backend import BackendSettings, DEVICES, open_backend
+from wrist_fes.link.stimulator import StampedSample
 from wrist_fes.nodes import conversions
 from wrist_fes.nodes.spinning import spin_until_shutdown
 
 DEFAULT_PORT = '/tmp/wrist_fes/ttyVFES0'
 PARAMETERS = (
+    ('device', 'protocol_v1', 'stimulator backend: ' + ' or '.join(DEVICES)),
     ('port', DEFAULT_PORT, 'serial port path, pty link or pyserial URL'),
-    ('baud', 921600, 'baud rate (USB CDC ignores it)'),
+    ('baud', 921600, 'baud rate of protocol v1 (USB CDC ignores it; rehastim2 is fixed '
+     'at 460800 8E1)'),
+    ('imu_port', '', 'rehastim2 only: port of the IMU that streams protocol v1 SAMPLE frames '
+     "('' = none: take sensor_msgs/Imu from a ROS IMU driver instead)"),
+    ('imu_baud', 921600, 'rehastim2 only: baud rate of imu_port'),
+    ('channel', 1, 'rehastim2 only: stimulation channel on the wrist flexors (1 to 8)'),
     ('frame_id', 'imu_link', 'frame_id of imu/data_raw'),
     ('amplitude_ma', 25.0, 'constant current amplitude, mA (1 to 65)'),
     ('frequency_hz', 50.0, 'pulse rate, Hz (1 to 100)'),
@@ -56,12 +61,13 @@ class StimBridge(Node):
         p = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
         key = SCHEMA_BY_NAME['stimulation.pw_max_us']
         p[key.name] = check_value(key, p[key.name], 'stim_bridge parameters')
-        config = StimConfig(amplitude_ma=float(p['amplitude_ma']),
-                            frequency_hz=float(p['frequency_hz']),
-                            pw_limit_us=min(float(p['pw_limit_us']),
-                                            float(p['stimulation.pw_max_us'])),
-                            watchdog_ms=int(p['watchdog_ms']),
-                            command_timeout_s=float(p['command_timeout_s']))
+        settings = BackendSettings(
+            device=str(p['device']), port=str(p['port']), baud=int(p['baud']),
+            imu_port=str(p['imu_port']), imu_baud=int(p['imu_baud']),
+            channel=int(p['channel']), amplitude_ma=float(p['amplitude_ma']),
+            frequency_hz=float(p['frequency_hz']),
+            pw_limit_us=min(float(p['pw_limit_us']), float(p['stimulation.pw_max_us'])),
+            watchdog_ms=int(p['watchdog_ms']), command_timeout_s=float(p['command_timeout_s']))
         self._frame_id = str(p['frame_id'])
         self._accel_var = accel_variance_si()
         self._gyro_var = gyro_variance_si()
@@ -75,10 +81,7 @@ class StimBridge(Node):
         self._rate_t = time.monotonic()
         self._rate_hz = 0.0
         self._last_armed = None
-        port, baud = str(p['port']), int(p['baud'])
-        self.stim = Stimulator(
-            lambda on_packet, on_state: SerialLink(port, baud, on_packet, on_state),
-            config, self._on_sample, self._on_event)
+        self.stim = open_backend(settings, self._on_sample, self._on_event)
         self.create_subscription(Float64, 'stim/pulse_width', self._on_command, 10)
         # The services wait for the device's ACK (about 1 ms; at most ack_timeout_s):
         # the reader thread delivers it, so a single-threaded executor is enough.
@@ -89,11 +92,7 @@ class StimBridge(Node):
         self.create_timer(0.5, self._publish_armed)
         self.create_timer(1.0, self._publish_diagnostics)
         self.stim.start()
-        self.get_logger().info(
-            f'stim_bridge on {port}: limit {config.pw_limit_us:g} us, '
-            f'{config.amplitude_ma:g} mA, {config.frequency_hz:g} Hz, '
-            f'watchdog {config.watchdog_ms} ms, command timeout {config.command_timeout_s} s; '
-            'disarmed until stim/arm')
+        self.get_logger().info(f'stim_bridge: {self.stim.describe()}; disarmed until stim/arm')
 
     def shutdown(self) -> None:
         """Command 0 us and disarm first, then close the link."""
@@ -169,30 +168,13 @@ class StimBridge(Node):
         now = time.monotonic()
         self._rate_hz = self._rate_count / max(now - self._rate_t, 1e-9)
         self._rate_count, self._rate_t = 0, now
-        stats = self.stim.link.stats()
-        status = self.stim.status
-        fault = Fault(status.fault).name if status and status.fault in (0, 1, 2, 3) else (
-            str(status.fault) if status else 'unknown')
-        level = 'OK'
-        if not stats.connected or fault != 'NONE' or not self._writers_ok:
-            level = 'ERROR'
-        elif stats.decoder.bad or stats.decoder.lost:
-            level = 'WARN'
-        values = {
-            'link': 'up' if stats.connected else 'down', 'port': self.stim.link.port,
-            'state': State(self.stim.device_state).name, 'fault': fault,
-            'frames_ok': stats.decoder.ok, 'frames_bad': stats.decoder.bad,
-            'frames_lost': stats.decoder.lost, 'tx_frames': stats.tx_frames,
-            'tx_errors': stats.tx_errors, 'connects': stats.connects,
-            'disconnects': stats.disconnects, 'sample_rate_hz': f'{self._rate_hz:.2f}',
-            'pw_limit_us': self.stim.config.pw_limit_us,
-            'single_writer': self._writers_ok, 'last_error': stats.last_error,
-            'last_reason': self._last_reason,
-        }
-        message = 'link up' if stats.connected else f'link down: {stats.last_error}'
+        report = self.stim.diagnostics()
+        level = 'ERROR' if not self._writers_ok else report.level
+        values = {**report.values, 'sample_rate_hz': f'{self._rate_hz:.2f}',
+                  'single_writer': self._writers_ok, 'last_reason': self._last_reason}
         self._diag_pub.publish(conversions.diagnostic_array_msg(
             self.get_clock().now().to_msg(),
-            [('stim_bridge: link', 'stimulator', level, message, values)]))
+            [('stim_bridge: link', 'stimulator', level, report.message, values)]))
 
 
 def main(args=None) -> int:

@@ -330,10 +330,14 @@ class StreamDecoder:
         """Consume ``data``; return every frame completed in it, in order."""
         out: list[Decoded] = []
         for byte in data:
-            if byte == START:
+            if self._in_frame and len(self._buf) in (2, 4):
+                # The stuffed checksum and length values are data whatever they are:
+                # 0x0F or 0xF0 there is a checksum of 0x5A or 0xA5, not a frame edge.
+                self._append(out, byte)
+            elif byte == START:
                 if self._in_frame and self._buf:
                     self._reject(out, FramingError('ScienceMode2 frame cut by a second '
-                                                   'start byte'), count=True)
+                                                   'start byte'))
                 self._flush_junk()
                 self._buf = bytearray((START,))
                 self._in_frame = True
@@ -343,12 +347,14 @@ class StreamDecoder:
                 self._buf.append(byte)
                 self._finish(out)
             else:
-                self._buf.append(byte)
-                if len(self._buf) > 5 + MAX_STUFFED_PAYLOAD * 2:
-                    self.overflow += 1
-                    self._reject(out, LengthError('ScienceMode2 frame longer than any '
-                                                  'packet'), count=True)
+                self._append(out, byte)
         return out
+
+    def _append(self, out: list[Decoded], byte: int) -> None:
+        self._buf.append(byte)
+        if len(self._buf) > 5 + MAX_STUFFED_PAYLOAD * 2:
+            self.overflow += 1
+            self._reject(out, LengthError('ScienceMode2 frame longer than any packet'))
 
     def _finish(self, out: list[Decoded]) -> None:
         frame = bytes(self._buf)
@@ -357,16 +363,15 @@ class StreamDecoder:
         try:
             packet = decode(frame)
         except ProtocolError as err:
-            self._reject(out, err, count=True)
+            self._reject(out, err)
             return
         self.ok += 1
         out.append(Decoded(packet))
 
-    def _reject(self, out: list[Decoded], err: ProtocolError, count: bool) -> None:
+    def _reject(self, out: list[Decoded], err: ProtocolError) -> None:
         self._buf.clear()
         self._in_frame = False
-        if count:
-            self.bad += 1
+        self.bad += 1
         self.last_error = str(err)
         out.append(Decoded(None, err))
 
