@@ -10,6 +10,7 @@ link never sends anything by itself: no keep-alive, no re-sent command.
 """
 
 from dataclasses import dataclass
+import os
 import termios
 import threading
 from typing import Any, Callable, Optional, Protocol
@@ -42,15 +43,26 @@ def open_serial(port: str, baud: int, parity: str = serial.PARITY_NONE) -> seria
     """
     Open ``port`` (a device path, a pty link or a pyserial URL), 8 data bits, 1 stop bit.
 
+    A pseudo-terminal (the virtual devices) has no parity bit: Linux accepts
+    PARENB on a pty's first configuration and then refuses it with EINVAL once
+    nothing else changes, so on a pty the port is opened without parity.
+
     :param parity: pyserial parity, 'N' (protocol v1) or 'E' (ScienceMode2).
     :raises LinkError: naming the port and the cause.
     """
+    if parity != serial.PARITY_NONE and is_pty(port):
+        parity = serial.PARITY_NONE
     try:
         if '://' in port:
             return serial.serial_for_url(port, baudrate=baud, parity=parity, timeout=0.05)
         return serial.Serial(port, baudrate=baud, parity=parity, timeout=0.05, exclusive=True)
-    except (serial.SerialException, OSError, ValueError) as err:
+    except (serial.SerialException, OSError, ValueError, termios.error) as err:
         raise LinkError(f'cannot open serial port {port!r}: {err}') from err
+
+
+def is_pty(port: str) -> bool:
+    """Return True if ``port`` resolves to a pseudo-terminal slave (/dev/pts/N)."""
+    return '://' not in port and os.path.realpath(port).startswith('/dev/pts/')
 
 
 @dataclass(frozen=True)

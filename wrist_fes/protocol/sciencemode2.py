@@ -403,16 +403,26 @@ def init_channel_list_data(config: ChannelListConfig) -> bytes:
 
 def parse_init_channel_list(data: bytes) -> ChannelListConfig:
     """
-    Parse InitChannelListMode data.
+    Parse InitChannelListMode data as the device reads it.
+
+    Intervals below the 8 ms minimum "of the current software version" are read
+    as 8 ms (the coded range itself allows 1.5 ms and 1 ms): common clients send
+    an inter pulse interval of 2 ms for single pulses, where it plays no part.
 
     :raises LengthError: for a data size other than 7 bytes.
-    :raises ConfigError: for a value out of the description's ranges.
+    :raises ConfigError: for a main interval coded 0 (one shot channel list mode,
+        which wrist_fes does not use), above 2048, no active channel, or a low
+        frequency factor above 7.
     """
     if len(data) != _INIT_CLM.size:
         raise LengthError(f'InitChannelListMode carries {len(data)} data bytes: allowed 7')
     lff, active, low, t2, t1, _execution = _INIT_CLM.unpack(data)
-    return ChannelListConfig(channels=channels_of(active), main_interval_ms=t1 * 0.5 + 1.0,
-                             inter_pulse_ms=t2 * 0.5 + 1.5,
+    if not 1 <= t1 <= 2048:
+        raise ConfigError(f'main stimulation interval coded {t1} is out of range: allowed 1 to '
+                          '2048 (0, one shot channel list mode, is not supported here)')
+    return ChannelListConfig(channels=channels_of(active),
+                             main_interval_ms=max(t1 * 0.5 + 1.0, MAIN_INTERVAL_MIN_MS),
+                             inter_pulse_ms=max(t2 * 0.5 + 1.5, INTER_PULSE_MIN_MS),
                              low_frequency_channels=channels_of(low),
                              low_frequency_factor=lff)
 
