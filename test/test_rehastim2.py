@@ -163,7 +163,8 @@ def test_no_init_is_an_error_and_arming_is_refused(session):
          .message, 4.0, 'the missing-Init ERROR')
     ok, text = s.stim.arm(True)
     assert not ok and 'no Init' in text
-    assert any('no Init from the RehaStim2' in text for text in s.errors())
+    wait(lambda: any('no Init from the RehaStim2' in text for text in s.errors()), 1.0,
+         'the missing-Init log line')
 
 
 def test_keepalive_keeps_the_connection_only_while_disarmed(session):
