@@ -25,6 +25,7 @@ from typing import List, Optional
 
 from wrist_fes.cli.graph import executable, Graph, GraphError, isolated_ros_env
 from wrist_fes.core.errors import WristFesError
+from wrist_fes.link.backend import READY_PATTERN
 
 STOP_ORDER = ['wiener_pid', 'identification', 'angle_filter', 'recorder', 'stim_bridge',
               'virtual_device']
@@ -68,6 +69,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--subject', choices=('S1', 'S2'), default='S1',
                         help='virtual subject (default S1)')
     parser.add_argument('--port', help='a real stimulator port instead of the virtual device')
+    parser.add_argument('--device', choices=('protocol_v1', 'rehastim2'), default='protocol_v1',
+                        help='stimulator: the protocol v1 board (default) or a RehaStim2 '
+                             '(ScienceMode2) with a separate IMU')
+    parser.add_argument('--imu-port',
+                        help='rehastim2 with --port: the IMU port (protocol v1 SAMPLE frames)')
     parser.add_argument('--quick', action='store_true',
                         help='fewer trials and shorter rests: the whole run under 5 minutes')
     parser.add_argument('--out', type=Path, help='report folder (default runs/<timestamp>)')
@@ -119,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
         os.environ[key] = env[key]  # this process's operator node joins the same graph
     graph = Graph(env, out / 'logs')
     print(f'wrist-fes demo: subject {plan.subject}, report in {out}', flush=True)
-    session = DemoSession(plan, out, graph, progress, port=args.port)
+    session = DemoSession(plan, out, graph, progress, port=args.port, device=args.device,
+                          imu_port=args.imu_port)
     try:
         session.execute()
     except (GraphError, WristFesError) as err:
@@ -137,13 +144,16 @@ class DemoSession:
     """The steps of one run, with the state they share."""
 
     def __init__(self, plan: Plan, out: Path, graph: Graph, progress: Progress,
-                 port: Optional[str]) -> None:
+                 port: Optional[str], device: str = 'protocol_v1',
+                 imu_port: Optional[str] = None) -> None:
         self.plan = plan
         self.out = out
         self.graph = graph
         self.progress = progress
         self.port = port
+        self.device = device
         self.link = port or str(out / 'ttyVFES')
+        self.imu_link = imu_port or (self.link + '_imu' if port is None else '')
         self.events = out / 'device_events.jsonl'
         self.operator = None
         self.subject_yaml = out / f'{plan.subject}.yaml'
@@ -168,11 +178,14 @@ class DemoSession:
             self.graph.start('virtual_device', [
                 'wrist-fes', 'virtual-device', '--subject', self.plan.subject,
                 '--seed', str(self.plan.seed), '--link', self.link,
-                '--events', str(self.events)])
+                '--events', str(self.events), '--device', self.device]
+                + (['--imu-link', self.imu_link] if self.device == 'rehastim2' else []))
             self.graph.wait_for('virtual_device', r'virtual device ready', 30)
-        self.graph.start('stim_bridge', ['stim_bridge', '--ros-args', '-p',
-                                         f'port:={self.link}'])
-        self.graph.wait_for('stim_bridge', r'configure: ok', 30)
+        bridge = ['stim_bridge', '--ros-args', '-p', f'port:={self.link}']
+        if self.device == 'rehastim2':
+            bridge += ['-p', 'device:=rehastim2', '-p', f'imu_port:={self.imu_link}']
+        self.graph.start('stim_bridge', bridge)
+        self.graph.wait_for('stim_bridge', READY_PATTERN, 30)
         self.graph.start('angle_filter', ['angle_filter', '--ros-args', '-p',
                                           f'calibration_s:={self.plan.calibration_s}'])
         self.graph.start('recorder', ['recorder', '--ros-args', '-p',

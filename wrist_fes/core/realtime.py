@@ -57,11 +57,18 @@ def read_event_log(path: Union[str, Path]) -> Dict[str, List[dict]]:
     return groups
 
 
+PULSE_WIDTH_COMMANDS = ('SET_PULSE_WIDTH', 'START_CHANNEL_LIST_MODE')
+
+
 def command_times_us(events: Dict[str, List[dict]],
                      window_us: Optional[Tuple[int, int]] = None) -> np.ndarray:
-    """Return receipt times (us) of SET_PULSE_WIDTH commands, optionally in a window."""
+    """
+    Return receipt times (us) of pulse-width commands, optionally in a window.
+
+    Protocol v1's SET_PULSE_WIDTH or ScienceMode2's START_CHANNEL_LIST_MODE.
+    """
     times = [int(e['t_us']) for e in events.get('command', [])
-             if str(e.get('type', e.get('msg', ''))).upper() == 'SET_PULSE_WIDTH']
+             if str(e.get('type', e.get('msg', ''))).upper() in PULSE_WIDTH_COMMANDS]
     return _window(np.asarray(times, dtype=np.int64), window_us)
 
 

@@ -19,6 +19,7 @@ from wrist_fes.core.command_guard import SanitizedCommand
 from wrist_fes.core.errors import ConfigError
 
 DEVICES = ('protocol_v1', 'rehastim2')
+READY_PATTERN = r'configure: ok|InitAck sent'  # the bridge's log line once a device answered
 EventCallback = Callable[[str, str], None]
 SampleCallback = Callable[[Any], None]
 

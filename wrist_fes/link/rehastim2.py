@@ -18,9 +18,10 @@ Safety rules (docs/safety.md, docs/rehastim2.md):
   stop: the command timeout (0.1 s, checked by the bridge and by the I/O thread
   itself) sends 0 mA and stops the list first.
 * A StimulationError from the device (emergency switch, electrode, module), a
-  repeated Init while connected (the device reset), a response that does not come
-  within 100 ms, a refused command or no Init at all: ERROR, disarm, a log line;
-  nothing re-arms except an explicit ``arm(True)``.
+  repeated Init while armed (the device reset), two updates in a row without a
+  response within 100 ms each, a refused command or no Init at all: ERROR, disarm,
+  a log line; nothing re-arms except an explicit ``arm(True)``. One late response
+  is a warning (a host stall of the bridge process shows up like that).
 """
 
 from collections import deque
@@ -42,6 +43,7 @@ from wrist_fes.link.stimulator import SampleStamper, StampedSample
 from wrist_fes.protocol import sciencemode2 as sm2
 
 KEEPALIVE_S = 0.5
+MISSED_RESPONSES_FAULT = 2  # updates in a row without a response (100 ms each): a fault
 LinkFactory = Callable[..., SerialLink]
 
 
@@ -186,6 +188,8 @@ class Rehastim2Stimulator:
         self.samples = 0
         self.updates_sent = 0
         self.updates_busy = 0
+        self.updates_unanswered = 0
+        self.missed_in_row = 0
         self.response_ms: deque = deque(maxlen=500)
         self.link = link_factory(self._on_frame, self._on_link_state)
         self.imu_link = (imu_link_factory(self._on_imu_packet, self._on_imu_state)
@@ -306,6 +310,7 @@ class Rehastim2Stimulator:
             'tx_frames': stats.tx_frames, 'tx_errors': stats.tx_errors,
             'connects': stats.connects, 'disconnects': stats.disconnects,
             'updates_sent': self.updates_sent, 'updates_busy': self.updates_busy,
+            'updates_unanswered': self.updates_unanswered,
             'response_ms_max': f'{max(self.response_ms):.1f}' if self.response_ms else '',
             'pw_limit_us': self.config.pw_limit_us, 'current_ma': self.config.current_ma,
             'channel': self.config.channel, 'last_error': stats.last_error,
@@ -470,6 +475,7 @@ class Rehastim2Stimulator:
 
     def _do_arm(self) -> tuple[bool, str]:
         self.fault = 'NONE'
+        self.missed_in_row = 0
         config = self.config.channel_list()
         ok, text = self._command(sm2.Command.INIT_CHANNEL_LIST_MODE,
                                  sm2.init_channel_list_data(config), 'InitChannelListMode')
@@ -513,12 +519,22 @@ class Rehastim2Stimulator:
         if ok:
             self.applied_pw_us = (sm2.delivered_width_us(command.pw_us) if command.pw_us > 0
                                   else 0)
+            self.missed_in_row = 0
             return
         if text.endswith(f'({sm2.Result.BUSY.name})'):
             self.updates_busy += 1
             return
-        self._device_fault('NO_RESPONSE' if 'no response' in text else 'UPDATE_REFUSED',
-                           f'pulse-width update failed: {text}')
+        if 'no response' in text:
+            self.updates_unanswered += 1
+            self.missed_in_row += 1
+            if self.missed_in_row < MISSED_RESPONSES_FAULT:
+                self._on_event('WARN', f'pulse-width update: {text} ({self.missed_in_row} in a '
+                                       'row); the next update follows')
+                return
+            self._device_fault('NO_RESPONSE', f'{self.missed_in_row} pulse-width updates in a '
+                                              f'row without a response: {text}')
+            return
+        self._device_fault('UPDATE_REFUSED', f'pulse-width update failed: {text}')
 
     def _send(self, command: int, data: bytes = b'') -> int | None:
         number = self._number
