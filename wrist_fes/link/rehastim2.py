@@ -43,7 +43,7 @@ from wrist_fes.link.stimulator import SampleStamper, StampedSample
 from wrist_fes.protocol import sciencemode2 as sm2
 
 KEEPALIVE_S = 0.5
-MISSED_RESPONSES_FAULT = 2  # updates in a row without a response (100 ms each): a fault
+SILENT_DEVICE_S = 0.5  # armed and no response at all for this long: the link is a fault
 LinkFactory = Callable[..., SerialLink]
 
 
@@ -190,6 +190,7 @@ class Rehastim2Stimulator:
         self.updates_busy = 0
         self.updates_unanswered = 0
         self.missed_in_row = 0
+        self._last_response_s = -1e9
         self.response_ms: deque = deque(maxlen=500)
         self.link = link_factory(self._on_frame, self._on_link_state)
         self.imu_link = (imu_link_factory(self._on_imu_packet, self._on_imu_state)
@@ -527,12 +528,15 @@ class Rehastim2Stimulator:
         if 'no response' in text:
             self.updates_unanswered += 1
             self.missed_in_row += 1
-            if self.missed_in_row < MISSED_RESPONSES_FAULT:
-                self._on_event('WARN', f'pulse-width update: {text} ({self.missed_in_row} in a '
-                                       'row); the next update follows')
+            silent = self._clock() - self._last_response_s
+            if silent < SILENT_DEVICE_S:
+                if self.missed_in_row == 1:
+                    self._on_event('WARN', f'pulse-width update: {text}; the next update '
+                                           'follows')
                 return
-            self._device_fault('NO_RESPONSE', f'{self.missed_in_row} pulse-width updates in a '
-                                              f'row without a response: {text}')
+            self._device_fault('NO_RESPONSE', f'no response from the RehaStim2 for '
+                                              f'{silent:.2f} s ({self.missed_in_row} updates '
+                                              'in a row unanswered)')
             return
         self._device_fault('UPDATE_REFUSED', f'pulse-width update failed: {text}')
 
@@ -560,7 +564,8 @@ class Rehastim2Stimulator:
         if not got or response is None:
             return False, (f'{what}: no response from the RehaStim2 within '
                            f'{self.config.response_timeout_s * 1000:.0f} ms')
-        self.response_ms.append((self._clock() - sent_at) * 1000.0)
+        self._last_response_s = self._clock()
+        self.response_ms.append((self._last_response_s - sent_at) * 1000.0)
         result = sm2.parse_result(response)
         if result == sm2.Result.OK:
             return True, f'{what}: ok'
