@@ -111,13 +111,17 @@ class Bench(Node):
                 break
             angle = angle_deg(self.k) if callable(angle_deg) else angle_deg
             rate = rate_dps(self.k) if callable(rate_dps) else rate_dps
-            self.pub.publish(imu_msg(self.k, angle, rate, nan, self.offset_g))
+            self.pub.publish(self.make_msg(self.k, angle, rate, nan))
             sent.append(stamp_ns(self.k))
             self.k += 1
             next_t += DT  # 100 Hz, as the bridge; replies are taken in while waiting
             while time.monotonic() < next_t:
                 rclpy.spin_once(self, timeout_sec=max(0.0, next_t - time.monotonic()))
         return sent
+
+    def make_msg(self, k: int, angle: float, rate: float, nan: bool) -> Imu:
+        """Return sample k in wrist_fes's axis convention."""
+        return imu_msg(k, angle, rate, nan, self.offset_g)
 
     def wait_echo(self, stamp: int, timeout: float = 10.0) -> bool:
         """Wait until joint_states carries ``stamp`` (the node has processed it)."""
@@ -352,3 +356,58 @@ def test_calibrate_without_enough_arc_keeps_offsets_and_says_why(procs, bench):
     assert answer.success, answer.message
     assert 'arc offsets not applied: not enough arc' in answer.message
     assert abs(hold(bench, 40.0) - 40.0) > 0.5  # offsets unchanged (none)
+
+
+class ForeignBench(Bench):
+    """Plays a third-party IMU driver: x is our z, y our -x, z our -y, on foreign/imu."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.pub = self.create_publisher(Imu, 'foreign/imu', 10)
+
+    def make_msg(self, k: int, angle: float, rate: float, nan: bool) -> Imu:
+        msg = imu_msg(k, angle, rate, nan, self.offset_g)
+        a, w = msg.linear_acceleration, msg.angular_velocity
+        a.x, a.y, a.z = a.z, -a.x, -a.y
+        w.x, w.y, w.z = w.z, -w.x, -w.y
+        return msg
+
+
+# 'y' quoted: unquoted, ROS parameter YAML reads y as true
+FOREIGN_AXES = ['-p', "accel_axis:='y'", '-p', 'gyro_axis:=z', '-p', 'sign:=-1']
+
+
+@pytest.fixture
+def foreign_bench(rclpy_nodes):
+    rclpy_nodes.append(ForeignBench())
+    return rclpy_nodes[-1]
+
+
+@pytest.mark.ros
+def test_foreign_driver_convention_gives_the_same_angle(procs, foreign_bench):
+    bench = foreign_bench
+    proc = procs.start('angle_filter', ['angle_filter', '--ros-args', '-p', 'calibration_s:=0.5',
+                                        '-p', 'imu_topic:=foreign/imu', *FOREIGN_AXES])
+    proc.wait_for(r'angle_filter ready.*waiting for foreign/imu')
+    bench.wait_connected()
+    bench.feed_rest_until_calibrated(5.0)
+    k0 = bench.k
+    bench.feed(100, lambda k: 5.0 + 0.3 * (k - k0 + 1), 30.0)
+    held = bench.feed(100, 35.0)
+    assert bench.wait_echo(held[-1])
+    assert bench.angles[-1] == pytest.approx(30.0, abs=0.01)  # as in our own convention
+    assert bench.joints[-1][1] == pytest.approx(math.radians(30.0), abs=2e-4)
+
+
+@pytest.mark.ros
+def test_wrong_axis_mapping_is_an_error_not_an_angle(procs, foreign_bench):
+    bench = foreign_bench
+    proc = procs.start('angle_filter', ['angle_filter', '--ros-args', '-p', 'calibration_s:=0.5',
+                                        '-p', 'imu_topic:=foreign/imu'])  # our axes: wrong here
+    proc.wait_for(r'angle_filter ready')
+    assert bench.spin_until(lambda: bench.pub.get_subscription_count() >= 1, 20.0)
+    bench.feed(300, 5.0, until=lambda: proc.popen.poll() is not None)
+    assert proc.wait_exit(10) == 1
+    assert re.search(r'IMU axis mapping: does not fit gravity at rest: accel_axis=x gives a '
+                     r'resting tilt of [+-]\d+\.\d deg', proc.output())
+    assert bench.angles == [] and bench.joints == []

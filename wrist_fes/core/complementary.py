@@ -444,6 +444,13 @@ class BiasCalibrator:
         """Return True once the window covers ``duration_s`` (within half a period)."""
         return self.covered_s >= self.duration_s - 0.5 * self.config.nominal_dt_s
 
+    def mean_accel(self) -> Tuple[float, float, float]:
+        """Return the window's mean acceleration (m/s^2; zeros if empty)."""
+        if not self._window:
+            return (0.0, 0.0, 0.0)
+        acc = np.mean(np.array([r.accel for r in self._window]), axis=0)
+        return (float(acc[0]), float(acc[1]), float(acc[2]))
+
     def add(self, reading: ImuReading) -> None:
         """Append one sample and drop the ones older than the window."""
         if not reading.is_finite() or max(map(abs, reading.gyro)) > self.config.max_rate_rad_s:

@@ -44,13 +44,18 @@ from wrist_fes.core.complementary import (
     apply_calibration, arc_plane_axes, ArcAccumulator, ArcFit, BiasCalibrator,
     calibrate_at_rest, CalibrationResult, FilterConfig, FilterCounters, FilterState, update,
     VALID_STATUSES)
+from wrist_fes.core.complementary import accel_angle_rad
 from wrist_fes.core.errors import ConfigError
+from wrist_fes.estimation.imu_mapping import GyroSignCheck, rest_gravity_problem
 from wrist_fes.nodes import conversions
 from wrist_fes.nodes.spinning import spin_until_shutdown
 
 JOINT_NAME = 'wrist_flexion'
 # name, default, live (changeable with ros2 param set), description with unit and range
 PARAMETERS: Tuple[Tuple[str, Any, bool, str], ...] = (
+    ('imu_topic', 'imu/data_raw', False, 'sensor_msgs/Imu input: stim_bridge\'s, or any ROS '
+     'IMU driver\'s (m/s^2, rad/s, header stamp = sample time); set the axes and signs '
+     'below for its convention'),
     ('alpha', 0.95, True, 'gyro weight of Eq. 4 (beta = 1 - alpha); allowed (0, 1)'),
     ('accel_axis', 'x', False, 'accelerometer axis that carries flexion; one of x, y, z'),
     ('gyro_axis', 'y', False, 'gyro axis of the flexion rotation; one of x, y, z, '
@@ -150,7 +155,11 @@ class AngleFilterNode(Node):
         self._angle_pub = self.create_publisher(Float64, 'wrist/angle', 10)
         self._joint_pub = self.create_publisher(conversions.JointState, 'joint_states', 10)
         self._diag_pub = self.create_publisher(conversions.DiagnosticArray, 'diagnostics', 10)
-        self.create_subscription(conversions.Imu, 'imu/data_raw', self._on_imu,
+        self.mapping_error: Optional[str] = None
+        self._sign_check = GyroSignCheck()
+        self._last_t: Optional[float] = None
+        self._imu_topic = str(values['imu_topic'])
+        self.create_subscription(conversions.Imu, self._imu_topic, self._on_imu,
                                  qos_profile_sensor_data)
         self.create_service(Trigger, 'angle_filter/calibrate', self._on_calibrate)
         # Calibrating under stimulation would tare a held flexion as 0 deg; the bridge's
@@ -165,7 +174,7 @@ class AngleFilterNode(Node):
             f'angle_filter ready: alpha {self._config.alpha:g}, accel axis '
             f'{self._config.accel_axis}, gyro axis {self._config.gyro_axis}, sign '
             f'{self._config.sign:+d}, accel offsets {self._config.accel_offset_g} g '
-            f'({self._arc_mode()}); {what}; waiting for imu/data_raw')
+            f'({self._arc_mode()}); {what}; waiting for {self._imu_topic}')
 
     def _declare_parameters(self) -> Dict[str, Any]:
         values = {}
@@ -190,7 +199,10 @@ class AngleFilterNode(Node):
         if self._calibration == 'calibrating':
             self._try_startup_calibration()
             return
-        if not out.valid:
+        if not out.valid or self.mapping_error is not None:
+            return
+        self._check_gyro_sign(reading, out.rate_dps)
+        if self.mapping_error is not None:
             return
         self._angle_pub.publish(conversions.float64_msg(out.angle_deg))
         self._joint_pub.publish(conversions.joint_state_msg_at(
@@ -198,11 +210,33 @@ class AngleFilterNode(Node):
             math.radians(out.rate_dps)))
         self._n_published += 1
 
+    def _check_gyro_sign(self, reading, rate_dps: float) -> None:
+        dt = reading.t_s - self._last_t if self._last_t is not None else 0.0
+        self._last_t = reading.t_s
+        tilt = math.degrees(accel_angle_rad(self._config, reading.accel))
+        verdict = self._sign_check.add(tilt, rate_dps, dt)
+        if verdict is not None and verdict.contradicts:
+            self._fail_mapping(
+                f'gyro_sign={self._config.gyro_sign:+d} looks wrong: over one movement the '
+                f'accelerometer turned {verdict.accel_change_deg:+.1f} deg and the gyro '
+                f'{verdict.gyro_change_deg:+.1f} deg; set gyro_sign to '
+                f'{-self._config.gyro_sign:+d}')
+
+    def _fail_mapping(self, text: str) -> None:
+        self.mapping_error = text
+        self.get_logger().error(f'IMU axis mapping: {text}; not publishing wrist/angle, '
+                                'exiting (fix the parameters and restart)')
+
     def _try_startup_calibration(self) -> None:
         if not self._calibrator.full:
             return
         result = self._calibrator.evaluate()
         if result.ok:
+            problem = rest_gravity_problem(self._config, self._calibrator.mean_accel())
+            if problem is not None:
+                self._calibration = 'refused'
+                self._fail_mapping(f'does not fit gravity at rest: {problem}')
+                return
             self._apply(result)
         else:
             self.get_logger().warning(f'start-up calibration waiting: {result.reason}',
@@ -335,6 +369,8 @@ class AngleFilterNode(Node):
                             values)]))
 
     def _diagnostic_level(self, rate: float, rejected: bool) -> Tuple[str, str]:
+        if self.mapping_error is not None:
+            return 'ERROR', f'IMU axis mapping: {self.mapping_error}'
         if rate <= 0.0:
             return 'STALE', 'no samples on imu/data_raw in the last second'
         if self._calibration == 'calibrating':
@@ -354,7 +390,9 @@ def main(args=None) -> int:
     code = 0
     try:
         node = AngleFilterNode()
-        spin_until_shutdown(node)
+        spin_until_shutdown(node, stop=lambda: node.mapping_error is not None)
+        if node.mapping_error is not None:
+            code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as err:
