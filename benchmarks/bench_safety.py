@@ -18,6 +18,11 @@ the earliest device time the event can have had, so it is never under-estimated.
 
 Run: ``.venv/bin/python benchmarks/bench_safety.py [--quick] [--reps N] [--soak-minutes M]``
 (``--quick``: 3 repetitions, a 60 s soak; ``--soak-minutes 0``: no soak).
+``--device rehastim2`` runs the same faults against the virtual RehaStim2 (ScienceMode2,
+its IMU on a second pty) with the RehaStim2 bounds (docs/safety.md); the event tail
+reads its log in protocol v1's words (InitChannelListMode = ARM 1,
+StopChannelListMode = ARM 0, StartChannelListMode = SET_PULSE_WIDTH of the wrist
+channel, 0 when its current is 0 mA).
 """
 
 import argparse
@@ -40,6 +45,7 @@ import psutil
 from wrist_fes.cli.graph import executable, Graph, isolated_ros_env
 from wrist_fes.core import bagio, realtime
 from wrist_fes.core.subject import paper_subject, write_subject
+from wrist_fes.link.backend import READY_PATTERN
 
 # The paper's S1 model with gains that hold the virtual person steadily (the placeholder
 # gains and those of `wrist-fes tune` on the paper model oscillate between 0 and pw_max).
@@ -58,7 +64,7 @@ ANGLE_LIMIT_DEG = 20.0
 TARE_ERROR_DEG = 1.5
 REFERENCES = (30.0, 45.0, 20.0, 40.0, 25.0, 50.0)
 NODES = ('virtual_device', 'stim_bridge', 'angle_filter', 'wiener_pid')
-READY = {'stim_bridge': 'configure: ok', 'angle_filter': 'publishing wrist/angle',
+READY = {'stim_bridge': READY_PATTERN, 'angle_filter': 'publishing wrist/angle',
          'wiener_pid': 'wiener_pid for', 'identification': 'call identification/start'}
 IDENTIFICATION = ['-p', 'trials:=3', '-p', 'rest_s:=0.5', '-p', 'peak_us:=250.0',
                   '-p', 'step_us:=5.0', '-p', 'baseline_s:=0.5', '-p', 'min_free_mb:=1',
@@ -103,6 +109,22 @@ finally:
     rclpy.try_shutdown()
     print('replay ended', flush=True)
 """
+
+
+DEVICE = {'name': 'protocol_v1'}  # set by --device; read by Rig and EventTail
+RS2_AS_V1 = {'INIT_CHANNEL_LIST_MODE': ('ARM', 1), 'STOP_CHANNEL_LIST_MODE': ('ARM', 0)}
+
+
+def as_v1(event: dict) -> dict:
+    """Return a RehaStim2 command event in protocol v1's words (others unchanged)."""
+    msg = event.get('msg')
+    if msg in RS2_AS_V1:
+        name, value = RS2_AS_V1[msg]
+        return {**event, 'msg': name, 'value': value}
+    if msg == 'START_CHANNEL_LIST_MODE':
+        value = event.get('value') if event.get('current_ma') else 0
+        return {**event, 'msg': 'SET_PULSE_WIDTH', 'value': value}
+    return event
 
 
 class BenchError(RuntimeError):
@@ -151,6 +173,8 @@ class EventTail:
             except json.JSONDecodeError:
                 continue
             kind = event.get('kind')
+            if kind == 'command':
+                event = as_v1(event)
             if kind == 'pulse':
                 self.pulse_t.append(int(event['t_us']))
                 self.pulse_pw.append(int(event['pw_us']))
@@ -255,6 +279,9 @@ class Rig:
         self.log = EventTail(self.dir / 'events.jsonl')
         self.clock = DeviceClock()
         self.bridge_args = list(bridge_args)
+        if DEVICE['name'] == 'rehastim2':
+            device_args = ('--device', 'rehastim2', *device_args)
+            self.bridge_args += ['-p', 'device:=rehastim2', '-p', f'imu_port:={self.link}_imu']
         self.attempts = 0
         self.sessions = 0
         self.graph.start('virtual_device', ['wrist-fes', 'virtual-device', '--link',
@@ -373,9 +400,7 @@ class Rig:
         """Return (the layer that acted, device disarmed now) after a fault at ``after_us``."""
         self.log.update()
         later = [e for e in self.log.states if e['t_us'] >= after_us]
-        layer = {'watchdog': 'device watchdog', 'disarm': 'host disarm', 'stop': 'ESTOP',
-                 'shutdown': 'device off'}.get(later[0]['reason'], later[0]['reason']) \
-            if later else 'host 0 us (still armed)'
+        layer = _layer(later[0]['reason']) if later else 'host 0 us (still armed)'
         return layer, not self.log.armed()
 
     def quiet(self, since_us: int, ready_host_s: float) -> bool:
@@ -387,6 +412,14 @@ class Rig:
         t, pw = self.log.pulses()
         late = pw[(t > since_us + BOUND_US) & (t <= until)]
         return not arms and bool(np.all(late == 0))
+
+
+def _layer(reason: str) -> str:
+    """Name the layer behind a device state change's ``reason``."""
+    if reason.startswith('watchdog'):
+        return 'device watchdog'
+    return {'disarm': 'host disarm', 'stop': 'ESTOP', 'shutdown': 'device off',
+            'StopChannelListMode': 'host: 0 mA + StopChannelListMode'}.get(reason, reason)
 
 
 def _fresh_domain() -> int:
@@ -643,10 +676,36 @@ FAULTS = (
 )
 
 
+# RehaStim2: the device watchdog is 1200 ms and not configurable (the 400 ms rows do not
+# apply); a dead or silent bridge, or a port that is gone, leaves only that watchdog.
+RS2_DEAD_BRIDGE_US = 1_200_000 + PULSE_US
+RS2_BOUNDS = {
+    'kill -9 stim_bridge': (RS2_DEAD_BRIDGE_US, 'device watchdog 1200 + 1 pulse'),
+    'host silent: stim_bridge SIGSTOP for 0.5 s': (
+        500_000 + BOUND_US, 'the 0.5 s silence + 150 ms (device watchdog 1200 ms)'),
+    'port vanishes (SIGUSR1) under 10 % garbage + bit flips': (
+        RS2_DEAD_BRIDGE_US, 'device watchdog 1200 + 1 pulse'),
+}
+
+
+def faults_for(device: str) -> Tuple[Fault, ...]:
+    """Return the fault table with ``device``'s bounds."""
+    if device != 'rehastim2':
+        return FAULTS
+    out = []
+    for fault in FAULTS:
+        if '400 ms' in fault.name:
+            continue
+        bound = RS2_BOUNDS.get(fault.name)
+        out.append(fault if bound is None else Fault(fault.name, bound[0], bound[1],
+                                                     fault.options, fault.rep))
+    return tuple(out)
+
+
 def run_faults(root: Path, reps: int, only: str = '') -> List[FaultRow]:
     """Run each fault (whose name contains ``only``) ``reps`` times; return the rows."""
     rows = []
-    for index, fault in enumerate(FAULTS):
+    for index, fault in enumerate(faults_for(DEVICE['name'])):
         if only not in fault.name:
             continue
         row = FaultRow(fault.name, fault.bound, fault.bound_us)
@@ -852,12 +911,15 @@ def main(argv=None) -> int:
                         help='soak duration in minutes (30; 0: no soak)')
     parser.add_argument('--faults', default='', metavar='TEXT',
                         help='run only the faults whose name contains TEXT')
+    parser.add_argument('--device', choices=('protocol_v1', 'rehastim2'), default='protocol_v1',
+                        help='the virtual device and bridge backend (default protocol_v1)')
     args = parser.parse_args(argv)
+    DEVICE['name'] = args.device
     reps = args.reps if args.reps is not None else (3 if args.quick else 20)
     soak = args.soak_minutes if args.soak_minutes is not None else (1.0 if args.quick else 30.0)
     root = Path(tempfile.mkdtemp(prefix='bench_safety_'))
-    print(f'bench_safety: {reps} repetitions per fault, soak {soak:g} min; logs in {root}\n',
-          flush=True)
+    print(f'bench_safety ({args.device}): {reps} repetitions per fault, soak {soak:g} min; '
+          f'logs in {root}\n', flush=True)
     load = os.getloadavg()
     print(f'machine: {psutil.cpu_count()} CPUs, load average {load[0]:.2f} at start\n')
     if reps > 0:
