@@ -151,7 +151,7 @@ def main(argv=None) -> int:
             finally:
                 emu.send_signal(signal.SIGINT)
                 emu.wait(timeout=10)
-        rows.append(('current delivered after the caller\'s last update, caller silent 3 s '
+        rows.append(("current delivered after the caller's last update, caller silent 3 s "
                      '(no host timeout; the keep-alive thread sends Watchdog every 0.8 s when '
                      'idle > 0.8 s), per repetition (s)', ', '.join(f'{x:.2f}' for x in spans)))
     finally:

@@ -28,7 +28,7 @@ def movement():
 
 
 def foreign(r: ImuReading) -> ImuReading:
-    """A driver whose x is our z, y is our -x and z is our -y (a right-handed rotation)."""
+    """Return ``r`` as a driver sees it whose x is our z, y our -x and z our -y."""
     (ax, ay, az), (gx, gy, gz) = r.accel, r.gyro
     return ImuReading(r.t_s, (az, -ax, -ay), (gz, -gx, -gy))
 

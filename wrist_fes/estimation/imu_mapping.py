@@ -44,7 +44,7 @@ def rest_gravity_problem(config: FilterConfig,
     g = norm / STANDARD_GRAVITY
     if not NORM_RANGE_G[0] <= g <= NORM_RANGE_G[1]:
         return (f'|a| at rest is {g:.2f} g, allowed {NORM_RANGE_G[0]} to {NORM_RANGE_G[1]} g: '
-                'not an accelerometer at rest in m/s^2 (check the driver\'s units)')
+                "not an accelerometer at rest in m/s^2 (check the driver's units)")
     share = [abs(a) / norm for a in mean_accel]
     down = AXES[max(range(3), key=lambda k: share[k])]
     gyro = config.gyro_index

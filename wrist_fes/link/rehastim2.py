@@ -113,8 +113,10 @@ def rehastim2_from_settings(settings: BackendSettings, on_sample: SampleCallback
     if abs(settings.amplitude_ma - round(settings.amplitude_ma)) > 1e-9:
         raise ConfigError(f'amplitude_ma={settings.amplitude_ma!r} is not whole: the '
                           'RehaStim2 takes whole mA (its hardware steps are 2 mA)')
-    config = Rehastim2Config(channel=settings.channel, current_ma=int(round(settings.amplitude_ma)),
-                             frequency_hz=settings.frequency_hz, pw_limit_us=settings.pw_limit_us,
+    config = Rehastim2Config(channel=settings.channel,
+                             current_ma=int(round(settings.amplitude_ma)),
+                             frequency_hz=settings.frequency_hz,
+                             pw_limit_us=settings.pw_limit_us,
                              command_timeout_s=settings.command_timeout_s)
     port, imu_port, imu_baud = settings.port, settings.imu_port, settings.imu_baud
 
@@ -123,11 +125,10 @@ def rehastim2_from_settings(settings: BackendSettings, on_sample: SampleCallback
                           opener=lambda p, b: open_serial(p, b, serial.PARITY_EVEN),
                           decoder=sm2.StreamDecoder())
 
-    imu_link = None
-    if imu_port:
-        def imu_link(on_packet, on_state) -> SerialLink:
-            return SerialLink(imu_port, imu_baud, on_packet, on_state)
-    return Rehastim2Stimulator(stim_link, config, on_sample, on_event, imu_link_factory=imu_link)
+    def imu_link(on_packet, on_state) -> SerialLink:
+        return SerialLink(imu_port, imu_baud, on_packet, on_state)
+    return Rehastim2Stimulator(stim_link, config, on_sample, on_event,
+                               imu_link_factory=imu_link if imu_port else None)
 
 
 @dataclass

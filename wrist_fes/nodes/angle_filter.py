@@ -41,10 +41,9 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from wrist_fes.core.complementary import (
-    apply_calibration, arc_plane_axes, ArcAccumulator, ArcFit, BiasCalibrator,
+    accel_angle_rad, apply_calibration, arc_plane_axes, ArcAccumulator, ArcFit, BiasCalibrator,
     calibrate_at_rest, CalibrationResult, FilterConfig, FilterCounters, FilterState, update,
     VALID_STATUSES)
-from wrist_fes.core.complementary import accel_angle_rad
 from wrist_fes.core.errors import ConfigError
 from wrist_fes.estimation.imu_mapping import GyroSignCheck, rest_gravity_problem
 from wrist_fes.nodes import conversions
@@ -53,8 +52,8 @@ from wrist_fes.nodes.spinning import spin_until_shutdown
 JOINT_NAME = 'wrist_flexion'
 # name, default, live (changeable with ros2 param set), description with unit and range
 PARAMETERS: Tuple[Tuple[str, Any, bool, str], ...] = (
-    ('imu_topic', 'imu/data_raw', False, 'sensor_msgs/Imu input: stim_bridge\'s, or any ROS '
-     'IMU driver\'s (m/s^2, rad/s, header stamp = sample time); set the axes and signs '
+    ('imu_topic', 'imu/data_raw', False, 'sensor_msgs/Imu input: from stim_bridge or from any '
+     'ROS IMU driver (m/s^2, rad/s, header stamp = sample time); set the axes and signs '
      'below for its convention'),
     ('alpha', 0.95, True, 'gyro weight of Eq. 4 (beta = 1 - alpha); allowed (0, 1)'),
     ('accel_axis', 'x', False, 'accelerometer axis that carries flexion; one of x, y, z'),

@@ -166,7 +166,8 @@ class ChannelListConfig:
                         MAIN_INTERVAL_MAX_MS, 1.0)
         _check_interval('inter_pulse_ms', self.inter_pulse_ms, INTER_PULSE_MIN_MS,
                         INTER_PULSE_MAX_MS, 1.5)
-        if not (isinstance(self.low_frequency_factor, int) and 0 <= self.low_frequency_factor <= 7):
+        lff = self.low_frequency_factor
+        if not (isinstance(lff, int) and 0 <= lff <= 7):
             raise ConfigError(f'low_frequency_factor={self.low_frequency_factor!r} is out of '
                               'range: allowed 0 to 7')
 

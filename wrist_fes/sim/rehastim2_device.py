@@ -128,9 +128,7 @@ class Rehastim2Device:
         self._drive_ua = 0.0
         self._drive_hz = 1e6 / self._interval
         self._last_pw = 0
-        self._counts = dict(updates_received=0, updates_applied=0, updates_dropped=0,
-                            busy_refusals=0, transfer_errors=0, unknown_commands=0,
-                            ignored_unconnected=0, inits_sent=0, watchdog_trips=0)
+        self._counts = dict.fromkeys(DeviceCounts.__dataclass_fields__, 0)
 
     # --- state ------------------------------------------------------------------
     @property
@@ -434,4 +432,3 @@ class Rehastim2Device:
     def _send_own(self, command: int, data: bytes) -> None:
         self._send(self._number, command, data)
         self._number = (self._number + 1) % 256
-
