@@ -112,6 +112,7 @@ finally:
 
 
 DEVICE = {'name': 'protocol_v1'}  # set by --device; read by Rig and EventTail
+QUIET_BOUND_US = {'us': BOUND_US}  # the running fault's bound, for Rig.quiet
 RS2_AS_V1 = {'INIT_CHANNEL_LIST_MODE': ('ARM', 1), 'STOP_CHANNEL_LIST_MODE': ('ARM', 0)}
 
 
@@ -410,7 +411,7 @@ class Rig:
         self.log.update()
         arms = [e for e in self.log.of('ARM') if e['t_us'] > since_us and e['value'] == 1]
         t, pw = self.log.pulses()
-        late = pw[(t > since_us + BOUND_US) & (t <= until)]
+        late = pw[(t > since_us + QUIET_BOUND_US['us']) & (t <= until)]
         return not arms and bool(np.all(late == 0))
 
 
@@ -677,14 +678,17 @@ FAULTS = (
 
 
 # RehaStim2: the device watchdog is 1200 ms and not configurable (the 400 ms rows do not
-# apply); a dead or silent bridge, or a port that is gone, leaves only that watchdog.
-RS2_DEAD_BRIDGE_US = 1_200_000 + PULSE_US
+# apply); a dead or silent bridge, or a port that is gone, leaves only that watchdog. It
+# counts from the last packet, which is at most one control period (20 ms) before the
+# fault; the fault's device time is its earliest bound (Rig.clock), up to ~20 ms early.
+RS2_DEAD_BRIDGE_US = 1_200_000 + PULSE_US + 20_000 + 20_000
 RS2_BOUNDS = {
-    'kill -9 stim_bridge': (RS2_DEAD_BRIDGE_US, 'device watchdog 1200 + 1 pulse'),
+    'kill -9 stim_bridge': (RS2_DEAD_BRIDGE_US, 'device watchdog 1200 + 1 pulse + 40 ms '
+                            '(clock bound)'),
     'host silent: stim_bridge SIGSTOP for 0.5 s': (
         500_000 + BOUND_US, 'the 0.5 s silence + 150 ms (device watchdog 1200 ms)'),
     'port vanishes (SIGUSR1) under 10 % garbage + bit flips': (
-        RS2_DEAD_BRIDGE_US, 'device watchdog 1200 + 1 pulse'),
+        RS2_DEAD_BRIDGE_US, 'device watchdog 1200 + 1 pulse + 40 ms (clock bound)'),
 }
 
 
@@ -709,6 +713,7 @@ def run_faults(root: Path, reps: int, only: str = '') -> List[FaultRow]:
         if only not in fault.name:
             continue
         row = FaultRow(fault.name, fault.bound, fault.bound_us)
+        QUIET_BOUND_US['us'] = max(BOUND_US, fault.bound_us or BOUND_US)
         rig = None
         try:
             rig = Rig(root, f'fault{index}', **fault.options)

@@ -15,8 +15,9 @@ Safety rules (docs/safety.md, docs/rehastim2.md):
 * The keep-alive (ScienceMode2 Watchdog packet, every 0.5 s) runs only while
   disarmed. While armed, only fresh pulse-width commands feed the device's
   1200 ms watchdog, so no thread of ours keeps stimulation going once commands
-  stop: the command timeout (0.1 s, checked by the bridge and by the I/O thread
-  itself) sends 0 mA and stops the list first.
+  stop: the command timeout (the bridge's 0.1 s less the device's 24 ms execution
+  delay, checked by the bridge and by the I/O thread itself) sends 0 mA and stops
+  the list first.
 * A StimulationError from the device (emergency switch, electrode, module), a
   repeated Init while armed (the device reset), two updates in a row without a
   response within 100 ms each, a refused command or no Init at all: ERROR, disarm,
@@ -43,6 +44,7 @@ from wrist_fes.link.stimulator import SampleStamper, StampedSample
 from wrist_fes.protocol import sciencemode2 as sm2
 
 KEEPALIVE_S = 0.5
+EXECUTION_BUDGET_S = 0.024  # the device executes a command up to 24 ms after it arrives
 SILENT_DEVICE_S = 0.5  # armed and no response at all for this long: the link is a fault
 LinkFactory = Callable[..., SerialLink]
 
@@ -57,7 +59,10 @@ class Rehastim2Config:
     :param frequency_hz: stimulation rate (Hz); 1000/f must be a main interval of
         8 to 1025 ms in 0.5 ms steps (50 Hz = 20 ms).
     :param pw_limit_us: pulse-width limit (us, above 0 up to 350).
-    :param command_timeout_s: no fresh command for this long while armed: 0 mA, stop.
+    :param command_timeout_s: the bridge's command timeout (s, 0.05 to 1.0). The backend
+        acts ``EXECUTION_BUDGET_S`` (24 ms) earlier, so that the current stops within
+        the same time after the last command as with protocol v1, whose device applies
+        a command at once.
     :param response_timeout_s: a response later than this is a fault (description: 100 ms).
     :param init_timeout_s: no Init for this long after the port opened is an ERROR.
     :param min_update_spacing: least time between two updates, as a fraction of the
@@ -81,13 +86,18 @@ class Rehastim2Config:
         if not (isinstance(self.current_ma, int) and 1 <= self.current_ma <= sm2.CURRENT_MAX_MA):
             raise ConfigError(f'current_ma={self.current_ma!r} is out of range: allowed whole '
                               'mA, 1 to 130')
-        if not 0.02 <= self.command_timeout_s <= 1.0:
+        if not 0.05 <= self.command_timeout_s <= 1.0:
             raise ConfigError(f'command_timeout_s={self.command_timeout_s!r} is out of range: '
-                              '0.02 to 1.0 s')
+                              '0.05 to 1.0 s for a RehaStim2 (the backend acts 24 ms earlier)')
         if not 0.0 <= self.min_update_spacing <= 1.0:
             raise ConfigError(f'min_update_spacing={self.min_update_spacing!r} is out of range: '
                               '0 to 1')
         self.channel_list()  # checks the interval
+
+    @property
+    def effective_timeout_s(self) -> float:
+        """Return the command timeout the backend applies (s): the bridge's less 24 ms."""
+        return self.command_timeout_s - EXECUTION_BUDGET_S
 
     @property
     def interval_s(self) -> float:
@@ -166,7 +176,7 @@ class Rehastim2Stimulator:
         self._on_sample = on_sample
         self._on_event = on_event
         self._clock = clock
-        self._timeout = CommandTimeout(config.command_timeout_s)
+        self._timeout = CommandTimeout(config.effective_timeout_s)
         self._stamper = SampleStamper(wall_clock)
         self._cv = threading.Condition()
         self._requests: deque = deque()
@@ -285,7 +295,8 @@ class Rehastim2Stimulator:
             return None
         age = self._timeout.age(now)
         reason = (f'no pulse-width command for {age:.3f} s (timeout '
-                  f'{self.config.command_timeout_s:.3f} s)' if age is not None
+                  f'{self.config.command_timeout_s:.3f} s less the 0.024 s execution delay '
+                  'of the RehaStim2)' if age is not None
                   else 'armed without any pulse-width command')
         self.safe_off(reason)
         return reason
@@ -522,6 +533,8 @@ class Rehastim2Stimulator:
             self.applied_pw_us = (sm2.delivered_width_us(command.pw_us) if command.pw_us > 0
                                   else 0)
             self.missed_in_row = 0
+            return
+        if not self._armed:  # disarmed meanwhile (a device error, stop): its cause stands
             return
         if text.endswith(f'({sm2.Result.BUSY.name})'):
             self.updates_busy += 1
