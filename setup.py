@@ -17,7 +17,7 @@ NODES = [
 ]
 COMMANDS = [
     'wrist-fes = wrist_fes.cli.main:main',
-    'virtual_device = wrist_fes.link.virtual_device:main',
+    'virtual_device = wrist_fes.cli.virtual_device:main',
 ]
 
 setup(
@@ -35,6 +35,8 @@ setup(
         'setuptools', 'numpy', 'scipy', 'pyserial', 'cobs', 'rosbags', 'matplotlib',
         'ruamel.yaml', 'PyYAML', 'psutil',
     ],
+    # The NARX baseline of the identification; without it only the Wiener structures fit.
+    extras_require={'narx': ['sysidentpy']},
     zip_safe=True,
     maintainer='wrist_fes maintainers',
     maintainer_email='wrist_fes@example.org',

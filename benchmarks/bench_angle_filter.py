@@ -42,13 +42,13 @@ from ahrs.filters import Complementary, Madgwick
 import imufusion
 import numpy as np
 
-from wrist_fes.core.complementary import (
-    accel_offsets_from_flips, apply_calibration, ArcAccumulator, BiasCalibrator,
-    calibrate_at_rest, FilterConfig, FilterState, update)
-from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
-from wrist_fes.core.mpu6050 import Mpu6050Model
-from wrist_fes.core.ramp import ramp_profile
-from wrist_fes.core.rig import VirtualRig
+from wrist_fes.estimation.complementary import FilterConfig, FilterState, update
+from wrist_fes.estimation.imu import ImuReading, STANDARD_GRAVITY
+from wrist_fes.estimation.offsets import accel_offsets_from_flips, ArcAccumulator
+from wrist_fes.estimation.rest import apply_calibration, BiasCalibrator, calibrate_at_rest
+from wrist_fes.identification.ramp import ramp_profile
+from wrist_fes.sim.mpu6050 import Mpu6050Model
+from wrist_fes.sim.rig import VirtualRig
 
 CAL_S = 2.0
 DT = 0.01
@@ -235,7 +235,7 @@ def session_rows(seeds: Sequence[int], n_ramps: int) -> List[Tuple[str, List[flo
 
 def run_ours(rec: Recording, alpha: float, calibrate: bool, offsets: bool = False,
              tolerance_g: float = 0.15) -> np.ndarray:
-    """Run wrist_fes.core.complementary as the node does; NaN where not valid."""
+    """Run wrist_fes.estimation.complementary as the node does; NaN where not valid."""
     config = FilterConfig(alpha=alpha, accel_norm_tolerance_g=tolerance_g,
                           accel_offset_g=rec.offsets_g if offsets else (0.0, 0.0, 0.0))
     calibrator = BiasCalibrator(config, CAL_S)

@@ -4,7 +4,7 @@
 Control benchmark: the tuned Wiener-inverse PID on the paper's models and on the virtual S1/S2.
 
 Part 1, the paper's own models (Table 2 of PAPER_NOTES.md exactly, no noise): the
-gains are tuned on each model (wrist_fes.core.tuner, nominal: the model alone,
+gains are tuned on each model (wrist_fes.control.tuner, nominal: the model alone,
 as the paper did) and the 10 s steps to 30 and 50 deg are measured on the same
 model, beside the paper's Table 5 and the time-optimal bound (full stimulation
 until the 5 % band; no controller can settle sooner). The controller is
@@ -12,12 +12,12 @@ saturated at the hard 350 us (the bound's limit) and, in a second row, at the
 subject's pw_max (Table 1's saturation pulse width) with its own bound.
 Target: settling <= 1.2 x the 350 us bound and overshoot <= 1 % at 30 and 50 deg.
 
-Part 2, the virtual persons (wrist_fes.core.rig.VirtualRig: delay, fatigue,
+Part 2, the virtual persons (wrist_fes.sim.rig.VirtualRig: delay, fatigue,
 trial-to-trial variation, noise, the MPU6050; the complementary filter in the
 loop): a ramp identification session is simulated and fitted
-(wrist_fes.core.identification, the kept structure), the controllers are tuned
+(wrist_fes.identification.fit, the kept structure), the controllers are tuned
 on the identified model by the same tuner (robust: muscle-like surrogates,
-:func:`wrist_fes.core.tuner.robust_variants`), then run on a fresh person of the
+:func:`wrist_fes.control.tuner.robust_variants`), then run on a fresh person of the
 same subject (seed + 1): 5 trials x 10 s per reference (30 deg first, then 50
 deg), 0 us and 10 s rest between trials, a controller reset at each trial (the
 node resets on disarm). Controllers: the Wiener-inverse PID with feedforward (the
@@ -46,18 +46,19 @@ from typing import List, Tuple
 from bench_identification import record_session  # the same simulated session
 import numpy as np
 
-from wrist_fes.core.complementary import (apply_calibration, BiasCalibrator, FilterConfig,
-                                          FilterState, update)
-from wrist_fes.core.identification import identify, subject_values
-from wrist_fes.core.paper import TABLE4, TABLE5
-from wrist_fes.core.rig import VirtualRig
-from wrist_fes.core.subject import paper_subject
-from wrist_fes.core.tracking import (ReferenceSummary, SS_NOTE, summarize_by_reference,
-                                     TrackingMetrics, trial_metrics)
-from wrist_fes.core.tuner import (NOMINAL, robust_variants, time_optimal_settling_s, tune,
-                                  TuneResult)
-from wrist_fes.core.wiener import PW_HARD_MAX_US, WienerModel
-from wrist_fes.core.wiener_pid import WienerPid, WienerPidConfig
+from wrist_fes.control.tracking import ReferenceSummary, SS_NOTE, summarize_by_reference
+from wrist_fes.control.tracking import TrackingMetrics, trial_metrics
+from wrist_fes.control.tuner import NOMINAL, robust_variants, time_optimal_settling_s, tune
+from wrist_fes.control.tuner import TuneResult
+from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
+from wrist_fes.estimation.complementary import FilterConfig, FilterState, update
+from wrist_fes.estimation.rest import apply_calibration, BiasCalibrator
+from wrist_fes.identification.export import subject_values
+from wrist_fes.identification.fit import identify
+from wrist_fes.model.wiener import PW_HARD_MAX_US, WienerModel
+from wrist_fes.paper import TABLE4, TABLE5
+from wrist_fes.sim.rig import VirtualRig
+from wrist_fes.storage.subject import paper_subject
 
 SUBJECTS = ('S1', 'S2')
 REFERENCES = (30.0, 50.0)

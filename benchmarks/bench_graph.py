@@ -13,7 +13,7 @@ alternating, so both see the same machine load. Measured over the tracking windo
 * CPU of each process (% of one core, psutil) and their sum;
 * control period as the device receives commands (mean, p99, max, missed > 30 ms);
 * latency from the device emitting an IMU sample to the device receiving the
-  command computed from it (p50, p99), on the device clock (wrist_fes.core.realtime).
+  command computed from it (p50, p99), on the device clock (wrist_fes.sim.realtime).
 
 Medians over the repetitions, and the ratio events / single per figure.
 Targets (issue "main job"): no missed period, latency p99 <= 5 ms, the whole graph
@@ -35,7 +35,7 @@ from typing import Dict, List
 from bench_safety import Rig, SUBJECT, TRACKING_CONTROL
 import numpy as np
 
-from wrist_fes.core import realtime
+from wrist_fes.sim import realtime
 
 KINDS = ('events', 'single')
 NODES = ('stim_bridge', 'angle_filter', 'wiener_pid', 'recorder')

@@ -4,10 +4,10 @@
 Identification benchmark: held-out % best fit (Eq. 3) and fit time per structure.
 
 For each virtual subject (S1, S2) one identification session is simulated the
-way the node records it: ten ramps (wrist_fes.core.ramp.ramp_profile, 0 -> 350
+way the node records it: ten ramps (wrist_fes.identification.ramp.ramp_profile, 0 -> 350
 -> 0 us in 1 us steps at 50 Hz) with 30 s of rest, on
-``wrist_fes.core.rig.VirtualRig``; the IMU samples go through the paper's
-complementary filter (wrist_fes.core.complementary, calibrated at rest first),
+``wrist_fes.sim.rig.VirtualRig``; the IMU samples go through the paper's
+complementary filter (wrist_fes.estimation.complementary, calibrated at rest first),
 so the fit sees the angle the node publishes. Trials are cut with
 ``find_trials`` and every structure is fitted on the same seeded 8/2 splits.
 
@@ -29,14 +29,15 @@ from typing import Dict, List, Tuple
 
 import numpy as np
 
-from wrist_fes.core.complementary import (apply_calibration, BiasCalibrator, FilterConfig,
-                                          FilterState, update)
-from wrist_fes.core.identification import (DEFAULT_STRUCTURES, find_trials, fit_structure,
-                                           IdentificationReport, identify,
-                                           PAPER_BEST_FIT_PERCENT, Trial)
-from wrist_fes.core.paper import TABLE3
-from wrist_fes.core.ramp import ramp_profile
-from wrist_fes.core.rig import SAMPLE_PERIOD_US, VirtualRig
+from wrist_fes.estimation.complementary import FilterConfig, FilterState, update
+from wrist_fes.estimation.rest import apply_calibration, BiasCalibrator
+from wrist_fes.identification.fit import DEFAULT_STRUCTURES, fit_structure, identify
+from wrist_fes.identification.fit import PAPER_BEST_FIT_PERCENT
+from wrist_fes.identification.ramp import ramp_profile
+from wrist_fes.identification.results import IdentificationReport
+from wrist_fes.identification.trials import find_trials, Trial
+from wrist_fes.paper import TABLE3
+from wrist_fes.sim.rig import SAMPLE_PERIOD_US, VirtualRig
 
 SUBJECTS = ('S1', 'S2')
 TARGET_PERCENT = 90.0

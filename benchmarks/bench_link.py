@@ -19,7 +19,8 @@ import tempfile
 import time
 
 import numpy as np
-from wrist_fes.core import protocol as p
+
+from wrist_fes.protocol import v1 as p
 
 
 def _corpus(n_frames: int, garbage_fraction: float, flip_rate: float, seed: int) -> bytes:

@@ -38,8 +38,9 @@ import numpy as np
 import psutil
 
 from wrist_fes.cli.graph import executable, Graph, isolated_ros_env
-from wrist_fes.core import bagio, realtime
-from wrist_fes.core.subject import paper_subject, write_subject
+from wrist_fes.sim import realtime
+from wrist_fes.storage import bag_reader
+from wrist_fes.storage.subject import paper_subject, write_subject
 
 # The paper's S1 model with gains that hold the virtual person steadily (the placeholder
 # gains and those of `wrist-fes tune` on the paper model oscillate between 0 and pw_max).
@@ -581,12 +582,12 @@ def _data_kept(out: Path) -> Tuple[bool, int, int]:
     bags = sorted(out.glob('*/bag'))
     if len(bags) != 1:
         return False, 0, 0
-    parts = bagio.bag_parts(bags)
+    parts = bag_reader.bag_parts(bags)
     listed = [(p.label, p.excluded) for p in parts] == [('trial 1', False), ('trial 2', False)]
     with AnyReader(bags) as reader:
         count = sum(1 for c, _, raw in reader.messages()
                     if reader.deserialize(raw, c.msgtype) is not None)
-    angle = bagio.read_series(bags, ['wrist/angle'])['wrist/angle']
+    angle = bag_reader.read_series(bags, ['wrist/angle'])['wrist/angle']
     holes = 0
     for part in parts:
         inside = angle.t_s[(angle.t_s >= part.start_s) & (angle.t_s <= part.end_s)]

@@ -18,12 +18,12 @@ import statistics
 import time
 from typing import Callable, List
 
-from wrist_fes.core.characteristics import ramp_characteristics, summarize
-from wrist_fes.core.device_model import VirtualStimulator
-from wrist_fes.core.physiology import SUBJECTS, VirtualWrist
-from wrist_fes.core.protocol import Arm, encode_frame, SetPulseWidth
-from wrist_fes.core.ramp import run_ramp_trials
-from wrist_fes.core.rig import VirtualRig
+from wrist_fes.identification.characteristics import ramp_characteristics, summarize
+from wrist_fes.identification.ramp import run_ramp_trials
+from wrist_fes.protocol.v1 import Arm, encode_frame, SetPulseWidth
+from wrist_fes.sim.device_model import VirtualStimulator
+from wrist_fes.sim.physiology import SUBJECTS, VirtualWrist
+from wrist_fes.sim.rig import VirtualRig
 
 TABLE_1 = {  # PAPER_NOTES.md, Table 1
     'S1': (64.5, 2.48, 153.0, 277.0),

@@ -21,8 +21,8 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
+from wrist_fes.errors import ConfigError
+from wrist_fes.estimation.imu import ImuReading, STANDARD_GRAVITY
 from wrist_fes.nodes.angle_filter import config_from_parameters, PARAMETERS
 from wrist_fes.nodes.conversions import imu_msg_from_reading
 

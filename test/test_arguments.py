@@ -5,6 +5,7 @@
 import argparse
 
 import pytest
+
 from wrist_fes.cli.arguments import int_at_least
 
 

@@ -5,10 +5,10 @@
 import numpy as np
 import pytest
 
-from wrist_fes.core.characteristics import (ramp_characteristics, RampCharacteristics,
-                                            summarize)
-from wrist_fes.core.errors import IdentificationError
-from wrist_fes.core.ramp import ramp_profile
+from wrist_fes.errors import IdentificationError
+from wrist_fes.identification.characteristics import ramp_characteristics, RampCharacteristics
+from wrist_fes.identification.characteristics import summarize
+from wrist_fes.identification.ramp import ramp_profile
 
 PULSE_HZ = 50.0
 

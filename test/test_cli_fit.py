@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 
-from wrist_fes.cli.fit import fit_bags, load_trials
-from wrist_fes.core import bagio
-from wrist_fes.core.errors import BagError
-from wrist_fes.core.ramp import ramp_profile
-from wrist_fes.core.subject import load_subject
-from wrist_fes.core.wiener import WienerModel
+from wrist_fes.errors import BagError
+from wrist_fes.identification.pipeline import fit_bags, load_trials
+from wrist_fes.identification.ramp import ramp_profile
+from wrist_fes.model.wiener import WienerModel
+from wrist_fes.storage import bag_format, bag_messages, bag_writer
+from wrist_fes.storage.subject import load_subject
 
 T0_NS = 1_700_000_000_000_000_000
 N_TRIALS = 4
@@ -37,18 +37,18 @@ def _session(rest_s: float = 3.0):
 
 def _write_mcap(path: Path, with_angle: bool = True) -> Path:
     t, pw, angle = _session()
-    with bagio.BagWriter(path) as writer:
-        writer.add_topic('stim/applied_pulse_width', bagio.FLOAT64)
-        writer.add_topic('stim/pulse_width', bagio.FLOAT64)
+    with bag_writer.BagWriter(path) as writer:
+        writer.add_topic('stim/applied_pulse_width', bag_format.FLOAT64)
+        writer.add_topic('stim/pulse_width', bag_format.FLOAT64)
         if with_angle:
-            writer.add_topic('wrist/angle', bagio.FLOAT64)
+            writer.add_topic('wrist/angle', bag_format.FLOAT64)
         for i, (ti, p, a) in enumerate(zip(t, pw, angle)):
             t_ns = T0_NS + int(round(ti * 1e9))
-            writer.write('stim/applied_pulse_width', t_ns, bagio.float64(float(p)))
+            writer.write('stim/applied_pulse_width', t_ns, bag_messages.float64(float(p)))
             if i % 2 == 0:
-                writer.write('stim/pulse_width', t_ns - 2_000_000, bagio.float64(float(p)))
+                writer.write('stim/pulse_width', t_ns - 2_000_000, bag_messages.float64(float(p)))
             if with_angle:
-                writer.write('wrist/angle', t_ns + 3_000_000, bagio.float64(float(a)))
+                writer.write('wrist/angle', t_ns + 3_000_000, bag_messages.float64(float(a)))
     return path
 
 
@@ -56,15 +56,16 @@ def _write_sqlite3(path: Path) -> Path:
     """Write a bag like ``ros2 bag record -s sqlite3``: commanded pulse width and angle."""
     t, pw, angle = _session()
     with Writer(path, version=8, storage_plugin=StoragePlugin.SQLITE3) as writer:
-        pw_conn = writer.add_connection('/stim/pulse_width', bagio.FLOAT64,
-                                        typestore=bagio.TYPESTORE)
-        angle_conn = writer.add_connection('/wrist/angle', bagio.FLOAT64,
-                                           typestore=bagio.TYPESTORE)
+        pw_conn = writer.add_connection('/stim/pulse_width', bag_format.FLOAT64,
+                                        typestore=bag_format.TYPESTORE)
+        angle_conn = writer.add_connection('/wrist/angle', bag_format.FLOAT64,
+                                           typestore=bag_format.TYPESTORE)
         for i, (ti, p, a) in enumerate(zip(t, pw, angle)):
             t_ns = T0_NS + int(round(ti * 1e9))
             if i % 2 == 0:
-                writer.write(pw_conn, t_ns, bagio.serialize(bagio.float64(float(p))))
-            writer.write(angle_conn, t_ns + 1_000_000, bagio.serialize(bagio.float64(float(a))))
+                writer.write(pw_conn, t_ns, bag_messages.serialize(bag_messages.float64(float(p))))
+            writer.write(angle_conn, t_ns + 1_000_000,
+                         bag_messages.serialize(bag_messages.float64(float(a))))
     return path
 
 
@@ -114,7 +115,7 @@ def test_sqlite3_bag_with_the_commanded_pulse_width_is_read(tmp_path):
     trials, topic = load_trials([bag])
     assert topic == 'stim/pulse_width'
     assert len(trials) == N_TRIALS and all(t.usable for t in trials)
-    report = fit_bags([bag], structures=('wiener1',))
+    report = fit_bags([bag], structures=('wiener1',)).report
     assert report.kept == 'wiener1'
 
 

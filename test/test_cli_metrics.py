@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from wrist_fes.cli import main as cli
-from wrist_fes.core import bagio
-from wrist_fes.core.pid import PidGains
-from wrist_fes.core.tracking import SS_NOTE
-from wrist_fes.core.tuner import simulate_step
-from wrist_fes.core.wiener import WienerModel
-from wrist_fes.core.wiener_pid import WienerPid, WienerPidConfig
+from wrist_fes.control.pid import PidGains
+from wrist_fes.control.tracking import SS_NOTE
+from wrist_fes.control.tuner import simulate_step
+from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
+from wrist_fes.model.wiener import WienerModel
+from wrist_fes.storage import bag_format, bag_messages, bag_writer
 
 S1 = WienerModel.paper('S1')
 T0_NS = 1_700_000_000 * 10 ** 9
@@ -30,17 +30,17 @@ def _runs():
 def tracking_bag(tmp_path_factory):
     """Write three 10 s closed-loop trials (30, 50, 30 deg) with 3 s rests between."""
     path = tmp_path_factory.mktemp('bags') / 'tracking'
-    writer = bagio.BagWriter(path)
-    writer.add_topic('wrist/reference', bagio.FLOAT64)
-    writer.add_topic('wrist/angle', bagio.FLOAT64, reliable=False)
+    writer = bag_writer.BagWriter(path)
+    writer.add_topic('wrist/reference', bag_format.FLOAT64)
+    writer.add_topic('wrist/angle', bag_format.FLOAT64, reliable=False)
     start_s = 0.0
     for run in _runs():
         ns = T0_NS + int(start_s * 1e9)
-        writer.write('wrist/reference', ns, bagio.float64(run.reference_deg))
+        writer.write('wrist/reference', ns, bag_messages.float64(run.reference_deg))
         for t, y in zip(run.t_s, run.angle_deg):
-            writer.write('wrist/angle', ns + int(round(t * 1e9)) + 1, bagio.float64(y))
+            writer.write('wrist/angle', ns + int(round(t * 1e9)) + 1, bag_messages.float64(y))
         rest_ns = ns + int(10.5e9)
-        writer.write('wrist/reference', rest_ns, bagio.float64(0.0))
+        writer.write('wrist/reference', rest_ns, bag_messages.float64(0.0))
         start_s += 13.0
     writer.close()
     return path
@@ -72,9 +72,9 @@ def test_metrics_text_has_trials_summary_and_the_rmse_window(tracking_bag, capsy
 
 def test_metrics_names_missing_topics(tmp_path, capsys):
     path = tmp_path / 'empty'
-    writer = bagio.BagWriter(path)
-    writer.add_topic('wrist/angle', bagio.FLOAT64)
-    writer.write('wrist/angle', T0_NS, bagio.float64(1.0))
+    writer = bag_writer.BagWriter(path)
+    writer.add_topic('wrist/angle', bag_format.FLOAT64)
+    writer.write('wrist/angle', T0_NS, bag_messages.float64(1.0))
     writer.close()
     assert cli.main(['metrics', str(path)]) == 2
     assert 'wrist/reference' in capsys.readouterr().err

@@ -8,10 +8,10 @@ import pytest
 
 from wrist_fes.cli import main as cli
 from wrist_fes.cli.tune import gains_of, rewrite_control, rewrite_gains
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.pid import PidGains
-from wrist_fes.core.subject import load_subject, paper_subject, write_subject
-from wrist_fes.core.tracking import SS_NOTE
+from wrist_fes.control.pid import PidGains
+from wrist_fes.control.tracking import SS_NOTE
+from wrist_fes.errors import ConfigError
+from wrist_fes.storage.subject import load_subject, paper_subject, write_subject
 
 CONTROL_LINES = ('kp:', 'ki:', 'kd:', 'n:', 'mode:', 'feedforward:', 'offset_us:')
 FAST = ['--nominal', '--evaluations', '12']

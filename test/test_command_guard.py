@@ -6,8 +6,9 @@ import math
 
 from hypothesis import given, settings, strategies as st
 import pytest
-from wrist_fes.core.command_guard import (check_limit, CommandTimeout, sanitize_pulse_width)
-from wrist_fes.core.errors import ConfigError
+
+from wrist_fes.errors import ConfigError
+from wrist_fes.protocol.command_guard import check_limit, CommandTimeout, sanitize_pulse_width
 
 anything = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
                      st.integers(-10**9, 10**9), st.none(), st.text(max_size=5))

@@ -9,13 +9,15 @@ import random
 from hypothesis import given, settings, strategies as st
 import pytest
 
-from wrist_fes.core.complementary import (
-    accel_angle_rad, accel_offsets_from_arc, accel_offsets_from_flips, apply_calibration,
-    ArcAccumulator, BiasCalibrator, calibrate_at_rest, CalibrationResult, FilterConfig,
-    FilterState, run, Status, update)
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
-from wrist_fes.core.rig import VirtualRig
+from wrist_fes.errors import ConfigError
+from wrist_fes.estimation.complementary import accel_angle_rad, FilterConfig, FilterState, run
+from wrist_fes.estimation.complementary import Status, update
+from wrist_fes.estimation.imu import ImuReading, STANDARD_GRAVITY
+from wrist_fes.estimation.offsets import accel_offsets_from_arc, accel_offsets_from_flips
+from wrist_fes.estimation.offsets import ArcAccumulator
+from wrist_fes.estimation.rest import apply_calibration, BiasCalibrator, calibrate_at_rest
+from wrist_fes.estimation.rest import CalibrationResult
+from wrist_fes.sim.rig import VirtualRig
 
 G = STANDARD_GRAVITY
 DT = 0.01

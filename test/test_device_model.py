@@ -4,10 +4,10 @@
 
 import pytest
 
-from wrist_fes.core.device_model import VirtualStimulator
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.protocol import (Ack, AckResult, Arm, Configure, encode_frame, Fault,
-                                     Sample, SetPulseWidth, State, Status, Stop, StreamDecoder)
+from wrist_fes.errors import ConfigError
+from wrist_fes.protocol.v1 import Ack, AckResult, Arm, Configure, encode_frame, Fault, Sample
+from wrist_fes.protocol.v1 import SetPulseWidth, State, Status, Stop, StreamDecoder
+from wrist_fes.sim.device_model import VirtualStimulator
 
 
 class Harness:

@@ -1,15 +1,16 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
-"""Tests of wrist_fes.core.fit_figures: the PNG files of an identification."""
+"""Tests of wrist_fes.report.fit_figures: the PNG files of an identification."""
 
 import numpy as np
 import pytest
 
-from wrist_fes.core.errors import IdentificationError
-from wrist_fes.core.fit_figures import write_figures
-from wrist_fes.core.identification import identify, Trial
-from wrist_fes.core.ramp import ramp_profile
-from wrist_fes.core.wiener import WienerModel
+from wrist_fes.errors import IdentificationError
+from wrist_fes.identification.fit import identify
+from wrist_fes.identification.ramp import ramp_profile
+from wrist_fes.identification.trials import Trial
+from wrist_fes.model.wiener import WienerModel
+from wrist_fes.report.fit_figures import write_figures
 
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
 

@@ -1,6 +1,6 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
-"""Tests of wrist_fes.core.identification: trials, Eq. 3, splits, the fit, the report."""
+"""Tests of wrist_fes.identification.fit: trials, Eq. 3, splits, the fit, the report."""
 
 import json
 import math
@@ -9,14 +9,15 @@ import time
 import numpy as np
 import pytest
 
-from wrist_fes.core.errors import IdentificationError
-from wrist_fes.core.identification import (_select, best_fit_percent, find_trials,
-                                           fit_structure, identify, IterationResult, splits,
-                                           StructureResult, subject_report, subject_values,
-                                           Trial)
-from wrist_fes.core.ramp import ramp_profile
-from wrist_fes.core.subject import subject_yaml_text
-from wrist_fes.core.wiener import WienerModel
+from wrist_fes.errors import IdentificationError
+from wrist_fes.identification.export import subject_report, subject_values
+from wrist_fes.identification.fit import _select, fit_structure, identify
+from wrist_fes.identification.ramp import ramp_profile
+from wrist_fes.identification.results import IterationResult, StructureResult
+from wrist_fes.identification.scoring import best_fit_percent, splits
+from wrist_fes.identification.trials import find_trials, Trial
+from wrist_fes.model.wiener import WienerModel
+from wrist_fes.storage.subject import subject_yaml_text
 
 T = 0.02
 

@@ -21,9 +21,9 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
-from wrist_fes.core import bagio
-from wrist_fes.core.ramp import ramp_profile
+from wrist_fes.identification.ramp import ramp_profile
 from wrist_fes.nodes.identification import angle_rose
+from wrist_fes.storage import bag_format, bag_reader
 
 PEAK_US = 30.0
 FAST = ['-p', 'rest_s:=0.5', '-p', f'peak_us:={PEAK_US}', '-p', 'step_us:=1.0',
@@ -192,12 +192,12 @@ def test_session_records_two_trials_follows_the_ramp_and_disarms_between(
     for run in runs:
         np.testing.assert_array_equal(run, profile[1:-1])
     bag = _session_bag(tmp_path)
-    parts = bagio.bag_parts([bag])
+    parts = bag_reader.bag_parts([bag])
     assert [p.label for p in parts] == ['trial 1', 'trial 2']
     assert [p.excluded for p in parts] == [False, True]
     assert 'electrode off' in parts[1].reason
-    series = bagio.read_series([bag], ['stim/pulse_width', 'wrist/angle',
-                                       'stim/applied_pulse_width'])
+    series = bag_reader.read_series([bag], ['stim/pulse_width', 'wrist/angle',
+                                            'stim/applied_pulse_width'])
     sent = series['stim/pulse_width']
     in_trial_1 = sent.values[(sent.t_s >= parts[0].start_s) & (sent.t_s <= parts[0].end_s)]
     nonzero = np.flatnonzero(in_trial_1)
@@ -207,7 +207,7 @@ def test_session_records_two_trials_follows_the_ramp_and_disarms_between(
     angle = series['wrist/angle'].values
     assert angle.max() == pytest.approx(1.0 + 0.5 * PEAK_US, abs=1.0)
     assert len(series['stim/applied_pulse_width']) > 0
-    imu = list(bagio.read_messages([bag], ['imu/data_raw']))
+    imu = list(bag_reader.read_messages([bag], ['imu/data_raw']))
     assert imu and imu[0][2].linear_acceleration.z == pytest.approx(9.81)
     assert 'trial 2/2 ramp' in node.output()
     assert 'FLAGGED' in node.output()
@@ -227,12 +227,12 @@ def test_sigkill_during_trial_2_keeps_trial_1_readable(procs, bridge_factory, tm
     wait_until(in_trial_2_ramp, 40, 'the ramp of trial 2')
     node.kill9()
     bag = _session_bag(tmp_path)
-    parts = bagio.bag_parts([bag])
+    parts = bag_reader.bag_parts([bag])
     assert [p.label for p in parts] == ['trial 1']
-    angle = bagio.read_series([bag], ['wrist/angle'])['wrist/angle']
+    angle = bag_reader.read_series([bag], ['wrist/angle'])['wrist/angle']
     assert angle.t_s[-1] <= parts[0].end_s
     assert angle.values.max() > 10.0
-    assert any((bag / bagio.PARTIAL_DIR).iterdir()), 'trial 2 was in progress'
+    assert any((bag / bag_format.PARTIAL_DIR).iterdir()), 'trial 2 was in progress'
 
 
 @pytest.mark.ros
@@ -263,7 +263,7 @@ def test_lost_feedback_sends_zero_and_disarms_then_fails(procs, bridge_factory, 
         '0 us must be sent before the disarm request'
     assert max(us for _, us, _ in commands) < PEAK_US
     assert 'lost feedback' in node.output() and 'limit 0.3 s' in node.output()
-    parts = bagio.bag_parts([_session_bag(tmp_path)])
+    parts = bag_reader.bag_parts([_session_bag(tmp_path)])
     assert len(parts) == 1 and parts[0].excluded and 'aborted' in parts[0].reason
 
 

@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.imu import ACCEL_NOISE_DENSITY_G, GYRO_NOISE_DENSITY_DPS, STANDARD_GRAVITY
-from wrist_fes.core.mpu6050 import COUNT_MAX, COUNT_MIN, Mpu6050Model
+from wrist_fes.errors import ConfigError
+from wrist_fes.estimation.imu import ACCEL_NOISE_DENSITY_G, GYRO_NOISE_DENSITY_DPS
+from wrist_fes.estimation.imu import STANDARD_GRAVITY
+from wrist_fes.sim.mpu6050 import COUNT_MAX, COUNT_MIN, Mpu6050Model
 
 
 def _ideal_sensor(**kwargs):

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from wrist_fes.core.characteristics import ramp_characteristics, summarize
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.physiology import SUBJECTS, VirtualWrist
-from wrist_fes.core.ramp import run_ramp_trials
+from wrist_fes.errors import ConfigError
+from wrist_fes.identification.characteristics import ramp_characteristics, summarize
+from wrist_fes.identification.ramp import run_ramp_trials
+from wrist_fes.sim.physiology import SUBJECTS, VirtualWrist
 
 # PAPER_NOTES.md, Table 1 (mean of ten ramp trials)
 TABLE_1 = {

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from wrist_fes.core.errors import ConfigError, ControlError
-from wrist_fes.core.pid import Pid, PidGains
+from wrist_fes.control.pid import Pid, PidGains
+from wrist_fes.errors import ConfigError, ControlError
 
 DT = 0.02
 

@@ -7,8 +7,9 @@ from pathlib import Path
 
 from hypothesis import given, settings, strategies as st
 import pytest
-from wrist_fes.core import protocol as p
-from wrist_fes.core.errors import CrcError, FramingError, LengthError, UnknownTypeError
+
+from wrist_fes.errors import CrcError, FramingError, LengthError, UnknownTypeError
+from wrist_fes.protocol import v1 as p
 
 DATA = Path(__file__).parent / 'data' / 'protocol_v1_vectors.json'
 SHARED = Path(__file__).resolve().parents[2] / 'shared' / 'protocol_v1_vectors.json'

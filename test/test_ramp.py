@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.ramp import ramp_profile, run_ramp_trials
+from wrist_fes.errors import ConfigError
+from wrist_fes.identification.ramp import ramp_profile, run_ramp_trials
 
 
 class RecordingWrist:

@@ -14,7 +14,7 @@ from ruamel.yaml import YAML
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool, Float64, String
 
-from wrist_fes.core import bagio
+from wrist_fes.storage import bag_format, bag_reader
 
 TOPICS = 'topics:=[stim/pulse_width, wrist/angle, imu/data_raw, stim/armed, ' \
     '"test/text:std_msgs/msg/String"]'
@@ -106,22 +106,23 @@ def test_recorded_topics_read_back_with_rosbags_after_sigint(procs, source, tmp_
     assert 'Traceback' not in proc.output()
     with AnyReader([bag]) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
-        assert types == {'/stim/pulse_width': bagio.FLOAT64, '/wrist/angle': bagio.FLOAT64,
-                         '/imu/data_raw': bagio.IMU, '/stim/armed': bagio.BOOL,
+        assert types == {'/stim/pulse_width': bag_format.FLOAT64,
+                         '/wrist/angle': bag_format.FLOAT64,
+                         '/imu/data_raw': bag_format.IMU, '/stim/armed': bag_format.BOOL,
                          '/test/text': 'std_msgs/msg/String'}
         texts = [reader.deserialize(raw, c.msgtype).data
                  for c, _, raw in reader.messages() if c.topic == '/test/text']
         assert texts and all(t.startswith('n=') for t in texts)
-    series = bagio.read_series([bag], ['stim/pulse_width', 'wrist/angle'])
+    series = bag_reader.read_series([bag], ['stim/pulse_width', 'wrist/angle'])
     pw = series['stim/pulse_width'].values
     assert len(pw) >= 40
     first = int(pw[0])
     assert pw.tolist() == [float(v) for v in range(first, first + len(pw))], \
         'reliable command topic: every message, in order'
     assert (series['wrist/angle'].t_s[1:] >= series['wrist/angle'].t_s[:-1]).all()
-    stamps = [m.header.stamp.sec for _, _, m in bagio.read_messages([bag], ['imu/data_raw'])]
+    stamps = [m.header.stamp.sec for _, _, m in bag_reader.read_messages([bag], ['imu/data_raw'])]
     assert stamps == sorted(stamps) and len(stamps) >= 10
-    assert len(bagio.bag_parts([bag])) >= 1
+    assert len(bag_reader.bag_parts([bag])) >= 1
 
 
 @pytest.mark.ros

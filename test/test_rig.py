@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.imu import ImuReading
-from wrist_fes.core.rig import VirtualRig
+from wrist_fes.errors import ConfigError
+from wrist_fes.estimation.imu import ImuReading
+from wrist_fes.sim.rig import VirtualRig
 
 
 def test_pulse_runs_20_ms_and_returns_two_100_hz_samples():

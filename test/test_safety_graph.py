@@ -33,9 +33,10 @@ from rosbags.highlevel import AnyReader
 
 from wrist_fes.cli import demo
 from wrist_fes.cli.graph import isolated_ros_env
-from wrist_fes.core import bagio, realtime
-from wrist_fes.core.subject import paper_subject, write_subject
 from wrist_fes.nodes.operator import OperatorThread
+from wrist_fes.sim import realtime
+from wrist_fes.storage import bag_reader
+from wrist_fes.storage.subject import paper_subject, write_subject
 
 # The paper's S1 model with gains that hold the virtual person steadily: both the placeholder
 # gains of paper_subject() and those of `wrist-fes tune` on the paper model make it oscillate
@@ -505,7 +506,7 @@ def test_identification_kill9_mid_ramp_stops_and_keeps_finished_trials(graph, pr
             break
         print(f'session {attempt}: a stall left holes in the recording {holes}: again')
     assert bags and not _recording_holes(bags[0]), 'no session without recording holes'
-    parts = bagio.bag_parts(bags)
+    parts = bag_reader.bag_parts(bags)
     assert [(p.label, p.excluded) for p in parts] == [('trial 1', False), ('trial 2', False)]
     with AnyReader([bags[0]]) as reader:
         counts: Dict[str, int] = {}
@@ -523,9 +524,9 @@ def test_identification_kill9_mid_ramp_stops_and_keeps_finished_trials(graph, pr
 
 def _recording_holes(bag: Path, max_gap_s: float = 0.25) -> List[Tuple[str, float]]:
     """Return (trial, gap s) for gaps in wrist/angle longer than ``max_gap_s`` inside a trial."""
-    angle = bagio.read_series([bag], ['wrist/angle'])['wrist/angle']
+    angle = bag_reader.read_series([bag], ['wrist/angle'])['wrist/angle']
     holes = []
-    for part in bagio.bag_parts([bag]):
+    for part in bag_reader.bag_parts([bag]):
         inside = angle.t_s[(angle.t_s >= part.start_s) & (angle.t_s <= part.end_s)]
         gaps = np.diff(inside)
         holes += [(part.label, round(float(gap), 3)) for gap in gaps[gaps > max_gap_s]]

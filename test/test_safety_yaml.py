@@ -20,13 +20,15 @@ import numpy as np
 import pytest
 from std_msgs.msg import Float64
 
-from wrist_fes.core import realtime
-from wrist_fes.core.command_guard import sanitize_pulse_width
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.protocol import PW_HARD_LIMIT_US
-from wrist_fes.core.subject import load_subject, paper_subject, SCHEMA_BY_NAME, subject_yaml_text
+from wrist_fes.errors import ConfigError
 from wrist_fes.link.stimulator import StimConfig
 from wrist_fes.nodes.operator import OperatorThread
+from wrist_fes.protocol.command_guard import sanitize_pulse_width
+from wrist_fes.protocol.v1 import PW_HARD_LIMIT_US
+from wrist_fes.sim import realtime
+from wrist_fes.storage.subject import load_subject, paper_subject, SCHEMA_BY_NAME
+from wrist_fes.storage.subject import subject_yaml_text
+
 import yaml
 
 KEY = 'stimulation.pw_max_us'

@@ -9,8 +9,9 @@ import select
 import tty
 
 import pytest
-from wrist_fes.core import protocol as p
+
 from wrist_fes.link.serial_link import SerialLink
+from wrist_fes.protocol import v1 as p
 
 
 class Pty:

@@ -10,8 +10,9 @@ import pytest
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
-from wrist_fes.core import realtime
+
 from wrist_fes.nodes.operator import OperatorThread
+from wrist_fes.sim import realtime
 
 pytestmark = pytest.mark.ros
 

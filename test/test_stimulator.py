@@ -3,10 +3,11 @@
 """The host-side stimulator session against the device model, in-process and sleep-free."""
 
 import pytest
-from wrist_fes.core.device_model import VirtualStimulator
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.protocol import Fault, State, StreamDecoder
+
+from wrist_fes.errors import ConfigError
 from wrist_fes.link.stimulator import DeviceClock, StimConfig, Stimulator
+from wrist_fes.protocol.v1 import Fault, State, StreamDecoder
+from wrist_fes.sim.device_model import VirtualStimulator
 
 
 class LoopLink:
@@ -28,7 +29,7 @@ class LoopLink:
         self.connected = False
 
     def send(self, message):
-        from wrist_fes.core.protocol import encode_frame
+        from wrist_fes.protocol.v1 import encode_frame
         if not self.connected:
             return None
         seq = self._seq
@@ -156,7 +157,7 @@ class DroppingLink(LoopLink):
         self.drop = drop
 
     def send(self, message):
-        from wrist_fes.core.protocol import Configure
+        from wrist_fes.protocol.v1 import Configure
         if isinstance(message, Configure) and self.drop > 0:
             self.drop -= 1
             seq = self._seq

@@ -1,18 +1,18 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
-"""Tests of wrist_fes.core.structures: parameter vectors, conversion, fits, NARX."""
+"""Tests of wrist_fes.model.structures: parameter vectors, conversion, fits, NARX."""
 
 from typing import Optional
 
 import numpy as np
 import pytest
 
-from wrist_fes.core.errors import IdentificationError
-from wrist_fes.core.ramp import ramp_profile
-from wrist_fes.core.structures import (bernstein_gain, fit_narx, fit_wiener, FitData,
-                                       identity_fractions, InitialGuess, structure_names,
-                                       STRUCTURES)
-from wrist_fes.core.wiener import LinearBlock, Sigmoid, WienerModel
+from wrist_fes.errors import IdentificationError
+from wrist_fes.identification.ramp import ramp_profile
+from wrist_fes.model.narx import fit_narx
+from wrist_fes.model.structures import bernstein_gain, fit_wiener, FitData, identity_fractions
+from wrist_fes.model.structures import InitialGuess, structure_names, STRUCTURES
+from wrist_fes.model.wiener import LinearBlock, Sigmoid, WienerModel
 
 NOISE_DEG = 0.3
 GUESS = InitialGuess(a_deg=60.0, centre_us=200.0, width_us=25.0, tau_s=0.3)

@@ -3,8 +3,10 @@
 """The subject file: schema validation names the key and range; the writer round-trips."""
 
 import pytest
-from wrist_fes.core import subject as s
-from wrist_fes.core.errors import ConfigError
+
+from wrist_fes.errors import ConfigError
+from wrist_fes.storage import subject as s
+
 import yaml
 
 

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.tracking import (find_tracking_trials, format_summary, format_trials,
-                                     report_dict, SS_NOTE, summarize_by_reference,
-                                     TrackingMetrics, trial_metrics)
+from wrist_fes.control.tracking import find_tracking_trials, format_summary, format_trials
+from wrist_fes.control.tracking import report_dict, SS_NOTE, summarize_by_reference
+from wrist_fes.control.tracking import TrackingMetrics, trial_metrics
+from wrist_fes.errors import ConfigError
 
 T = np.arange(0.0, 10.0, 0.001)
 

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.pid import PidGains
-from wrist_fes.core.tuner import (FastPlant, loop_gain, PlantVariant, robust_variants,
-                                  simulate_step, time_optimal_settling_s, tune)
-from wrist_fes.core.wiener import LinearBlock, Sigmoid, WienerModel
-from wrist_fes.core.wiener_pid import WienerPid, WienerPidConfig
+from wrist_fes.control.pid import PidGains
+from wrist_fes.control.tuner import FastPlant, loop_gain, PlantVariant, robust_variants
+from wrist_fes.control.tuner import simulate_step, time_optimal_settling_s, tune
+from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
+from wrist_fes.errors import ConfigError
+from wrist_fes.model.wiener import LinearBlock, Sigmoid, WienerModel
 
 S1 = WienerModel.paper('S1')
 

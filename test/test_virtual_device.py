@@ -11,8 +11,8 @@ import time
 import pytest
 import serial
 
-from wrist_fes.core.protocol import (Ack, AckResult, Arm, encode_frame, Fault, Sample,
-                                     SetPulseWidth, Status, StreamDecoder)
+from wrist_fes.protocol.v1 import Ack, AckResult, Arm, encode_frame, Fault, Sample, SetPulseWidth
+from wrist_fes.protocol.v1 import Status, StreamDecoder
 
 READY = r'virtual device ready: (\S+) -> (\S+)'
 

@@ -1,15 +1,15 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
-"""Tests of wrist_fes.core.wiener: Eq. 1-2, simulation, stepping and inverses."""
+"""Tests of wrist_fes.model.wiener: Eq. 1-2, simulation, stepping and inverses."""
 
 import math
 
 import numpy as np
 import pytest
 
-from wrist_fes.core.errors import ModelError
-from wrist_fes.core.subject import paper_subject, Subject, validate
-from wrist_fes.core.wiener import LinearBlock, Sigmoid, WienerModel
+from wrist_fes.errors import ModelError
+from wrist_fes.model.wiener import LinearBlock, Sigmoid, WienerModel
+from wrist_fes.storage.subject import paper_subject, Subject, validate
 
 
 def _ramp(n_rest: int = 50) -> np.ndarray:

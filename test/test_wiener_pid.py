@@ -8,12 +8,12 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 
-from wrist_fes.core.errors import ConfigError, ControlError
-from wrist_fes.core.pid import PidGains
-from wrist_fes.core.subject import paper_subject
-from wrist_fes.core.wiener import LinearBlock, Sigmoid, WienerModel
-from wrist_fes.core.wiener_pid import (Guard, InputMap, scalar_inverse, WienerPid,
-                                       WienerPidConfig)
+from wrist_fes.control.pid import PidGains
+from wrist_fes.control.wiener_pid import Guard, InputMap, scalar_inverse, WienerPid
+from wrist_fes.control.wiener_pid import WienerPidConfig
+from wrist_fes.errors import ConfigError, ControlError
+from wrist_fes.model.wiener import LinearBlock, Sigmoid, WienerModel
+from wrist_fes.storage.subject import paper_subject
 
 DT = 0.02
 MODEL = WienerModel.paper('S1')

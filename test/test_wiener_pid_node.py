@@ -20,7 +20,7 @@ import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
-from wrist_fes.core.subject import paper_subject, write_subject
+from wrist_fes.storage.subject import paper_subject, write_subject
 
 S1 = paper_subject('S1')
 PW_MAX = S1['stimulation.pw_max_us']

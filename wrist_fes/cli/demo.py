@@ -24,7 +24,7 @@ import time
 from typing import List, Optional
 
 from wrist_fes.cli.graph import executable, Graph, GraphError, isolated_ros_env
-from wrist_fes.core.errors import WristFesError
+from wrist_fes.errors import WristFesError
 
 STOP_ORDER = ['wiener_pid', 'identification', 'angle_filter', 'recorder', 'stim_bridge',
               'virtual_device']

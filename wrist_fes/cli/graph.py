@@ -22,7 +22,8 @@ import time
 from typing import Dict, List, Optional
 
 import psutil
-from wrist_fes.core.errors import WristFesError
+
+from wrist_fes.errors import WristFesError
 
 
 class GraphError(WristFesError):

@@ -13,11 +13,11 @@ import importlib
 import sys
 from typing import Optional, Sequence
 
-from wrist_fes.core.errors import WristFesError
+from wrist_fes.errors import WristFesError
 
 SUBCOMMANDS = {
     'demo': ('wrist_fes.cli.demo', 'run the whole graph: identify, tune, track, report'),
-    'virtual-device': ('wrist_fes.link.virtual_device', 'simulated stimulator + wrist on a pty'),
+    'virtual-device': ('wrist_fes.cli.virtual_device', 'simulated stimulator + wrist on a pty'),
     'fit': ('wrist_fes.cli.fit', 'fit the Wiener model to identification bags'),
     'tune': ('wrist_fes.cli.tune', 'tune the PID gains on a subject YAML, in place'),
     'metrics': ('wrist_fes.cli.metrics', 'tracking metrics per trial from a bag'),

@@ -4,11 +4,11 @@
 ``wrist-fes metrics BAG``: tracking metrics per trial and per reference, like Table 4.
 
 Reads ``wrist/reference`` and ``wrist/angle`` (std_msgs/Float64, deg) from one
-or more rosbag2 bags (wrist_fes.core.bagio), cuts a trial at each step of the
+or more rosbag2 bags (wrist_fes.storage.bag_format), cuts a trial at each step of the
 reference to a new non-zero value (10 s, or until the next change), and prints
 rise time (10-90 %), settling time (5 % band, stays inside), % overshoot,
 steady-state RMSE over the last 5 s of each 10 s trial, and IAE: per trial,
-then mean +- sd per reference (wrist_fes.core.tracking). ``--json`` prints the
+then mean +- sd per reference (wrist_fes.control.tracking). ``--json`` prints the
 same as one JSON object.
 """
 
@@ -17,10 +17,10 @@ import json
 from pathlib import Path
 import sys
 
-from wrist_fes.core import bagio
-from wrist_fes.core.errors import BagError
-from wrist_fes.core.tracking import (find_tracking_trials, format_summary, format_trials,
-                                     report_dict, summarize_by_reference)
+from wrist_fes.control.tracking import find_tracking_trials, format_summary, format_trials
+from wrist_fes.control.tracking import report_dict, summarize_by_reference
+from wrist_fes.errors import BagError
+from wrist_fes.storage import bag_reader
 
 REFERENCE_TOPIC = 'wrist/reference'
 ANGLE_TOPIC = 'wrist/angle'
@@ -53,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Print the metrics; BagError (missing topics, no trials) becomes exit code 2."""
-    series = bagio.read_series(args.bags, [args.reference_topic, args.angle_topic])
+    series = bag_reader.read_series(args.bags, [args.reference_topic, args.angle_topic])
     ref, angle = series[args.reference_topic], series[args.angle_topic]
     trials = find_tracking_trials(ref.t_s, ref.values, angle.t_s, angle.values,
                                   duration_s=args.duration)

@@ -15,9 +15,13 @@ from typing import List
 
 from matplotlib.figure import Figure
 import numpy as np
-from wrist_fes.core import paper, realtime, tracking
-from wrist_fes.core.bagio import read_series
-from wrist_fes.core.errors import WristFesError
+
+from wrist_fes.control import tracking
+from wrist_fes.errors import WristFesError
+from wrist_fes.identification.pipeline import FIT_REPORT_SUFFIX
+import wrist_fes.paper as paper
+from wrist_fes.sim import realtime
+from wrist_fes.storage.bag_reader import read_series
 
 TABLE1_FIELDS = (('max_flexion_deg', 'max flexion (deg)'), ('rise_time_s', 'rise time (s)'),
                  ('pw_thresh_us', 'pw_thresh (us)'), ('pw_sat_us', 'saturation from (us)'))
@@ -36,15 +40,22 @@ def _f(value, digits: int = 2) -> str:
 
 
 def identification_section(session, figures: Path) -> List[str]:
-    """Refit the session bag (same seed: same result as the node's) and tabulate it."""
-    from wrist_fes.cli.fit import fit_bags
-    bags = sorted(p.parent for p in (session.out / 'identification').rglob('metadata.yaml'))
-    if not bags:
-        return ['## Identification', '', 'No session bag found.', '']
-    report = fit_bags(bags[-1:], figures_dir=figures, seed=session.plan.seed,
-                      subject_id=session.plan.subject)
-    data = report.to_json()
+    """Tabulate the fit the identification node wrote beside the subject file (no refit)."""
+    from wrist_fes.identification.pipeline import load_trials, read_fit_report
+    from wrist_fes.storage.subject import load_subject
+    from wrist_fes.model.wiener import WienerModel
+    from wrist_fes.report.fit_figures import kept_model_figures
+    reports = sorted((session.out / 'identification').rglob('*' + FIT_REPORT_SUFFIX))
+    if not reports:
+        return ['## Identification', '', 'No fit report found (did the session fit?).', '']
+    subject_yaml = reports[-1].with_name(reports[-1].name[:-len(FIT_REPORT_SUFFIX)] + '.yaml')
+    data = read_fit_report(subject_yaml)
     (session.out / 'fit_report.json').write_text(json.dumps(data, indent=1))
+    bags = sorted(p.parent for p in reports[-1].parent.rglob('metadata.yaml'))
+    if bags:
+        trials, _ = load_trials(bags[-1:])
+        model = WienerModel.from_subject(load_subject(subject_yaml))
+        kept_model_figures(model, trials, data, figures)
     code = session.plan.subject
     lines = ['## Identification (Table 1 and Table 3 analogs)', '',
              f'{len(data["trials"])} ramp trials, {len(data["excluded_trials"])} excluded. '

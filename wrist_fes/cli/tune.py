@@ -4,7 +4,7 @@
 ``wrist-fes tune SUBJECT.yaml``: tune the PID gains on the subject's model, in place.
 
 Reads and validates the subject file, tunes (Kp, Ki, Kd, N) on its model for
-30 and 50 deg steps (wrist_fes.core.tuner), prints the gains before and after
+30 and 50 deg steps (wrist_fes.control.tuner), prints the gains before and after
 with the metrics each predicts on the model, and rewrites ``control.kp``,
 ``control.ki``, ``control.kd``, ``control.n``, ``control.mode``,
 ``control.feedforward`` and ``control.offset_us`` in the same file. The rewrite is a
@@ -20,7 +20,7 @@ Wiener-inverse PID (feedforward as the file sets it); ``--mode plain`` only the
 plain PID. By default the cost is evaluated on muscle-like surrogates of the
 model (its static curve first, its time constant split into two lags, 60 ms
 and 120 ms of electromechanical delay, 15 % less and 15 % more gain:
-:func:`~wrist_fes.core.tuner.robust_variants`), because a ramp-identified model
+:func:`~wrist_fes.control.tuner.robust_variants`), because a ramp-identified model
 does not predict step responses on a person; ``--nominal`` tunes on the model
 alone, as the paper did.
 """
@@ -39,14 +39,14 @@ import numpy as np
 from ruamel.yaml import YAML
 
 from wrist_fes.cli.arguments import int_at_least
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.pid import PidGains
-from wrist_fes.core.subject import load_subject, Subject
-from wrist_fes.core.tracking import SS_NOTE, TrackingMetrics
-from wrist_fes.core.tuner import (NOMINAL, robust_variants, simulate_step,
-                                  time_optimal_settling_s, tune, TuneResult)
-from wrist_fes.core.wiener import WienerModel
-from wrist_fes.core.wiener_pid import WienerPid, WienerPidConfig
+from wrist_fes.control.pid import PidGains
+from wrist_fes.control.tracking import SS_NOTE, TrackingMetrics
+from wrist_fes.control.tuner import NOMINAL, robust_variants, simulate_step
+from wrist_fes.control.tuner import time_optimal_settling_s, tune, TuneResult
+from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
+from wrist_fes.errors import ConfigError
+from wrist_fes.model.wiener import WienerModel
+from wrist_fes.storage.subject import load_subject, Subject
 
 GAIN_KEYS = ('kp', 'ki', 'kd', 'n')
 

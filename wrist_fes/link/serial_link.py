@@ -3,7 +3,7 @@
 """
 The serial link to the stimulator: a reader thread, a locked writer, reconnects.
 
-The reader decodes the byte stream with :class:`~wrist_fes.core.protocol.StreamDecoder`
+The reader decodes the byte stream with :class:`~wrist_fes.protocol.v1.StreamDecoder`
 and hands each good packet to a callback. If the port vanishes or errors, the
 link reports it, closes the port and retries with exponential backoff. The
 link never sends anything by itself: no keep-alive, no re-sent command.
@@ -16,8 +16,8 @@ from typing import Callable, Optional
 
 import serial
 
-from wrist_fes.core.errors import LinkError
-from wrist_fes.core.protocol import DecoderCounts, encode_frame, Message, Packet, StreamDecoder
+from wrist_fes.errors import LinkError
+from wrist_fes.protocol.v1 import DecoderCounts, encode_frame, Message, Packet, StreamDecoder
 
 PacketCallback = Callable[[Packet], None]
 StateCallback = Callable[[bool, str], None]

@@ -15,13 +15,13 @@ import threading
 import time
 from typing import Callable, Optional, Tuple
 
-from wrist_fes.core.command_guard import (check_limit, CommandTimeout, sanitize_pulse_width,
-                                          SanitizedCommand)
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.imu import ImuReading, ImuScale
-from wrist_fes.core.protocol import (Ack, AckResult, Arm, Configure, Fault, Packet, Sample,
-                                     SetPulseWidth, State, Status, Stop)
+from wrist_fes.errors import ConfigError
+from wrist_fes.estimation.imu import ImuReading, ImuScale
 from wrist_fes.link.serial_link import SerialLink
+from wrist_fes.protocol.command_guard import check_limit, CommandTimeout, sanitize_pulse_width
+from wrist_fes.protocol.command_guard import SanitizedCommand
+from wrist_fes.protocol.v1 import Ack, AckResult, Arm, Configure, Fault, Packet, Sample
+from wrist_fes.protocol.v1 import SetPulseWidth, State, Status, Stop
 
 CONFIGURE_ATTEMPTS = 3  # CONFIGURE tries per connect; after that, arming stays refused
 

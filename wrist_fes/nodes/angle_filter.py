@@ -14,10 +14,10 @@ above 0 us was delivered (``stim/applied_pulse_width``) within them plus 0.5 s.
 Start-up: with ``calibration_s`` > 0 nothing is published until the first
 ``calibration_s`` seconds at rest have given a bias and a tare, so every angle the
 controller or the identification ever sees is bias-corrected and tared. The filter
-itself is :mod:`wrist_fes.core.complementary`.
+itself is :mod:`wrist_fes.estimation.complementary`.
 
 Accelerometer offsets in situ (``arc_offsets``, default true): every reading also goes
-into an :class:`~wrist_fes.core.complementary.ArcAccumulator`, which keeps slow,
+into an :class:`~wrist_fes.estimation.offsets.ArcAccumulator`, which keeps slow,
 smoothed samples in bins of angle (bounded memory). When ``angle_filter/calibrate``
 succeeds at rest and the circle fit to that arc is good (e.g. after the identification
 ramps), the fitted offsets are applied too and bias and tare are recomputed with them,
@@ -40,11 +40,12 @@ from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from wrist_fes.core.complementary import (
-    apply_calibration, arc_plane_axes, ArcAccumulator, ArcFit, BiasCalibrator,
-    calibrate_at_rest, CalibrationResult, FilterConfig, FilterCounters, FilterState, update,
-    VALID_STATUSES)
-from wrist_fes.core.errors import ConfigError
+from wrist_fes.errors import ConfigError
+from wrist_fes.estimation.complementary import FilterConfig, FilterCounters, FilterState, update
+from wrist_fes.estimation.complementary import VALID_STATUSES
+from wrist_fes.estimation.offsets import arc_plane_axes, ArcAccumulator, ArcFit
+from wrist_fes.estimation.rest import apply_calibration, BiasCalibrator, calibrate_at_rest
+from wrist_fes.estimation.rest import CalibrationResult
 from wrist_fes.nodes import conversions
 from wrist_fes.nodes.spinning import spin_until_shutdown
 

@@ -14,7 +14,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 
-from wrist_fes.core.imu import ImuReading
+from wrist_fes.estimation.imu import ImuReading
 
 DIAG_LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
                'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}

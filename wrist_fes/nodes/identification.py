@@ -4,16 +4,16 @@
 The ``identification`` node: the paper's ramp trials, recorded to a session bag.
 
 For each of ``trials`` trials it records ``baseline_s`` of rest (0 us sent),
-arms the bridge (``stim/arm``), sends :func:`wrist_fes.core.ramp.ramp_profile`
+arms the bridge (``stim/arm``), sends :func:`wrist_fes.identification.ramp.ramp_profile`
 on ``stim/pulse_width`` (us), one value per tick at ``rate_hz`` (0 -> peak -> 0
 in ``step_us`` steps, one step per stimulation pulse), sends 0, disarms,
 records another ``baseline_s`` of rest, closes the trial's file in the session
-bag (:class:`wrist_fes.core.bagio.BagWriter`) and rests ``rest_s``. The bag
+bag (:class:`wrist_fes.storage.bag_writer.BagWriter`) and rests ``rest_s``. The bag
 holds the commanded pulse width (us, send time), ``stim/applied_pulse_width``
 (us), ``wrist/angle`` (deg), ``imu/data_raw`` and ``stim/armed``. A trial
 whose angle never rises more than 2 deg above its baseline is flagged
 (electrode off) and left out of the fit. At the end it fits the model
-(``wrist_fes.cli.fit.fit_bags``) into ``<output_dir>/<session>/<subject_id>.yaml``.
+(:mod:`wrist_fes.identification.pipeline`) into ``<output_dir>/<session>/<subject_id>.yaml``.
 
 Every abort (SIGINT, SIGTERM, lost ``wrist/angle``, an unrequested
 ``stim/armed`` false, ``identification/stop``) sends 0 us and disarms first,
@@ -45,18 +45,20 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
-from wrist_fes.core import bagio
-from wrist_fes.core.errors import BagError, ConfigError, WristFesError
-from wrist_fes.core.ramp import ramp_profile
+from wrist_fes.errors import BagError, ConfigError, WristFesError
+from wrist_fes.identification.pipeline import fit_bags
+from wrist_fes.identification.ramp import ramp_profile
+from wrist_fes.storage import bag_format, bag_messages, bag_reader, bag_writer, files
 
 RISE_THRESHOLD_DEG = 2.0  # the angle must rise this much above baseline (electrode on)
 ARMED_GRACE_S = 0.5  # a stim/armed false this soon after arming may predate it
 PROGRESS_PERIOD_S = 2.0
 WAIT_LOG_PERIOD_S = 5.0
 EXIT_DONE, EXIT_ABORTED, EXIT_CONFIG, EXIT_FIT = 0, 1, 2, 3
-RECORDED = (('stim/pulse_width', bagio.FLOAT64), ('stim/applied_pulse_width', bagio.FLOAT64),
-            ('wrist/angle', bagio.FLOAT64), ('imu/data_raw', bagio.IMU),
-            ('stim/armed', bagio.BOOL))
+RECORDED = (('stim/pulse_width', bag_format.FLOAT64),
+            ('stim/applied_pulse_width', bag_format.FLOAT64),
+            ('wrist/angle', bag_format.FLOAT64), ('imu/data_raw', bag_format.IMU),
+            ('stim/armed', bag_format.BOOL))
 
 # name, default, description, check(value) -> True if allowed, allowed range in words
 PARAMETERS: Tuple[Tuple[str, object, str, Callable[[object], bool], str], ...] = (
@@ -88,7 +90,7 @@ PARAMETERS: Tuple[Tuple[str, object, str, Callable[[object], bool], str], ...] =
     ('exit_when_done', True, 'exit after the session and the fit (code 0 if done)',
      lambda v: True, 'true or false'),
     ('seed', 0, 'random seed of the fit (train/validation splits)', lambda v: v >= 0, '>= 0'),
-    ('fit', True, 'fit the model at the end (wrist_fes.cli.fit.fit_bags)', lambda v: True,
+    ('fit', True, 'fit the model at the end (identification.pipeline.fit_bags)', lambda v: True,
      'true or false'),
 )
 
@@ -143,11 +145,11 @@ class Identification(Node):
         self.profile = ramp_profile(p['peak_us'], p['step_us'])
         self.tick_s = 1.0 / p['rate_hz']
         self.output_dir = Path(p['output_dir']).expanduser()
-        bagio.check_writable(self.output_dir, int(p['min_free_mb']) * 1_000_000)
+        files.check_writable(self.output_dir, int(p['min_free_mb']) * 1_000_000)
         self.session_dir = self._new_session_dir(p['subject_id'])
         self.bag_path = self.session_dir / 'bag'
         self.done: Future = Future()
-        self.writer: Optional[bagio.BagWriter] = None
+        self.writer: Optional[bag_writer.BagWriter] = None
         self.phase = Phase.WAITING
         self.trial = 0
         self.index = 0
@@ -242,7 +244,7 @@ class Identification(Node):
         return lambda raw: self._record(topic, raw)
 
     def _on_angle(self, raw: bytes) -> None:
-        value = bagio.float64_from_cdr(raw)
+        value = bag_reader.float64_from_cdr(raw)
         if value is None:
             value = float(deserialize_message(raw, Float64).data)
         self._record('wrist/angle', raw)
@@ -324,7 +326,7 @@ class Identification(Node):
         if self.pub is None:
             return
         self.pub.publish(Float64(data=float(pw_us)))
-        self._record('stim/pulse_width', bagio.float64(pw_us))
+        self._record('stim/pulse_width', bag_messages.float64(pw_us))
 
     def _missing_text(self) -> str:
         missing = [name for name, ok in (
@@ -356,7 +358,7 @@ class Identification(Node):
 
     def _start_session(self) -> None:
         try:
-            self.writer = bagio.BagWriter(self.bag_path, custom_data={
+            self.writer = bag_writer.BagWriter(self.bag_path, custom_data={
                 'wrist_fes.session': json.dumps(
                     {k: self.p[k] for k in ('subject_id', 'trials', 'peak_us', 'step_us',
                                             'rate_hz', 'baseline_s', 'rest_s')})})
@@ -373,7 +375,7 @@ class Identification(Node):
 
     def _start_trial(self) -> None:
         try:
-            bagio.check_writable(self.session_dir, int(self.p['min_free_mb']) * 1_000_000)
+            files.check_writable(self.session_dir, int(self.p['min_free_mb']) * 1_000_000)
         except BagError as err:
             self._abort(f'before trial {self.trial + 1}: {err}')
             return
@@ -432,7 +434,7 @@ class Identification(Node):
             self._abort(f'disarm after trial {self.trial} not answered within '
                         f'{self.p["arm_timeout_s"]:g} s')
 
-    def _close_complete_trial(self) -> Tuple[bagio.PartInfo, bool, str]:
+    def _close_complete_trial(self) -> Tuple[bag_format.PartInfo, bool, str]:
         """
         Close the file of a trial whose ramp ran to its end; flag it if the angle never rose.
 
@@ -540,7 +542,7 @@ class Identification(Node):
                                     f'{self.p["trials"]}: {reason}. Sent 0 us and asked '
                                     f'stim/arm to disarm; {kept}{partial}.')
 
-    def _close_files(self, reason: str) -> Optional[bagio.PartInfo]:
+    def _close_files(self, reason: str) -> Optional[bag_format.PartInfo]:
         """Close an open trial (flagged as aborted) and the bag; return that trial's part."""
         part = None
         if self.writer is None:
@@ -600,27 +602,19 @@ class Identification(Node):
         self._finish(code)
 
     def _fit(self) -> int:
-        try:
-            from wrist_fes.cli.fit import fit_bags
-        except ImportError as err:
-            self.get_logger().warning(f'the fit is not available here ({err}): run '
-                                      f'`wrist-fes fit {self.bag_path}`')
-            return EXIT_DONE
         if not self.kept:
             self.get_logger().error('no usable trial to fit (all flagged): check the '
                                     'electrodes and run the session again')
             return EXIT_FIT
         yaml_path = self.session_dir / f'{self.p["subject_id"]}.yaml'
-        figures = self.session_dir / 'figures'
         self.get_logger().info(f'fitting {len(self.kept)} trial(s) of {self.bag_path}')
         try:
-            report = fit_bags([self.bag_path], yaml_path, figures, self.p['seed'],
-                              self.p['subject_id'])
+            outcome = fit_bags([self.bag_path], yaml_path, self.p['seed'], self.p['subject_id'])
         except WristFesError as err:
             self.get_logger().error(f'fit failed: {err}; the bag {self.bag_path} is kept')
             return EXIT_FIT
-        self.get_logger().info(f'subject parameter file written: {yaml_path}; figures in '
-                               f'{figures} ({report})')
+        self.get_logger().info(f'subject parameter file written: {yaml_path}; fit report '
+                               f'{outcome.fit_report_file} ({outcome.report})')
         return EXIT_DONE
 
     def _finish(self, code: int) -> None:

@@ -18,6 +18,7 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
+
 from wrist_fes.nodes import conversions
 
 

@@ -6,7 +6,7 @@ The ``recorder`` node: records topics to a rosbag2 MCAP bag without rosbag2.
 For installs without ``ros2 bag`` (the pip wheels): each topic of ``topics``
 is subscribed with its type (the system's topics are known; others are given
 as ``name:pkg/msg/Type``) and written as raw CDR with its receive time
-(ns) through :class:`wrist_fes.core.bagio.BagWriter`. Every ``split_s`` the
+(ns) through :class:`wrist_fes.storage.bag_writer.BagWriter`. Every ``split_s`` the
 open file is closed and metadata.yaml rewritten, so a SIGKILL loses at most
 the last ``split_s``; SIGINT/SIGTERM close the bag cleanly. The bag is
 readable by ``ros2 bag info/play`` and rosbags. Replaying a bag that holds
@@ -29,9 +29,9 @@ from rclpy.qos import qos_profile_sensor_data, QoSProfile
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
-from wrist_fes.core import bagio
-from wrist_fes.core.errors import BagError, ConfigError
+from wrist_fes.errors import BagError, ConfigError
 from wrist_fes.nodes.spinning import spin_until_shutdown
+from wrist_fes.storage import bag_writer, files
 
 # topic -> (message class, sensor stream: best-effort subscription)
 KNOWN_TOPICS: Dict[str, Tuple[type, bool]] = {
@@ -124,8 +124,8 @@ class Recorder(Node):
         topics = parse_topics(list(specs))
         path = Path(output) if output else Path(
             'runs') / f'record_{datetime.now().strftime("%Y%m%d_%H%M%S")}'
-        bagio.check_writable(path.parent, 0)
-        self.writer = bagio.BagWriter(path, custom_data={'wrist_fes.recorder': 'v1'})
+        files.check_writable(path.parent, 0)
+        self.writer = bag_writer.BagWriter(path, custom_data={'wrist_fes.recorder': 'v1'})
         self.count = 0
         names = []
         for name, cls, sensor in topics:

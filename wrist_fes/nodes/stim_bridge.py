@@ -22,14 +22,14 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.imu import accel_variance_si, gyro_variance_si
-from wrist_fes.core.protocol import Fault, State
-from wrist_fes.core.subject import check_value, SCHEMA_BY_NAME
+from wrist_fes.errors import ConfigError
+from wrist_fes.estimation.imu import accel_variance_si, gyro_variance_si
 from wrist_fes.link.serial_link import SerialLink
 from wrist_fes.link.stimulator import StampedSample, StimConfig, Stimulator
 from wrist_fes.nodes import conversions
 from wrist_fes.nodes.spinning import spin_until_shutdown
+from wrist_fes.protocol.v1 import Fault, State
+from wrist_fes.storage.subject import check_value, SCHEMA_BY_NAME
 
 DEFAULT_PORT = '/tmp/wrist_fes/ttyVFES0'
 PARAMETERS = (

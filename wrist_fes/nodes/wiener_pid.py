@@ -5,10 +5,10 @@ The ``wiener_pid`` node: holds the wrist at the angle on ``wrist/reference``.
 
 ``ros2 run wrist_fes wiener_pid --ros-args --params-file <subject>.yaml``
 
-The controller is :class:`wrist_fes.core.wiener_pid.WienerPid` (the paper's Fig. 3:
+The controller is :class:`wrist_fes.control.wiener_pid.WienerPid` (the paper's Fig. 3:
 sigmoid inverse on reference and measurement, PID in the linear block's domain,
 feedforward, saturation to [0, pw_max] us, anti-windup, slew limit) and its
-:class:`~wrist_fes.core.wiener_pid.Guard`; this file only wires them to ROS.
+:class:`~wrist_fes.control.wiener_pid.Guard`; this file only wires them to ROS.
 
 Topics: subscribes ``wrist/reference`` (std_msgs/Float64, deg, reliable),
 ``wrist/angle`` (std_msgs/Float64, deg, sensor-data QoS) and ``stim/armed``
@@ -33,7 +33,7 @@ on a reference message after the cause began (not armed, no reference, no angle
 yet) or after it cleared (stale or excessive angle). A NaN/inf reference is
 rejected; one outside [0, angle_max] is clamped with a warning.
 
-Parameters are declared from :data:`wrist_fes.core.subject.SCHEMA` (the subject
+Parameters are declared from :data:`wrist_fes.storage.subject.SCHEMA` (the subject
 file's dotted keys). ``control.*`` (kp, ki, kd, n, feedforward, slew_us_per_s, offset_us)
 change live with ``ros2 param set`` (validated; the gain change is bumpless);
 ``control.mode`` (wiener: the Fig. 3 law; plain: PID on degrees, gains in us per
@@ -63,14 +63,14 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import SetBool
 
-from wrist_fes.core.errors import ConfigError, WristFesError
-from wrist_fes.core.pid import PidGains
-from wrist_fes.core.subject import check_value, SCHEMA, SCHEMA_BY_NAME, subject_from_parameters
-from wrist_fes.core.wiener import WienerModel
-from wrist_fes.core.wiener_pid import (ControlStep, Guard, WAIT_CAUSES, WienerPid,
-                                       WienerPidConfig)
+from wrist_fes.control.pid import PidGains
+from wrist_fes.control.wiener_pid import ControlStep, Guard, WAIT_CAUSES, WienerPid
+from wrist_fes.control.wiener_pid import WienerPidConfig
+from wrist_fes.errors import ConfigError, WristFesError
+from wrist_fes.model.wiener import WienerModel
 from wrist_fes.nodes import conversions
 from wrist_fes.nodes.spinning import spin_until_shutdown
+from wrist_fes.storage.subject import check_value, SCHEMA, SCHEMA_BY_NAME, subject_from_parameters
 
 CONTROL_PERIOD_S = 0.02  # the paper's sample time: 50 Hz
 MIN_STEP_INTERVAL_S = 0.015  # step on the first angle at least this long after the last step

@@ -1,0 +1,186 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The virtual device process: the firmware model and the virtual person on a pty.
+
+``wrist-fes virtual-device --subject S1`` opens a pseudo-terminal, points a
+stable symlink (``--link``, default /tmp/wrist_fes/ttyVFES0) at its slave side,
+prints ``virtual device ready: <link> -> <slave>`` and then runs
+:class:`~wrist_fes.sim.device_model.VirtualStimulator` in real time (device
+clock = microseconds since start, from time.monotonic). Options inject line
+noise, SIGUSR1 simulates the port vanishing, SIGINT/SIGTERM end it with the
+output at 0. The event log (``--events``) exposes the true angle and every
+delivered pulse on the device clock (docs/virtual_device.md).
+"""
+
+import argparse
+from pathlib import Path
+import select
+import signal
+import sys
+import time
+from typing import Optional, Sequence
+
+from wrist_fes.errors import ConfigError, WristFesError
+from wrist_fes.sim.device_model import VirtualStimulator
+from wrist_fes.sim.physiology import SUBJECTS
+from wrist_fes.sim.pty_device import DEFAULT_LINK, EventLog, LineNoise, PtyPort, READY
+
+
+TICK_S = 0.01
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Register the virtual device's options on ``parser``."""
+    parser.add_argument('--subject', default='S1', choices=sorted(SUBJECTS),
+                        help='virtual subject (default S1)')
+    parser.add_argument('--seed', type=int, default=0, help='seed of the person and the IMU')
+    parser.add_argument('--link', default=DEFAULT_LINK,
+                        help=f'symlink to the pty slave (default {DEFAULT_LINK})')
+    parser.add_argument('--events', default=None,
+                        help='JSON-lines event log (pulses, samples with true angle, commands, '
+                             'states)')
+    parser.add_argument('--garbage-fraction', type=float, default=0.0,
+                        help='fraction of outgoing bytes that are random garbage inserted '
+                             'between frames (0 to <1)')
+    parser.add_argument('--bitflip-rate', type=float, default=0.0,
+                        help='probability that each outgoing bit is flipped (0 to 0.1)')
+    parser.add_argument('--duration', type=float, default=None,
+                        help='exit after this many seconds (default: run until SIGINT)')
+    parser.add_argument('--reopen-delay', type=float, default=1.0,
+                        help='seconds without a port after SIGUSR1 (default 1.0)')
+    parser.add_argument('--clock-start-us', type=int, default=0,
+                        help='device clock at start (us), e.g. near 2^32 to test the wrap')
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    if not 0.0 <= args.garbage_fraction < 1.0:
+        raise ConfigError(f'--garbage-fraction={args.garbage_fraction!r} is out of range: '
+                          'allowed 0 to below 1')
+    if not 0.0 <= args.bitflip_rate <= 0.1:
+        raise ConfigError(f'--bitflip-rate={args.bitflip_rate!r} is out of range: '
+                          'allowed 0 to 0.1')
+    if args.duration is not None and not args.duration > 0.0:
+        raise ConfigError(f'--duration={args.duration!r} is out of range: allowed > 0 s')
+    if not 0.0 <= args.reopen_delay <= 60.0:
+        raise ConfigError(f'--reopen-delay={args.reopen_delay!r} is out of range: '
+                          'allowed 0 to 60 s')
+    if args.clock_start_us < 0:
+        raise ConfigError(f'--clock-start-us={args.clock_start_us!r} is out of range: '
+                          'allowed >= 0 us')
+
+
+class _Flags:
+    """Signal flags set by the handlers."""
+
+    def __init__(self) -> None:
+        self.stop = False
+        self.vanish = False
+
+
+def _install_signals(flags: _Flags) -> None:
+    def on_stop(signum, frame):
+        flags.stop = True
+
+    def on_usr1(signum, frame):
+        flags.vanish = True
+
+    signal.signal(signal.SIGINT, on_stop)
+    signal.signal(signal.SIGTERM, on_stop)
+    signal.signal(signal.SIGUSR1, on_usr1)
+
+
+def _announce(port: PtyPort) -> None:
+    print(READY.format(link=port.link, slave=port.slave_name), flush=True)
+
+
+def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, log: EventLog,
+          flags: _Flags, args: argparse.Namespace) -> None:
+    t0 = time.monotonic()
+    reopen_at: Optional[float] = None
+    while not flags.stop:
+        now = time.monotonic()
+        if args.duration is not None and now - t0 >= args.duration:
+            break
+        if flags.vanish:
+            flags.vanish = False
+            port.close()
+            reopen_at = now + args.reopen_delay
+            print(f'virtual device: port closed (SIGUSR1), reopening in {args.reopen_delay} s',
+                  file=sys.stderr, flush=True)
+        if reopen_at is not None and now >= reopen_at:
+            reopen_at = None
+            port.publish()
+            _announce(port)
+        device_now = args.clock_start_us + int((now - t0) * 1e6)
+        data = port.read()
+        out = device.advance_to(device_now)
+        if data:
+            device.receive(data)
+            out += device.advance_to(device_now)
+        port.write(noise.apply(out))
+        log.maybe_flush(now)
+        # Wake for the next host byte or the device's next due event (a SAMPLE is
+        # written at its own time, not at the next coarse tick), at least every tick.
+        due = t0 + (device.next_event_us - args.clock_start_us) * 1e-6
+        timeout = max(0.0, min(due, time.monotonic() + TICK_S) - time.monotonic())
+        if port.master is not None:
+            try:
+                select.select([port.master], [], [], timeout)
+            except (InterruptedError, OSError, ValueError):
+                pass
+        else:
+            time.sleep(timeout)
+
+
+def run(args: argparse.Namespace) -> int:
+    """
+    Run the virtual device until SIGINT/SIGTERM or ``--duration``; return 0.
+
+    :raises ConfigError: for an option out of range.
+    :raises LinkError: if the pty or the symlink cannot be made.
+    """
+    _check_args(args)
+    handle = None
+    if args.events:
+        try:
+            handle = open(args.events, 'w', encoding='utf-8')
+        except OSError as err:
+            raise ConfigError(f'--events {args.events}: cannot open for writing: {err}') \
+                from err
+    log = EventLog(handle)
+    flags = _Flags()
+    _install_signals(flags)
+    device = VirtualStimulator(args.subject, args.seed, on_event=log,
+                               start_us=args.clock_start_us)
+    port = PtyPort(Path(args.link))
+    try:
+        port.publish()
+        _announce(port)
+        _loop(device, port, LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed),
+              log, flags, args)
+    finally:
+        port.write(device.power_off('shutdown'))
+        log.maybe_flush(time.monotonic(), force=True)
+        port.remove_link()
+        port.close()
+        if handle is not None:
+            handle.close()
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Console script ``virtual_device``: parse the options and run."""
+    parser = argparse.ArgumentParser(prog='virtual_device',
+                                     description='simulated stimulator + wrist on a pty')
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except WristFesError as err:
+        print(f'virtual_device: error: {err}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

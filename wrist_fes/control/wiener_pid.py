@@ -1,0 +1,483 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The Wiener-inverse nonlinear PID of the paper's Fig. 3, and its guard.
+
+The paper's structure: the inverse F^-1 of the subject's sigmoid (Eq. 2) is applied to
+the reference y_d and to the measured angle y, so the PID acts on the error in the
+linear block's domain (Eq. 1), where the plant B(z)/F(z) is linear::
+
+    x_ref  = F^-1(clamp(y_d, 0, angle_max))        (linear-block units)
+    x_meas = F^-1(y)                                (clamped inverse, always finite)
+    u      = clamp(u_ff(y_d) + PID(x_ref, x_meas), window)   (us)
+
+An identified Hammerstein-Wiener model (``model.input_gain``, a static input
+polynomial v = P(u) before the linear block) is inverted on both sides of the
+linear block: the PID computes v and the command is u = P^-1(v)
+(:class:`InputMap`), so the loop the PID sees is B(z)/F(z) alone for that
+structure too; for the paper's Wiener model P is the identity and this is Fig. 3.
+
+What a real controller needs beyond the paper, all here:
+
+* the inverse is clamped to [margin, a - margin] deg, so an angle <= 0 or at or
+  above the ceiling a gives a finite x (:meth:`Sigmoid.inverse`);
+* the output is saturated to [0, pw_max] us, and the PID's anti-windup sees that
+  saturation (and the slew window), so the integral does not wind up through it;
+* derivative on the measurement (no kick on a reference step), bumpless gain and
+  feedforward changes (:meth:`WienerPid.reconfigure`);
+* optional feedforward u_ff = the static inverse of the reference
+  (:meth:`WienerModel.static_inverse`, us), or instead a dead-zone offset: a
+  constant pulse width (``offset_us``, below the recruitment threshold) under the
+  PID while the reference is above 0 deg, so the PID does not spend the first
+  few hundred ms integrating through the threshold where the muscle does not
+  answer (dead-zone compensation, a common FES practice);
+* an optional slew limit on rises (us/s): each step the output may grow by at
+  most slew * dt (a gentler onset); it may always fall at once (safety first);
+* a NaN or infinite input gives 0 us and a reset, never an exception or a NaN.
+
+``mode='plain'`` skips the inverse (PID on degrees; gains in us per deg): the
+baseline of the benchmark. :class:`Guard` decides when the output must be 0.
+"""
+
+from bisect import bisect_left
+from dataclasses import dataclass, replace
+import math
+from typing import Any, Callable, Mapping, Optional, Union
+
+import numpy as np
+
+from wrist_fes.control.pid import ANTI_WINDUP, Pid, PidGains
+from wrist_fes.errors import ConfigError, ControlError
+from wrist_fes.model.wiener import INPUT_SCALE_US, PW_HARD_MAX_US, Sigmoid, WienerModel
+from wrist_fes.storage.subject import Subject
+
+MODES = ('wiener', 'plain')
+
+
+@dataclass(frozen=True)
+class WienerPidConfig:
+    """
+    Everything the controller needs besides the model.
+
+    :param gains: PID gains (wiener mode: us, or v units of a Hammerstein-Wiener model,
+        per linear-block unit; plain mode: us per deg).
+    :param pw_max_us: output ceiling (us), 0 < pw_max <= 350.
+    :param angle_max_deg: references are clamped to [0, angle_max] (deg).
+    :param feedforward: add the static inverse of the reference (us).
+    :param offset_us: dead-zone offset (us), added while the reference is above 0 deg;
+        0 <= offset < pw_max, and only without feedforward (which covers the dead zone).
+    :param slew_us_per_s: largest output rise per second (us/s; falls are never limited);
+        0 disables it.
+    :param margin_deg: clamp margin of the sigmoid inverse (deg).
+    :param mode: 'wiener' (Fig. 3) or 'plain' (PID on degrees, no inverse).
+    :param anti_windup: 'conditional' (default) or 'back_calculation'. Conditional
+        integration is the default: with feedforward and a large P during a step,
+        back-calculation drives the integral far negative while P alone saturates,
+        and the recovery is slow (test_wiener_pid measures both).
+    :param tracking_time_s: back-calculation time constant (s); None: the gains' default.
+    """
+
+    gains: PidGains
+    pw_max_us: float
+    angle_max_deg: float
+    feedforward: bool = True
+    slew_us_per_s: float = 0.0
+    margin_deg: float = 0.05
+    mode: str = 'wiener'
+    anti_windup: str = 'conditional'
+    tracking_time_s: Optional[float] = None
+    offset_us: float = 0.0
+
+    def __post_init__(self) -> None:
+        """Check ranges; every message names the field and its allowed range."""
+        if not isinstance(self.gains, PidGains):
+            raise ConfigError(f'gains={self.gains!r} must be a PidGains')
+        checks = (('pw_max_us', 0.0, PW_HARD_MAX_US, 'us', False),
+                  ('angle_max_deg', 0.0, 90.0, 'deg', False),
+                  ('slew_us_per_s', 0.0, 1e5, 'us/s', True),
+                  ('margin_deg', 0.0, 5.0, 'deg', False))
+        for name, low, high, unit, low_ok in checks:
+            value = getattr(self, name)
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) \
+                and math.isfinite(value) and (value >= low if low_ok else value > low) \
+                and value <= high
+            if not ok:
+                bracket = '[' if low_ok else '('
+                raise ConfigError(f'{name}={value!r} is out of range: allowed '
+                                  f'{bracket}{low:g}, {high:g}] {unit}')
+            object.__setattr__(self, name, float(value))
+        if not isinstance(self.feedforward, bool):
+            raise ConfigError(f'feedforward={self.feedforward!r} must be true or false')
+        offset = self.offset_us
+        if isinstance(offset, bool) or not isinstance(offset, (int, float)) \
+                or not (math.isfinite(offset) and 0.0 <= offset < self.pw_max_us):
+            raise ConfigError(f'offset_us={offset!r} is out of range: allowed 0 up to below '
+                              f'pw_max_us={self.pw_max_us:g} us')
+        if offset > 0.0 and self.feedforward:
+            raise ConfigError(f'offset_us={offset!r} needs feedforward=false: the static '
+                              'inverse already covers the dead zone')
+        object.__setattr__(self, 'offset_us', float(offset))
+        if self.mode not in MODES:
+            raise ConfigError(f'mode={self.mode!r} is unknown: allowed ' + ', '.join(MODES))
+        if self.anti_windup not in ANTI_WINDUP:
+            raise ConfigError(f'anti_windup={self.anti_windup!r} is unknown: allowed '
+                              + ', '.join(ANTI_WINDUP))
+
+    @classmethod
+    def from_subject(cls, subject: Union[Subject, Mapping[str, Any]],
+                     **overrides: Any) -> 'WienerPidConfig':
+        """
+        Build the config from a validated subject (``control.*`` incl. mode, pw_max, angle_max).
+
+        :param subject: a :class:`Subject` or its flat dotted values.
+        :param overrides: fields to replace (e.g. ``mode='plain'``).
+        """
+        values = subject.values if isinstance(subject, Subject) else subject
+        gains = PidGains(kp=values['control.kp'], ki=values['control.ki'],
+                         kd=values['control.kd'], n=values['control.n'])
+        config = cls(gains=gains, pw_max_us=values['stimulation.pw_max_us'],
+                     angle_max_deg=values['safety.angle_max_deg'],
+                     feedforward=bool(values.get('control.feedforward', True)),
+                     slew_us_per_s=values.get('control.slew_us_per_s', 0.0),
+                     mode=values.get('control.mode', 'wiener'),
+                     offset_us=values.get('control.offset_us', 0.0))
+        return replace(config, **overrides) if overrides else config
+
+
+@dataclass(frozen=True, slots=True)
+class ControlStep:
+    """
+    One controller step, for the command and for plotting.
+
+    Angles in deg, x in linear-block units (deg in plain mode), feedforward and
+    output in us. P/I/D are in the PID's output units: us for a Wiener model (and in
+    plain mode), the input polynomial's us-like units v for a Hammerstein-Wiener
+    model. ``reason`` is non-empty when the step was held at 0 us.
+    """
+
+    reference_deg: float
+    measurement_deg: float
+    x_ref: float
+    x_meas: float
+    error: float
+    p: float
+    i: float
+    d: float
+    feedforward_us: float
+    output_us: float
+    saturated: bool
+    reason: str = ''
+
+
+def scalar_inverse(sigmoid: Sigmoid, margin_deg: float) -> Callable[[float], float]:
+    """
+    Return a fast float-only version of :meth:`Sigmoid.inverse` (same clamp, same formula).
+
+    The control loop and the tuner call the inverse every sample; numpy's scalar
+    overhead would dominate. The test suite checks both agree.
+
+    :raises ModelError: if ``margin_deg`` is outside (0, a / 2) deg.
+    """
+    sigmoid.inverse(sigmoid.a_deg / 2.0, margin_deg)  # validates the margin
+    a, b, x0 = sigmoid.a_deg, sigmoid.b, sigmoid.x0
+    low, high = margin_deg, a - margin_deg
+
+    def inverse(y_deg: float) -> float:
+        y = min(max(y_deg, low), high)
+        return x0 + b * math.log(y / (a - y))
+    return inverse
+
+
+class InputMap:
+    """
+    The model's input polynomial v = P(u) (Hammerstein part) and its inverse, float-only.
+
+    Identity for a plain Wiener model. The inverse interpolates a 0.1 us grid of
+    :meth:`WienerModel.input_map` on [0, 350] us (the polynomial is non-decreasing
+    there; a flat stretch maps to its lowest pulse width).
+    """
+
+    def __init__(self, model: Optional[WienerModel]) -> None:
+        """Tabulate the polynomial of ``model`` (None or identity: nothing to do)."""
+        self.identity = model is None or model.is_identity_input
+        if not self.identity:
+            grid_u = np.linspace(0.0, PW_HARD_MAX_US, 3501)
+            grid_v = np.maximum.accumulate(np.asarray(model.input_map(grid_u), dtype=float))
+            self._u, self._v = grid_u.tolist(), grid_v.tolist()
+            self._scale = INPUT_SCALE_US
+            self._c = tuple(reversed(model.input_gain))
+
+    def forward(self, u_us: float) -> float:
+        """Return v = P(u) (us-like units) for u in us (the formula of the model)."""
+        if self.identity:
+            return u_us
+        s = u_us / self._scale
+        acc = 0.0
+        for c in self._c:
+            acc = acc * s + c
+        return self._scale * s * acc
+
+    def inverse(self, v: float) -> float:
+        """Return the pulse width u (us, 0 to 350) with P(u) = v (clamped to the range)."""
+        if self.identity:
+            return v
+        grid_u, grid_v = self._u, self._v
+        if v <= grid_v[0]:
+            return grid_u[0]
+        if v >= grid_v[-1]:
+            return grid_u[-1]
+        k = bisect_left(grid_v, v)
+        v0, v1 = grid_v[k - 1], grid_v[k]
+        return grid_u[k - 1] + (v - v0) / (v1 - v0) * (grid_u[k] - grid_u[k - 1])
+
+
+class WienerPid:
+    """
+    The Wiener-inverse PID (see the module docstring), stepped at the control rate.
+
+    :param config: gains and limits.
+    :param model: the subject's Wiener model; needed in wiener mode or with feedforward.
+    :raises ConfigError: if the model is missing but needed.
+    """
+
+    def __init__(self, config: WienerPidConfig, model: Optional[WienerModel] = None) -> None:
+        """Create the controller at rest (output 0 us)."""
+        self._model = model
+        self._check_model(config)
+        self._config = config
+        self._map = InputMap(model if config.mode == 'wiener' else None)
+        self._pid = self._make_pid(config)
+        self._inverse = self._make_inverse(config)
+        self._ff_cache = (math.nan, 0.0)
+        self.reset()
+
+    def _make_pid(self, config: WienerPidConfig) -> Pid:
+        limits = (self._map.forward(0.0), self._map.forward(config.pw_max_us))
+        return Pid(config.gains, limits, config.anti_windup, config.tracking_time_s)
+
+    def _check_model(self, config: WienerPidConfig) -> None:
+        if self._model is None and (config.mode == 'wiener' or config.feedforward):
+            raise ConfigError('a WienerModel is required for mode=wiener or feedforward=true')
+
+    def _make_inverse(self, config: WienerPidConfig) -> Callable[[float], float]:
+        if config.mode == 'plain':
+            return float
+        return scalar_inverse(self._model.sigmoid, config.margin_deg)
+
+    @property
+    def config(self) -> WienerPidConfig:
+        """Return the current configuration."""
+        return self._config
+
+    @property
+    def last_output_us(self) -> float:
+        """Return the last commanded pulse width (us)."""
+        return self._last_output
+
+    def reconfigure(self, config: WienerPidConfig) -> None:
+        """
+        Apply a new configuration live, bumplessly.
+
+        Gain changes keep the unsaturated output continuous (:meth:`Pid.set_gains`);
+        switching feedforward on or off, or changing the offset, moves the difference
+        into the integral.
+        A change of mode, pw_max, anti-windup or tracking time resets the controller.
+        """
+        self._check_model(config)
+        old = self._config
+        structural = (config.mode, config.pw_max_us, config.anti_windup,
+                      config.tracking_time_s) != (old.mode, old.pw_max_us, old.anti_windup,
+                                                  old.tracking_time_s)
+        self._config = config
+        self._map = InputMap(self._model if config.mode == 'wiener' else None)
+        self._inverse = self._make_inverse(config)
+        self._ff_cache = (math.nan, 0.0)
+        if structural:
+            self._pid = self._make_pid(config)
+            self.reset()
+            return
+        self._pid.set_gains(config.gains)
+        if self._stepped and (old.feedforward, old.offset_us) != (config.feedforward,
+                                                                  config.offset_us):
+            new_ff = self._map.forward(self._feedforward(self._last_reference))
+            self._pid.shift_integral(self._last_ff - new_ff)
+            self._last_ff = new_ff
+
+    def reset(self) -> None:
+        """Bumpless restart: integral 0, derivative state cleared, output 0 us."""
+        self._pid.reset()
+        self._last_output = 0.0
+        self._last_ff = 0.0
+        self._last_reference = 0.0
+        self._stepped = False
+
+    def hold(self, reference_deg: float, measurement_deg: float, reason: str) -> ControlStep:
+        """Reset and return a 0 us step carrying ``reason`` (guards, bad inputs)."""
+        self.reset()
+        return ControlStep(reference_deg, measurement_deg, math.nan, math.nan, math.nan,
+                           0.0, 0.0, 0.0, 0.0, 0.0, False, reason)
+
+    def clamp_reference(self, reference_deg: float) -> float:
+        """Return the reference clamped to [0, angle_max] deg (NaN stays NaN)."""
+        return min(max(reference_deg, 0.0), self._config.angle_max_deg)
+
+    def _feedforward(self, reference_deg: float) -> float:
+        """Return the static inverse of the reference, or the dead-zone offset (us)."""
+        if not self._config.feedforward:
+            return self._config.offset_us if reference_deg > 0.0 else 0.0
+        cached_ref, cached_ff = self._ff_cache
+        if cached_ref != reference_deg:
+            cached_ff = float(self._model.static_inverse(reference_deg, self._config.margin_deg))
+            self._ff_cache = (reference_deg, cached_ff)
+        return cached_ff
+
+    def update(self, reference_deg: float, measured_deg: float, dt_s: float) -> ControlStep:
+        """
+        Advance one control period and return the step (output in [0, pw_max] us).
+
+        :param reference_deg: desired angle y_d (deg); clamped to [0, angle_max].
+        :param measured_deg: measured angle y (deg).
+        :param dt_s: time since the previous step (s), > 0 (0.02 at 50 Hz).
+        :returns: the step; a non-finite input gives a 0 us step with a reason.
+        :raises ControlError: if dt_s is not a finite number > 0.
+        """
+        if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and dt_s > 0.0):
+            raise ControlError(f'dt_s={dt_s!r} is out of range: allowed a finite time step '
+                               '> 0 s')
+        if not math.isfinite(reference_deg):
+            return self.hold(reference_deg, measured_deg, f'reference {reference_deg!r} deg '
+                             'is not finite')
+        if not math.isfinite(measured_deg):
+            return self.hold(reference_deg, measured_deg, f'measured angle {measured_deg!r} '
+                             'deg is not finite')
+        cfg = self._config
+        reference = self.clamp_reference(reference_deg)
+        x_ref = self._inverse(reference)
+        x_meas = self._inverse(measured_deg)
+        ff = self._feedforward(reference)
+        low, high = 0.0, cfg.pw_max_us
+        if cfg.slew_us_per_s > 0.0:  # rises only: stimulation may always drop at once
+            high = min(high, self._last_output + cfg.slew_us_per_s * dt_s)
+        to_v = self._map.forward
+        ff_v = to_v(ff)
+        terms = self._pid.update(x_ref, x_meas, dt_s, ff_v, to_v(low), to_v(high))
+        output = min(max(self._map.inverse(terms.output), low), high)
+        if not 0.0 <= output <= cfg.pw_max_us:  # also catches NaN: never command it
+            self.reset()
+            return ControlStep(reference, measured_deg, x_ref, x_meas, terms.error, terms.p,
+                               terms.i, terms.d, ff, 0.0, True, f'output {output!r} us is '
+                               f'outside 0 to {cfg.pw_max_us:g} us: held at 0')
+        self._last_output = output
+        self._last_ff = ff_v
+        self._last_reference = reference
+        self._stepped = True
+        return ControlStep(reference, measured_deg, x_ref, x_meas, terms.error, terms.p,
+                           terms.i, terms.d, ff, output, terms.saturated)
+
+
+@dataclass(frozen=True)
+class GuardStatus:
+    """
+    The guard's verdict: may the controller run, and if not, why (for log and diagnostics).
+
+    ``cause`` is the condition present now ('' if none); ``reason`` is why the
+    output is 0, which after the cause cleared is "waiting for a new reference".
+    """
+
+    active: bool
+    reason: str
+    cause: str
+
+
+NO_ANGLE = 'no angle received yet'
+NOT_ARMED = 'stimulator not armed'
+NO_REFERENCE = 'no reference yet'
+WAIT_CAUSES = (NO_ANGLE, NOT_ARMED, NO_REFERENCE)
+
+
+class Guard:
+    """
+    Decides when the output must be 0 us and when control may resume.
+
+    Causes (first one present wins): no angle received yet, stale feedback (newest
+    angle older than the timeout), a non-finite angle, angle above the safety
+    limit, not armed, no reference yet. Once a cause appears the guard latches and
+    resumes only on a reference message that arrives after the cause began (for
+    the waiting causes: no angle yet, not armed, no reference) or after it cleared
+    (for the faults: stale feedback, bad or excessive angle). So after a disarm
+    the controller resumes on the next arm plus a reference, in either order (the
+    bridge's ``stim/armed`` and the operator's reference travel on different
+    topics); after a fault a reference sent while the fault lasted does not count.
+    Every finite reference message counts as new (the node drops non-finite ones).
+
+    :param feedback_timeout_s: largest allowed angle age (s), > 0.
+    :param angle_max_deg: flexion above this stops stimulation (deg).
+    """
+
+    def __init__(self, feedback_timeout_s: float, angle_max_deg: float) -> None:
+        """Start latched on "no reference yet"."""
+        for name, value in (('feedback_timeout_s', feedback_timeout_s),
+                            ('angle_max_deg', angle_max_deg)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f'{name}={value!r} is out of range: allowed a finite '
+                                  'number > 0')
+        self.feedback_timeout_s = float(feedback_timeout_s)
+        self.angle_max_deg = float(angle_max_deg)
+        self._references = 0
+        self._references_at_cause = 0
+        self._latched = NO_REFERENCE
+        self._waiting = True  # the latched cause is a waiting cause, not a fault
+
+    @property
+    def references_received(self) -> int:
+        """Return how many reference messages arrived."""
+        return self._references
+
+    def reference_received(self) -> None:
+        """Record the arrival of a (finite) reference message."""
+        self._references += 1
+
+    def cause(self, now_s: float, angle_deg: Optional[float], angle_time_s: Optional[float],
+              armed: bool) -> str:
+        """Return the first cause present now, '' if none (see the class docstring)."""
+        if angle_deg is None or angle_time_s is None:
+            return NO_ANGLE
+        age = now_s - angle_time_s
+        if not age <= self.feedback_timeout_s:
+            return (f'feedback stale: newest angle is {age:.3f} s old (timeout '
+                    f'{self.feedback_timeout_s:.3f} s)')
+        if not math.isfinite(angle_deg):
+            return f'angle {angle_deg!r} deg is not finite'
+        if angle_deg > self.angle_max_deg:
+            return (f'angle {angle_deg:.1f} deg above the safety limit '
+                    f'safety.angle_max_deg={self.angle_max_deg:g} deg')
+        if not armed:
+            return NOT_ARMED
+        if self._references == 0:
+            return NO_REFERENCE
+        return ''
+
+    def check(self, now_s: float, angle_deg: Optional[float], angle_time_s: Optional[float],
+              armed: bool) -> GuardStatus:
+        """
+        Return the verdict now; latch on a cause, release on a later reference.
+
+        :param now_s: the node's steady clock (s).
+        :param angle_deg: newest measured angle (deg) or None.
+        :param angle_time_s: when it arrived, same clock (s), or None.
+        :param armed: the bridge reports armed.
+        """
+        cause = self.cause(now_s, angle_deg, angle_time_s, armed)
+        if cause:
+            waiting = cause in WAIT_CAUSES
+            if not waiting or not (self._latched and self._waiting):
+                self._references_at_cause = self._references
+            self._latched, self._waiting = cause, waiting
+            return GuardStatus(False, cause, cause)
+        if self._latched:
+            if self._references > self._references_at_cause:
+                self._latched = ''
+            else:
+                return GuardStatus(False, f'waiting for a new reference after: {self._latched}',
+                                   '')
+        return GuardStatus(True, '', '')

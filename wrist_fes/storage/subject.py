@@ -1,0 +1,297 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The subject parameter file: one YAML per person, in ROS parameter format.
+
+Every node starts with ``--ros-args --params-file <subject>.yaml``. The file
+holds ``/**: ros__parameters:`` with the keys of :data:`SCHEMA` (dotted names
+are nested YAML maps). The schema is the single source of every key's type,
+allowed range and unit: nodes declare their ROS parameters from it, the loader
+validates against it, and the writer prints its units as comments.
+"""
+
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
+
+from wrist_fes.errors import ConfigError
+
+import yaml
+
+Number = Union[int, float]
+STRUCTURES = ('wiener1', 'wiener1_delay', 'wiener2_delay', 'hammerstein_wiener')
+
+
+@dataclass(frozen=True)
+class Key:
+    """One subject-file key: type, allowed range (inclusive), unit, meaning."""
+
+    name: str
+    kind: str  # 'float' | 'int' | 'str' | 'bool' | 'float[]'
+    low: Optional[float] = None
+    high: Optional[float] = None
+    unit: str = ''
+    doc: str = ''
+    required: bool = True
+    default: Any = None
+    choices: Tuple[str, ...] = ()
+
+    def range_text(self) -> str:
+        """Describe the allowed values in words."""
+        if self.choices:
+            return 'one of ' + ', '.join(self.choices)
+        if self.low is not None and self.high is not None:
+            return f'{self.low:g} to {self.high:g}'
+        if self.low is not None:
+            return f'>= {self.low:g}'
+        if self.high is not None:
+            return f'<= {self.high:g}'
+        return 'any'
+
+
+SCHEMA: Tuple[Key, ...] = (
+    Key('subject.id', 'str', doc='subject code (no names)'),
+    Key('model.structure', 'str', doc='model structure', choices=STRUCTURES),
+    Key('model.sample_time_s', 'float', 0.001, 0.1, 's', 'model sample time'),
+    Key('model.delay_samples', 'int', 0, 20, 'samples', 'pure input delay nk beyond one sample'),
+    Key('model.linear_b', 'float[]', -1e6, 1e6, '-', 'B(z) coefficients b0, b1, ...'),
+    Key('model.linear_f', 'float[]', -2.0, 2.0, '-',
+        'F(z) = 1 - f1 z^-1 - f2 z^-2 ...: f1, f2, ...'),
+    Key('model.input_gain', 'float[]', -1e6, 1e6, '-',
+        'Hammerstein input polynomial c1, c2, ... on u/350 ([1.0]: identity)',
+        required=False, default=[1.0]),
+    Key('model.sigmoid_a_deg', 'float', 1.0, 90.0, 'deg', 'sigmoid ceiling a (Eq. 2)'),
+    Key('model.sigmoid_b', 'float', 1e-6, 1e9, 'linear-block units', 'sigmoid scale b (Eq. 2)'),
+    Key('model.sigmoid_x0', 'float', -1e9, 1e9, 'linear-block units',
+        'sigmoid centre x0 (Eq. 2)'),
+    Key('stimulation.pw_max_us', 'float', 1.0, 350.0, 'us', 'pulse-width ceiling'),
+    Key('stimulation.amplitude_ma', 'float', 1.0, 50.0, 'mA', 'constant current amplitude',
+        required=False, default=25.0),
+    Key('stimulation.frequency_hz', 'float', 1.0, 100.0, 'Hz', 'pulse rate',
+        required=False, default=50.0),
+    Key('safety.angle_max_deg', 'float', 5.0, 90.0, 'deg',
+        'flexion above this stops stimulation'),
+    Key('safety.feedback_timeout_s', 'float', 0.02, 1.0, 's',
+        'angle older than this stops stimulation', required=False, default=0.1),
+    Key('control.kp', 'float', 0.0, 1e3, 'us per linear-block unit', 'proportional gain'),
+    Key('control.ki', 'float', 0.0, 1e4, 'us/s per linear-block unit', 'integral gain'),
+    Key('control.kd', 'float', 0.0, 1e3, 'us*s per linear-block unit', 'derivative gain'),
+    Key('control.n', 'float', 1.0, 1000.0, '1/s', 'derivative filter coefficient N'),
+    Key('control.feedforward', 'bool', doc='add the inverse static model as feedforward',
+        required=False, default=True),
+    Key('control.slew_us_per_s', 'float', 0.0, 1e5, 'us/s',
+        'pulse-width slew limit (0: none)', required=False, default=0.0),
+    Key('control.mode', 'str', doc='control law: wiener (sigmoid inverse, paper Fig. 3) or '
+        'plain (PID on degrees; gains in us per deg)', required=False, default='wiener',
+        choices=('wiener', 'plain')),
+    Key('control.offset_us', 'float', 0.0, 350.0, 'us',
+        'dead-zone offset: pulse width added under the PID while the reference is above 0 '
+        'deg (recruitment threshold compensation; needs feedforward false, below pw_max)',
+        required=False, default=0.0),
+)
+SCHEMA_BY_NAME: Dict[str, Key] = {k.name: k for k in SCHEMA}
+
+
+@dataclass(frozen=True)
+class Subject:
+    """A validated subject file: flat dotted keys -> values, plus the fit report."""
+
+    values: Mapping[str, Any]
+    report: Mapping[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> Any:
+        """Return the value of dotted key ``name``."""
+        return self.values[name]
+
+
+def _flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:
+    flat: Dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping) and name != 'fit' and name not in SCHEMA_BY_NAME:
+            flat.update(_flatten(value, name + '.'))
+        else:
+            flat[name] = value
+    return flat
+
+
+def _check_number(key: Key, value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f'{where}: {key.name} must be a number, allowed '
+                          f'{key.range_text()} {key.unit}, got {value!r} of type '
+                          f'{type(value).__name__}')
+    if not math.isfinite(value):
+        raise ConfigError(f'{where}: {key.name} must be finite, allowed '
+                          f'{key.range_text()} {key.unit}, got {value!r}')
+    if (key.low is not None and value < key.low) or (key.high is not None and value > key.high):
+        raise ConfigError(f'{where}: {key.name}={value!r} is out of range: '
+                          f'allowed {key.range_text()} {key.unit}'.rstrip())
+    return value
+
+
+def check_value(key: Key, value: Any, where: str = 'subject') -> Any:
+    """
+    Validate one value against its schema key; return it normalised.
+
+    :raises ConfigError: naming the key, the bad value and the allowed range.
+    """
+    if key.kind == 'float':
+        return float(_check_number(key, value, where))
+    if key.kind == 'int':
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f'{where}: {key.name} must be an integer, got {value!r}')
+        return int(_check_number(key, value, where))
+    if key.kind == 'bool':
+        if not isinstance(value, bool):
+            raise ConfigError(f'{where}: {key.name} must be true or false, got {value!r}')
+        return value
+    if key.kind == 'str':
+        if not isinstance(value, str) or not value:
+            raise ConfigError(f'{where}: {key.name} must be a non-empty string, got {value!r}')
+        if key.choices and value not in key.choices:
+            raise ConfigError(f'{where}: {key.name}={value!r} is not allowed: '
+                              f'{key.range_text()}')
+        return value
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(f'{where}: {key.name} must be a list of numbers, got {value!r}')
+    return [float(_check_number(key, v, where)) for v in value]
+
+
+def validate(flat: Mapping[str, Any], where: str = 'subject') -> Dict[str, Any]:
+    """
+    Validate flat dotted keys against :data:`SCHEMA`; fill optional defaults.
+
+    :raises ConfigError: for the first missing, mistyped or out-of-range key.
+    """
+    out: Dict[str, Any] = {}
+    for key in SCHEMA:
+        if key.name not in flat:
+            if key.required:
+                raise ConfigError(f'{where}: required key {key.name} is missing '
+                                  f'({key.doc}; allowed {key.range_text()} {key.unit})'.rstrip())
+            out[key.name] = key.default
+            continue
+        out[key.name] = check_value(key, flat[key.name], where)
+    _check_consistency(out, where)
+    return out
+
+
+def _check_consistency(values: Mapping[str, Any], where: str) -> None:
+    if not values['model.linear_f']:
+        raise ConfigError(f'{where}: model.linear_f must hold at least one coefficient')
+    if not values['model.linear_b']:
+        raise ConfigError(f'{where}: model.linear_b must hold at least one coefficient')
+    offset, pw_max = values['control.offset_us'], values['stimulation.pw_max_us']
+    if offset >= pw_max:
+        raise ConfigError(f'{where}: control.offset_us={offset} is out of range: allowed 0 up '
+                          f'to below stimulation.pw_max_us={pw_max} us')
+    if offset > 0.0 and values['control.feedforward']:
+        raise ConfigError(f'{where}: control.offset_us={offset} needs control.feedforward '
+                          'false: the static inverse already covers the dead zone')
+    angle_max, ceiling = values['safety.angle_max_deg'], values['model.sigmoid_a_deg']
+    if angle_max > ceiling + 30.0:
+        raise ConfigError(f'{where}: safety.angle_max_deg={angle_max} is far above the model '
+                          f'ceiling model.sigmoid_a_deg={ceiling}: allowed up to ceiling + 30 deg')
+
+
+def load_subject(path: Union[str, Path]) -> Subject:
+    """
+    Read and validate a subject YAML file.
+
+    :raises ConfigError: if the file is unreadable, not ROS parameter format, or a
+        key is missing, mistyped or out of range.
+    """
+    where = str(path)
+    try:
+        tree = yaml.safe_load(Path(path).read_text(encoding='utf-8'))
+    except OSError as err:
+        raise ConfigError(f'{where}: cannot read subject file: {err}') from err
+    except yaml.YAMLError as err:
+        raise ConfigError(f'{where}: not valid YAML: {err}') from err
+    return subject_from_tree(tree, where)
+
+
+def subject_from_tree(tree: Any, where: str = 'subject') -> Subject:
+    """Validate a parsed YAML tree ``{'/**': {'ros__parameters': {...}}}``."""
+    if not isinstance(tree, Mapping) or len(tree) != 1:
+        raise ConfigError(f'{where}: expected one top-level node key such as "/**"')
+    params = next(iter(tree.values()))
+    if not isinstance(params, Mapping) or 'ros__parameters' not in params:
+        raise ConfigError(f'{where}: expected "ros__parameters:" under the node key')
+    flat = _flatten(params['ros__parameters'])
+    report = flat.pop('fit', {}) or {}
+    unknown = sorted(set(flat) - set(SCHEMA_BY_NAME))
+    if unknown:
+        raise ConfigError(f'{where}: unknown key {unknown[0]}: allowed keys are '
+                          + ', '.join(SCHEMA_BY_NAME))
+    return Subject(values=validate(flat, where), report=report)
+
+
+def subject_from_parameters(params: Mapping[str, Any], where: str = 'parameters') -> Subject:
+    """Validate a node's dotted ROS parameters (as declared from :data:`SCHEMA`)."""
+    return Subject(values=validate(params, where))
+
+
+def _yaml_scalar(value: Any) -> str:
+    return yaml.safe_dump(value, default_flow_style=True, width=1000).strip().removesuffix(
+        '\n...').strip()
+
+
+def subject_yaml_text(values: Mapping[str, Any], report: Optional[Mapping[str, Any]] = None,
+                      header: str = '') -> str:
+    """
+    Return the subject file text, with each key's unit and meaning as a comment.
+
+    :param values: flat dotted keys (validated first).
+    :param report: the fit report, written under ``fit:`` (scalars and lists only).
+    :param header: comment lines for the top of the file.
+    """
+    checked = validate(values, 'subject being written')
+    lines: List[str] = [f'# {line}'.rstrip() for line in header.splitlines()]
+    lines += ['/**:', '  ros__parameters:']
+    section = None
+    for key in SCHEMA:
+        group, leaf = key.name.split('.', 1)
+        if group != section:
+            lines.append(f'    {group}:')
+            section = group
+        comment = f'{key.unit}; {key.doc}' if key.unit else key.doc
+        lines.append(f'      {leaf}: {_yaml_scalar(checked[key.name])}  # {comment}')
+    if report:
+        lines.append('    fit:  # identification report (not read by the nodes)')
+        for name, value in report.items():
+            lines.append(f'      {name}: {_yaml_scalar(value)}')
+    return '\n'.join(lines) + '\n'
+
+
+def write_subject(path: Union[str, Path], values: Mapping[str, Any],
+                  report: Optional[Mapping[str, Any]] = None, header: str = '') -> Path:
+    """Validate and write a subject file; return its path."""
+    path = Path(path)
+    path.write_text(subject_yaml_text(values, report, header), encoding='utf-8')
+    return path
+
+
+def paper_subject(code: str) -> Dict[str, Any]:
+    """
+    Return the paper's identified model (Table 2) as flat subject values.
+
+    Gains are placeholders to be replaced by ``wrist-fes tune``; pw_max is the
+    paper's saturation pulse width (Table 1).
+    """
+    table2 = {'S1': (0.9837, 67.32, 1618.0, 9090.0, 277.0),
+              'S2': (0.9821, 62.3, 1327.0, 7870.0, 271.0)}
+    if code not in table2:
+        raise ConfigError(f'paper subject {code!r} unknown: allowed S1, S2')
+    f1, a, b, x0, pw_sat = table2[code]
+    return {
+        'subject.id': f'paper_{code}', 'model.structure': 'wiener1',
+        'model.sample_time_s': 0.02, 'model.delay_samples': 0, 'model.linear_b': [1.0],
+        'model.linear_f': [f1], 'model.input_gain': [1.0], 'model.sigmoid_a_deg': a,
+        'model.sigmoid_b': b, 'model.sigmoid_x0': x0, 'stimulation.pw_max_us': pw_sat,
+        'stimulation.amplitude_ma': 25.0, 'stimulation.frequency_hz': 50.0,
+        'safety.angle_max_deg': min(90.0, a + 5.0), 'safety.feedback_timeout_s': 0.1,
+        'control.kp': 0.5, 'control.ki': 5.0, 'control.kd': 0.0, 'control.n': 20.0,
+        'control.feedforward': True, 'control.slew_us_per_s': 0.0,
+    }
