@@ -1,7 +1,7 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
 """
-Angle accuracy, cost per sample and node delay of the complementary filter (issue 4).
+Angle accuracy, cost per sample and node delay of the complementary filter.
 
 Samples and truth come from ``VirtualRig(subject='S1', seed=s)``. Two runs per seed,
 each starting with ``CAL_S`` seconds at rest (the calibration window):
@@ -11,7 +11,7 @@ each starting with ``CAL_S`` seconds at rest (the calibration window):
 * tracking: a PI on the TRUE angle (the filter is not in the loop) through 10 s at
   30 deg, 3 s rest, 10 s at 50 deg, 3 s rest.
 
-In-situ offsets (issue 4): a third run per seed is a whole session on one rig: rest,
+In-situ offsets: a third run per seed is a whole session on one rig: rest,
 ``n`` identification ramps with ``SESSION_REST_S`` rests, rest, then the tracking profile.
 Right before tracking (at rest) the filter is recalibrated as the node's calibrate
 service does (:func:`calibrate_at_rest`): bias + tare only, or also the accelerometer

@@ -3,7 +3,7 @@
 """
 Control benchmark: the tuned Wiener-inverse PID on the paper's models and on the virtual S1/S2.
 
-Part 1, the paper's own models (Table 2 of PAPER_NOTES.md exactly, no noise): the
+Part 1, the paper's own models (Table 2 of docs/paper.md exactly, no noise): the
 gains are tuned on each model (wrist_fes.control.tuner, nominal: the model alone,
 as the paper did) and the 10 s steps to 30 and 50 deg are measured on the same
 model, beside the paper's Table 5 and the time-optimal bound (full stimulation

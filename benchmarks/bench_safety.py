@@ -1,7 +1,7 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
 """
-Benchmark of the graph's safety reactions and a closed-loop soak (issue 7).
+Benchmark of the graph's safety reactions and a closed-loop soak.
 
 1. For each fault, ``--reps`` repetitions against the virtual device, every node a real
    process: reaction time to a delivered 0 us pulse (device clock, p50 / max), which

@@ -25,7 +25,7 @@ from wrist_fes.sim.device_model import VirtualStimulator
 from wrist_fes.sim.physiology import SUBJECTS, VirtualWrist
 from wrist_fes.sim.rig import VirtualRig
 
-TABLE_1 = {  # PAPER_NOTES.md, Table 1
+TABLE_1 = {  # docs/paper.md, Table 1
     'S1': (64.5, 2.48, 153.0, 277.0),
     'S2': (60.91, 2.14, 164.0, 271.0),
 }

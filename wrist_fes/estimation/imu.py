@@ -12,8 +12,8 @@ import math
 from typing import Tuple
 
 from wrist_fes.errors import ConfigError
+from wrist_fes.hardware import STANDARD_GRAVITY
 
-STANDARD_GRAVITY = 9.80665  # m/s^2
 ACCEL_RANGES_G = (2, 4, 8, 16)
 GYRO_RANGES_DPS = (250, 500, 1000, 2000)
 

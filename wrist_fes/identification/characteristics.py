@@ -1,7 +1,7 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
 """
-Table 1 characteristics of one ramp trial (paper Table 1, PAPER_NOTES.md).
+Table 1 characteristics of one ramp trial (paper Table 1, docs/paper.md).
 
 Definitions, for one trial of the identification ramp (angle in deg, + = flexion):
 
@@ -25,8 +25,9 @@ from typing import Dict, Sequence, Tuple
 import numpy as np
 
 from wrist_fes.errors import IdentificationError
+from wrist_fes.hardware import ELECTRODE_OFF_DEG
 
-MIN_FLEXION_DEG = 2.0  # a trial rising less than this has no usable response
+MIN_FLEXION_DEG = ELECTRODE_OFF_DEG  # a trial rising less than this has no usable response
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
 """
 Identification from ramp trials: trials, 8/2 splits, output-error fit, % best fit.
 
-The paper's procedure (PAPER_NOTES.md, Eq. 3, Tables 1-3): ten ramp trials;
+The paper's procedure (docs/paper.md, Eq. 3, Tables 1-3): ten ramp trials;
 three iterations, each a random split into identification and validation
 trials (8/2); the model is fitted on the identification trials and scored on
 each validation trial with the % best fit of Eq. 3,

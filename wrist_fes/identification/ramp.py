@@ -4,7 +4,7 @@
 The paper's identification ramp and a runner of the ramp protocol.
 
 The ramp raises the pulse width from 0 to 350 us in 1 us steps, one step per
-stimulation pulse, then lowers it back to 0 at the same rate (PAPER_NOTES.md,
+stimulation pulse, then lowers it back to 0 at the same rate (docs/paper.md,
 "Identification ramp"). At 50 Hz that is 7 s up and 7 s down.
 :func:`run_ramp_trials` applies it to any simulated wrist (an object with
 ``step(pw_us, dt_s)`` and ``angle_deg``) the way the paper did: ten trials

@@ -14,10 +14,11 @@ from typing import List, Sequence, Tuple
 import numpy as np
 
 from wrist_fes.errors import IdentificationError
+from wrist_fes.hardware import ELECTRODE_OFF_DEG
 from wrist_fes.model.structures import SAMPLE_TIME_S
 
 
-MIN_FLEXION_DEG = 2.0  # a trial rising less than this: electrode off
+MIN_FLEXION_DEG = ELECTRODE_OFF_DEG  # a trial rising less than this: electrode off
 STATUS_OK = 'ok'
 STATUS_ELECTRODE_OFF = 'electrode_off'
 STATUS_NO_ANGLE = 'no_angle'

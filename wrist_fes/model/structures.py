@@ -31,10 +31,11 @@ from scipy import optimize, signal
 from scipy.special import expit
 
 from wrist_fes.errors import IdentificationError
+from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.model.wiener import INPUT_SCALE_US, LinearBlock, Sigmoid, WienerModel
 
 
-SAMPLE_TIME_S = 0.02  # one stimulation pulse at 50 Hz
+SAMPLE_TIME_S = CONTROL_PERIOD_S  # one stimulation pulse at 50 Hz
 DELAY_GRID = (0, 1, 2, 3, 4, 5, 6, 8, 10)  # extra pure delay tried (samples)
 WIENER_STRUCTURES = ('wiener1', 'wiener1_delay', 'wiener2_delay', 'hammerstein_wiener')
 ALL_STRUCTURES = WIENER_STRUCTURES + ('narx',)

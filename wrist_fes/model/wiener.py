@@ -30,10 +30,10 @@ from scipy import signal
 from scipy.special import expit
 
 from wrist_fes.errors import ModelError
+from wrist_fes.hardware import PW_HARD_MAX_US
 from wrist_fes.storage.subject import paper_subject, STRUCTURES, Subject
 
-PW_HARD_MAX_US = 350.0  # the stimulator's hard pulse-width ceiling (us)
-INPUT_SCALE_US = 350.0  # the Hammerstein polynomial acts on u / 350
+INPUT_SCALE_US = PW_HARD_MAX_US  # the Hammerstein polynomial acts on u / 350
 _INVERSE_GRID = 3501  # points of the numeric inverse of the input polynomial (0.1 us)
 
 ArrayLike = Union[float, Sequence[float], np.ndarray]

@@ -18,10 +18,11 @@ from typing import Union
 from cobs import cobs
 
 from wrist_fes.errors import CrcError, FramingError, LengthError, UnknownTypeError
+from wrist_fes.hardware import PW_HARD_MAX_US
 
 PROTOCOL_VERSION = 1
 DELIMITER = b'\x00'
-PW_HARD_LIMIT_US = 350
+PW_HARD_LIMIT_US = int(PW_HARD_MAX_US)
 ACCEL_LSB_PER_G_2G = 16384.0
 GYRO_LSB_PER_DPS_250 = 131.0
 MAX_FRAME_BYTES = 64

@@ -40,10 +40,11 @@ from typing import Dict
 import numpy as np
 
 from wrist_fes.errors import ConfigError
+from wrist_fes.hardware import STANDARD_GRAVITY, STIM_RATE_HZ
 
-GRAVITY = 9.80665  # m/s^2
+GRAVITY = STANDARD_GRAVITY  # m/s^2
 AMPLITUDE_REF_UA = 25000.0  # the paper's constant current (uA)
-FREQUENCY_REF_HZ = 50.0  # the paper's pulse rate (Hz)
+FREQUENCY_REF_HZ = STIM_RATE_HZ  # the paper's pulse rate (Hz)
 MAX_SUBSTEP_S = 0.005  # integration sub-step (s)
 _NOISE_BLOCK = 4096
 

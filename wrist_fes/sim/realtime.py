@@ -18,7 +18,9 @@ from typing import Dict, Iterable, List, Optional, Tuple, Union
 
 import numpy as np
 
-NOMINAL_PERIOD_S = 0.02
+from wrist_fes.hardware import CONTROL_PERIOD_S
+
+NOMINAL_PERIOD_S = CONTROL_PERIOD_S
 
 
 @dataclass(frozen=True)

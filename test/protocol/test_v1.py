@@ -11,8 +11,8 @@ import pytest
 from wrist_fes.errors import CrcError, FramingError, LengthError, UnknownTypeError
 from wrist_fes.protocol import v1 as p
 
-DATA = Path(__file__).parent / 'data' / 'protocol_v1_vectors.json'
-SHARED = Path(__file__).resolve().parents[2] / 'shared' / 'protocol_v1_vectors.json'
+DATA = Path(__file__).resolve().parents[1] / 'data' / 'protocol_v1_vectors.json'
+SHARED = Path(__file__).resolve().parents[3] / 'shared' / 'protocol_v1_vectors.json'
 VECTORS = json.loads(DATA.read_text())
 CLASSES = {1: p.Sample, 2: p.Status, 3: p.Ack, 16: p.SetPulseWidth, 17: p.Arm,
            18: p.Configure, 19: p.Stop}

@@ -106,7 +106,7 @@ def test_angle_limit_far_above_model_ceiling_is_refused():
 
 def test_shipped_config_files_are_valid():
     from pathlib import Path
-    files = sorted((Path(__file__).resolve().parents[1] / 'config').glob('*.yaml'))
+    files = sorted((Path(__file__).resolve().parents[2] / 'config').glob('*.yaml'))
     assert files
     for path in files:
         assert s.load_subject(path).values['stimulation.pw_max_us'] <= 350.0

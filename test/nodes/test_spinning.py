@@ -19,7 +19,7 @@ from rclpy.executors import SingleThreadedExecutor
 
 from wrist_fes.nodes import spinning
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_events_executor_is_the_default_where_rclpy_has_it(monkeypatch, rclpy_nodes):
@@ -52,8 +52,8 @@ def test_node_process_tests_pass_on_the_single_threaded_executor():
     env = {**os.environ, spinning.ENV_EXECUTOR: 'single'}
     result = subprocess.run(
         [sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider',
-         str(REPO / 'test' / 'test_wiener_pid_node.py'),
-         str(REPO / 'test' / 'test_stim_bridge_node.py')],
+         str(REPO / 'test' / 'nodes' / 'test_wiener_pid.py'),
+         str(REPO / 'test' / 'nodes' / 'test_stim_bridge.py')],
         cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
     assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-2000:]
     assert ' passed' in result.stdout and 'failed' not in result.stdout
