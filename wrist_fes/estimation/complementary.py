@@ -284,6 +284,7 @@ def update(config: FilterConfig, state: FilterState,
         if not norm_ok:
             return _reject(state, reading, Status.REJECTED_ACCEL_NORM, last_t_s=reading.t_s)
         return _start(state, reading, accel_angle_rad(config, accel), rate, Status.INITIALISED)
+    assert state.last_t_s is not None  # set whenever the state is initialised
     dt = reading.t_s - state.last_t_s
     if not dt > 0.0:
         return _reject(state, reading, Status.DROPPED_DT)

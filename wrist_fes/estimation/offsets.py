@@ -12,9 +12,10 @@ spread set of samples of the identification ramps for that fit.
 from collections import deque
 from dataclasses import dataclass
 import math
-from typing import Deque, Dict, List, Optional, Sequence, Tuple
+from typing import Deque, Dict, List, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
 from wrist_fes.errors import ConfigError
@@ -73,7 +74,8 @@ class ArcFit:
     @property
     def offset_mg(self) -> Tuple[float, float, float]:
         """Return the offsets in mg."""
-        return tuple(1e3 * v for v in self.offset_g)
+        x, y, z = self.offset_g
+        return (1e3 * x, 1e3 * y, 1e3 * z)
 
     @property
     def enough_arc(self) -> bool:
@@ -109,8 +111,8 @@ def _circle_fit(u: np.ndarray, v: np.ndarray, w: np.ndarray) -> Tuple[float, flo
     return bu, bv, abs(r)
 
 
-def accel_offsets_from_arc(config: FilterConfig, accel: Sequence[Vector3], *,
-                           weights: Optional[Sequence[float]] = None,
+def accel_offsets_from_arc(config: FilterConfig, accel: ArrayLike, *,
+                           weights: ArrayLike | None = None,
                            out_of_plane_offset_g: float = 0.0,
                            min_span_deg: float = ARC_MIN_SPAN_DEG,
                            min_samples: int = ARC_MIN_SAMPLES,
@@ -179,8 +181,8 @@ def accel_offsets_from_arc(config: FilterConfig, accel: Sequence[Vector3], *,
                           f'[-{ACCEL_OFFSET_LIMIT_G:g}, {ACCEL_OFFSET_LIMIT_G:g}] g')
                 break
     if reason:
-        return ArcFit(False, reason, **found)
-    return ArcFit(True, 'ok', **found)
+        return ArcFit(False, reason, **found)  # type: ignore[arg-type]
+    return ArcFit(True, 'ok', **found)  # type: ignore[arg-type]
 
 
 def _span_deg(u: np.ndarray, v: np.ndarray) -> float:

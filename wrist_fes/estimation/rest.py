@@ -167,10 +167,10 @@ class BiasCalibrator:
                     'tilt_rate_dps': tilt_rate}
         reason = _motion_reason(cfg, accel_dev, rate_dev, tilt_rate)
         if reason:
-            return CalibrationResult(False, reason, **measures)
+            return CalibrationResult(False, reason, **measures)  # type: ignore[arg-type]
         bias = float(gyr[:, cfg.gyro_index].mean())
         return CalibrationResult(True, 'at rest', bias_rad_s=bias, tare_rad=float(tilt.mean()),
-                                 **measures)
+                                 **measures)  # type: ignore[arg-type]
 
 
 def _motion_reason(cfg: FilterConfig, accel_dev: float, rate_dev: float,

@@ -23,6 +23,7 @@ import math
 from typing import Dict, Sequence, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from wrist_fes.errors import IdentificationError
 from wrist_fes.hardware import ELECTRODE_OFF_DEG
@@ -70,8 +71,8 @@ def _first_crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
     return float(t[idx - 1] + frac * (t[idx] - t[idx - 1]))
 
 
-def ramp_characteristics(t_s: Sequence[float], pw_us: Sequence[float],
-                         angle_deg: Sequence[float]) -> RampCharacteristics:
+def ramp_characteristics(t_s: ArrayLike, pw_us: ArrayLike,
+                         angle_deg: ArrayLike) -> RampCharacteristics:
     """
     Return the Table 1 characteristics of one ramp trial (definitions in the module doc).
 

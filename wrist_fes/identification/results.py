@@ -151,7 +151,9 @@ class IdentificationReport:
     @property
     def kept_model(self) -> WienerModel:
         """Return the kept model (the kept structure's best iteration)."""
-        return self.kept_result.model
+        model = self.kept_result.model
+        assert isinstance(model, WienerModel), 'only Wiener structures can be kept'
+        return model
 
     @property
     def summary_dict(self) -> Dict[str, Tuple[float, float]]:

@@ -4,14 +4,15 @@
 
 from dataclasses import dataclass
 import math
-from typing import List, Sequence, Tuple
+from typing import List, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from wrist_fes.errors import IdentificationError
 
 
-def best_fit_percent(y: Sequence[float], y_hat: Sequence[float]) -> float:
+def best_fit_percent(y: ArrayLike, y_hat: ArrayLike) -> float:
     """
     Return the % best fit of Eq. 3: 100 (1 - ||y - y_hat|| / ||y - mean(y)||).
 

@@ -9,9 +9,10 @@ whose angle never rose (electrode off) or has gaps (no angle).
 """
 
 from dataclasses import dataclass
-from typing import List, Sequence, Tuple
+from typing import List, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from wrist_fes.errors import IdentificationError
 from wrist_fes.hardware import ELECTRODE_OFF_DEG
@@ -105,7 +106,7 @@ def _excursions(active: np.ndarray, min_gap: int) -> List[Tuple[int, int]]:
     return runs
 
 
-def _sorted_series(t_s: Sequence[float], values: Sequence[float],
+def _sorted_series(t_s: ArrayLike, values: ArrayLike,
                    name: str) -> Tuple[np.ndarray, np.ndarray]:
     t = np.asarray(t_s, dtype=float)
     v = np.asarray(values, dtype=float)
@@ -128,8 +129,8 @@ def _coverage(t_src: np.ndarray, grid: np.ndarray, max_gap_s: float) -> np.ndarr
     return exact | inside
 
 
-def find_trials(t_s: Sequence[float], pw_us: Sequence[float], angle_t_s: Sequence[float],
-                angle_deg: Sequence[float], sample_time_s: float = SAMPLE_TIME_S,
+def find_trials(t_s: ArrayLike, pw_us: ArrayLike, angle_t_s: ArrayLike,
+                angle_deg: ArrayLike, sample_time_s: float = SAMPLE_TIME_S,
                 rest_before_s: float = 1.0, rest_after_s: float = 1.0,
                 min_gap_s: float = 0.5, min_duration_s: float = 0.5,
                 max_gap_s: float = 0.25,

@@ -10,7 +10,7 @@ The NARX baseline of the identification (polynomial NARX by FROLS, through ``sys
 from dataclasses import dataclass
 import importlib.util
 import math
-from typing import Sequence, Tuple
+from typing import Any, Sequence, Tuple
 
 import numpy as np
 
@@ -32,7 +32,7 @@ class NarxModel:
     ``terms`` are SysIdentPy's regressor codes, ``theta`` their coefficients.
     """
 
-    estimator: object
+    estimator: Any  # a fitted sysidentpy FROLS model
     max_lag: int
     terms: Tuple[Tuple[int, ...], ...]
     theta: Tuple[float, ...]
@@ -75,7 +75,7 @@ def _narx_candidate(u: np.ndarray, y: np.ndarray, n_terms: int) -> object:
     return model
 
 
-def _wrap_narx(estimator: object) -> NarxModel:
+def _wrap_narx(estimator: Any) -> NarxModel:
     terms = tuple(tuple(int(c) for c in row) for row in np.asarray(estimator.final_model))
     theta = tuple(float(v) for v in np.asarray(estimator.theta).ravel())
     return NarxModel(estimator=estimator, max_lag=int(estimator.max_lag), terms=terms,

@@ -27,6 +27,7 @@ import math
 from typing import Callable, Dict, List, Sequence, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import optimize, signal
 from scipy.special import expit
 
@@ -115,7 +116,7 @@ def _bernstein_matrix(degree: int) -> np.ndarray:
     return m
 
 
-def bernstein_gain(fractions: Sequence[float]) -> Tuple[float, ...]:
+def bernstein_gain(fractions: ArrayLike) -> Tuple[float, ...]:
     """
     Return the input polynomial (c1 .. cn on u/350) of a monotone Bernstein shape.
 
@@ -124,7 +125,7 @@ def bernstein_gain(fractions: Sequence[float]) -> Tuple[float, ...]:
     polynomial is non-decreasing on [0, 350] us and maps 350 us to 350.
     """
     beta = [0.0]
-    for frac in fractions:
+    for frac in np.asarray(fractions, dtype=float).ravel():
         beta.append(beta[-1] + (1.0 - beta[-1]) * float(frac))
     beta.append(1.0)
     coefs = np.asarray(beta) @ _bernstein_matrix(len(beta) - 1)

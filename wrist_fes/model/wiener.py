@@ -296,7 +296,7 @@ class WienerModel:
 
     @cached_property
     def _grid_v(self) -> np.ndarray:
-        return self.input_map(self._grid_u)
+        return np.asarray(self.input_map(self._grid_u), dtype=float)
 
     @property
     def is_identity_input(self) -> bool:
@@ -323,7 +323,7 @@ class WienerModel:
 
         :raises ModelError: if ``u_us`` is not a finite 1-D sequence.
         """
-        return self.sigmoid(self.simulate_linear(u_us))
+        return np.asarray(self.sigmoid(self.simulate_linear(u_us)), dtype=float)
 
     @property
     def rest_angle_deg(self) -> float:

@@ -289,6 +289,7 @@ class StreamDecoder:
         return packets
 
     def _decode(self, frame: bytes) -> Union[Packet, None]:
+        packet: Packet | None
         try:
             packet = decode_frame(frame)
         except (FramingError, CrcError, UnknownTypeError, LengthError) as err:

@@ -78,9 +78,12 @@ def static_curve_figure(report: IdentificationReport, trials: Sequence[Trial],
         if not result.controller_usable:
             continue
         model = result.model
-        style = {'lw': 2.0, 'color': 'tab:red'} if result.name == report.kept else \
-            {'lw': 1.0, 'ls': '--'}
-        ax.plot(u, model.static_curve(u) - model.rest_angle_deg, label=result.name, **style)
+        assert isinstance(model, WienerModel)  # controller_usable: a Wiener structure
+        curve = model.static_curve(u) - model.rest_angle_deg
+        if result.name == report.kept:
+            ax.plot(u, curve, label=result.name, lw=2.0, color='tab:red')
+        else:
+            ax.plot(u, curve, label=result.name, lw=1.0, ls='--')
     summary = report.summary_dict
     for key, text in (('pw_thresh_us', 'pw_thresh'), ('pw_sat_us', 'pw_sat')):
         ax.axvline(summary[key][0], color='black', lw=0.8, ls=':')

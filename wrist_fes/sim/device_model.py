@@ -185,7 +185,7 @@ class VirtualStimulator:
                       deadline if deadline is not None else math.inf)
             if nxt > t_us:
                 break
-            self._run_person_to(nxt)
+            self._run_person_to(int(nxt))
             if nxt == deadline:
                 self._output_off(Fault.WATCHDOG, 'watchdog')
             if nxt == self._next_pulse:
@@ -283,7 +283,9 @@ class VirtualStimulator:
 
     def _sample(self) -> None:
         self.rig.sample()
-        ax, ay, az, gx, gy, gz = self.rig.raw_last
+        raw = self.rig.raw_last
+        assert raw is not None  # set by sample()
+        ax, ay, az, gx, gy, gz = raw
         seq = self._seq
         self._send(Sample(t_us=self._t % U32, ax=ax, ay=ay, az=az, gx=gx, gy=gy, gz=gz,
                           pw_us=self._delivered_pw, state=int(self._state)))

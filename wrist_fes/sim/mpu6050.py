@@ -83,9 +83,10 @@ class Mpu6050Model:
         self._rng = rng
         self.radius_m = float(sensor_radius_m)
         offsets = rng.uniform(-1.0, 1.0, 3) * accel_offset_g * np.array([1.0, 1.0, 1.6])
-        self.accel_offset_g: Tuple[float, float, float] = tuple(float(v) for v in offsets)
-        self.gyro_bias_dps: Tuple[float, float, float] = tuple(
-            float(v) for v in rng.uniform(-gyro_bias_dps, gyro_bias_dps, 3))
+        ox, oy, oz = (float(v) for v in offsets)
+        self.accel_offset_g: Tuple[float, float, float] = (ox, oy, oz)
+        bx, by, bz = (float(v) for v in rng.uniform(-gyro_bias_dps, gyro_bias_dps, 3))
+        self.gyro_bias_dps: Tuple[float, float, float] = (bx, by, bz)
         self.mounting_roll_deg = float(rng.uniform(-mounting_roll_deg, mounting_roll_deg))
         self.accel_sigma_g = ACCEL_NOISE_DENSITY_G * math.sqrt(bandwidth_hz)
         self.gyro_sigma_dps = GYRO_NOISE_DENSITY_DPS * math.sqrt(bandwidth_hz)

@@ -185,6 +185,8 @@ class PtyPort:
         return written
 
     def _trim_backlog(self) -> None:
+        if self._slave is None:
+            return
         try:
             waiting = _INT.unpack(fcntl.ioctl(self._slave, termios.FIONREAD,
                                               _INT.pack(0)))[0]

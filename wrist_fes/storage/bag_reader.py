@@ -49,8 +49,9 @@ class Series:
 def _paths(bag_paths: Union[Sequence[Path], Path, str]) -> List[Path]:
     """Return ``bag_paths`` as a non-empty list of Paths."""
     if isinstance(bag_paths, (str, os.PathLike)):
-        bag_paths = [bag_paths]
-    paths = [Path(p) for p in bag_paths]
+        paths = [Path(bag_paths)]
+    else:
+        paths = [Path(p) for p in bag_paths]
     if not paths:
         raise BagError('no bag given: need at least one bag path')
     return paths
@@ -214,7 +215,7 @@ def read_series(bag_paths: Sequence[Path], topics: Sequence[str],
         for conn, t_ns, raw in reader.messages(connections=connections):
             value = float64_from_cdr(raw)
             if value is None:
-                value = float(reader.deserialize(raw, FLOAT64).data)
+                value = float(reader.deserialize(raw, FLOAT64).data)  # type: ignore[attr-defined]
             times[names[id(conn)]].append(t_ns)
             values[names[id(conn)]].append(value)
     finally:

@@ -148,7 +148,8 @@ class BagWriter:
             shutil.rmtree(part_dir)
         part_dir.parent.mkdir(exist_ok=True)
         try:
-            writer = Writer(part_dir, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+            writer = Writer(part_dir, version=BAG_VERSION,  # type: ignore[arg-type]
+                            storage_plugin=StoragePlugin.MCAP)
             writer.open()
         except (WriterError, OSError) as err:
             raise BagError(f'bag {self.path}: cannot open part {part_dir}: {err}') from err
@@ -172,7 +173,7 @@ class BagWriter:
         if self._writer is None:
             self.open_part()
         assert self._writer is not None
-        data = message if isinstance(message, (bytes, bytearray, memoryview)) \
+        data = bytes(message) if isinstance(message, (bytes, bytearray, memoryview)) \
             else serialize(message)
         try:
             self._writer.write(self._connections[topic], int(t_ns), data)
