@@ -37,6 +37,7 @@ setup(
     ],
     # The NARX baseline of the identification; without it only the Wiener structures fit.
     extras_require={'narx': ['sysidentpy']},
+    package_data={'wrist_fes': ['py.typed']},
     zip_safe=True,
     maintainer='wrist_fes maintainers',
     maintainer_email='wrist_fes@example.org',

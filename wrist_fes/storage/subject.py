@@ -17,6 +17,10 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
 
 from wrist_fes.errors import ConfigError
 
+# Two YAML libraries, on purpose: PyYAML (YAML 1.1, libyaml) reads a subject file the way
+# ROS 2's parameter parser does (YAML 1.1 scalars: a file that loads here loads in
+# --params-file alike); ruamel.yaml (cli/tune.py, storage/bag_*.py) rewrites files in place
+# keeping their comments and key order, which PyYAML cannot.
 import yaml
 
 Number = Union[int, float]
