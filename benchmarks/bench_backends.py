@@ -36,7 +36,8 @@ import bench_safety
 from bench_safety import Rig, SUBJECT, TRACKING_CONTROL
 import numpy as np
 
-from wrist_fes.core import realtime, tracking
+from wrist_fes.control import tracking
+from wrist_fes.sim import realtime
 
 BACKENDS = ('protocol_v1', 'rehastim2')
 REFERENCES = (30.0, 50.0)

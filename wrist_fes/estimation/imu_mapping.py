@@ -3,7 +3,7 @@
 """
 Checks that an IMU's axis mapping fits the forearm, for IMUs from any driver.
 
-The filter (paper Eq. 4-6, :mod:`wrist_fes.core.complementary`) is told which
+The filter (paper Eq. 4-6, :mod:`wrist_fes.estimation.complementary`) is told which
 accelerometer axis carries flexion (``accel_axis``), which gyro axis turns with it
 (``gyro_axis``) and the signs. A driver with another axis convention needs other
 values; a wrong choice would give a wrong angle, so two checks turn it into an
@@ -23,7 +23,7 @@ error instead:
 from dataclasses import dataclass
 import math
 
-from wrist_fes.core.complementary import accel_angle_rad, FilterConfig
+from wrist_fes.estimation.complementary import accel_angle_rad, FilterConfig
 
 AXES = 'xyz'
 ROTATION_AXIS_MAX_G = 0.5  # of |a|: the rotation axis within 30 deg of horizontal

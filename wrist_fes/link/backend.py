@@ -15,8 +15,8 @@ command, sends 0 us (no current) and disarms when no fresh command comes for
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
-from wrist_fes.core.command_guard import SanitizedCommand
-from wrist_fes.core.errors import ConfigError
+from wrist_fes.errors import ConfigError
+from wrist_fes.protocol.command_guard import SanitizedCommand
 
 DEVICES = ('protocol_v1', 'rehastim2')
 READY_PATTERN = r'configure: ok|InitAck sent'  # the bridge's log line once a device answered

@@ -33,15 +33,15 @@ from typing import Callable
 
 import serial
 
-from wrist_fes.core.command_guard import (check_limit, CommandTimeout, sanitize_pulse_width,
-                                          SanitizedCommand)
-from wrist_fes.core.errors import ConfigError
-from wrist_fes.core.protocol import Packet as V1Packet, Sample, Status
+from wrist_fes.errors import ConfigError
 from wrist_fes.link.backend import (BackendDiagnostics, BackendSettings, EventCallback,
                                     SampleCallback)
 from wrist_fes.link.serial_link import open_serial, SerialLink
 from wrist_fes.link.stimulator import SampleStamper, StampedSample
 from wrist_fes.protocol import sciencemode2 as sm2
+from wrist_fes.protocol.command_guard import check_limit, CommandTimeout, sanitize_pulse_width
+from wrist_fes.protocol.command_guard import SanitizedCommand
+from wrist_fes.protocol.v1 import Packet as V1Packet, Sample, Status
 
 KEEPALIVE_S = 0.5
 EXECUTION_BUDGET_S = 0.024  # the device executes a command up to 24 ms after it arrives

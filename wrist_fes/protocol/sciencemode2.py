@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import enum
 import struct
 
-from wrist_fes.core.errors import (ConfigError, CrcError, FramingError, LengthError,
-                                   ProtocolError, UnknownTypeError)
+from wrist_fes.errors import (ConfigError, CrcError, FramingError, LengthError, ProtocolError,
+                              UnknownTypeError)
 
 BAUD = 460800
 START = 0xF0

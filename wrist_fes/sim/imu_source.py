@@ -10,8 +10,8 @@ STATUS (the host then uses the MPU6050 defaults, +-2 g and +-250 deg/s). The
 same link code that reads the stimulator's SAMPLEs reads these.
 """
 
-from wrist_fes.core.protocol import encode_frame, Sample, State
-from wrist_fes.core.rig import VirtualRig
+from wrist_fes.protocol.v1 import encode_frame, Sample, State
+from wrist_fes.sim.rig import VirtualRig
 
 SAMPLE_PERIOD_US = 10000
 U32 = 1 << 32

@@ -36,11 +36,11 @@ from typing import Callable
 
 import numpy as np
 
-from wrist_fes.core.errors import ConfigError, ProtocolError
-from wrist_fes.core.protocol import PW_HARD_LIMIT_US
-from wrist_fes.core.rig import VirtualRig
+from wrist_fes.errors import ConfigError, ProtocolError
 from wrist_fes.protocol import sciencemode2 as sm2
+from wrist_fes.protocol.v1 import PW_HARD_LIMIT_US
 from wrist_fes.sim.imu_source import ImuOnlySource, SAMPLE_PERIOD_US
+from wrist_fes.sim.rig import VirtualRig
 
 EventSink = Callable[..., None]
 DEFAULT_INTERVAL_US = 20000  # the log's period tick before any InitChannelListMode
