@@ -16,7 +16,8 @@ import sys
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / 'wrist_fes'
-PURE = ('errors', 'hardware', 'numeric', 'paper', 'validate', 'protocol', 'estimation',
+PURE = ('errors', 'hardware', 'numeric', 'paper', 'scheduling', 'validate', 'protocol',
+        'estimation',
         'model', 'identification', 'control', 'storage', 'sim', 'report')
 # what each layer may not import (module prefixes, checked on every module's own imports)
 ROS = ('rclpy', 'rosidl_runtime_py', 'std_msgs', 'sensor_msgs', 'std_srvs',

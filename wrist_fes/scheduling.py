@@ -1,0 +1,102 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+Real-time scheduling of a process's threads (Linux), with a fallback that says so.
+
+A node on the safety path (bridge, angle filter, controller) must answer within one
+20 ms period although other programs use the CPU. Under the default time-sharing
+policy a CPU-bound program at the same priority can delay it by tens of ms
+(docs/safety.md, the load benchmark), which trips the 100 ms watchdog and guards.
+:func:`request_realtime` puts every thread of this process under ``SCHED_FIFO`` at a
+modest priority (RT throttling keeps 5 % of each core for the rest of the system);
+where the system refuses it (no root, no ``CAP_SYS_NICE``, no ``rtprio`` limit in
+``/etc/security/limits.conf``) it tries a negative nice value, and otherwise stays
+at normal priority. The outcome always names what was applied and why.
+The OS calls are injected, so the policy is tested without privileges.
+"""
+
+from dataclasses import dataclass
+import os
+from pathlib import Path
+from typing import Callable, Iterable
+
+from wrist_fes.errors import ConfigError
+
+PRIORITY_RANGE = (0, 49)  # SCHED_FIFO priorities used here (0: do not ask); kernel IRQs ~50
+FALLBACK_NICE = -10
+
+
+@dataclass(frozen=True)
+class SchedulingOutcome:
+    """What :func:`request_realtime` applied: policy name, priority or nice, and why."""
+
+    policy: str  # 'SCHED_FIFO', 'nice' or 'normal'
+    value: int  # FIFO priority, nice value, or 0
+    threads: int  # threads changed
+    reason: str
+
+    @property
+    def realtime(self) -> bool:
+        """Return True if the threads run under SCHED_FIFO."""
+        return self.policy == 'SCHED_FIFO'
+
+    def __str__(self) -> str:
+        """Return a one-line description for the log."""
+        if self.policy == 'SCHED_FIFO':
+            return f'real-time scheduling: SCHED_FIFO priority {self.value} on {self.threads} ' \
+                   'thread(s)'
+        if self.policy == 'nice':
+            return f'real-time scheduling refused ({self.reason}); running at nice ' \
+                   f'{self.value} instead'
+        return f'normal scheduling ({self.reason})'
+
+
+def thread_ids() -> list[int]:
+    """Return the ids of every thread of this process (Linux ``/proc/self/task``)."""
+    try:
+        return sorted(int(p.name) for p in Path('/proc/self/task').iterdir())
+    except OSError:
+        return [0]
+
+
+def _set_fifo(tid: int, priority: int) -> None:
+    os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+
+
+def _set_nice(tid: int, nice: int) -> None:
+    os.setpriority(os.PRIO_PROCESS, tid, nice)
+
+
+def request_realtime(priority: int, *, threads: Callable[[], Iterable[int]] = thread_ids,
+                     set_fifo: Callable[[int, int], None] = _set_fifo,
+                     set_nice: Callable[[int, int], None] = _set_nice) -> SchedulingOutcome:
+    """
+    Put every thread of this process under SCHED_FIFO at ``priority`` (0: leave as is).
+
+    Threads created later inherit the policy of their creator. On refusal, try
+    nice ``FALLBACK_NICE``; on refusal of that too, stay normal. Never raises for a
+    refusal; the outcome says what happened.
+
+    :raises ConfigError: if ``priority`` is outside 0-49.
+    """
+    low, high = PRIORITY_RANGE
+    if isinstance(priority, bool) or not isinstance(priority, int) or \
+            not low <= priority <= high:
+        raise ConfigError(f'realtime priority {priority!r} is out of range: allowed integers '
+                          f'{low} (off) to {high}')
+    if priority == 0:
+        return SchedulingOutcome('normal', 0, 0, 'realtime_priority is 0')
+    tids = list(threads())
+    try:
+        for tid in tids:
+            set_fifo(tid, priority)
+        return SchedulingOutcome('SCHED_FIFO', priority, len(tids), 'granted')
+    except (PermissionError, OSError) as err:
+        refused = f'SCHED_FIFO {priority}: {err.strerror or err}'
+    try:
+        for tid in tids:
+            set_nice(tid, FALLBACK_NICE)
+        return SchedulingOutcome('nice', FALLBACK_NICE, len(tids), refused)
+    except (PermissionError, OSError) as err:
+        return SchedulingOutcome('normal', 0, 0, f'{refused}; nice {FALLBACK_NICE}: '
+                                                 f'{err.strerror or err}')
