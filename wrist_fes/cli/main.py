@@ -24,18 +24,6 @@ SUBCOMMANDS = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Return the parser with every subcommand registered."""
-    parser = argparse.ArgumentParser(prog='wrist-fes', description=__doc__.splitlines()[1])
-    sub = parser.add_subparsers(dest='command', required=True)
-    for name, (module_name, help_text) in SUBCOMMANDS.items():
-        module = importlib.import_module(module_name)
-        child = sub.add_parser(name, help=help_text, description=help_text)
-        module.add_arguments(child)
-        child.set_defaults(_module=module)
-    return parser
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run ``wrist-fes``; return the process exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)

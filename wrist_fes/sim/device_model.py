@@ -117,11 +117,6 @@ class VirtualStimulator:
         return self._delivered_pw
 
     @property
-    def commanded_pw_us(self) -> int:
-        """Return the pulse width the next pulse will have if armed (us, already clamped)."""
-        return self._command_pw
-
-    @property
     def true_angle_deg(self) -> float:
         """Return the true flexion angle of the virtual person (deg); never on the wire."""
         return self.rig.true_angle_deg

@@ -20,7 +20,6 @@ from wrist_fes.sim.mpu6050 import Mpu6050Model, RawSample
 from wrist_fes.sim.physiology import AMPLITUDE_REF_UA, FREQUENCY_REF_HZ, SubjectProfile, SUBJECTS
 from wrist_fes.sim.physiology import VirtualWrist
 
-PULSE_PERIOD_US = 20000  # 50 Hz
 SAMPLE_PERIOD_US = 10000  # 100 Hz
 
 

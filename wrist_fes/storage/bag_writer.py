@@ -227,15 +227,6 @@ class BagWriter:
                         start + int(entry['duration']['nanoseconds']),
                         int(entry['message_count']), note['excluded'], note['reason'])
 
-    def abort_part(self) -> None:
-        """Drop the open part (its data are discarded; metadata.yaml is unchanged)."""
-        writer, part_dir = self._writer, self._part_dir
-        self._writer, self._part_dir = None, None
-        if writer is not None:
-            writer.abort()
-        if part_dir is not None:
-            shutil.rmtree(part_dir, ignore_errors=True)
-
     def close(self) -> None:
         """Close the open part (if any) and the bag; idempotent."""
         if self._closed:

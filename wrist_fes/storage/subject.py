@@ -16,14 +16,13 @@ from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
 
 from wrist_fes.errors import ConfigError
-
+from wrist_fes.paper import TABLE1, TABLE2
 # Two YAML libraries, on purpose: PyYAML (YAML 1.1, libyaml) reads a subject file the way
 # ROS 2's parameter parser does (YAML 1.1 scalars: a file that loads here loads in
 # --params-file alike); ruamel.yaml (cli/tune.py, storage/bag_*.py) rewrites files in place
 # keeping their comments and key order, which PyYAML cannot.
 import yaml
 
-Number = Union[int, float]
 STRUCTURES = ('wiener1', 'wiener1_delay', 'wiener2_delay', 'hammerstein_wiener')
 
 
@@ -284,11 +283,10 @@ def paper_subject(code: str) -> Dict[str, Any]:
     Gains are placeholders to be replaced by ``wrist-fes tune``; pw_max is the
     paper's saturation pulse width (Table 1).
     """
-    table2 = {'S1': (0.9837, 67.32, 1618.0, 9090.0, 277.0),
-              'S2': (0.9821, 62.3, 1327.0, 7870.0, 271.0)}
-    if code not in table2:
-        raise ConfigError(f'paper subject {code!r} unknown: allowed S1, S2')
-    f1, a, b, x0, pw_sat = table2[code]
+    if code not in TABLE2:
+        raise ConfigError(f'paper subject {code!r} unknown: allowed ' + ', '.join(TABLE2))
+    f1, a, b, x0 = (TABLE2[code][k] for k in ('f1', 'a_deg', 'b', 'x0'))
+    pw_sat = TABLE1[code]['pw_sat_us']
     return {
         'subject.id': f'paper_{code}', 'model.structure': 'wiener1',
         'model.sample_time_s': 0.02, 'model.delay_samples': 0, 'model.linear_b': [1.0],
