@@ -20,10 +20,17 @@ pytestmark = pytest.mark.ros
 class Rig:
     """Virtual device + bridge processes and an operator node in this process."""
 
-    def __init__(self, procs, tmp_path, bridge_args=(), device_args=()):
+    def __init__(self, procs, tmp_path, bridge_args=(), device_args=(), device='protocol_v1'):
         self.link = tmp_path / 'tty'
         self.events = tmp_path / 'events.jsonl'
         self.procs = procs
+        self.ready = 'configure: ok'
+        if device == 'rehastim2':
+            device_args = ('--device', 'rehastim2', *device_args)
+            bridge_args = ('-p', 'device:=rehastim2', '-p', f'imu_port:={self.link}_imu',
+                           *bridge_args)
+            self.ready = 'InitAck sent'
+
         self.device = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link',
                                            str(self.link), '--events', str(self.events),
                                            *device_args])
@@ -45,7 +52,7 @@ class Rig:
     def start_bridge(self, bridge_args):
         bridge = self.procs.start('bridge', ['stim_bridge', '--ros-args', '-p',
                                              f'port:={self.link}', *bridge_args])
-        bridge.wait_for('configure: ok')
+        bridge.wait_for(self.ready)
         return bridge
 
     def wait(self, predicate, timeout, what):
@@ -194,3 +201,36 @@ def test_device_watchdog_when_the_bridge_is_killed(rig):
     time.sleep(1.0)
     t2, pw2 = _delivered(r.events_now())
     assert all(p == 0 for p in pw2[t2 > last_cmd + 200_000])
+
+
+def test_rehastim2_through_the_bridge_zero_us_is_no_current(rig):
+    r = rig(device='rehastim2')
+    assert r.node.arm(True)[0]
+    r.stream(200, 0.6)
+    assert r.applied[-1] == 200.0
+    r.stream(0, 0.4)
+    assert r.applied[-1] == 0.0
+    ok, text = r.node.stop()
+    assert ok, text
+    r.stream(200, 0.3)  # latched: ignored until stim/arm
+    events = r.events_now()
+    charged = [e for e in events['pulse'] if e['current_ma'] > 0]
+    assert charged and {e['width_us'] for e in charged} == {200}
+    zero_cmds = [e for e in events['command'] if e.get('msg') == 'APPLIED' and e['value'] == 0]
+    after = [e for e in events['pulse'] if e['t_us'] > zero_cmds[1]['t_us'] + 25000]
+    assert after and all(e['current_ma'] == 0 for e in after)  # 0 us: 0 mA, never 20 us
+    assert 'stim/stop requested: stop: ok' in r.bridge.output()
+
+
+def test_rehastim2_device_error_disarms_until_arm(rig):
+    r = rig(device='rehastim2')
+    assert r.node.arm(True)[0]
+    r.stream(180, 0.4)
+    r.device.popen.send_signal(signal.SIGUSR2)  # electrode error on the device
+    r.bridge.wait_for(r'stimulation error ELECTRODE \(-2\): the device stopped', 5)
+    r.stream(180, 1.0)  # the controller keeps publishing: nothing re-arms
+    events = r.events_now()
+    err_t = max(e['t_us'] for e in events['state'] if e['fault'] == 'ELECTRODE')
+    assert not [e for e in events['pulse'] if e['t_us'] > err_t and e['current_ma'] > 0]
+    assert r.applied[-1] == 0.0
+    assert r.node.arm(True)[0]  # an explicit arm clears it
