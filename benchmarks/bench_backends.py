@@ -15,8 +15,10 @@ on the device's event log (device clock):
 * updates dropped: commands overwritten before any pulse carried them;
 * control latency: IMU sample emitted -> the command computed from it received by
   the device (p50 / p99), and missed control periods (> 30 ms);
-* tracking on the true angle per 10 s step: settling (5 %), overshoot, steady-state
-  RMSE (last 5 s), medians per reference.
+* tracking on the true angle per 10 s step (30 -> 50 -> 30 ... deg): settling (5 %),
+  overshoot, steady-state RMSE (last 5 s), medians per reference over the steps without
+  a trip; a host stall that trips a watchdog or guard is re-armed as an operator would
+  (counted).
 
 Backends alternate within each repetition, so both see the same machine load.
 Run: ``.venv/bin/python benchmarks/bench_backends.py [--seconds S] [--reps N]``
@@ -80,15 +82,18 @@ def run_once(root: Path, backend: str, rep: int, seconds: float) -> Dict[str, fl
     bench_safety.DEVICE['name'] = backend
     rig = Rig(root, f'{backend}_{rep}', values={**SUBJECT, **TRACKING_CONTROL})
     refs = []
+    rearms = 0
     try:
         rig.stimulate(reference=REFERENCES[0], steady=False)
-        rig.node.reference(0.0)  # rest, then the first step from rest
         time.sleep(3.0)
         start_us = rig.log.update().last_t_us()
         end = time.monotonic() + seconds
-        k = 0
+        k = 1
         while time.monotonic() < end:
             value = REFERENCES[k % len(REFERENCES)]
+            if not rig.log.armed():  # a host stall tripped a watchdog: re-arm, as an operator
+                rearms += 1
+                rig.stimulate(reference=value, steady=False)
             refs.append((rig.clock.earliest(time.monotonic()), value))
             rig.node.reference(value)
             k += 1
@@ -106,7 +111,7 @@ def run_once(root: Path, backend: str, rep: int, seconds: float) -> Dict[str, fl
     samples = realtime.sample_times_us(events, window)
     periods = realtime.period_stats(commands)
     control = realtime.latency_stats(samples, commands)
-    out = {'armed_throughout': float(armed), 'updates': float(updates),
+    out = {'armed_at_end': float(armed), 'rearms': float(rearms), 'updates': float(updates),
            'dropped': float(dropped), 'dropped_pct': 100.0 * dropped / max(updates, 1),
            'delivery_p50_ms': float(np.percentile(latencies, 50)) / 1e3 if latencies else np.nan,
            'delivery_p99_ms': float(np.percentile(latencies, 99)) / 1e3 if latencies else np.nan,
@@ -122,6 +127,9 @@ def _tracking(events: Dict[str, List[dict]], refs: list, window: tuple) -> Dict[
     angle = np.asarray([e['true_angle_deg'] for e in samples])
     ref_t = np.asarray([r[0] for r in refs]) * 1e-6
     trials = tracking.find_tracking_trials(ref_t, [r[1] for r in refs], t, angle, STEP_S)
+    offs = [e['t_us'] * 1e-6 for e in events.get('state', []) if e['state'] == 'DISARMED']
+    trials = [tr for tr in trials  # only steps stimulated throughout (no trip inside)
+              if not any(tr.start_s <= x <= tr.start_s + STEP_S for x in offs)]
     out: Dict[str, float] = {}
     for ref in REFERENCES:
         metrics = [tracking.trial_metrics(tr.t_s, tr.reference_deg, tr.angle_deg,
@@ -142,6 +150,7 @@ ROWS = (('delivery_p50_ms', 'command -> delivery p50 (ms)', 2),
         ('control_p50_ms', 'IMU sample -> command at the device p50 (ms)', 2),
         ('control_p99_ms', 'IMU sample -> command at the device p99 (ms)', 2),
         ('missed', 'missed control periods (> 30 ms)', 0),
+        ('rearms', 'watchdog/guard trips re-armed (host stalls)', 0),
         ('periods', 'control periods measured', 0),
         ('settling_time_s_30', '30 deg: settling 5 % (s)', 2),
         ('overshoot_pct_30', '30 deg: overshoot (%)', 2),
@@ -165,9 +174,8 @@ def print_table(results: Dict[str, List[Dict[str, float]]], seconds: float) -> N
         v1, rs2 = med['protocol_v1'], med['rehastim2']
         ratio = f'{rs2 / v1:.2f}' if v1 and np.isfinite(v1) and np.isfinite(rs2) else '-'
         print(f'| {label} | {v1:.{digits}f} | {rs2:.{digits}f} | {ratio} |')
-    armed = {b: sum(r['armed_throughout'] for r in results[b]) for b in BACKENDS}
-    print(f'\nStill armed at the end: protocol v1 {armed["protocol_v1"]:.0f}/{reps}, '
-          f'RehaStim2 {armed["rehastim2"]:.0f}/{reps}.')
+    print('\nTracking: medians over the 10 s steps stimulated throughout (a step with a trip '
+          'is left out; the trial counts say how many remained).')
 
 
 def main(argv=None) -> int:
