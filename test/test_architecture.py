@@ -16,8 +16,8 @@ import sys
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / 'wrist_fes'
-PURE = ('errors', 'hardware', 'numeric', 'paper', 'validate', 'protocol', 'estimation',
-        'model', 'identification', 'control', 'storage', 'sim', 'report')
+PURE = ('errors', 'hardware', 'numeric', 'paper', 'param_spec', 'validate', 'protocol',
+        'estimation', 'model', 'identification', 'control', 'storage', 'sim', 'report')
 # what each layer may not import (module prefixes, checked on every module's own imports)
 ROS = ('rclpy', 'rosidl_runtime_py', 'std_msgs', 'sensor_msgs', 'std_srvs',
        'diagnostic_msgs', 'rcl_interfaces')

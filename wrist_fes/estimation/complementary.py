@@ -44,6 +44,7 @@ from typing import Iterable, List, Optional, Tuple
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.estimation.imu import ImuReading, STANDARD_GRAVITY
+from wrist_fes.param_spec import by_name, ParamSpec
 
 
 AXES = ('x', 'y', 'z')
@@ -79,10 +80,51 @@ def _check_range(name: str, value: float, low: float, high: float, *,
         raise ConfigError(f'{name}={value!r} is out of range: allowed {interval} {unit}'.rstrip())
 
 
+SETTINGS: Tuple[ParamSpec, ...] = (
+    ParamSpec('alpha', 'float', 0.0, 1.0, '-', 'gyro weight of Eq. 4 (beta = 1 - alpha)',
+              default=0.95, low_open=True, high_open=True, live=True),
+    ParamSpec('nominal_dt_s', 'float', 0.0, 1.0, 's', 'nominal sample period',
+              default=0.01, low_open=True),
+    ParamSpec('accel_axis', 'str', unit='-', doc='accelerometer axis that carries flexion',
+              default='x', choices=AXES),
+    ParamSpec('gyro_axis', 'str', unit='-',
+              doc='gyro axis of the flexion rotation, not accel_axis', default='y',
+              choices=AXES),
+    ParamSpec('sign', 'int', doc='flexion sign of both axes (-1: sensor mounted reversed)',
+              default=1, choices=(-1, 1)),
+    ParamSpec('gyro_sign', 'int', doc='extra sign of the gyro axis relative to the '
+              'accelerometer (-1 for a right-handed MPU6050 whose x tilts up in flexion)',
+              default=1, choices=(-1, 1)),
+    ParamSpec('gap_factor', 'float', 1.0, 1000.0, '-', 'a gap of more than this many nominal '
+              'periods re-initialises from the accelerometer', default=5.0, low_open=True),
+    ParamSpec('accel_norm_tolerance_g', 'float', 0.0, 1.0, 'g', 'accelerometer norm further '
+              'than this from 1 g: gyro only for that sample', default=0.15, low_open=True,
+              live=True),
+    ParamSpec('accel_norm_timeout_s', 'float', 0.0, 60.0, 's', 'norm out of tolerance longer '
+              'than this: the angle is not published', default=0.5, live=True),
+    ParamSpec('max_rate_rad_s', 'float', 0.0, 1000.0, 'rad/s', 'a gyro rate beyond this '
+              'rejects the sample', default=MPU6050_MAX_RATE_RAD_S, low_open=True),
+    ParamSpec('rest_accel_threshold_g', 'float', 0.0, 1.0, 'g', 'calibration refuses if |a| '
+              'varies by more than this in its window', default=0.15, low_open=True,
+              live=True),
+    ParamSpec('rest_rate_threshold_dps', 'float', 0.0, 500.0, 'deg/s', 'calibration refuses '
+              'if the gyro rate varies by more than this (resting tremor stays below)',
+              default=15.0, low_open=True, live=True),
+    ParamSpec('rest_drift_threshold_dps', 'float', 0.0, 100.0, 'deg/s', 'calibration refuses '
+              'if the accelerometer tilt drifts faster than this (a slow steady turn)',
+              default=1.0, low_open=True, live=True),
+    ParamSpec('accel_offset_g', 'float[]', -0.2, 0.2, 'g', 'accelerometer zero-g offsets x, '
+              'y, z from a bench calibration of the sensor (docs/angle_filter.md)',
+              default=[0.0, 0.0, 0.0], size=3),
+)
+"""The filter's settings: type, default, allowed values and unit of each field."""
+_SETTING = by_name(SETTINGS)
+
+
 @dataclass(frozen=True)
 class FilterConfig:
     """
-    Parameters of the complementary filter and of its rest calibration.
+    Parameters of the complementary filter and of its rest calibration (:data:`SETTINGS`).
 
     ``alpha`` is the gyro weight of Eq. 4 (the paper: 0.95; beta = 1 - alpha). At the
     nominal period the filter's time constant is ``alpha * dt / (1 - alpha)`` (0.19 s
@@ -90,20 +132,20 @@ class FilterConfig:
     accelerometer before Eq. 5 and the norm test (see :func:`accel_offsets_from_flips`).
     """
 
-    alpha: float = 0.95
-    nominal_dt_s: float = 0.01
-    accel_axis: str = 'x'
-    gyro_axis: str = 'y'
-    sign: int = 1
-    gyro_sign: int = 1
-    gap_factor: float = 5.0
-    accel_norm_tolerance_g: float = 0.15
-    accel_norm_timeout_s: float = 0.5
-    max_rate_rad_s: float = MPU6050_MAX_RATE_RAD_S
-    rest_accel_threshold_g: float = 0.15
-    rest_rate_threshold_dps: float = 15.0
-    rest_drift_threshold_dps: float = 1.0
-    accel_offset_g: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    alpha: float = _SETTING['alpha'].default
+    nominal_dt_s: float = _SETTING['nominal_dt_s'].default
+    accel_axis: str = _SETTING['accel_axis'].default
+    gyro_axis: str = _SETTING['gyro_axis'].default
+    sign: int = _SETTING['sign'].default
+    gyro_sign: int = _SETTING['gyro_sign'].default
+    gap_factor: float = _SETTING['gap_factor'].default
+    accel_norm_tolerance_g: float = _SETTING['accel_norm_tolerance_g'].default
+    accel_norm_timeout_s: float = _SETTING['accel_norm_timeout_s'].default
+    max_rate_rad_s: float = _SETTING['max_rate_rad_s'].default
+    rest_accel_threshold_g: float = _SETTING['rest_accel_threshold_g'].default
+    rest_rate_threshold_dps: float = _SETTING['rest_rate_threshold_dps'].default
+    rest_drift_threshold_dps: float = _SETTING['rest_drift_threshold_dps'].default
+    accel_offset_g: Tuple[float, float, float] = tuple(_SETTING['accel_offset_g'].default)
     accel_offset_si: Tuple[float, float, float] = field(init=False, repr=False, compare=False,
                                                         default=(0.0, 0.0, 0.0))
     accel_index: Tuple[int, int, int] = field(init=False, repr=False, compare=False,
@@ -112,42 +154,17 @@ class FilterConfig:
 
     def __post_init__(self) -> None:
         """
-        Check every field.
+        Check every field against :data:`SETTINGS`.
 
         :raises ConfigError: naming the bad field, its value and the allowed range.
         """
-        _check_range('alpha', self.alpha, 0.0, 1.0, low_open=True, high_open=True)
-        _check_range('nominal_dt_s', self.nominal_dt_s, 0.0, 1.0, low_open=True, unit='s')
-        for name in ('accel_axis', 'gyro_axis'):
-            value = getattr(self, name)
-            if value not in AXES:
-                raise ConfigError(f'{name}={value!r} is not allowed: one of x, y, z')
+        for spec in SETTINGS:
+            object.__setattr__(self, spec.name, spec.check(getattr(self, spec.name)))
         if self.accel_axis == self.gyro_axis:
             raise ConfigError(f'gyro_axis={self.gyro_axis!r} equals accel_axis: the flexion '
                               'rotation axis must be one of the two other axes')
-        for name in ('sign', 'gyro_sign'):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value not in (-1, 1):
-                raise ConfigError(f'{name}={value!r} is not allowed: one of -1, 1')
-        _check_range('gap_factor', self.gap_factor, 1.0, 1000.0, low_open=True)
-        _check_range('accel_norm_tolerance_g', self.accel_norm_tolerance_g, 0.0, 1.0,
-                     low_open=True, unit='g')
-        _check_range('accel_norm_timeout_s', self.accel_norm_timeout_s, 0.0, 60.0, unit='s')
-        _check_range('max_rate_rad_s', self.max_rate_rad_s, 0.0, 1000.0, low_open=True,
-                     unit='rad/s')
-        _check_range('rest_accel_threshold_g', self.rest_accel_threshold_g, 0.0, 1.0,
-                     low_open=True, unit='g')
-        _check_range('rest_rate_threshold_dps', self.rest_rate_threshold_dps, 0.0, 500.0,
-                     low_open=True, unit='deg/s')
-        _check_range('rest_drift_threshold_dps', self.rest_drift_threshold_dps, 0.0, 100.0,
-                     low_open=True, unit='deg/s')
-        offsets = self.accel_offset_g
-        if not (isinstance(offsets, (tuple, list)) and len(offsets) == 3):
-            raise ConfigError(f'accel_offset_g={offsets!r} is not allowed: three offsets '
-                              '(x, y, z) in g, each in [-0.2, 0.2]')
-        for value in offsets:
-            _check_range('accel_offset_g', value, -0.2, 0.2, unit='g (each of x, y, z)')
-        object.__setattr__(self, 'accel_offset_g', tuple(float(v) for v in offsets))
+        offsets = tuple(self.accel_offset_g)
+        object.__setattr__(self, 'accel_offset_g', offsets)
         object.__setattr__(self, 'accel_offset_si',
                            tuple(float(v) * STANDARD_GRAVITY for v in offsets))
         i = AXES.index(self.accel_axis)

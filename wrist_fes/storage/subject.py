@@ -10,45 +10,20 @@ allowed range and unit: nodes declare their ROS parameters from it, the loader
 validates against it, and the writer prints its units as comments.
 """
 
-from dataclasses import dataclass, field
-import math
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
 
 from wrist_fes.errors import ConfigError
+from wrist_fes.param_spec import by_name, check_all, ParamSpec
 
 import yaml
 
-Number = Union[int, float]
 STRUCTURES = ('wiener1', 'wiener1_delay', 'wiener2_delay', 'hammerstein_wiener')
 
-
-@dataclass(frozen=True)
-class Key:
-    """One subject-file key: type, allowed range (inclusive), unit, meaning."""
-
-    name: str
-    kind: str  # 'float' | 'int' | 'str' | 'bool' | 'float[]'
-    low: Optional[float] = None
-    high: Optional[float] = None
-    unit: str = ''
-    doc: str = ''
-    required: bool = True
-    default: Any = None
-    choices: Tuple[str, ...] = ()
-
-    def range_text(self) -> str:
-        """Describe the allowed values in words."""
-        if self.choices:
-            return 'one of ' + ', '.join(self.choices)
-        if self.low is not None and self.high is not None:
-            return f'{self.low:g} to {self.high:g}'
-        if self.low is not None:
-            return f'>= {self.low:g}'
-        if self.high is not None:
-            return f'<= {self.high:g}'
-        return 'any'
-
+Key = ParamSpec  # a subject-file key is a parameter spec (wrist_fes.param_spec)
+LIVE = ('control.kp', 'control.ki', 'control.kd', 'control.n', 'control.feedforward',
+        'control.slew_us_per_s', 'control.offset_us')  # changeable while wiener_pid runs
 
 SCHEMA: Tuple[Key, ...] = (
     Key('subject.id', 'str', doc='subject code (no names)'),
@@ -90,7 +65,8 @@ SCHEMA: Tuple[Key, ...] = (
         'deg (recruitment threshold compensation; needs feedforward false, below pw_max)',
         required=False, default=0.0),
 )
-SCHEMA_BY_NAME: Dict[str, Key] = {k.name: k for k in SCHEMA}
+SCHEMA = tuple(replace(k, live=True) if k.name in LIVE else k for k in SCHEMA)
+SCHEMA_BY_NAME: Dict[str, Key] = by_name(SCHEMA)
 
 
 @dataclass(frozen=True)
@@ -116,46 +92,13 @@ def _flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:
     return flat
 
 
-def _check_number(key: Key, value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f'{where}: {key.name} must be a number, allowed '
-                          f'{key.range_text()} {key.unit}, got {value!r} of type '
-                          f'{type(value).__name__}')
-    if not math.isfinite(value):
-        raise ConfigError(f'{where}: {key.name} must be finite, allowed '
-                          f'{key.range_text()} {key.unit}, got {value!r}')
-    if (key.low is not None and value < key.low) or (key.high is not None and value > key.high):
-        raise ConfigError(f'{where}: {key.name}={value!r} is out of range: '
-                          f'allowed {key.range_text()} {key.unit}'.rstrip())
-    return value
-
-
 def check_value(key: Key, value: Any, where: str = 'subject') -> Any:
     """
     Validate one value against its schema key; return it normalised.
 
     :raises ConfigError: naming the key, the bad value and the allowed range.
     """
-    if key.kind == 'float':
-        return float(_check_number(key, value, where))
-    if key.kind == 'int':
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f'{where}: {key.name} must be an integer, got {value!r}')
-        return int(_check_number(key, value, where))
-    if key.kind == 'bool':
-        if not isinstance(value, bool):
-            raise ConfigError(f'{where}: {key.name} must be true or false, got {value!r}')
-        return value
-    if key.kind == 'str':
-        if not isinstance(value, str) or not value:
-            raise ConfigError(f'{where}: {key.name} must be a non-empty string, got {value!r}')
-        if key.choices and value not in key.choices:
-            raise ConfigError(f'{where}: {key.name}={value!r} is not allowed: '
-                              f'{key.range_text()}')
-        return value
-    if not isinstance(value, (list, tuple)):
-        raise ConfigError(f'{where}: {key.name} must be a list of numbers, got {value!r}')
-    return [float(_check_number(key, v, where)) for v in value]
+    return key.check(value, where)
 
 
 def validate(flat: Mapping[str, Any], where: str = 'subject') -> Dict[str, Any]:
@@ -164,15 +107,7 @@ def validate(flat: Mapping[str, Any], where: str = 'subject') -> Dict[str, Any]:
 
     :raises ConfigError: for the first missing, mistyped or out-of-range key.
     """
-    out: Dict[str, Any] = {}
-    for key in SCHEMA:
-        if key.name not in flat:
-            if key.required:
-                raise ConfigError(f'{where}: required key {key.name} is missing '
-                                  f'({key.doc}; allowed {key.range_text()} {key.unit})'.rstrip())
-            out[key.name] = key.default
-            continue
-        out[key.name] = check_value(key, flat[key.name], where)
+    out = check_all(SCHEMA, flat, where)
     _check_consistency(out, where)
     return out
 
