@@ -234,7 +234,7 @@ def test_calibrate_refuses_while_stimulation_is_delivered(procs, bench):
 @pytest.mark.ros
 @pytest.mark.parametrize('arg,text', [
     ('alpha:=1.5', r'alpha=1\.5 is out of range: allowed \(0, 1\)'),
-    ('calibration_s:=2', r'parameter calibration_s: .*allowed \[0, 60\]'),
+    ('calibration_s:=2', r'parameter calibration_s: .*allowed 0 to 60'),
     ('gyro_axis:=x', r'gyro_axis=.x. equals accel_axis'),
 ])
 def test_bad_parameter_exits_nonzero_naming_it(procs, arg, text):
@@ -244,7 +244,7 @@ def test_bad_parameter_exits_nonzero_naming_it(procs, arg, text):
 
 
 def _defaults():
-    return {name: default for name, default, _, _ in PARAMETERS}
+    return {spec.name: spec.default for spec in PARAMETERS}
 
 
 def test_default_parameters_give_the_paper_filter():
@@ -255,8 +255,8 @@ def test_default_parameters_give_the_paper_filter():
 
 
 @pytest.mark.parametrize('name,value,text', [
-    ('nominal_rate_hz', 0.5, r'nominal_rate_hz=0\.5 is out of range: allowed \[1, 1000\] Hz'),
-    ('calibration_s', 61.0, r'calibration_s=61\.0 is out of range: allowed \[0, 60\] s'),
+    ('nominal_rate_hz', 0.5, r'nominal_rate_hz=0\.5 is out of range: allowed 1 to 1000 Hz'),
+    ('calibration_s', 61.0, r'calibration_s=61\.0 is out of range: allowed 0 to 60 s'),
     ('accel_norm_tolerance_g', 0.0, r'accel_norm_tolerance_g=0\.0 is out of range'),
 ])
 def test_parameter_mapping_rejects_bad_values_naming_them(name, value, text):

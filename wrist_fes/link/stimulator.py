@@ -127,6 +127,7 @@ class Stimulator:
         self.device_state = State.DISARMED
         self.samples = 0
         self.configured = False  # CONFIGURE acknowledged since the last connect
+        self._closing = False
         self.link = link_factory(self._handle_packet, self._handle_link_state)
 
     @property
@@ -141,6 +142,7 @@ class Stimulator:
     def close(self) -> None:
         """Send 0 us and disarm, then close the link."""
         self.safe_off('bridge shutting down')
+        self._closing = True
         self.link.stop()
 
     def set_pulse_width(self, value: float) -> SanitizedCommand:
@@ -256,7 +258,7 @@ class Stimulator:
         else:
             self.device_state = State.DISARMED
             self._timeout.clear()
-            self._on_event('ERROR', f'link down: {reason}')
+            self._on_event('INFO' if self._closing else 'ERROR', f'link down: {reason}')
 
     def configure(self, attempts: int = CONFIGURE_ATTEMPTS) -> bool:
         """

@@ -29,65 +29,42 @@ calibration) wins: the arc fit is then never applied.
 from dataclasses import replace
 import math
 import sys
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Dict, Mapping, Optional, Tuple
 
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from wrist_fes.errors import ConfigError
 from wrist_fes.estimation.complementary import FilterConfig, FilterCounters, FilterState, update
-from wrist_fes.estimation.complementary import VALID_STATUSES
+from wrist_fes.estimation.complementary import SETTINGS, VALID_STATUSES
 from wrist_fes.estimation.offsets import arc_plane_axes, ArcAccumulator, ArcFit
 from wrist_fes.estimation.rest import apply_calibration, BiasCalibrator, calibrate_at_rest
 from wrist_fes.estimation.rest import CalibrationResult
-from wrist_fes.nodes import conversions
-from wrist_fes.nodes.spinning import spin_until_shutdown
+from wrist_fes.nodes import conversions, topics
+from wrist_fes.nodes.params import declare, NodeParams, on_set, ParamSpec
+from wrist_fes.nodes.runtime import run_node
+from wrist_fes.param_spec import by_name, check_all
 
 JOINT_NAME = 'wrist_flexion'
-# name, default, live (changeable with ros2 param set), description with unit and range
-PARAMETERS: Tuple[Tuple[str, Any, bool, str], ...] = (
-    ('alpha', 0.95, True, 'gyro weight of Eq. 4 (beta = 1 - alpha); allowed (0, 1)'),
-    ('accel_axis', 'x', False, 'accelerometer axis that carries flexion; one of x, y, z'),
-    ('gyro_axis', 'y', False, 'gyro axis of the flexion rotation; one of x, y, z, '
-     'not accel_axis'),
-    ('sign', 1, False, 'flexion sign of both axes (-1: sensor mounted reversed); -1 or 1'),
-    ('gyro_sign', 1, False, 'extra sign of the gyro axis relative to the accelerometer '
-     '(-1 for a right-handed MPU6050 whose x tilts up in flexion); -1 or 1'),
-    ('nominal_rate_hz', 100.0, False, 'nominal IMU rate, Hz; allowed [1, 1000]; a gap of '
-     'more than 5 periods re-initialises from the accelerometer'),
-    ('calibration_s', 2.0, False, 'seconds at rest for gyro bias + tare, at start and for '
-     'angle_filter/calibrate; allowed [0, 60], 0 disables'),
-    ('rest_accel_threshold_g', 0.15, True, 'calibration refuses if |a| varies by more '
-     'than this in its window, g; allowed (0, 1]'),
-    ('rest_rate_threshold_dps', 15.0, True, 'calibration refuses if the gyro rate varies '
-     'by more than this (resting tremor stays below), deg/s; allowed (0, 500]'),
-    ('rest_drift_threshold_dps', 1.0, True, 'calibration refuses if the accelerometer tilt '
-     'drifts faster than this (a slow steady turn), deg/s; allowed (0, 100]'),
-    ('accel_norm_tolerance_g', 0.15, True, 'accelerometer norm further than this from 1 g: '
-     'gyro only for that sample, g; allowed (0, 1]'),
-    ('accel_offset_g', [0.0, 0.0, 0.0], False, 'accelerometer zero-g offsets x, y, z from a '
-     'bench calibration of the sensor (docs/angle_filter.md), g; each in [-0.2, 0.2]'),
-    ('accel_norm_timeout_s', 0.5, True, 'norm out of tolerance longer than this: the angle '
-     'is not published, s; allowed [0, 60]'),
-    ('arc_offsets', True, False, 'fit the accelerometer offsets to the arc of slow flexion '
-     '(identification ramps) and apply them in angle_filter/calibrate at rest; a nonzero '
-     'accel_offset_g wins; true or false'),
+_FILTER = by_name(SETTINGS)
+CONFIG_FIELDS = ('alpha', 'accel_axis', 'gyro_axis', 'sign', 'gyro_sign', 'rest_accel_threshold_g',
+                 'rest_rate_threshold_dps', 'rest_drift_threshold_dps',
+                 'accel_norm_tolerance_g', 'accel_norm_timeout_s', 'accel_offset_g')
+# The filter's own settings (defaults, ranges, live or not) plus three of the node's.
+PARAMETERS: Tuple[ParamSpec, ...] = (
+    *(_FILTER[name] for name in CONFIG_FIELDS),
+    ParamSpec('nominal_rate_hz', 'float', 1.0, 1000.0, 'Hz', 'nominal IMU rate; a gap of '
+              'more than 5 periods re-initialises from the accelerometer', default=100.0),
+    ParamSpec('calibration_s', 'float', 0.0, 60.0, 's', 'seconds at rest for gyro bias + '
+              'tare, at start and for angle_filter/calibrate (0 disables)', default=2.0),
+    ParamSpec('arc_offsets', 'bool', doc='fit the accelerometer offsets to the arc of slow '
+              'flexion (identification ramps) and apply them in angle_filter/calibrate at '
+              'rest; a nonzero accel_offset_g wins', default=True),
 )
 STIM_QUIET_S = 0.5  # calibrate refuses if a pulse > 0 us came within window + this, s
 ARC_FIT_PERIOD_S = 5.0  # diagnostics refit the arc at most this often, s
-PARAMETER_TEXT = {name: text for name, _, _, text in PARAMETERS}
-LIVE = frozenset(name for name, _, live, _ in PARAMETERS if live)
 TROUBLES = ('reinitialised', 'dropped_dt', 'rejected_nonfinite', 'rejected_range',
             'rejected_accel_norm')
-CONFIG_FIELDS = ('alpha', 'accel_axis', 'gyro_axis', 'sign', 'gyro_sign', 'rest_accel_threshold_g',
-                 'rest_rate_threshold_dps', 'rest_drift_threshold_dps',
-                 'accel_norm_tolerance_g', 'accel_norm_timeout_s')
 
 
 def _troubles(counters: FilterCounters) -> int:
@@ -95,24 +72,16 @@ def _troubles(counters: FilterCounters) -> int:
     return sum(getattr(counters, k) for k in TROUBLES)
 
 
-def config_from_parameters(values: Dict[str, Any]) -> Tuple[FilterConfig, float]:
+def config_from_parameters(values: Mapping[str, Any]) -> Tuple[FilterConfig, float]:
     """
     Turn the node's parameter values into a filter config and the calibration time (s).
 
     :raises ConfigError: naming the bad parameter and its allowed range.
     """
-    rate = values['nominal_rate_hz']
-    if not (isinstance(rate, float) and math.isfinite(rate) and 1.0 <= rate <= 1000.0):
-        raise ConfigError(f'nominal_rate_hz={rate!r} is out of range: allowed [1, 1000] Hz')
-    calibration_s = values['calibration_s']
-    if not (isinstance(calibration_s, float) and math.isfinite(calibration_s)
-            and 0.0 <= calibration_s <= 60.0):
-        raise ConfigError(f'calibration_s={calibration_s!r} is out of range: '
-                          'allowed [0, 60] s (0 disables calibration)')
-    config = FilterConfig(nominal_dt_s=1.0 / rate,
-                          accel_offset_g=tuple(values['accel_offset_g']),
-                          **{name: values[name] for name in CONFIG_FIELDS})
-    return config, calibration_s
+    checked = check_all(PARAMETERS, values)
+    config = FilterConfig(nominal_dt_s=1.0 / checked['nominal_rate_hz'],
+                          **{name: checked[name] for name in CONFIG_FIELDS})
+    return config, checked['calibration_s']
 
 
 class AngleFilterNode(Node):
@@ -125,11 +94,9 @@ class AngleFilterNode(Node):
         :raises ConfigError: if a parameter is of the wrong type or out of range.
         """
         super().__init__('angle_filter')
-        values = self._declare_parameters()
-        self._config, calibration_s = config_from_parameters(values)
-        arc_on = values['arc_offsets']
-        if not isinstance(arc_on, bool):
-            raise ConfigError(f'arc_offsets={arc_on!r} is not allowed: true or false')
+        params = declare(self, PARAMETERS)
+        self._config, calibration_s = config_from_parameters(params.as_dict())
+        arc_on = params.flag('arc_offsets')
         self._state = FilterState()
         self._calibrator = (BiasCalibrator(self._config, calibration_s)
                             if calibration_s > 0.0 else None)
@@ -148,18 +115,18 @@ class AngleFilterNode(Node):
         self._diag_samples = 0
         self._diag_counters = self._state.counters
         self._diag_t = self.get_clock().now()
-        self._angle_pub = self.create_publisher(Float64, 'wrist/angle', 10)
-        self._joint_pub = self.create_publisher(conversions.JointState, 'joint_states', 10)
-        self._diag_pub = self.create_publisher(conversions.DiagnosticArray, 'diagnostics', 10)
-        self.create_subscription(conversions.Imu, 'imu/data_raw', self._on_imu,
-                                 qos_profile_sensor_data)
-        self.create_service(Trigger, 'angle_filter/calibrate', self._on_calibrate)
+        self._angle_pub = topics.publisher(self, topics.ANGLE)
+        self._joint_pub = topics.publisher(self, topics.JOINT_STATES)
+        self._diag_pub = topics.publisher(self, topics.DIAGNOSTICS)
+        topics.subscription(self, topics.IMU, self._on_imu)
+        self.create_service(Trigger, topics.CALIBRATE.name, self._on_calibrate)
         # Calibrating under stimulation would tare a held flexion as 0 deg; the bridge's
         # delivered pulse width tells when that was (see _stimulated_recently).
         self._last_stim_s: Optional[float] = None
-        self.create_subscription(Float64, 'stim/applied_pulse_width', self._on_applied, 10)
+        topics.subscription(self, topics.APPLIED_PULSE_WIDTH, self._on_applied,
+                            qos=topics.RELIABLE)  # not one delivered pulse may be missed
         self.create_timer(1.0, self._publish_diagnostics)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        on_set(self, params, self._apply_parameters)
         what = (f'calibrating: keep the wrist still for {calibration_s:g} s'
                 if self._calibrator else 'calibration disabled')
         self.get_logger().info(
@@ -167,17 +134,6 @@ class AngleFilterNode(Node):
             f'{self._config.accel_axis}, gyro axis {self._config.gyro_axis}, sign '
             f'{self._config.sign:+d}, accel offsets {self._config.accel_offset_g} g '
             f'({self._arc_mode()}); {what}; waiting for imu/data_raw')
-
-    def _declare_parameters(self) -> Dict[str, Any]:
-        values = {}
-        for name, default, live, text in PARAMETERS:
-            try:
-                param = self.declare_parameter(
-                    name, default, ParameterDescriptor(description=text, read_only=not live))
-            except ParameterException as err:
-                raise ConfigError(f'parameter {name}: {err}; expected {text}') from err
-            values[name] = param.value
-        return values
 
     def _on_imu(self, msg: conversions.Imu) -> None:
         reading = conversions.reading_from_imu_msg(msg)
@@ -295,21 +251,12 @@ class AngleFilterNode(Node):
             'arc_fit_offset_mg': ', '.join(f'{v:+.1f}' for v in fit.offset_mg)})
         return values
 
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        changes = {p.name: p.value for p in params if p.name in PARAMETER_TEXT}
-        frozen = sorted(set(changes) - LIVE)
-        if frozen:
-            return SetParametersResult(successful=False,
-                                       reason=f'{", ".join(frozen)}: read-only, restart')
-        try:
-            config = replace(self._config, **changes)
-        except (ConfigError, TypeError) as err:
-            return SetParametersResult(successful=False, reason=str(err))
+    def _apply_parameters(self, changes: Dict[str, Any], _params: NodeParams) -> None:
+        """Apply live changes (all are filter settings); ConfigError refuses them."""
+        config = replace(self._config, **changes)
         self._config = config
         if self._calibrator is not None:
             self._calibrator.config = config
-        self.get_logger().info(f'parameters changed: {changes}')
-        return SetParametersResult(successful=True)
 
     def _publish_diagnostics(self) -> None:
         now = self.get_clock().now()
@@ -349,23 +296,8 @@ class AngleFilterNode(Node):
 
 
 def main(args=None) -> int:
-    """Run the angle_filter node; return 1 on a bad parameter."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = AngleFilterNode()
-        spin_until_shutdown(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as err:
-        rclpy.logging.get_logger('angle_filter').error(f'bad parameter: {err}')
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run the angle_filter node; return its exit code (wrist_fes.nodes.runtime)."""
+    return run_node(AngleFilterNode, 'angle_filter', args)
 
 
 if __name__ == '__main__':

@@ -19,34 +19,28 @@ from pathlib import Path
 import sys
 from typing import Dict, List, Tuple
 
-from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile
-from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import Bool, Float64, Float64MultiArray
 
-from wrist_fes.errors import BagError, ConfigError
-from wrist_fes.nodes.spinning import spin_until_shutdown
+from wrist_fes.errors import ConfigError
+from wrist_fes.nodes import topics
+from wrist_fes.nodes.params import declare, ParamSpec
+from wrist_fes.nodes.runtime import run_node
 from wrist_fes.storage import bag_writer, files
 
 # topic -> (message class, sensor stream: best-effort subscription)
 KNOWN_TOPICS: Dict[str, Tuple[type, bool]] = {
-    'imu/data_raw': (Imu, True),
-    'stim/applied_pulse_width': (Float64, True),
-    'stim/armed': (Bool, False),
-    'stim/pulse_width': (Float64, False),
-    'wrist/angle': (Float64, True),
-    'joint_states': (JointState, True),
-    'wrist/reference': (Float64, False),
-    'wiener_pid/state': (Float64MultiArray, False),
-    'diagnostics': (DiagnosticArray, False),
-}
-COMMAND_TOPICS = ('stim/pulse_width', 'wrist/reference')
+    t.name: (t.msg_type, t.sensor) for t in topics.TOPICS}
+COMMAND_TOPICS = tuple(t.name for t in topics.COMMANDS)
 RELIABLE = QoSProfile(depth=100)
+PARAMETERS = (
+    ParamSpec('output', 'str', doc="bag folder to create (must not exist); '' gives "
+              'runs/record_<date_time>', default='', pattern=r'.*'),
+    ParamSpec('topics', 'str[]', doc="topics to record: 'name' (known types) or "
+              "'name:pkg/msg/Type'", default=list(KNOWN_TOPICS)),
+    ParamSpec('split_s', 'float', 0.0, 3600.0, 's', 'close a file and rewrite metadata.yaml '
+              'this often (0: one file at the end; else at least 1)', default=60.0),
+)
 
 
 def msgtype_of(cls: type) -> str:
@@ -109,26 +103,19 @@ class Recorder(Node):
 
     def __init__(self) -> None:
         super().__init__('recorder')
-        output = self.declare_parameter('output', '', ParameterDescriptor(
-            description='bag folder to create (must not exist); '
-                        "'' gives runs/record_<date_time>", read_only=True)).value
-        specs = self.declare_parameter('topics', list(KNOWN_TOPICS), ParameterDescriptor(
-            description="topics to record: 'name' (known types) or 'name:pkg/msg/Type'",
-            read_only=True)).value
-        split_s = self.declare_parameter('split_s', 60.0, ParameterDescriptor(
-            description='close a file and rewrite metadata.yaml this often, s '
-                        '(0: one file at the end; else 1 to 3600)', read_only=True)).value
-        if not (split_s == 0.0 or 1.0 <= split_s <= 3600.0):
+        p = declare(self, PARAMETERS)
+        output, split_s = p.text('output'), p.number('split_s')
+        if 0.0 < split_s < 1.0:
             raise ConfigError(f'parameter split_s={split_s!r} is out of range: allowed 0 '
                               'or 1 to 3600 s')
-        topics = parse_topics(list(specs))
+        recorded = parse_topics(p.texts('topics'))
         path = Path(output) if output else Path(
             'runs') / f'record_{datetime.now().strftime("%Y%m%d_%H%M%S")}'
         files.check_writable(path.parent, 0)
         self.writer = bag_writer.BagWriter(path, custom_data={'wrist_fes.recorder': 'v1'})
         self.count = 0
         names = []
-        for name, cls, sensor in topics:
+        for name, cls, sensor in recorded:
             sink = _TopicSink(self)
             sub = self.create_subscription(cls, name, sink, qos_profile_sensor_data
                                            if sensor else RELIABLE, raw=True)
@@ -160,33 +147,14 @@ class Recorder(Node):
     def close(self) -> None:
         """Close the open file and write metadata.yaml."""
         self.writer.close()
-        # after SIGINT the context is down: log under a name that is not the node's
-        rclpy.logging.get_logger('wrist_fes.recorder').info(
-            f'bag closed: {self.path} ({self.count} messages, '
-            f'{self.writer.parts_closed} file(s))')
+        self.get_logger().info(f'bag closed: {self.path} ({self.count} messages, '
+                               f'{self.writer.parts_closed} file(s))')
 
 
 def main(args=None) -> int:
-    """Run the recorder node; return the exit code."""
-    # rclpy's own SIGINT/SIGTERM handling wakes the executor and ends spin(); the bag
-    # needs no ROS to be closed in the finally below.
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = Recorder()
-        spin_until_shutdown(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, BagError, ParameterException) as err:
-        rclpy.logging.get_logger('recorder').error(str(err))
-        code = 2
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run the recorder node; return its exit code (wrist_fes.nodes.runtime)."""
+    # The bag needs no ROS to be closed: safe_exit closes it, then the node goes.
+    return run_node(Recorder, 'recorder', args, safe_exit=Recorder.close)
 
 
 if __name__ == '__main__':

@@ -11,37 +11,39 @@ either), forwards each command once as it arrives, and refuses commands while
 more than one node publishes ``stim/pulse_width``.
 """
 
+from dataclasses import replace
 import sys
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from std_msgs.msg import Bool, Float64
+from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
-from wrist_fes.errors import ConfigError
 from wrist_fes.estimation.imu import accel_variance_si, gyro_variance_si
 from wrist_fes.link.serial_link import SerialLink
 from wrist_fes.link.stimulator import StampedSample, StimConfig, Stimulator
-from wrist_fes.nodes import conversions
-from wrist_fes.nodes.spinning import spin_until_shutdown
-from wrist_fes.protocol.v1 import Fault, State
-from wrist_fes.storage.subject import check_value, SCHEMA_BY_NAME
+from wrist_fes.nodes import conversions, topics
+from wrist_fes.nodes.params import declare, ParamSpec
+from wrist_fes.nodes.runtime import run_node
+from wrist_fes.protocol.v1 import Fault, PW_HARD_LIMIT_US, State
+from wrist_fes.storage.subject import SCHEMA_BY_NAME
 
 DEFAULT_PORT = '/tmp/wrist_fes/ttyVFES0'
 PARAMETERS = (
-    ('port', DEFAULT_PORT, 'serial port path, pty link or pyserial URL'),
-    ('baud', 921600, 'baud rate (USB CDC ignores it)'),
-    ('frame_id', 'imu_link', 'frame_id of imu/data_raw'),
-    ('amplitude_ma', 25.0, 'constant current amplitude, mA (1 to 65)'),
-    ('frequency_hz', 50.0, 'pulse rate, Hz (1 to 100)'),
-    ('pw_limit_us', 350.0, 'device pulse-width limit, us (above 0 up to 350)'),
-    ('stimulation.pw_max_us', 350.0, "subject's pw_max from the subject YAML, us"),
-    ('watchdog_ms', 100, 'device watchdog, ms (20 to 1000)'),
-    ('command_timeout_s', 0.1, 'no command for this long while armed: 0 us and disarm, s'),
+    ParamSpec('port', 'str', doc='serial port path, pty link or pyserial URL',
+              default=DEFAULT_PORT),
+    ParamSpec('baud', 'int', 1, 12_000_000, 'baud', 'baud rate (USB CDC ignores it)',
+              default=921600),
+    ParamSpec('frame_id', 'str', doc='frame_id of imu/data_raw', default='imu_link'),
+    ParamSpec('amplitude_ma', 'float', 1.0, 65.0, 'mA', 'constant current amplitude',
+              default=25.0),
+    ParamSpec('frequency_hz', 'float', 1.0, 100.0, 'Hz', 'pulse rate', default=50.0),
+    ParamSpec('pw_limit_us', 'float', 0.0, PW_HARD_LIMIT_US, 'us', 'device pulse-width limit',
+              default=350.0, low_open=True),
+    replace(SCHEMA_BY_NAME['stimulation.pw_max_us'], default=350.0),
+    ParamSpec('watchdog_ms', 'int', 20, 1000, 'ms', 'device watchdog', default=100),
+    ParamSpec('command_timeout_s', 'float', 0.02, 1.0, 's',
+              'no command for this long while armed: 0 us and disarm', default=0.1),
 )
 
 
@@ -50,40 +52,35 @@ class StimBridge(Node):
 
     def __init__(self) -> None:
         super().__init__('stim_bridge')
-        for name, default, text in PARAMETERS:
-            self.declare_parameter(name, default, ParameterDescriptor(description=text,
-                                                                      read_only=True))
-        p = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
-        key = SCHEMA_BY_NAME['stimulation.pw_max_us']
-        p[key.name] = check_value(key, p[key.name], 'stim_bridge parameters')
-        config = StimConfig(amplitude_ma=float(p['amplitude_ma']),
-                            frequency_hz=float(p['frequency_hz']),
-                            pw_limit_us=min(float(p['pw_limit_us']),
-                                            float(p['stimulation.pw_max_us'])),
-                            watchdog_ms=int(p['watchdog_ms']),
-                            command_timeout_s=float(p['command_timeout_s']))
-        self._frame_id = str(p['frame_id'])
+        p = declare(self, PARAMETERS)
+        config = StimConfig(amplitude_ma=p.number('amplitude_ma'),
+                            frequency_hz=p.number('frequency_hz'),
+                            pw_limit_us=min(p.number('pw_limit_us'),
+                                            p.number('stimulation.pw_max_us')),
+                            watchdog_ms=p.integer('watchdog_ms'),
+                            command_timeout_s=p.number('command_timeout_s'))
+        self._frame_id = p.text('frame_id')
         self._accel_var = accel_variance_si()
         self._gyro_var = gyro_variance_si()
-        self._imu_pub = self.create_publisher(conversions.Imu, 'imu/data_raw', 10)
-        self._applied_pub = self.create_publisher(Float64, 'stim/applied_pulse_width', 10)
-        self._armed_pub = self.create_publisher(Bool, 'stim/armed', 10)
-        self._diag_pub = self.create_publisher(conversions.DiagnosticArray, 'diagnostics', 10)
+        self._imu_pub = topics.publisher(self, topics.IMU)
+        self._applied_pub = topics.publisher(self, topics.APPLIED_PULSE_WIDTH)
+        self._armed_pub = topics.publisher(self, topics.ARMED)
+        self._diag_pub = topics.publisher(self, topics.DIAGNOSTICS)
         self._writers_ok = True
         self._last_reason = ''
         self._rate_count = 0
         self._rate_t = time.monotonic()
         self._rate_hz = 0.0
         self._last_armed = None
-        port, baud = str(p['port']), int(p['baud'])
+        port, baud = p.text('port'), p.integer('baud')
         self.stim = Stimulator(
             lambda on_packet, on_state: SerialLink(port, baud, on_packet, on_state),
             config, self._on_sample, self._on_event)
-        self.create_subscription(Float64, 'stim/pulse_width', self._on_command, 10)
+        topics.subscription(self, topics.PULSE_WIDTH, self._on_command)
         # The services wait for the device's ACK (about 1 ms; at most ack_timeout_s):
         # the reader thread delivers it, so a single-threaded executor is enough.
-        self.create_service(SetBool, 'stim/arm', self._on_arm)
-        self.create_service(Trigger, 'stim/stop', self._on_stop)
+        self.create_service(SetBool, topics.ARM.name, self._on_arm)
+        self.create_service(Trigger, topics.STOP.name, self._on_stop)
         self.create_timer(0.02, self._check_timeout)
         self.create_timer(0.1, self._check_writers)
         self.create_timer(0.5, self._publish_armed)
@@ -118,7 +115,7 @@ class StimBridge(Node):
         if sample.armed != self._last_armed:
             self._publish_armed()
 
-    def _on_command(self, msg: Float64) -> None:
+    def _on_command(self, msg: conversions.Float64) -> None:
         # The graph is asked on every command too (a local cache lookup, not network
         # traffic): a second writer's first messages then meet the refusal at once
         # instead of up to one 0.1 s writer check later.
@@ -150,7 +147,7 @@ class StimBridge(Node):
         self.stim.check_command_timeout()
 
     def _check_writers(self) -> None:
-        writers = self.count_publishers('stim/pulse_width')
+        writers = self.count_publishers(topics.PULSE_WIDTH.name)
         ok = writers <= 1
         if not ok and self._writers_ok:
             self.stim.safe_off(f'{writers} publishers on stim/pulse_width: only one writer '
@@ -196,24 +193,8 @@ class StimBridge(Node):
 
 
 def main(args=None) -> int:
-    """Run the stim_bridge node."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = StimBridge()
-        spin_until_shutdown(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, ParameterException) as err:
-        print(f'stim_bridge: error: bad parameter: {err}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.shutdown()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run the stim_bridge node; return its exit code (wrist_fes.nodes.runtime)."""
+    return run_node(StimBridge, 'stim_bridge', args, safe_exit=StimBridge.shutdown)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,121 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The one process life cycle of every node: init, spin, signals, safe exit, exit code.
+
+:func:`run_node` is each node's ``main``. It takes over SIGINT and SIGTERM itself
+(rclpy's own handler would shut the context down at once, so the node's last
+messages, above all the 0 us command, would go out on an invalid context: "publisher's
+context is invalid"). A signal ends the spin within one spin slice; the node's
+``safe_exit`` then runs with the context still valid (it commands 0 us before anything
+else, then closes links and files), and a second signal cannot interrupt it. Only
+then is the node destroyed and rclpy shut down.
+
+Exit codes, the same for every node (:class:`ExitCode`):
+
+====  ==============  ===============================================================
+code  name            meaning
+====  ==============  ===============================================================
+0     DONE            finished, or stopped by SIGINT/SIGTERM
+1     ABORTED         a session stopped before its end (lost feedback, disarm, signal)
+2     BAD_PARAMETER   a parameter or output folder was refused at start; nothing ran,
+                      no stimulation was sent
+3     FIT_FAILED      the session ran but the model fit failed (the bag is kept)
+====  ==============  ===============================================================
+"""
+
+from dataclasses import dataclass
+from enum import IntEnum
+import signal
+from typing import Any, Callable, Generic, TypeVar
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from wrist_fes.errors import BagError, ConfigError
+from wrist_fes.nodes.spinning import spin_until_shutdown
+
+N = TypeVar('N', bound=Node)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+START_ERRORS = (ConfigError, BagError, ParameterException)
+
+
+class ExitCode(IntEnum):
+    """The exit codes of every node (see the module's table)."""
+
+    DONE = 0
+    ABORTED = 1
+    BAD_PARAMETER = 2
+    FIT_FAILED = 3
+
+
+@dataclass
+class _Run(Generic[N]):
+    """What the signal handler needs to know about the run."""
+
+    node: N | None = None
+    stop: bool = False
+    spinning: bool = False
+
+
+def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None, *,
+             safe_exit: Callable[[N], None] | None = None,
+             on_signal: Callable[[N, str], bool] | None = None,
+             finished: Callable[[N], int | None] | None = None) -> int:
+    """
+    Run one node process from start to exit; return its :class:`ExitCode`.
+
+    :param factory: builds the node (declares parameters; a ConfigError, BagError or
+        rclpy ParameterException here is a refused start: logged, code 2).
+    :param name: logger name for errors raised before the node exists.
+    :param safe_exit: called once on the way out, before the node is destroyed: command
+        0 us first, then close links and files.
+    :param on_signal: called with (node, 'SIGINT'|'SIGTERM'); return True if the node
+        handles the signal itself and keeps spinning (e.g. aborts a session first);
+        a signal it does not handle, or any later one, stops the spin.
+    :param finished: the node's exit code once it is done (the spin ends), else None.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    run: _Run[N] = _Run()
+
+    def handle(signum: int, _frame: Any) -> None:
+        node = run.node
+        if (node is not None and on_signal is not None and not run.stop
+                and on_signal(node, signal.Signals(signum).name)):
+            return
+        run.stop = True
+        if run.spinning:  # leave a blocking callback at once; never the safe exit
+            run.spinning = False
+            raise KeyboardInterrupt
+
+    previous = {s: signal.signal(s, handle) for s in STOP_SIGNALS}
+    code = int(ExitCode.DONE)
+    try:
+        try:
+            run.node = factory()
+        except START_ERRORS as err:
+            rclpy.logging.get_logger(name).error(
+                f'bad parameter: {err}; not started, no stimulation sent')
+            return int(ExitCode.BAD_PARAMETER)
+        node = run.node
+        if not run.stop:
+            run.spinning = True
+            spin_until_shutdown(node, stop=lambda: run.stop or (
+                finished is not None and finished(node) is not None))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        run.spinning = False
+        if run.node is not None:
+            if safe_exit is not None:
+                safe_exit(run.node)
+            if finished is not None:
+                code = int(finished(run.node) or ExitCode.DONE)
+            run.node.destroy_node()
+        rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return code
