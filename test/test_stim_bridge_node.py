@@ -194,3 +194,21 @@ def test_device_watchdog_when_the_bridge_is_killed(rig):
     time.sleep(1.0)
     t2, pw2 = _delivered(r.events_now())
     assert all(p == 0 for p in pw2[t2 > last_cmd + 200_000])
+
+
+def test_sigint_while_armed_sends_zero_then_disarms_and_logs_on_a_valid_context(rig):
+    r = rig()
+    assert r.node.arm(True)[0]
+    r.stream(140.0, 0.3)
+    r.bridge.interrupt()
+    assert r.bridge.wait_exit(15) == 0
+    out = r.bridge.output()
+    assert 'stimulation off: bridge shutting down' in out
+    assert 'context is invalid' not in out and 'Failed to publish' not in out, out
+    assert 'Traceback' not in out
+    assert '[ERROR]' not in out, 'a requested shutdown is not an error'
+    commands = r.events_now()['command']
+    last_on = max(k for k, e in enumerate(commands)
+                  if e['msg'] == 'SET_PULSE_WIDTH' and e['value'] > 0)
+    after = [(e['msg'], e['value']) for e in commands[last_on + 1:]]
+    assert after[:2] == [('SET_PULSE_WIDTH', 0), ('ARM', False)], after

@@ -279,7 +279,7 @@ class AngleFilterNode(Node):
             **self._arc_values(),
         }
         self._diag_pub.publish(conversions.diagnostic_array_msg(
-            now.to_msg(), [('angle_filter: wrist angle', 'imu/data_raw', level, message,
+            now.to_msg(), [('angle_filter: wrist angle', topics.IMU.name, level, message,
                             values)]))
 
     def _diagnostic_level(self, rate: float, rejected: bool) -> Tuple[str, str]:
