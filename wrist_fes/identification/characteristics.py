@@ -1,7 +1,7 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
 """
-Table 1 characteristics of one ramp trial (paper Table 1, PAPER_NOTES.md).
+Table 1 characteristics of one ramp trial (paper Table 1, docs/paper.md).
 
 Definitions, for one trial of the identification ramp (angle in deg, + = flexion):
 
@@ -23,10 +23,12 @@ import math
 from typing import Dict, Sequence, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from wrist_fes.errors import IdentificationError
+from wrist_fes.hardware import ELECTRODE_OFF_DEG
 
-MIN_FLEXION_DEG = 2.0  # a trial rising less than this has no usable response
+MIN_FLEXION_DEG = ELECTRODE_OFF_DEG  # a trial rising less than this has no usable response
 
 
 @dataclass(frozen=True)
@@ -69,8 +71,8 @@ def _first_crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
     return float(t[idx - 1] + frac * (t[idx] - t[idx - 1]))
 
 
-def ramp_characteristics(t_s: Sequence[float], pw_us: Sequence[float],
-                         angle_deg: Sequence[float]) -> RampCharacteristics:
+def ramp_characteristics(t_s: ArrayLike, pw_us: ArrayLike,
+                         angle_deg: ArrayLike) -> RampCharacteristics:
     """
     Return the Table 1 characteristics of one ramp trial (definitions in the module doc).
 

@@ -27,14 +27,16 @@ import math
 from typing import Callable, Dict, List, Sequence, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import optimize, signal
 from scipy.special import expit
 
 from wrist_fes.errors import IdentificationError
+from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.model.wiener import INPUT_SCALE_US, LinearBlock, Sigmoid, WienerModel
 
 
-SAMPLE_TIME_S = 0.02  # one stimulation pulse at 50 Hz
+SAMPLE_TIME_S = CONTROL_PERIOD_S  # one stimulation pulse at 50 Hz
 DELAY_GRID = (0, 1, 2, 3, 4, 5, 6, 8, 10)  # extra pure delay tried (samples)
 WIENER_STRUCTURES = ('wiener1', 'wiener1_delay', 'wiener2_delay', 'hammerstein_wiener')
 ALL_STRUCTURES = WIENER_STRUCTURES + ('narx',)
@@ -114,7 +116,7 @@ def _bernstein_matrix(degree: int) -> np.ndarray:
     return m
 
 
-def bernstein_gain(fractions: Sequence[float]) -> Tuple[float, ...]:
+def bernstein_gain(fractions: ArrayLike) -> Tuple[float, ...]:
     """
     Return the input polynomial (c1 .. cn on u/350) of a monotone Bernstein shape.
 
@@ -123,7 +125,7 @@ def bernstein_gain(fractions: Sequence[float]) -> Tuple[float, ...]:
     polynomial is non-decreasing on [0, 350] us and maps 350 us to 350.
     """
     beta = [0.0]
-    for frac in fractions:
+    for frac in np.asarray(fractions, dtype=float).ravel():
         beta.append(beta[-1] + (1.0 - beta[-1]) * float(frac))
     beta.append(1.0)
     coefs = np.asarray(beta) @ _bernstein_matrix(len(beta) - 1)

@@ -30,10 +30,10 @@ from scipy import signal
 from scipy.special import expit
 
 from wrist_fes.errors import ModelError
+from wrist_fes.hardware import PW_HARD_MAX_US
 from wrist_fes.storage.subject import paper_subject, STRUCTURES, Subject
 
-PW_HARD_MAX_US = 350.0  # the stimulator's hard pulse-width ceiling (us)
-INPUT_SCALE_US = 350.0  # the Hammerstein polynomial acts on u / 350
+INPUT_SCALE_US = PW_HARD_MAX_US  # the Hammerstein polynomial acts on u / 350
 _INVERSE_GRID = 3501  # points of the numeric inverse of the input polynomial (0.1 us)
 
 ArrayLike = Union[float, Sequence[float], np.ndarray]
@@ -296,7 +296,7 @@ class WienerModel:
 
     @cached_property
     def _grid_v(self) -> np.ndarray:
-        return self.input_map(self._grid_u)
+        return np.asarray(self.input_map(self._grid_u), dtype=float)
 
     @property
     def is_identity_input(self) -> bool:
@@ -323,7 +323,7 @@ class WienerModel:
 
         :raises ModelError: if ``u_us`` is not a finite 1-D sequence.
         """
-        return self.sigmoid(self.simulate_linear(u_us))
+        return np.asarray(self.sigmoid(self.simulate_linear(u_us)), dtype=float)
 
     @property
     def rest_angle_deg(self) -> float:

@@ -36,7 +36,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from wrist_fes.estimation.complementary import FilterConfig, FilterCounters, FilterState, update
-from wrist_fes.estimation.complementary import SETTINGS, VALID_STATUSES
+from wrist_fes.estimation.complementary import SETTINGS, Status, VALID_STATUSES
 from wrist_fes.estimation.offsets import arc_plane_axes, ArcAccumulator, ArcFit
 from wrist_fes.estimation.rest import apply_calibration, BiasCalibrator, calibrate_at_rest
 from wrist_fes.estimation.rest import CalibrationResult
@@ -109,7 +109,7 @@ class AngleFilterNode(Node):
         self._arc_note = 'no calibrate call yet'
         self._calibration = 'calibrating' if self._calibrator else 'disabled'
         self._last_calibration = CalibrationResult(False, 'not calibrated')
-        self._last_status = None
+        self._last_status: Status | None = None
         self._n_samples = 0
         self._n_published = 0
         self._diag_samples = 0
@@ -156,7 +156,7 @@ class AngleFilterNode(Node):
         self._n_published += 1
 
     def _try_startup_calibration(self) -> None:
-        if not self._calibrator.full:
+        if self._calibrator is None or not self._calibrator.full:
             return
         result = self._calibrator.evaluate()
         if result.ok:
@@ -244,6 +244,8 @@ class AngleFilterNode(Node):
             self._arc_fit = self._arc.fit(out_of_plane_offset_g=self._config.accel_offset_g[j])
             self._arc_fit_t = now
         fit = self._arc_fit
+        if fit is None:
+            return values
         values.update({
             'arc_fit': fit.reason, 'arc_span_deg': f'{fit.span_deg:.1f}',
             'arc_points': fit.n_samples, 'arc_radius_g': f'{fit.radius_g:.4f}',
@@ -285,11 +287,12 @@ class AngleFilterNode(Node):
     def _diagnostic_level(self, rate: float, rejected: bool) -> Tuple[str, str]:
         if rate <= 0.0:
             return 'STALE', 'no samples on imu/data_raw in the last second'
-        if self._calibration == 'calibrating':
+        if self._calibration == 'calibrating' and self._calibrator is not None:
             why = self._calibrator.evaluate().reason
             return 'WARN', f'calibrating, not publishing: {why}'
-        if self._last_status not in VALID_STATUSES:
-            return 'ERROR', f'not publishing: last sample {self._last_status.value}'
+        if self._last_status is None or self._last_status not in VALID_STATUSES:
+            last = 'none' if self._last_status is None else self._last_status.value
+            return 'ERROR', f'not publishing: last sample {last}'
         if rejected:
             return 'WARN', 'samples dropped, rejected or re-initialised in the last second'
         return 'OK', 'publishing wrist/angle'

@@ -71,7 +71,7 @@ class StimBridge(Node):
         self._rate_count = 0
         self._rate_t = time.monotonic()
         self._rate_hz = 0.0
-        self._last_armed = None
+        self._last_armed: bool | None = None
         port, baud = p.text('port'), p.integer('baud')
         self.stim = Stimulator(
             lambda on_packet, on_state: SerialLink(port, baud, on_packet, on_state),

@@ -10,7 +10,7 @@ from rclpy.qos import ReliabilityPolicy
 
 from wrist_fes.nodes import recorder, topics
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 DOC = REPO / 'docs' / 'architecture.md'
 CONVERTED = ('stim_bridge', 'angle_filter', 'recorder')
 

@@ -20,7 +20,7 @@ from rclpy.node import Node
 pytestmark = pytest.mark.ros
 
 PROBE = str(Path(__file__).with_name('node_probe.py'))
-SUBJECT = str(Path(__file__).resolve().parents[1] / 'config' / 'paper_S1.yaml')
+SUBJECT = str(Path(__file__).resolve().parents[2] / 'config' / 'paper_S1.yaml')
 
 
 class ParamClient(Node):
