@@ -188,6 +188,7 @@ class Rehastim2Stimulator:
         self._thread: threading.Thread | None = None
         self._armed = False
         self.connected = False  # InitAck sent since the port opened
+        self._closing = False
         self.fault = 'NONE'
         self.device_version: int | None = None
         self._opened_at: float | None = None
@@ -238,7 +239,9 @@ class Rehastim2Stimulator:
     def close(self) -> None:
         """Send 0 mA and stop the channel list, then close the links."""
         if self._thread is not None and self._thread.is_alive():
+            self._on_event('WARN', 'stimulation off: bridge shutting down')
             self._call(_Request('off', 'bridge shutting down'), 0.5)
+        self._closing = True
         self._stop_thread.set()
         with self._cv:
             self._cv.notify_all()
@@ -401,7 +404,7 @@ class Rehastim2Stimulator:
             self.fault = 'LINK_DOWN'
         self.applied_pw_us = 0
         self._timeout.clear()
-        self._on_event('ERROR', f'link down: {reason}')
+        self._on_event('INFO' if self._closing else 'ERROR', f'link down: {reason}')
 
     def _on_imu_packet(self, packet: V1Packet) -> None:
         message = packet.message
@@ -418,7 +421,7 @@ class Rehastim2Stimulator:
             self._stamper.clock.reset()
             self._on_event('INFO', f'IMU link up: {reason}')
         else:
-            self._on_event('ERROR', f'IMU link down: {reason}')
+            self._on_event('INFO' if self._closing else 'ERROR', f'IMU link down: {reason}')
 
     # --- I/O thread ------------------------------------------------------------------
     def _call(self, request: _Request, timeout_s: float) -> tuple[bool, str]:
