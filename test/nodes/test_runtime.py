@@ -2,6 +2,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """run_node: signals, the safe exit on a valid context, the exit-code table (processes)."""
 
+import os
 from pathlib import Path
 import signal
 import sys
@@ -40,3 +41,42 @@ def test_a_refused_start_is_logged_and_exits_2(procs):
     proc.wait_for(r'\[ERROR\] \[[\d.]+\] \[probe\]: bad parameter: probe: parameter x=7 is out '
                   r'of range: allowed 0 to 1; not started, no stimulation sent', 1)
     assert 'safe exit' not in proc.output() and 'Traceback' not in proc.output()
+
+
+def _thread_policies(pid: int) -> set[int]:
+    return {os.sched_getscheduler(int(tid.name)) for tid in Path(f'/proc/{pid}/task').iterdir()}
+
+
+def test_a_safety_path_node_runs_every_thread_at_its_realtime_priority(procs, tmp_path):
+    device = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link', str(tmp_path / 'tty')])
+    device.wait_for('virtual device ready', 30)
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '-p',
+                                    f'port:={tmp_path / "tty"}'])
+    match = bridge.wait_for(r'(real-time scheduling: SCHED_FIFO priority 10 on \d+ thread|'
+                            r'real-time scheduling refused)', 30)
+    bridge.wait_for('configure: ok', 30)
+    policies = _thread_policies(bridge.popen.pid)
+    if match.group(0).startswith('real-time scheduling refused'):
+        assert os.SCHED_FIFO not in policies  # the log said what was (not) applied
+    else:
+        assert policies == {os.SCHED_FIFO}, f'threads not all SCHED_FIFO: {policies}'
+        assert os.sched_getparam(bridge.popen.pid).sched_priority == 10
+
+
+def test_realtime_priority_zero_keeps_normal_scheduling(procs, tmp_path):
+    device = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link', str(tmp_path / 'tty'),
+                                  '--realtime-priority', '0'])
+    device.wait_for('virtual device ready', 30)
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '-p',
+                                    f'port:={tmp_path / "tty"}', '-p', 'realtime_priority:=0'])
+    bridge.wait_for(r'normal scheduling \(realtime_priority is 0\)', 30)
+    bridge.wait_for('configure: ok', 30)
+    assert os.SCHED_FIFO not in _thread_policies(bridge.popen.pid)
+    assert os.SCHED_FIFO not in _thread_policies(device.popen.pid)
+
+
+def test_an_out_of_range_realtime_priority_is_a_refused_start(procs, tmp_path):
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '-p', f'port:={tmp_path}/tty',
+                                    '-p', 'realtime_priority:=80'])
+    assert bridge.wait_exit(30) == ExitCode.BAD_PARAMETER
+    assert 'realtime_priority' in bridge.output() and 'Traceback' not in bridge.output()

@@ -22,12 +22,14 @@ import time
 from typing import Optional, Sequence
 
 from wrist_fes.errors import ConfigError, WristFesError
+from wrist_fes.scheduling import request_realtime
 from wrist_fes.sim.device_model import VirtualStimulator
 from wrist_fes.sim.physiology import SUBJECTS
 from wrist_fes.sim.pty_device import DEFAULT_LINK, EventLog, LineNoise, PtyPort, READY
 
 
 TICK_S = 0.01
+DEVICE_PRIORITY = 20  # above the nodes' (10): the device is hardware, not a host program
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,6 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='probability that each outgoing bit is flipped (0 to 0.1)')
     parser.add_argument('--duration', type=float, default=None,
                         help='exit after this many seconds (default: run until SIGINT)')
+    parser.add_argument('--realtime-priority', type=int, default=DEVICE_PRIORITY,
+                        help='SCHED_FIFO priority of the device process: it stands for a '
+                        'microcontroller, which a busy host cannot delay (0: normal; '
+                        'default %(default)s; refused: falls back, said on stderr)')
     parser.add_argument('--reopen-delay', type=float, default=1.0,
                         help='seconds without a port after SIGUSR1 (default 1.0)')
     parser.add_argument('--clock-start-us', type=int, default=0,
@@ -141,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
     :raises LinkError: if the pty or the symlink cannot be made.
     """
     _check_args(args)
+    print(f'virtual device: {request_realtime(args.realtime_priority)}', file=sys.stderr,
+          flush=True)
     handle = None
     if args.events:
         try:

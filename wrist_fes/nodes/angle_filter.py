@@ -42,7 +42,7 @@ from wrist_fes.estimation.rest import apply_calibration, BiasCalibrator, calibra
 from wrist_fes.estimation.rest import CalibrationResult
 from wrist_fes.nodes import conversions, topics
 from wrist_fes.nodes.params import declare, NodeParams, on_set, ParamSpec
-from wrist_fes.nodes.runtime import run_node
+from wrist_fes.nodes.runtime import run_node, SAFETY_PATH_PRIORITY
 from wrist_fes.param_spec import by_name, check_all
 
 JOINT_NAME = 'wrist_flexion'
@@ -300,7 +300,8 @@ class AngleFilterNode(Node):
 
 def main(args=None) -> int:
     """Run the angle_filter node; return its exit code (wrist_fes.nodes.runtime)."""
-    return run_node(AngleFilterNode, 'angle_filter', args)
+    return run_node(AngleFilterNode, 'angle_filter', args,
+                    realtime_priority=SAFETY_PATH_PRIORITY)
 
 
 if __name__ == '__main__':

@@ -36,11 +36,23 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from wrist_fes.errors import BagError, ConfigError
+from wrist_fes.nodes.params import declare, ParamSpec
 from wrist_fes.nodes.spinning import spin_until_shutdown
+from wrist_fes.scheduling import PRIORITY_RANGE, request_realtime
 
 N = TypeVar('N', bound=Node)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 START_ERRORS = (ConfigError, BagError, ParameterException)
+SAFETY_PATH_PRIORITY = 10  # SCHED_FIFO priority of the bridge, filter and controller
+
+
+def realtime_spec(default: int) -> ParamSpec:
+    """Return the ``realtime_priority`` parameter spec with the node's default."""
+    low, high = PRIORITY_RANGE
+    return ParamSpec('realtime_priority', 'int', low, high, '-',
+                     'SCHED_FIFO priority of every thread of this node (0: normal '
+                     'scheduling); a system that refuses it gets nice -10 or normal, logged',
+                     default=default)
 
 
 class ExitCode(IntEnum):
@@ -64,7 +76,8 @@ class _Run(Generic[N]):
 def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None, *,
              safe_exit: Callable[[N], None] | None = None,
              on_signal: Callable[[N, str], bool] | None = None,
-             finished: Callable[[N], int | None] | None = None) -> int:
+             finished: Callable[[N], int | None] | None = None,
+             realtime_priority: int = 0) -> int:
     """
     Run one node process from start to exit; return its :class:`ExitCode`.
 
@@ -77,6 +90,9 @@ def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None,
         handles the signal itself and keeps spinning (e.g. aborts a session first);
         a signal it does not handle, or any later one, stops the spin.
     :param finished: the node's exit code once it is done (the spin ends), else None.
+    :param realtime_priority: default of the node's ``realtime_priority`` parameter
+        (declared here for every node; :mod:`wrist_fes.scheduling` applies it to
+        every thread once the node exists, and the outcome is logged).
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     run: _Run[N] = _Run()
@@ -101,6 +117,11 @@ def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None,
                 f'bad parameter: {err}; not started, no stimulation sent')
             return int(ExitCode.BAD_PARAMETER)
         node = run.node
+        try:
+            _schedule(node, realtime_priority)
+        except START_ERRORS as err:
+            node.get_logger().error(f'bad parameter: {err}; not started, no stimulation sent')
+            return int(ExitCode.BAD_PARAMETER)
         if not run.stop:
             run.spinning = True
             spin_until_shutdown(node, stop=lambda: run.stop or (
@@ -119,3 +140,14 @@ def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None,
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return code
+
+
+def _schedule(node: Node, default: int) -> None:
+    """Declare ``realtime_priority`` and apply it to every thread of this process; log it."""
+    priority = declare(node, [realtime_spec(default)]).integer('realtime_priority')
+    outcome = request_realtime(priority)
+    if outcome.realtime or priority == 0:
+        node.get_logger().info(str(outcome))
+    else:
+        node.get_logger().warning(f'{outcome}: control periods may be late on a busy host '
+                                  '(docs/safety.md, real-time scheduling)')

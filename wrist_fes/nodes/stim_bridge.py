@@ -24,7 +24,7 @@ from wrist_fes.link.serial_link import SerialLink
 from wrist_fes.link.stimulator import StampedSample, StimConfig, Stimulator
 from wrist_fes.nodes import conversions, topics
 from wrist_fes.nodes.params import declare, ParamSpec
-from wrist_fes.nodes.runtime import run_node
+from wrist_fes.nodes.runtime import run_node, SAFETY_PATH_PRIORITY
 from wrist_fes.protocol.v1 import Fault, PW_HARD_LIMIT_US, State
 from wrist_fes.storage.subject import SCHEMA_BY_NAME
 
@@ -194,7 +194,8 @@ class StimBridge(Node):
 
 def main(args=None) -> int:
     """Run the stim_bridge node; return its exit code (wrist_fes.nodes.runtime)."""
-    return run_node(StimBridge, 'stim_bridge', args, safe_exit=StimBridge.shutdown)
+    return run_node(StimBridge, 'stim_bridge', args, safe_exit=StimBridge.shutdown,
+                    realtime_priority=SAFETY_PATH_PRIORITY)
 
 
 if __name__ == '__main__':
