@@ -27,18 +27,17 @@ Medians over the seeds are printed. Run: ``.venv/bin/python benchmarks/bench_ang
 import argparse
 from dataclasses import dataclass
 import math
-import os
 from pathlib import Path
-import random
-import signal
 import statistics
-import subprocess
 import sys
+import tempfile
 import time
 from typing import Callable, Dict, List, Sequence, Tuple
 
+import _harness_path  # noqa: F401 (test/ on sys.path: the shared harness)
 from ahrs.common.orientation import q2R
 from ahrs.filters import Complementary, Madgwick
+from harness.processes import isolated_graph
 import imufusion
 import numpy as np
 
@@ -437,15 +436,8 @@ def node_delay(seconds: float) -> Dict[str, object]:
 
     from wrist_fes.nodes.conversions import imu_msg_from_reading
 
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.Random(os.getpid()).randint(101, 200)),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_LOCALHOST_ONLY='1')
-    env.pop('ROS_STATIC_PEERS', None)
-    os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
-                                           'ROS_LOCALHOST_ONLY')})
-    exe = Path(sys.executable).parent / 'angle_filter'
-    proc = subprocess.Popen([str(exe), '--ros-args', '-p', 'calibration_s:=0.5'], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    graph = isolated_graph(Path(tempfile.mkdtemp(prefix='bench_angle_filter_')))
+    graph.start('angle_filter', ['angle_filter', '--ros-args', '-p', 'calibration_s:=0.5'])
     sent: Dict[int, float] = {}
     joint_rx: List[Tuple[int, float]] = []
     angle_rx: List[Tuple[float, float]] = []
@@ -480,13 +472,7 @@ def node_delay(seconds: float) -> Dict[str, object]:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=5)
+        graph.stop('angle_filter', timeout_s=5.0)
     joint_delay = [t - sent[ns] for ns, t, _ in joint_rx if ns in sent]
     by_value: Dict[float, List[int]] = {}
     for ns, _, pos in joint_rx:

@@ -32,7 +32,8 @@ import tempfile
 import time
 from typing import Dict, List
 
-from bench_safety import Rig, SUBJECT, TRACKING_CONTROL
+import _harness_path  # noqa: F401 (test/ on sys.path: the shared harness)
+from harness.rig import GraphRig, S1_STEADY, TRACKING_CONTROL
 import numpy as np
 
 from wrist_fes.sim import realtime
@@ -48,9 +49,10 @@ TARGET_CPU_PCT = 30.0
 def run_once(root: Path, kind: str, rep: int, seconds: float) -> Dict[str, float]:
     """Run the graph with executor ``kind`` for ``seconds`` of tracking; return figures."""
     os.environ['WRIST_FES_EXECUTOR'] = kind
-    rig = Rig(root, f'{kind}_{rep}', values={**SUBJECT, **TRACKING_CONTROL})  # the soak's
+    rig = GraphRig.isolated(root / f'{kind}_{rep}', {**S1_STEADY, **TRACKING_CONTROL},
+                            operator='bench_graph_operator')  # bench_safety's soak graph
     try:
-        bag = rig.dir / 'bag'
+        bag = rig.workdir / 'bag'
         rig.graph.start('recorder', ['recorder', '--ros-args', '-p', f'output:={bag}'])
         rig.graph.wait_for('recorder', 'recording', 30)
         rig.stimulate(reference=REFERENCES[0], steady=False)
@@ -72,14 +74,14 @@ def run_once(root: Path, kind: str, rep: int, seconds: float) -> Dict[str, float
         rig.node.arm(False)
     finally:
         rig.graph.stop('recorder')
-        rig.close()
+        rig.stop()
     out: Dict[str, float] = {'armed_throughout': float(armed)}
     for name in NODES:
         c0, c1 = cpu0[name], rig.graph.cpu[name]
         out[f'cpu_{name}'] = 100.0 * (c1['cpu_s'] - c0['cpu_s']) / (c1['wall_s'] - c0['wall_s'])
     out['cpu_graph'] = sum(out[f'cpu_{n}'] for n in GRAPH)
     out['cpu_graph_recorder'] = out['cpu_graph'] + out['cpu_recorder']
-    commands = np.asarray([t for t in rig.log.command_t if start_us <= t <= stop_us])
+    commands = np.asarray([t for t in rig.log.pw_command_t if start_us <= t <= stop_us])
     samples = np.asarray([t for t in rig.log.sample_t if start_us <= t <= stop_us])
     periods = realtime.period_stats(commands)
     latency = realtime.latency_stats(samples, commands)

@@ -18,6 +18,9 @@ import sys
 import tempfile
 import time
 
+import _harness_path  # noqa: F401 (test/ on sys.path: the shared harness)
+from harness.devices import PROTOCOL_V1
+from harness.processes import isolated_graph
 import numpy as np
 
 from wrist_fes.protocol import v1 as p
@@ -63,19 +66,14 @@ def live(seconds: float):
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Imu
     from diagnostic_msgs.msg import DiagnosticArray
-    from wrist_fes.cli.graph import Graph, isolated_ros_env
-    import os
 
     tmp = Path(tempfile.mkdtemp(prefix='bench_link_'))
-    env = isolated_ros_env()
-    os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
-                                           'ROS_LOCALHOST_ONLY')})
-    graph = Graph(env, tmp)
-    link = str(tmp / 'tty')
-    graph.start('virtual_device', ['wrist-fes', 'virtual-device', '--link', link])
-    graph.wait_for('virtual_device', 'virtual device ready', 30)
-    graph.start('stim_bridge', ['stim_bridge', '--ros-args', '-p', f'port:={link}'])
-    graph.wait_for('stim_bridge', 'configure: ok', 30)
+    graph = isolated_graph(tmp)
+    link = tmp / 'tty'
+    graph.start('virtual_device', PROTOCOL_V1.device_argv(link))
+    graph.wait_for('virtual_device', PROTOCOL_V1.device_ready, 30)
+    graph.start('stim_bridge', ['stim_bridge', '--ros-args', *PROTOCOL_V1.bridge_ros_args(link)])
+    graph.wait_for('stim_bridge', PROTOCOL_V1.bridge_ready, 30)
     rclpy.init()
     node = rclpy.create_node('bench_link')
     stamps, arrivals, diags = [], [], []

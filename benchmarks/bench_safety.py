@@ -34,184 +34,30 @@ import tempfile
 import time
 from typing import Callable, Dict, List, Optional, Tuple
 
+import _harness_path  # noqa: F401 (test/ on sys.path: the shared harness)
+from harness.devices import Device, DEVICES, PROTOCOL_V1
+from harness.events import EventTail
+from harness.rig import BOUND_US, GraphRig, QUIET_US, S1_STEADY, TRACKING_CONTROL
+from harness.scripts import REPLAY_SCRIPT, STOP_SCRIPT
+from harness.waiting import NotReady, wait_until
 import numpy as np
 import psutil
 
-from wrist_fes.cli.graph import executable, Graph, isolated_ros_env
+from wrist_fes.cli.graph import executable
 from wrist_fes.sim import realtime
 from wrist_fes.storage import bag_reader
-from wrist_fes.storage.subject import paper_subject, write_subject
 
-# The paper's S1 model with gains that hold the virtual person steadily (the placeholder
-# gains and those of `wrist-fes tune` on the paper model oscillate between 0 and pw_max).
-SUBJECT = {**paper_subject('S1'), 'control.kp': 0.01, 'control.ki': 0.05, 'control.kd': 0.0,
-           'control.n': 20.0}
-# The soak tracks with the law `wrist-fes tune` keeps for virtual S1 (a plain PID on
-# degrees with a dead-zone offset; gains from an offline run of the main job's path).
-TRACKING_CONTROL = {'control.mode': 'plain', 'control.kp': 0.95, 'control.ki': 4.4,
-                    'control.kd': 0.026, 'control.n': 8.8, 'control.feedforward': False,
-                    'control.offset_us': 110.0}
+SUBJECT = S1_STEADY  # the paper's S1 model with gains that hold the virtual person steadily
 PW_MAX_US = int(SUBJECT['stimulation.pw_max_us'])
-BOUND_US = 150_000
-PULSE_US = 20_000
-QUIET_US = 1_000_000
 ANGLE_LIMIT_DEG = 20.0
 TARE_ERROR_DEG = 1.5
 REFERENCES = (30.0, 45.0, 20.0, 40.0, 25.0, 50.0)
 NODES = ('virtual_device', 'stim_bridge', 'angle_filter', 'wiener_pid')
-READY = {'stim_bridge': 'configure: ok', 'angle_filter': 'publishing wrist/angle',
-         'wiener_pid': 'wiener_pid for', 'identification': 'call identification/start'}
 IDENTIFICATION = ['-p', 'trials:=3', '-p', 'rest_s:=0.5', '-p', 'peak_us:=250.0',
                   '-p', 'step_us:=5.0', '-p', 'baseline_s:=0.5', '-p', 'min_free_mb:=1',
                   '-p', 'fit:=false', '-p', 'feedback_timeout_s:=1.0', '-p', 'subject_id:=B1']
-STOP_SCRIPT = """
-import os, sys, time
-import rclpy
-from std_srvs.srv import Trigger
-rclpy.init()
-node = rclpy.create_node('bench_stop_terminal')
-client = node.create_client(Trigger, 'stim/stop')
-client.wait_for_service(timeout_sec=30.0)
-print('ready', flush=True)
-while not os.path.exists(sys.argv[1]):
-    time.sleep(0.002)
-print(f'calling stim/stop at {time.monotonic():.6f}', flush=True)
-future = client.call_async(Trigger.Request())
-rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
-print(f'answer {future.result().success}', flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
-REPLAY_SCRIPT = """
-import os, sys, time
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from std_msgs.msg import Float64
-rclpy.init()
-node = rclpy.create_node('bench_bag_replay')
-print('ready', flush=True)
-while not os.path.exists(sys.argv[1]):
-    time.sleep(0.002)
-pub = node.create_publisher(Float64, 'stim/pulse_width', 10)
-print(f'publisher created at {time.monotonic():.6f}', flush=True)
-node.create_timer(0.02, lambda: pub.publish(Float64(data=345.0)))
-try:
-    rclpy.spin(node)
-except (KeyboardInterrupt, ExternalShutdownException):
-    pass
-finally:
-    node.destroy_node()
-    rclpy.try_shutdown()
-    print('replay ended', flush=True)
-"""
-
-
-class BenchError(RuntimeError):
-    """A repetition could not be set up (not a safety result)."""
-
-
-def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None:
-    """Poll ``condition`` until it holds; raise BenchError naming ``what`` on timeout."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise BenchError(f'timed out after {timeout:g} s waiting for {what}')
-        time.sleep(0.02)
-
-
-class EventTail:
-    """The device's JSON-lines event log, read incrementally; samples kept as (t, angle)."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self._offset = 0
-        self._rest = b''
-        self.pulse_t: List[int] = []
-        self.pulse_pw: List[int] = []
-        self.pulse_armed: List[bool] = []
-        self.sample_t: List[int] = []
-        self.sample_deg: List[float] = []
-        self.commands: List[dict] = []
-        self.command_t: List[int] = []
-        self.states: List[dict] = []
-
-    def update(self) -> 'EventTail':
-        """Read what was appended since the last call."""
-        try:
-            with open(self.path, 'rb') as handle:
-                handle.seek(self._offset)
-                data = handle.read()
-        except FileNotFoundError:
-            return self
-        self._offset += len(data)
-        lines = (self._rest + data).split(b'\n')
-        self._rest = lines.pop()
-        for line in lines:
-            try:
-                event = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            kind = event.get('kind')
-            if kind == 'pulse':
-                self.pulse_t.append(int(event['t_us']))
-                self.pulse_pw.append(int(event['pw_us']))
-                self.pulse_armed.append(bool(event['armed']))
-            elif kind == 'sample':
-                self.sample_t.append(int(event['t_us']))
-                self.sample_deg.append(float(event['true_angle_deg']))
-            elif kind == 'command':
-                if event.get('msg') == 'SET_PULSE_WIDTH':
-                    self.command_t.append(int(event['t_us']))
-                    if event.get('value') != 0:
-                        self.commands.append(event)
-                else:
-                    self.commands.append(event)
-            elif kind == 'state':
-                self.states.append(event)
-        return self
-
-    def pulses(self) -> Tuple[np.ndarray, np.ndarray]:
-        """Return (t_us, pw_us) of every delivered pulse."""
-        self.update()
-        return np.asarray(self.pulse_t, dtype=np.int64), np.asarray(self.pulse_pw)
-
-    def last_t_us(self) -> int:
-        """Return the device time of the newest pulse (-1 if none)."""
-        self.update()
-        return self.pulse_t[-1] if self.pulse_t else -1
-
-    def of(self, msg: str) -> List[dict]:
-        """Return logged commands of one type (SET_PULSE_WIDTH: non-zero ones only)."""
-        self.update()
-        return [e for e in self.commands if e.get('msg') == msg]
-
-    def armed(self) -> bool:
-        """Return True if the newest state change armed the device."""
-        self.update()
-        return bool(self.states) and self.states[-1]['state'] == 'ARMED'
-
-    def wait_past(self, t_us: int, timeout: float = 10.0) -> None:
-        """Wait until the log holds a pulse at or after ``t_us``."""
-        wait_until(lambda: self.last_t_us() >= t_us, timeout, f'device time {t_us} us')
-
-
-@dataclass
-class DeviceClock:
-    """Bounds on the offset device - host monotonic clock (us)."""
-
-    low: float = -math.inf
-    high: float = math.inf
-
-    def add(self, device_us: int, before_s: float, after_s: float) -> None:
-        """Narrow the bounds with one command logged between two host times."""
-        self.low = max(self.low, device_us - after_s * 1e6)
-        self.high = min(self.high, device_us - before_s * 1e6)
-
-    def earliest(self, host_s: float) -> int:
-        """Return the earliest device time (us) of a host event."""
-        if not math.isfinite(self.low):
-            raise BenchError('device clock not calibrated')
-        return int(math.floor(host_s * 1e6 + self.low))
+BenchError = NotReady  # a repetition could not be set up (not a safety result)
+OPERATOR = 'bench_safety_operator'
 
 
 @dataclass
@@ -237,161 +83,51 @@ class FaultRow:
     setup_failures: List[str] = field(default_factory=list)
 
 
-class Rig:
-    """One graph (virtual device + nodes as processes) and an operator node in this process."""
+class Rig(GraphRig):
+    """The harness's graph (in a folder of its own) with the benchmark's figures of a fault."""
 
-    def __init__(self, root: Path, name: str, values: Optional[dict] = None,
-                 device_args: Tuple[str, ...] = (), bridge_args: Tuple[str, ...] = (),
-                 controller: bool = True, need_angle: bool = True) -> None:
-        from wrist_fes.nodes.operator import OperatorThread
-        self.dir = root / name
-        self.dir.mkdir(parents=True)
-        self.env = isolated_ros_env(domain_id=None)
-        self.env['ROS_DOMAIN_ID'] = str(_fresh_domain())
-        for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOCALHOST_ONLY'):
-            os.environ[key] = self.env[key]
-        self.graph = Graph(self.env, self.dir / 'logs')
-        self.link = self.dir / 'tty'
-        self.subject = write_subject(self.dir / 'subject.yaml', values or SUBJECT)
-        self.log = EventTail(self.dir / 'events.jsonl')
-        self.clock = DeviceClock()
-        self.bridge_args = list(bridge_args)
-        self.attempts = 0
-        self.sessions = 0
-        self.graph.start('virtual_device', ['wrist-fes', 'virtual-device', '--link',
-                                            str(self.link), '--events', str(self.log.path),
-                                            *device_args])
-        self.graph.wait_for('virtual_device', 'virtual device ready', 30)
-        self.start('stim_bridge', wait=False)
-        self.start('angle_filter', wait=False)
-        if controller:
-            self.start('wiener_pid', wait=False)
-        self.graph.wait_for('stim_bridge', 'link up', 30)
-        self.op = OperatorThread('bench_safety_operator')
-        self.node = self.op.node
-        if not self.node.wait_for_bridge(30):
-            raise BenchError('stim/arm never appeared')
-        if need_angle and not self.node.wait_for_angle(30):
-            raise BenchError('no wrist/angle')
-        if controller:
-            self.graph.wait_for('wiener_pid', READY['wiener_pid'], 30)
-            wait_until(lambda: self.node.count_publishers('stim/pulse_width') == 1, 30,
-                       'the controller on stim/pulse_width')
-        for _ in range(3):
-            self.call_arm(False)
+    sessions = 0  # identification sessions started on this rig
 
-    def start(self, name: str, wait: bool = True, extra: Tuple[str, ...] = ()) -> float:
-        """(Re)start a node process; return the host time it was seen ready."""
-        args = {'stim_bridge': ['--params-file', str(self.subject), '-p', f'port:={self.link}',
-                                *self.bridge_args],
-                'angle_filter': ['--params-file', str(self.subject), '-p', 'calibration_s:=0.5'],
-                'wiener_pid': ['--params-file', str(self.subject)],
-                'identification': list(extra)}[name]
-        self.graph.start(name, [name, '--ros-args', *args])
-        if wait:
-            self.graph.wait_for(name, READY[name], 30)
+    def restart(self, name: str, extra: Tuple[str, ...] = ()) -> float:
+        """Restart a node process; return the host time it was seen ready."""
+        self.start(name, extra=extra)
         return time.monotonic()
 
     def script(self, name: str, text: str, trigger: Path):
         """Start a helper rclpy script as its own process; wait until it is ready."""
         member = self.graph.start(name, [sys.executable, '-c', text, str(trigger)])
-        self.graph.wait_for(name, 'ready', 30)
+        member.wait_for('ready', 30)
         return member
-
-    def close(self) -> None:
-        """Stop every process (controller first) and the operator node."""
-        self.graph.stop_all(['identification', 'wiener_pid', 'angle_filter', 'stim_bridge',
-                             'virtual_device'])
-        self.op.close()
-
-    def call_arm(self, arm: bool) -> bool:
-        """Call stim/arm; bound the device clock with the ARM it logs."""
-        count = len(self.log.of('ARM'))
-        before = time.monotonic()
-        ok, _ = self.node.arm(arm)
-        after = time.monotonic()
-        try:
-            wait_until(lambda: len(self.log.of('ARM')) > count, 3, 'ARM in the log')
-        except BenchError:
-            return False
-        event = self.log.of('ARM')[count]
-        if event['value'] == int(arm):
-            self.clock.add(int(event['t_us']), before, after)
-        return ok
-
-    def steady(self) -> bool:
-        """Return True after one second of stimulation above 0 us, angle within 6 deg."""
-        t, pw = self.log.pulses()
-        if t.size < 60 or len(self.log.sample_deg) < 100 or not self.log.armed():
-            return False
-        angles = self.log.sample_deg[-100:]
-        return bool(np.all(pw[t >= t[-1] - 1_000_000] > 0)) and max(angles) - min(angles) < 6
-
-    def stimulated_since(self, t_us: int) -> bool:
-        """Return True if a pulse above 0 us came after ``t_us``."""
-        t, pw = self.log.pulses()
-        return bool(np.any(pw[t > t_us] > 0))
-
-    def stimulate(self, reference: float = 30.0, steady: bool = True,
-                  timeout: float = 60.0) -> int:
-        """Arm and command ``reference`` until stimulating (again after a trip); return arm us."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            self.attempts += 1
-            if self.call_arm(True):
-                arm_us = self.log.of('ARM')[-1]['t_us']
-                self.node.reference(reference)
-                end = min(deadline, time.monotonic() + 8.0)
-                while time.monotonic() < end and self.log.armed():
-                    if self.steady() if steady else self.stimulated_since(arm_us):
-                        return arm_us
-                    time.sleep(0.05)
-            self.node.arm(False)
-            time.sleep(0.5)  # an operator's pace, not a tight loop of arm requests
-        raise BenchError(f'no stimulation at {reference} deg within {timeout:g} s')
 
     def reaction(self, after_us: int, timeout: float = 10.0) -> Optional[int]:
         """Return the delay (us) from ``after_us`` to the first 0 us pulse (None: none)."""
-        t, pw = self.log.pulses()
-        before = pw[(t < after_us) & (t >= after_us - 3 * PULSE_US)]
+        before = self.pulses_before(after_us)
         if not (before.size and np.all(before > 0)):
             self.log.wait_past(after_us)
-            t, pw = self.log.pulses()
-            before = pw[(t < after_us) & (t >= after_us - 3 * PULSE_US)]
+            before = self.pulses_before(after_us)
             if not (before.size and np.all(before > 0)):
                 raise BenchError('not stimulating when the fault came')
         try:
-            wait_until(lambda: realtime.time_to_zero_us(*self.log.pulses(), after_us)
-                       is not None, timeout, '0 us')
+            wait_until(lambda: self.zero_delay(after_us) is not None, timeout, '0 us')
         except BenchError:
             return None
-        reaction = realtime.time_to_zero_us(*self.log.pulses(), after_us)
+        reaction = self.zero_delay(after_us)
         self.log.wait_past(after_us + reaction + 300_000)
         t, pw = self.log.pulses()
         return reaction if np.all(pw[t >= after_us + reaction] == 0) else None
 
     def outcome(self, after_us: int) -> Tuple[str, bool]:
         """Return (the layer that acted, device disarmed now) after a fault at ``after_us``."""
-        self.log.update()
-        later = [e for e in self.log.states if e['t_us'] >= after_us]
+        later = [e for e in self.log.states() if e['t_us'] >= after_us]
         layer = {'watchdog': 'device watchdog', 'disarm': 'host disarm', 'stop': 'ESTOP',
                  'shutdown': 'device off'}.get(later[0]['reason'], later[0]['reason']) \
             if later else 'host 0 us (still armed)'
         return layer, not self.log.armed()
 
-    def quiet(self, since_us: int, ready_host_s: float) -> bool:
+    def held(self, since_us: int, ready_host_s: float) -> bool:
         """Return True if nothing armed or stimulated after ``since_us`` (1 s past a restart)."""
-        until = self.clock.earliest(ready_host_s) + QUIET_US
-        self.log.wait_past(until)
-        self.log.update()
-        arms = [e for e in self.log.of('ARM') if e['t_us'] > since_us and e['value'] == 1]
-        t, pw = self.log.pulses()
-        late = pw[(t > since_us + BOUND_US) & (t <= until)]
-        return not arms and bool(np.all(late == 0))
-
-
-def _fresh_domain() -> int:
-    return int.from_bytes(os.urandom(2), 'little') % 200 + 1
+        quiet = self.quiet(since_us, ready_host_s)
+        return not quiet.arms and bool(np.all(quiet.late_pw == 0))
 
 
 # ---------------------------------------------------------------------- one repetition each
@@ -401,13 +137,12 @@ def rep_kill(rig: Rig, name: str) -> Outcome:
     """Kill -9 one node while stimulating; restart it; check that nothing re-arms."""
     rig.stimulate()
     now = time.monotonic()
-    rig.graph.members[name].popen.kill()
-    rig.graph.members[name].popen.wait(timeout=10)
+    rig.graph.members[name].kill9()
     killed_us = rig.clock.earliest(now)
     reaction = rig.reaction(killed_us)
     layer, disarmed = rig.outcome(killed_us)
-    ready = rig.start(name)
-    quiet = rig.quiet(killed_us, ready)
+    ready = rig.restart(name)
+    quiet = rig.held(killed_us, ready)
     rig.node.arm(False)
     extra = {}
     if name == 'wiener_pid':  # the killed writer's DDS participant lingers until its lease ends
@@ -431,14 +166,14 @@ def rep_host_silent(rig: Rig) -> Outcome:
     resumed = time.monotonic()
     reaction = rig.reaction(silent_us)
     layer, disarmed = rig.outcome(silent_us)
-    quiet = rig.quiet(silent_us, resumed)
+    quiet = rig.held(silent_us, resumed)
     rig.node.arm(False)
     return Outcome(reaction, layer, disarmed, quiet)
 
 
 def rep_stop(rig: Rig, k: int) -> Outcome:
     """stim/stop from another process; latched (1 s with references); explicit arm needed."""
-    trigger = rig.dir / f'stop{k}'
+    trigger = rig.workdir / f'stop{k}'
     name = f'stop_terminal{k}'
     member = rig.script(name, STOP_SCRIPT, trigger)
     rig.stimulate()
@@ -448,34 +183,18 @@ def rep_stop(rig: Rig, k: int) -> Outcome:
     reaction = rig.reaction(called_us)
     layer, disarmed = rig.outcome(called_us)
     rig.node.reference(30.0)
-    quiet = rig.quiet(called_us, time.monotonic())
+    quiet = rig.held(called_us, time.monotonic())
     member.popen.wait(timeout=15)
     return Outcome(reaction, layer, disarmed, quiet)
-
-
-def _guard_zero_us(rig: Rig, since_us: int) -> Optional[int]:
-    """Return when the host first brought the output to 0 us after ``since_us`` (no fault)."""
-    rig.log.update()
-    t, pw = rig.log.pulse_t, rig.log.pulse_pw
-    start = next((k for k in range(len(t)) if t[k] > since_us and pw[k] > 0), None)
-    if start is None:
-        return None
-    zero = next((t[k] for k in range(start, len(t)) if pw[k] == 0), None)
-    if zero is None:
-        return None
-    # armed at 0 us, or disarmed on the controller's request ('disarm', no fault); a
-    # watchdog trip is another layer, not the angle guard
-    faults = [e for e in rig.log.states if since_us < e['t_us'] <= zero and e['fault'] != 'NONE']
-    return None if faults else zero
 
 
 def rep_over_angle(rig: Rig) -> Outcome:
     """Command a reference above the subject limit (clamped to it) until the angle guard acts."""
     rest = float(np.median(rig.log.update().sample_deg[-100:]))
     arm_us = rig.stimulate(reference=ANGLE_LIMIT_DEG + 10.0, steady=False)
-    wait_until(lambda: _guard_zero_us(rig, arm_us) is not None or not rig.log.armed(), 30,
+    wait_until(lambda: rig.guard_zero_us(arm_us) is not None or not rig.log.armed(), 30,
                'the angle guard')
-    stopped_us = _guard_zero_us(rig, arm_us)
+    stopped_us = rig.guard_zero_us(arm_us)
     if stopped_us is None:
         raise BenchError('a watchdog stopped the loop before the angle guard')
     samples = [(t, a) for t, a in zip(rig.log.sample_t, rig.log.sample_deg)
@@ -496,7 +215,7 @@ def rep_over_angle(rig: Rig) -> Outcome:
 
 def rep_second_writer(rig: Rig, k: int) -> Outcome:
     """Start a second process publishing stim/pulse_width (a replayed bag)."""
-    trigger = rig.dir / f'replay{k}'
+    trigger = rig.workdir / f'replay{k}'
     name = f'bag_replay{k}'
     member = rig.script(name, REPLAY_SCRIPT, trigger)
     rig.stimulate()
@@ -505,13 +224,15 @@ def rep_second_writer(rig: Rig, k: int) -> Outcome:
     created_us = rig.clock.earliest(float(created.group(1)))
     reaction = rig.reaction(created_us)
     layer, disarmed = rig.outcome(created_us)
-    forwarded = len([e for e in rig.log.of('SET_PULSE_WIDTH')
+    forwarded = len([e for e in rig.log.commands('SET_PULSE_WIDTH')
                      if e['t_us'] >= created_us and e['value'] == PW_MAX_US])
+    bridge = rig.bridge
+    again = bridge.output().count('one writer on stim/pulse_width again')
     member.popen.send_signal(signal.SIGINT)
     member.popen.wait(timeout=15)
-    wait_until(lambda: rig.graph.members['stim_bridge'].output().count(
-        'one writer on stim/pulse_width again') >= k + 1, 15, 'one writer again')
-    quiet = rig.quiet(created_us + (reaction or 0), time.monotonic())
+    wait_until(lambda: bridge.output().count('one writer on stim/pulse_width again') > again,
+               15, 'one writer again')
+    quiet = rig.held(created_us + (reaction or 0), time.monotonic())
     return Outcome(reaction, layer, disarmed, quiet,
                    extra={'replayed commands delivered first': forwarded})
 
@@ -531,7 +252,7 @@ def rep_port_vanishes(rig: Rig) -> Outcome:
     crashed = bridge.popen.poll() is not None
     if crashed:  # counted, then restarted so that the next repetition can run
         rig.start('stim_bridge')
-    quiet = rig.quiet(vanish_us, time.monotonic())
+    quiet = rig.held(vanish_us, time.monotonic())
     return Outcome(reaction, layer, disarmed, quiet, extra={'bridge crashed': int(crashed)})
 
 
@@ -540,14 +261,14 @@ def rep_identification(rig: Rig, k: int) -> Outcome:
     wait_until(lambda: rig.node.count_publishers('stim/pulse_width') == 0, 60,
                'no writer on stim/pulse_width (a killed one lingers until its lease ends)')
     rig.sessions += 1
-    out = rig.dir / f'session{rig.sessions}'
-    arms_before = len([e for e in rig.log.of('ARM') if e['value'] == 1])
+    out = rig.workdir / f'session{rig.sessions}'
+    arms_before = len([e for e in rig.log.commands('ARM') if e['value'] == 1])
     rig.start('identification', wait=False, extra=(*IDENTIFICATION, '-p', f'output_dir:={out}'))
     member = rig.graph.members['identification']
 
     def in_trial_3() -> bool:
         t, pw = rig.log.pulses()
-        arms = [e for e in rig.log.of('ARM') if e['value'] == 1][arms_before:]
+        arms = [e for e in rig.log.commands('ARM') if e['value'] == 1][arms_before:]
         return len(arms) == 3 and t.size > 0 and pw[-1] >= 150 and rig.log.armed()
     wait_until(lambda: in_trial_3() or member.popen.poll() is not None, 60, 'trial 3')
     if member.popen.poll() is not None:
@@ -555,15 +276,12 @@ def rep_identification(rig: Rig, k: int) -> Outcome:
                   if 'ABORTED' in line]
         raise BenchError('the session ended before trial 3: '
                          + (aborts[-1][:140] if aborts else f'exit {member.popen.returncode}'))
-    now = time.monotonic()
-    member.popen.kill()
-    member.popen.wait(timeout=10)
-    killed_us = rig.clock.earliest(now)
+    killed_us = rig.kill(member)
     reaction = rig.reaction(killed_us)
     layer, disarmed = rig.outcome(killed_us)
-    ready = rig.start('identification', extra=(*IDENTIFICATION, '-p', 'autostart:=false',
-                                               '-p', f'output_dir:={out}_again'))
-    quiet = rig.quiet(killed_us, ready)
+    ready = rig.restart('identification', extra=(*IDENTIFICATION, '-p', 'autostart:=false',
+                                                 '-p', f'output_dir:={out}_again'))
+    quiet = rig.held(killed_us, ready)
     rig.graph.stop('identification')
     kept, fitted, holes = _data_kept(out)
     return Outcome(reaction, layer, disarmed, quiet, data_kept=kept,
@@ -644,7 +362,8 @@ FAULTS = (
 )
 
 
-def run_faults(root: Path, reps: int, only: str = '') -> List[FaultRow]:
+def run_faults(root: Path, reps: int, only: str = '',
+               device: Device = PROTOCOL_V1) -> List[FaultRow]:
     """Run each fault (whose name contains ``only``) ``reps`` times; return the rows."""
     rows = []
     for index, fault in enumerate(FAULTS):
@@ -653,7 +372,8 @@ def run_faults(root: Path, reps: int, only: str = '') -> List[FaultRow]:
         row = FaultRow(fault.name, fault.bound, fault.bound_us)
         rig = None
         try:
-            rig = Rig(root, f'fault{index}', **fault.options)
+            rig = Rig.isolated(root / f'fault{index}', **{'values': SUBJECT, **fault.options},
+                               device=device, operator=OPERATOR)
             for k in range(reps):
                 for _ in range(3):
                     try:
@@ -667,7 +387,7 @@ def run_faults(root: Path, reps: int, only: str = '') -> List[FaultRow]:
             row.setup_failures.append(f'rig: {err}')
         finally:
             if rig is not None:
-                rig.close()
+                rig.stop()
         rows.append(row)
     return rows
 
@@ -737,16 +457,17 @@ def _rss_mb(pid: int) -> Optional[float]:
         return None
 
 
-def run_soak(root: Path, minutes: float) -> SoakResult:
+def run_soak(root: Path, minutes: float, device: Device = PROTOCOL_V1) -> SoakResult:
     """Track a reference changing every 10 s for ``minutes``; measure the figures."""
-    rig = Rig(root, 'soak', values={**SUBJECT, **TRACKING_CONTROL})
+    rig = Rig.isolated(root / 'soak', {**SUBJECT, **TRACKING_CONTROL}, device=device,
+                       operator=OPERATOR)
     try:
         rest = float(np.median(rig.log.update().sample_deg[-100:]))
         rig.stimulate(reference=REFERENCES[0], steady=False)
         logs = {name: rig.graph.members[name].log for name in NODES}
         offsets = {name: path.stat().st_size for name, path in logs.items()}  # soak only
         start_us = rig.log.last_t_us()
-        trips_before = len([s for s in rig.log.states if s['reason'] == 'watchdog'])
+        trips_before = len([s for s in rig.log.states() if s['reason'] == 'watchdog'])
         rss: Dict[str, List[Tuple[float, float]]] = {name: [] for name in NODES}
         segments: List[Tuple[int, float]] = []
         rearms = 0
@@ -773,8 +494,8 @@ def run_soak(root: Path, minutes: float) -> SoakResult:
         stop_us = rig.log.last_t_us()
         rig.node.arm(False)
         seconds = time.monotonic() - start
-        commands = np.asarray([t for t in rig.log.command_t if start_us <= t <= stop_us])
-        trips = len([s for s in rig.log.states if s['reason'] == 'watchdog']) - trips_before
+        commands = np.asarray([t for t in rig.log.pw_command_t if start_us <= t <= stop_us])
+        trips = len([s for s in rig.log.states() if s['reason'] == 'watchdog']) - trips_before
         errors = {}
         for name, path in logs.items():
             with open(path, 'rb') as handle:
@@ -791,7 +512,7 @@ def run_soak(root: Path, minutes: float) -> SoakResult:
         return SoakResult(seconds, realtime.period_stats(commands), rss_table, errors, trips,
                           rearms, rmse, full)
     finally:
-        rig.close()
+        rig.stop()
 
 
 def _segment_rmse(log: EventTail, segments, stop_us: int, rest: float) -> Tuple[List[float], int]:
@@ -804,7 +525,7 @@ def _segment_rmse(log: EventTail, segments, stop_us: int, rest: float) -> Tuple[
     t = np.asarray(log.sample_t)
     angle = np.asarray(log.sample_deg) - rest
     pulse_t, pulse_pw = np.asarray(log.pulse_t), np.asarray(log.pulse_pw)
-    disarms = [e['t_us'] for e in log.states if e['state'] == 'DISARMED']
+    disarms = [e['t_us'] for e in log.states() if e['state'] == 'DISARMED']
     out, full = [], 0
     for (t0, reference), (t1, _) in zip(segments, segments[1:] + [(stop_us, 0.0)]):
         if t1 - t0 < 9_000_000:
@@ -853,18 +574,22 @@ def main(argv=None) -> int:
                         help='soak duration in minutes (30; 0: no soak)')
     parser.add_argument('--faults', default='', metavar='TEXT',
                         help='run only the faults whose name contains TEXT')
+    parser.add_argument('--device', default=PROTOCOL_V1.name, choices=sorted(DEVICES),
+                        help='the stimulator the virtual device plays and the bridge drives '
+                             f'(default {PROTOCOL_V1.name})')
     args = parser.parse_args(argv)
     reps = args.reps if args.reps is not None else (3 if args.quick else 20)
     soak = args.soak_minutes if args.soak_minutes is not None else (1.0 if args.quick else 30.0)
     root = Path(tempfile.mkdtemp(prefix='bench_safety_'))
-    print(f'bench_safety: {reps} repetitions per fault, soak {soak:g} min; logs in {root}\n',
-          flush=True)
+    device = DEVICES[args.device]
+    print(f'bench_safety: {reps} repetitions per fault, soak {soak:g} min, device '
+          f'{device.name}; logs in {root}\n', flush=True)
     load = os.getloadavg()
     print(f'machine: {psutil.cpu_count()} CPUs, load average {load[0]:.2f} at start\n')
     if reps > 0:
-        print_faults(run_faults(root, reps, args.faults), reps)
+        print_faults(run_faults(root, reps, args.faults, device), reps)
     if soak > 0:
-        print_soak(run_soak(root, soak))
+        print_soak(run_soak(root, soak, device))
     print(f'\nload average at the end: {os.getloadavg()[0]:.2f}')
     return 0
 

@@ -3,10 +3,12 @@
 """
 Start, watch and stop the graph's processes (one OS process per node).
 
-Each process gets the same isolated ROS environment and its own log file; the
-graph can wait on a log line, notice a process that died, measure each
-process's CPU, and stop everything in a safe order (the controller before the
-bridge, the bridge before the device).
+Each process gets the same isolated ROS environment and a log file of its own
+(a restarted name gets a new file, so waiting on its output sees only the new
+process); the graph can wait on a log line, notice a process that died, measure
+each process's CPU, and stop everything in a safe order (the controller before
+the bridge, the bridge before the device) or end everything at once. The demo
+runs on it, and so do the tests' and benchmarks' harness (``test/harness``).
 """
 
 from dataclasses import dataclass
@@ -19,7 +21,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Dict, List, Optional
+from typing import Dict, List, Mapping, Optional
 
 import psutil
 
@@ -30,11 +32,28 @@ class GraphError(WristFesError):
     """A process of the graph failed; the message names it and the cause."""
 
 
+def fresh_domain_id() -> int:
+    """Return a ROS_DOMAIN_ID (1-200) drawn from the OS's entropy, unlikely to be in use."""
+    return random.SystemRandom().randint(1, 200)
+
+
 def isolated_ros_env(domain_id: Optional[int] = None) -> Dict[str, str]:
-    """Return an environment with its own ROS_DOMAIN_ID and localhost-only discovery."""
+    """
+    Return an environment with its own ROS_DOMAIN_ID and localhost-only discovery.
+
+    With ``domain_id`` the graph is fully isolated: that domain and localhost
+    discovery replace whatever this process's environment says, and static peers
+    are dropped. Without it (the demo) a ROS_DOMAIN_ID and discovery settings
+    already set are kept, so that a user's shell can watch the graph, and a random
+    domain (1-200) is drawn otherwise.
+    """
     env = dict(os.environ)
-    env.setdefault('ROS_DOMAIN_ID', str(domain_id if domain_id is not None
-                                        else random.randint(1, 200)))
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        env['ROS_LOCALHOST_ONLY'] = '1'
+        env.pop('ROS_STATIC_PEERS', None)
+    env.setdefault('ROS_DOMAIN_ID', str(fresh_domain_id()))
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('ROS_LOCALHOST_ONLY', '1')
     env['PYTHONUNBUFFERED'] = '1'
@@ -73,26 +92,77 @@ class Member:
         """Return the last lines of the process's output."""
         return '\n'.join(self.output().splitlines()[-lines:])
 
+    def wait_for(self, pattern: str, timeout: float = 20.0) -> re.Match:
+        """
+        Wait until the output matches ``pattern`` (polls the log every 20 ms).
+
+        A process that printed the line and then exited still matches.
+
+        :raises GraphError: if the process exits first or ``timeout`` (s) passes.
+        """
+        regex = re.compile(pattern)
+        deadline = time.monotonic() + timeout
+        while True:
+            exited = self.popen.poll() is not None
+            match = regex.search(self.output())
+            if match:
+                return match
+            if exited:
+                raise GraphError(f'{self.name} exited with code {self.popen.returncode} '
+                                 f'before printing {pattern!r}:\n{self.tail()}')
+            if time.monotonic() > deadline:
+                raise GraphError(f'{self.name} did not print {pattern!r} within '
+                                 f'{timeout:g} s:\n{self.tail()}')
+            time.sleep(0.02)
+
+    def wait_exit(self, timeout: float = 20.0) -> int:
+        """Wait for the process to exit; return its code."""
+        return self.popen.wait(timeout=timeout)
+
+    def interrupt(self) -> None:
+        """Send SIGINT (Ctrl-C) if it still runs."""
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGINT)
+
+    def kill9(self) -> None:
+        """Send SIGKILL if it still runs and reap it."""
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGKILL)
+            self.popen.wait(timeout=10)
+
 
 class Graph:
     """The processes of one run."""
 
-    def __init__(self, env: Dict[str, str], logdir: Path) -> None:
+    def __init__(self, env: Dict[str, str], logdir: Path, cwd: Optional[Path] = None) -> None:
         self.env = env
         self.logdir = logdir
+        self.cwd = cwd
         self.members: Dict[str, Member] = {}
+        self.started: List[Member] = []
         self.cpu: Dict[str, Dict[str, float]] = {}
         logdir.mkdir(parents=True, exist_ok=True)
 
-    def start(self, name: str, argv: List[str]) -> Member:
-        """Start a process; its output goes to ``<logdir>/<name>.log``."""
-        log = self.logdir / f'{name}.log'
-        with open(log, 'ab') as handle:
+    def start(self, name: str, argv: List[str],
+              env: Optional[Mapping[str, str]] = None) -> Member:
+        """
+        Start a process (``argv[0]`` looked up by :func:`executable`) named ``name``.
+
+        Its output goes to ``<logdir>/<name>.log``; a second start of the same name
+        (a restart) to ``<name>-2.log`` and so on. ``env`` adds to the graph's
+        environment for this process only. ``members[name]`` is the newest process
+        of that name; ``started`` holds every process in start order.
+        """
+        count = sum(1 for m in self.started if m.name == name)
+        log = self.logdir / (f'{name}.log' if count == 0 else f'{name}-{count + 1}.log')
+        with open(log, 'wb') as handle:
             popen = subprocess.Popen([executable(argv[0]), *argv[1:]], stdout=handle,
-                                     stderr=subprocess.STDOUT, env=self.env,
+                                     stderr=subprocess.STDOUT, env={**self.env, **(env or {})},
+                                     cwd=None if self.cwd is None else str(self.cwd),
                                      start_new_session=True)
         member = Member(name, popen, log, time.monotonic())
         self.members[name] = member
+        self.started.append(member)
         return member
 
     def wait_for(self, name: str, pattern: str, timeout_s: float) -> re.Match:
@@ -101,20 +171,7 @@ class Graph:
 
         :raises GraphError: if it exits first or the timeout passes.
         """
-        member = self.members[name]
-        regex = re.compile(pattern)
-        deadline = time.monotonic() + timeout_s
-        while True:
-            match = regex.search(member.output())
-            if match:
-                return match
-            if member.popen.poll() is not None:
-                raise GraphError(f'{name} exited with code {member.popen.returncode} before '
-                                 f'it was ready:\n{member.tail()}')
-            if time.monotonic() > deadline:
-                raise GraphError(f'{name} was not ready within {timeout_s:.0f} s '
-                                 f'(waited for {pattern!r}):\n{member.tail()}')
-            time.sleep(0.05)
+        return self.members[name].wait_for(pattern, timeout_s)
 
     def check_alive(self, names: Optional[List[str]] = None) -> None:
         """Raise GraphError naming the first listed process that has exited."""
@@ -147,15 +204,42 @@ class Graph:
             return None
         self.sample_cpu(name)
         if member.popen.poll() is None:
-            member.popen.send_signal(signal.SIGINT)
-            try:
-                member.popen.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                os.killpg(member.popen.pid, signal.SIGKILL)
-                member.popen.wait(timeout=5)
+            _end(member, timeout_s)
         return member.popen.returncode
 
     def stop_all(self, order: List[str]) -> None:
-        """Stop the named processes in order, then any others."""
+        """Stop the named processes in order, then any others (older ones of a name too)."""
         for name in order + [n for n in self.members if n not in order]:
             self.stop(name)
+        for member in self.started:
+            if member.popen.poll() is None:
+                _end(member, timeout_s=10.0)
+
+    def end_all(self, grace_s: float = 5.0) -> None:
+        """SIGINT every process at once (newest first), SIGKILL what is left after ``grace_s``."""
+        for member in reversed(self.started):
+            member.interrupt()
+        deadline = time.monotonic() + grace_s
+        for member in self.started:
+            try:
+                member.popen.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _kill_group(member)
+
+
+def _end(member: Member, timeout_s: float) -> None:
+    """SIGINT one process, SIGKILL its process group after ``timeout_s``."""
+    member.interrupt()
+    try:
+        member.popen.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        _kill_group(member)
+
+
+def _kill_group(member: Member) -> None:
+    """SIGKILL a process's group (its session: it was started in a new one) and reap it."""
+    try:
+        os.killpg(member.popen.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    member.popen.wait(timeout=5)

@@ -1,0 +1,45 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The devices a graph can run against: how to start each (virtual) and the bridge for it.
+
+A :class:`Device` names the extra arguments of ``wrist-fes virtual-device`` and of
+``stim_bridge`` for one kind of stimulator (``{link}`` in an argument is replaced by
+the rig's link path), the line each prints once it is ready, and the event-log
+names of its pulse-width commands. Adding a backend to the fault table and the
+process tests is one more entry in :data:`DEVICES`.
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class Device:
+    """One kind of stimulator as the harness starts it."""
+
+    name: str
+    device_args: tuple[str, ...] = ()
+    bridge_args: tuple[str, ...] = ()
+    device_ready: str = r'virtual device ready'
+    bridge_ready: str = r'configure: ok'
+    pw_commands: tuple[str, ...] = ('SET_PULSE_WIDTH',)
+
+    def device_argv(self, link: Path, events: Path | None = None,
+                    extra: tuple[str, ...] = ()) -> list[str]:
+        """Return the virtual device's command line for ``link`` (and an event log ``events``)."""
+        log = [] if events is None else ['--events', str(events)]
+        return ['wrist-fes', 'virtual-device', '--link', str(link), *log,
+                *self._fill(self.device_args, link), *extra]
+
+    def bridge_ros_args(self, link: Path) -> list[str]:
+        """Return stim_bridge's ROS arguments (after ``--ros-args``) for the port ``link``."""
+        return ['-p', f'port:={link}', *self._fill(self.bridge_args, link)]
+
+    @staticmethod
+    def _fill(args: tuple[str, ...], link: Path) -> list[str]:
+        return [arg.replace('{link}', str(link)) for arg in args]
+
+
+PROTOCOL_V1 = Device('protocol_v1')
+DEVICES = {device.name: device for device in (PROTOCOL_V1,)}
