@@ -14,8 +14,9 @@ so the fit sees the angle the node publishes. Trials are cut with
 Printed (Markdown): held-out % best fit per iteration (mean +- sd over its two
 validation trials), the mean +- sd over the three iterations, the fit time of
 one fit on all ten trials (median of repeats), the kept structure, and the
-paper's Table 3 values beside; then the same fit on the true angle (no IMU) for
-comparison, and the targets (kept held-out >= 90 %, fit time < 2 s).
+paper's Table 3 values beside; the time of one wiener1 fit on eight ramps of the
+paper's S2 model (the fit alone, no rig); then the same fit on the true angle (no
+IMU) for comparison, and the targets (kept held-out >= 90 %, fit time < 2 s).
 
 Run: ``.venv/bin/python benchmarks/bench_identification.py [--quick] [--seed N]``.
 """
@@ -36,6 +37,7 @@ from wrist_fes.identification.fit import PAPER_BEST_FIT_PERCENT
 from wrist_fes.identification.ramp import ramp_profile
 from wrist_fes.identification.results import IdentificationReport
 from wrist_fes.identification.trials import find_trials, Trial
+from wrist_fes.model.wiener import WienerModel
 from wrist_fes.paper import TABLE3
 from wrist_fes.sim.rig import SAMPLE_PERIOD_US, VirtualRig
 
@@ -115,6 +117,29 @@ def fit_times(trials: List[Trial], repeats: int) -> Dict[str, Tuple[float, float
     return out
 
 
+def model_fit_times(repeats: int) -> Dict[str, Tuple[float, float]]:
+    """
+    Return (wall, CPU) median times (s) of one wiener1 fit on eight trials of the paper model.
+
+    The trials are the paper's S2 Wiener model (Eq. 1-2) driven by the ramp, with 0.5 deg
+    of white noise (seed 4): no rig and no filter, so the figure is the fit alone.
+    """
+    model = WienerModel.paper('S2')
+    rng = np.random.default_rng(4)
+    pw = np.concatenate([np.zeros(50), ramp_profile(350.0, 2.0), np.zeros(200)])
+    t = np.arange(pw.size) * 0.02
+    y = model.simulate(pw)
+    trials = [Trial(f'trial{i + 1:02d}', t, pw, y + rng.normal(0.0, 0.5, pw.size))
+              for i in range(8)]
+    wall, cpu = [], []
+    for _ in range(repeats):
+        start, start_cpu = time.perf_counter(), time.process_time()
+        fit_structure('wiener1', trials)
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return {'wiener1': (statistics.median(wall), statistics.median(cpu))}
+
+
 def _cell(mean: float, sd: float) -> str:
     return f'{mean:.2f} +- {sd:.2f}'
 
@@ -153,6 +178,11 @@ def print_tables(reports: Dict[str, IdentificationReport],
     for name in DEFAULT_STRUCTURES:
         cells = [f'{times[c][name][0]:.3f} | {times[c][name][1]:.3f}' for c in reports]
         print(f'| {name} | ' + ' | '.join(cells) + ' |')
+    model_wall, model_cpu = times['model']['wiener1']
+    print(f'\n## Fit time of the fit alone: wiener1 on 8 ramps of the paper S2 model '
+          f'(0.5 deg noise, no rig), median of {max(args.repeats, 3)}\n')
+    print(f'| structure | wall (s) | CPU (s) |\n|---|---|---|\n'
+          f'| wiener1 | {model_wall:.3f} | {model_cpu:.3f} |')
     print(f'\nwall: perf_counter; CPU: process_time of this process (load average '
           f'{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs at the end).\n')
     print('## Kept model: filtered angle vs true angle (same trials, same splits)\n')
@@ -167,8 +197,8 @@ def print_tables(reports: Dict[str, IdentificationReport],
               f'{_cell(*true_kept.held_out)} | {kept.best.iteration}: '
               f'{_cell(kept.best.mean_percent, kept.best.sd_percent)} |')
         ok &= kept.held_out[0] >= TARGET_PERCENT
-    slowest = max(t[0] for per in times.values() for t in per.values())
-    slowest_cpu = max(t[1] for per in times.values() for t in per.values())
+    slowest = max(t[0] for code in reports for t in times[code].values())
+    slowest_cpu = max(t[1] for code in reports for t in times[code].values())
     ok_time = slowest < TARGET_FIT_S
     print('\n## Targets\n')
     print('| target | measured | met |')
@@ -178,7 +208,10 @@ def print_tables(reports: Dict[str, IdentificationReport],
           f'{"yes" if ok else "no"} |')
     print(f'| fit time < {TARGET_FIT_S:g} s per structure (10 trials) | slowest {slowest:.3f} s '
           f'wall, {slowest_cpu:.3f} s CPU | {"yes" if ok_time else "no"} (wall) |')
-    return ok and ok_time
+    ok_model = model_wall < TARGET_FIT_S
+    print(f'| wiener1 fit < {TARGET_FIT_S:g} s on 8 paper-model trials | {model_wall:.3f} s wall, '
+          f'{model_cpu:.3f} s CPU | {"yes" if ok_model else "no"} (wall) |')
+    return ok and ok_time and ok_model
 
 
 def main() -> int:
@@ -198,6 +231,7 @@ def main() -> int:
         true_reports[code] = identify(true, seed=args.seed,
                                       structures=(reports[code].kept,))
         times[code] = fit_times([t for t in filtered if t.usable], args.repeats)
+    times['model'] = model_fit_times(max(args.repeats, 3))
     return 0 if print_tables(reports, true_reports, times, args) else 1
 
 

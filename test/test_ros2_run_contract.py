@@ -15,7 +15,6 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -79,29 +78,24 @@ def test_commands_answer_help(install, ros_env, name):
 
 @pytest.mark.ros
 @pytest.mark.parametrize('name', NODES)
-def test_node_starts_and_exits_cleanly_on_sigint(install, ros_env, tmp_path, name):
-    log = tmp_path / f'{name}.log'
-    with open(log, 'wb') as out:
-        args = [str(install / 'lib/wrist_fes' / name)]
-        if name == 'wiener_pid':  # it refuses to start without a subject file
-            args += ['--ros-args', '--params-file',
-                     str(install / 'share/wrist_fes/config/paper_S1.yaml')]
-        proc = subprocess.Popen(args, stdout=out,
-                                stderr=subprocess.STDOUT, env=_env(install, ros_env),
-                                cwd=tmp_path, start_new_session=True)
-    try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and proc.poll() is None:
-            if '[' in log.read_text(errors='replace'):  # the node's first log line
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, f'{name} exited early:\n{log.read_text()}'
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=15)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    output = log.read_text(errors='replace')
+def test_node_starts_and_exits_cleanly_on_sigint(install, procs, ros_env, name):
+    args = [str(install / 'lib/wrist_fes' / name)]
+    if name == 'wiener_pid':  # it refuses to start without a subject file
+        args += ['--ros-args', '--params-file',
+                 str(install / 'share/wrist_fes/config/paper_S1.yaml')]
+    proc = procs.start(name, args, env=_env(install, ros_env))
+    proc.wait_for(r'\[', timeout=30)  # the node's first log line
+    assert proc.popen.poll() is None, f'{name} exited early:\n{proc.output()}'
+    proc.interrupt()
+    proc.wait_exit(timeout=15)
+    output = proc.output()
     assert 'Traceback' not in output, output
-    assert proc.returncode in (0, -signal.SIGINT, 130), f'{name} -> {proc.returncode}\n{output}'
+    assert proc.popen.returncode in (0, -signal.SIGINT, 130), \
+        f'{name} -> {proc.popen.returncode}\n{output}'
+
+
+def test_the_test_harness_is_not_installed(install):
+    site = next(install.glob('lib/python3*/site-packages'))
+    installed = sorted(p.name for p in site.iterdir())
+    assert 'wrist_fes' in installed
+    assert not {'harness', 'test', 'benchmarks'} & set(installed), installed

@@ -15,6 +15,8 @@ import sys
 import time
 from typing import Any
 
+from harness.events import DeviceClock, EventTail
+from harness.waiting import wait_until
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
@@ -159,7 +161,9 @@ def test_bridge_with_a_subject_file_never_delivers_above_its_limit(
     try:
         pub = op.node.create_publisher(Float64, 'stim/pulse_width', 10)
         assert op.node.wait_for_bridge(30)
+        before = time.monotonic()
         ok, text = op.node.arm(True)
+        after = time.monotonic()
         assert ok, text
         for value in ADVERSARIAL * 3:  # 100 Hz: faster than the 50 Hz pulses
             pub.publish(Float64(data=value))
@@ -167,7 +171,12 @@ def test_bridge_with_a_subject_file_never_delivers_above_its_limit(
         op.node.arm(False)
     finally:
         op.close()
-    time.sleep(0.15)  # the device flushes its event log every 50 ms
+    # The ARM round trip bounds the device clock: wait until the log has reached this moment.
+    tail, clock = EventTail(events), DeviceClock()
+    wait_until(lambda: any(e['value'] == 1 for e in tail.commands('ARM')), 10,
+               'the ARM in the device log')
+    clock.add(next(e['t_us'] for e in tail.commands('ARM') if e['value'] == 1), before, after)
+    tail.wait_past(clock.latest(time.monotonic()))
     log = realtime.read_event_log(events)
     _, pw = realtime.delivered_pulses(log)
     received = [e['value'] for e in log['command'] if e['msg'] == 'SET_PULSE_WIDTH']
@@ -181,10 +190,8 @@ def test_bridge_with_a_subject_file_never_delivers_above_its_limit(
 @pytest.mark.parametrize('literal', ['600.0', '-5.0', "'fast'"])
 def test_bridge_refuses_a_subject_file_with_a_bad_pw_max(procs, tmp_path, literal):
     bridge, _ = _bridge_against_device(procs, tmp_path, _subject_text(literal))
-    deadline = time.monotonic() + 30.0
-    while bridge.popen.poll() is None and 'configure: ok' not in bridge.output():
-        assert time.monotonic() < deadline, 'stim_bridge neither started nor refused'
-        time.sleep(0.05)
+    wait_until(lambda: bridge.popen.poll() is not None or 'configure: ok' in bridge.output(),
+               30, 'stim_bridge to start or refuse')
     assert bridge.popen.poll() not in (None, 0), \
         f'stim_bridge started with pw_max_us: {literal}:\n{bridge.output()[-600:]}'
     assert KEY in bridge.output()

@@ -4,7 +4,6 @@
 
 import json
 import math
-import time
 
 import numpy as np
 import pytest
@@ -51,13 +50,6 @@ def test_fit_recovers_the_paper_model_from_noisy_ramps(paper_trials):
     dc, dc_true = model.linear.dc_gain, true.linear.dc_gain
     assert model.sigmoid.x0 / dc == pytest.approx(true.sigmoid.x0 / dc_true, abs=2.0)
     assert model.sigmoid.b / dc == pytest.approx(true.sigmoid.b / dc_true, rel=0.05)
-
-
-def test_fit_of_wiener1_on_eight_trials_is_fast():
-    trials = _model_trials(WienerModel.paper('S2'), 8, 0.5, seed=4)
-    start = time.perf_counter()
-    fit_structure('wiener1', trials)
-    assert time.perf_counter() - start < 2.0
 
 
 def test_best_fit_matches_a_hand_computed_case():

@@ -6,31 +6,25 @@ import signal
 import threading
 import time
 
+from harness.rig import GraphRig
+from harness.waiting import wait_until
 import pytest
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 
-from wrist_fes.nodes.operator import OperatorThread
 from wrist_fes.sim import realtime
 
 pytestmark = pytest.mark.ros
 
 
-class Rig:
-    """Virtual device + bridge processes and an operator node in this process."""
+class Rig(GraphRig):
+    """The harness's virtual device + bridge (no subject file) with a command publisher here."""
 
     def __init__(self, procs, tmp_path, bridge_args=(), device_args=()):
-        self.link = tmp_path / 'tty'
-        self.events = tmp_path / 'events.jsonl'
-        self.procs = procs
-        self.device = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link',
-                                           str(self.link), '--events', str(self.events),
-                                           *device_args])
-        self.device.wait_for('virtual device ready')
-        self.bridge = self.start_bridge(bridge_args)
-        self.op = OperatorThread('test_operator')
-        self.node = self.op.node
+        super().__init__(procs, tmp_path, None, device_args=tuple(device_args),
+                         bridge_args=tuple(bridge_args), angle_filter=False, controller=False,
+                         need_angle=False, operator='test_operator')
         self.applied = []
         self.imu = []
         self.node.create_subscription(Float64, 'stim/applied_pulse_width',
@@ -39,33 +33,22 @@ class Rig:
         self.node.create_subscription(Imu, 'imu/data_raw', self.imu.append,
                                       qos_profile_sensor_data)
         self.pub = self.node.create_publisher(Float64, 'stim/pulse_width', 10)
-        assert self.node.wait_for_bridge(20)
         self.wait(lambda: len(self.imu) > 5, 20, 'IMU samples')
 
-    def start_bridge(self, bridge_args):
-        bridge = self.procs.start('bridge', ['stim_bridge', '--ros-args', '-p',
-                                             f'port:={self.link}', *bridge_args])
-        bridge.wait_for('configure: ok')
-        return bridge
-
     def wait(self, predicate, timeout, what):
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            assert time.monotonic() < deadline, f'timed out waiting for {what}'
-            time.sleep(0.01)
+        wait_until(predicate, timeout, what)
 
     def stream(self, value, seconds, period=0.02):
+        """Publish ``value`` on stim/pulse_width every ``period`` s for ``seconds`` (a writer)."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             self.pub.publish(Float64(data=float(value)))
             time.sleep(period)
 
     def events_now(self):
-        time.sleep(0.15)  # the device flushes its log every 50 ms
-        return realtime.read_event_log(self.events)
-
-    def close(self):
-        self.op.close()
+        """Return the device's event log once it holds everything up to this moment."""
+        super().events_now()
+        return realtime.read_event_log(self.log.path)
 
 
 @pytest.fixture
@@ -119,9 +102,10 @@ def test_bridge_timeout_sends_zero_and_disarms_before_the_device_watchdog(rig):
     assert r.node.arm(True)[0]
     r.stream(150.0, 0.5)
     r.wait(lambda: 'no pulse-width command' in r.bridge.output(), 5, 'bridge timeout')
-    events = r.events_now()
-    last_cmd = max(e['t_us'] for e in events['command'] if e['msg'] == 'SET_PULSE_WIDTH'
-                   and e['value'] > 0)
+    r.events_now()  # every command up to the timeout is in the log
+    last_cmd = max(e['t_us'] for e in r.log.commands('SET_PULSE_WIDTH') if e['value'] > 0)
+    r.log.wait_past(last_cmd + 100_000 + 20_000 + 20_000)  # the bound below, device clock
+    events = realtime.read_event_log(r.log.path)
     t, pw = _delivered(events)
     reaction = realtime.time_to_zero_us(t, pw, last_cmd)
     assert reaction is not None and reaction <= 100_000 + 20_000 + 20_000, reaction
@@ -132,11 +116,12 @@ def test_bridge_timeout_sends_zero_and_disarms_before_the_device_watchdog(rig):
 def test_stop_latches_until_explicit_arm(rig):
     r = rig()
     assert r.node.arm(True)[0]
-    threading.Thread(target=r.stream, args=(180.0, 1.0), daemon=True).start()
-    time.sleep(0.4)
+    writer = threading.Thread(target=r.stream, args=(180.0, 1.0), daemon=True)
+    writer.start()
+    r.wait(lambda: 180 in set(r.log.pulses()[1]), 5, 'a delivered 180 us pulse')
     ok, text = r.node.stop()
     assert ok, text
-    time.sleep(0.6)
+    writer.join(timeout=5)  # the writer goes on commanding 180 us after the stop, then ends
     events = r.events_now()
     stop_t = [e['t_us'] for e in events['command'] if e['msg'] == 'STOP'][0]
     t, pw = _delivered(events)
@@ -182,15 +167,15 @@ def test_device_watchdog_when_the_bridge_is_killed(rig):
     r = rig()
     assert r.node.arm(True)[0]
     r.stream(160.0, 0.4)
-    r.bridge.kill9()
-    time.sleep(0.4)
+    killed_us = r.kill(r.bridge)
+    r.log.wait_past(killed_us + 400_000)  # past the watchdog (100 ms) and a pulse
     events = r.events_now()
     last_cmd = max(e['t_us'] for e in events['command'] if e['msg'] == 'SET_PULSE_WIDTH')
     t, pw = _delivered(events)
     reaction = realtime.time_to_zero_us(t, pw, last_cmd)
     assert reaction is not None and reaction <= 100_000 + 20_000, reaction
     assert events['state'][-1]['fault'] == 'WATCHDOG'
-    r.bridge = r.start_bridge(())
-    time.sleep(1.0)
+    r.start('stim_bridge')
+    r.log.wait_past(r.clock.latest(time.monotonic()) + 1_000_000)  # 1 s with the new bridge
     t2, pw2 = _delivered(r.events_now())
     assert all(p == 0 for p in pw2[t2 > last_cmd + 200_000])
