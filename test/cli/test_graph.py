@@ -81,7 +81,7 @@ def test_end_all_interrupts_everything_and_kills_what_ignores_sigint(tmp_path):
         "import time\ntry:\n    print('up', flush=True); time.sleep(30)\n"
         "except KeyboardInterrupt:\n    print('interrupted', flush=True)"))
     stubborn = graph.start('stubborn', _script(
-        "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+        'import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); '
         "print('up', flush=True); time.sleep(30)"))
     polite.wait_for('up', 10)
     stubborn.wait_for('up', 10)
