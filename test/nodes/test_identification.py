@@ -10,8 +10,9 @@ and publishes ``wrist/angle`` (0.5 deg per us of pulse width while armed),
 
 import threading
 import time
-from typing import Callable, List, Tuple
+from typing import List, Tuple
 
+from harness.waiting import wait_until
 import numpy as np
 import pytest
 import rclpy
@@ -132,16 +133,6 @@ def bridge_factory(ros_env):
             bridge.destroy_node()
         rclpy.try_shutdown(context=context)
         thread.join(timeout=5.0)
-
-
-def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None:
-    """Poll ``condition`` (an event in another process or thread) until it holds."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f'timed out after {timeout} s waiting for {what}')
 
 
 def _session_bag(tmp_path):

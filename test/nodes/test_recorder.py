@@ -3,8 +3,8 @@
 """The recorder node as a process: topics published here end up in an MCAP bag."""
 
 import threading
-import time
 
+from harness.waiting import wait_until
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -68,15 +68,6 @@ def source(ros_env):
         thread.join(timeout=5.0)
 
 
-def _wait(condition, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f'timed out after {timeout} s waiting for {what}')
-
-
 def _listed_messages(bag) -> int:
     meta = bag / 'metadata.yaml'
     if not meta.exists():
@@ -89,8 +80,8 @@ def _start(procs, source, bag):
     proc = procs.start('recorder', ['recorder', '--ros-args', '-p', f'output:={bag}',
                                     '-p', TOPICS, '-p', 'split_s:=1.0'])
     proc.wait_for('recording 5 topics', timeout=30)
-    _wait(lambda: all(source.count_subscribers(t) >= 1 for t in source.pubs), 20,
-          'the recorder to subscribe')
+    wait_until(lambda: all(source.count_subscribers(t) >= 1 for t in source.pubs), 20,
+               'the recorder to subscribe')
     source.running = True
     return proc
 
@@ -100,7 +91,7 @@ def test_recorded_topics_read_back_with_rosbags_after_sigint(procs, source, tmp_
     bag = tmp_path / 'rec'
     proc = _start(procs, source, bag)
     proc.wait_for('command topics .* drive the stimulator', timeout=5)
-    _wait(lambda: _listed_messages(bag) >= 250, 20, 'a closed file in metadata.yaml')
+    wait_until(lambda: _listed_messages(bag) >= 250, 20, 'a closed file in metadata.yaml')
     proc.interrupt()
     assert proc.wait_exit(timeout=20) == 0, proc.output()[-2000:]
     assert 'Traceback' not in proc.output()
@@ -129,7 +120,7 @@ def test_recorded_topics_read_back_with_rosbags_after_sigint(procs, source, tmp_
 def test_sigkill_keeps_every_closed_file_readable(procs, source, tmp_path):
     bag = tmp_path / 'rec'
     proc = _start(procs, source, bag)
-    _wait(lambda: _listed_messages(bag) >= 250, 20, 'a closed file in metadata.yaml')
+    wait_until(lambda: _listed_messages(bag) >= 250, 20, 'a closed file in metadata.yaml')
     proc.kill9()
     listed = _listed_messages(bag)
     with AnyReader([bag]) as reader:
