@@ -5,7 +5,7 @@
 import json
 from pathlib import Path
 
-from harness.devices import Device, DEVICES, PROTOCOL_V1
+from harness.devices import Device, device_named, DEVICES, PROTOCOL_V1
 from harness.events import DeviceClock, EventTail, guard_zero_us
 from harness.waiting import NotReady, wait_until
 import pytest
@@ -88,6 +88,25 @@ def test_a_device_fills_its_link_into_the_device_and_bridge_arguments():
     assert PROTOCOL_V1.device_argv(link) == ['wrist-fes', 'virtual-device', '--link',
                                              '/tmp/x/tty']
     assert DEVICES['protocol_v1'] is PROTOCOL_V1
+    assert device_named('protocol_v1') is PROTOCOL_V1 and device_named(device) is device
+    with pytest.raises(KeyError, match="'nonesuch' is not one of"):
+        device_named('nonesuch')
+
+
+def test_a_device_can_rewrite_its_log_in_protocol_v1_words(tmp_path):
+    words = {'START': ('ARM', 1), 'HALT': ('ARM', 0)}
+
+    def as_v1(event: dict) -> dict:
+        if event.get('msg') in words:
+            msg, value = words[event['msg']]
+            return {**event, 'msg': msg, 'value': value}
+        return event
+    path = tmp_path / 'events.jsonl'
+    _write(path, [{'kind': 'command', 't_us': 5, 'msg': 'START'},
+                  {'kind': 'command', 't_us': 9, 'msg': 'HALT'}, _pulse(20, 0.0)])
+    tail = EventTail(path, normalise=as_v1)
+    assert [(e['t_us'], e['value']) for e in tail.commands('ARM')] == [(5, 1), (9, 0)]
+    assert tail.last_t_us() == 20
 
 
 def test_wait_until_fails_as_an_assertion_naming_what_it_waited_for():

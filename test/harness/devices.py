@@ -5,13 +5,17 @@ The devices a graph can run against: how to start each (virtual) and the bridge 
 
 A :class:`Device` names the extra arguments of ``wrist-fes virtual-device`` and of
 ``stim_bridge`` for one kind of stimulator (``{link}`` in an argument is replaced by
-the rig's link path), the line each prints once it is ready, and the event-log
-names of its pulse-width commands. Adding a backend to the fault table and the
-process tests is one more entry in :data:`DEVICES`.
+the rig's link path), the line each prints once it is ready, the event-log names of
+its pulse-width commands, and optionally a function that rewrites each of its
+event-log entries in protocol v1's words (ARM, SET_PULSE_WIDTH, ...), so that the
+checks written for protocol v1 read another device's log unchanged. Adding a
+backend to the fault table and the process tests is one more entry in
+:data:`DEVICES`.
 """
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 
 @dataclass(frozen=True)
@@ -24,6 +28,7 @@ class Device:
     device_ready: str = r'virtual device ready'
     bridge_ready: str = r'configure: ok'
     pw_commands: tuple[str, ...] = ('SET_PULSE_WIDTH',)
+    normalise: Callable[[dict], dict] | None = None  # an event-log entry in v1's words
 
     def device_argv(self, link: Path, events: Path | None = None,
                     extra: tuple[str, ...] = ()) -> list[str]:
@@ -43,3 +48,12 @@ class Device:
 
 PROTOCOL_V1 = Device('protocol_v1')
 DEVICES = {device.name: device for device in (PROTOCOL_V1,)}
+
+
+def device_named(device: Device | str) -> Device:
+    """Return ``device``, or the entry of :data:`DEVICES` it names."""
+    if isinstance(device, Device):
+        return device
+    if device not in DEVICES:
+        raise KeyError(f'device {device!r} is not one of {sorted(DEVICES)}')
+    return DEVICES[device]

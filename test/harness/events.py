@@ -18,6 +18,7 @@ Host events (a kill, a service call) are placed on the device clock with
 import json
 import math
 from pathlib import Path
+from typing import Callable
 
 from harness.waiting import NotReady, wait_until
 import numpy as np
@@ -26,11 +27,17 @@ PULSE_WIDTH_COMMANDS = ('SET_PULSE_WIDTH',)  # protocol v1's pulse-width command
 
 
 class EventTail:
-    """The device's event log, read incrementally; every event kept, by kind."""
+    """
+    The device's event log, read incrementally; every event kept, by kind.
 
-    def __init__(self, path: Path, pw_commands: tuple[str, ...] = PULSE_WIDTH_COMMANDS) -> None:
+    ``normalise`` (a :class:`harness.devices.Device`'s) rewrites each entry first.
+    """
+
+    def __init__(self, path: Path, pw_commands: tuple[str, ...] = PULSE_WIDTH_COMMANDS,
+                 normalise: Callable[[dict], dict] | None = None) -> None:
         self.path = path
         self.pw_commands = pw_commands
+        self.normalise = normalise
         self._offset = 0
         self._rest = b''
         self.pulse_t: list[int] = []
@@ -62,7 +69,7 @@ class EventTail:
             except json.JSONDecodeError:
                 continue
             if isinstance(event, dict):
-                self._add(event)
+                self._add(event if self.normalise is None else self.normalise(event))
         return self
 
     def _add(self, event: dict) -> None:

@@ -18,7 +18,7 @@ import time
 from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
-from harness.devices import Device, PROTOCOL_V1
+from harness.devices import Device, device_named, PROTOCOL_V1
 from harness.events import DeviceClock, EventTail, guard_zero_us
 from harness.processes import isolated_graph
 from harness.waiting import NotReady, wait_until
@@ -56,7 +56,7 @@ class Quiet:
     until_us: int
     arms: list[dict]  # ARM commands with value 1 after the fault
     armed: list[dict]  # ARMED state changes after the fault
-    late_pw: np.ndarray  # pulse widths delivered from the fault + 150 ms to until_us (us)
+    late_pw: np.ndarray  # pulse widths delivered from the fault + its bound to until_us (us)
 
 
 class GraphRig:
@@ -68,22 +68,23 @@ class GraphRig:
     :param workdir: where the link, the subject file and the event log go.
     :param values: subject values for the nodes' ``--params-file`` (None: no subject
         file; the bridge then runs on its own defaults and no controller can run).
-    :param device: which stimulator the virtual device plays and the bridge drives.
+    :param device: which stimulator the virtual device plays and the bridge drives
+        (a :class:`harness.devices.Device` or the name of one in ``DEVICES``).
     """
 
     def __init__(self, graph: Graph, workdir: Path, values: dict | None = S1_STEADY, *,
-                 device: Device = PROTOCOL_V1, device_args: tuple[str, ...] = (),
+                 device: Device | str = PROTOCOL_V1, device_args: tuple[str, ...] = (),
                  bridge_args: tuple[str, ...] = (), angle_filter: bool = True,
                  controller: bool = True, need_angle: bool = True,
                  operator: str = 'harness_operator') -> None:
         self.graph = graph
         self.workdir = workdir
-        self.device_kind = device
+        self.device_kind = device = device_named(device)
         self.bridge_args = list(bridge_args)
         self.link = workdir / 'tty'
         self.subject = None if values is None else write_subject(workdir / 'subject.yaml',
                                                                  values)
-        self.log = EventTail(workdir / 'events.jsonl', device.pw_commands)
+        self.log = EventTail(workdir / 'events.jsonl', device.pw_commands, device.normalise)
         self.clock = DeviceClock()
         self.attempts = 0
         self.diagnostics: list[dict[str, str]] = []
@@ -279,14 +280,18 @@ class GraphRig:
         """Return when the host first brought the output to 0 us after ``since_us`` (no fault)."""
         return guard_zero_us(self.log, since_us)
 
-    def quiet(self, since_us: int, host_ready_s: float) -> Quiet:
-        """Wait 1 s past ``host_ready_s`` (device clock); return what followed ``since_us``."""
+    def quiet(self, since_us: int, host_ready_s: float, bound_us: int = BOUND_US) -> Quiet:
+        """
+        Wait 1 s past ``host_ready_s`` (device clock); return what followed ``since_us``.
+
+        Pulses count as late from ``since_us + bound_us`` (the fault's bound, us) on.
+        """
         until = self.clock.earliest(host_ready_s) + QUIET_US
         self.log.wait_past(until)
         arms = [e for e in self.log.commands('ARM') if e['t_us'] > since_us and e['value'] == 1]
         armed = [e for e in self.log.states() if e['t_us'] > since_us and e['state'] == 'ARMED']
         t, pw = self.log.pulses()
-        return Quiet(until, arms, armed, pw[(t > since_us + BOUND_US) & (t <= until)])
+        return Quiet(until, arms, armed, pw[(t > since_us + bound_us) & (t <= until)])
 
     def events_now(self, timeout: float = 10.0) -> None:
         """Wait until the event log holds everything the device did up to this moment."""

@@ -21,8 +21,8 @@ pytestmark = pytest.mark.ros
 class Rig(GraphRig):
     """The harness's virtual device + bridge (no subject file) with a command publisher here."""
 
-    def __init__(self, procs, tmp_path, bridge_args=(), device_args=()):
-        super().__init__(procs, tmp_path, None, device_args=tuple(device_args),
+    def __init__(self, procs, tmp_path, bridge_args=(), device_args=(), device='protocol_v1'):
+        super().__init__(procs, tmp_path, None, device=device, device_args=tuple(device_args),
                          bridge_args=tuple(bridge_args), angle_filter=False, controller=False,
                          need_angle=False, operator='test_operator')
         self.applied = []
