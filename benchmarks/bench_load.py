@@ -25,11 +25,19 @@ from pathlib import Path
 import subprocess
 import sys
 import tempfile
+import time
 from typing import Dict, List
 
+import _harness_path  # noqa: F401 (test/ on sys.path: the shared harness)
+from harness.rig import GraphRig, S1_STEADY, TRACKING_CONTROL
 import numpy as np
 
+from wrist_fes.sim import realtime
+
 PERIOD_S = 0.02
+REFERENCES = (30.0, 45.0, 20.0, 40.0, 25.0, 50.0)
+NODE_PRIORITY = 10  # the nodes' default realtime_priority (wrist_fes.nodes.runtime)
+DEVICE_PRIORITY = 20  # the virtual device's default (it stands for a microcontroller)
 BURNER = 'while True: pass'
 PROBE = r"""
 import sys, time
@@ -93,16 +101,120 @@ def part1(seconds: float) -> None:
     print()
 
 
+def _rig_class(priority: int) -> type:
+    """Return a GraphRig whose nodes and device run at ``priority`` (0: all normal)."""
+    node_args = ('-p', f'realtime_priority:={priority}')
+
+    class PriorityRig(GraphRig):
+        def start(self, name, wait=True, extra=()):
+            if name in ('stim_bridge', 'angle_filter', 'wiener_pid'):
+                extra = (*extra, *node_args)
+            return super().start(name, wait, extra)
+    return PriorityRig
+
+
+def _trips(rig: GraphRig, start_us: int, stop_us: int) -> Dict[str, int]:
+    """Count the unrequested disarms in [start_us, stop_us] by the layer that acted."""
+    rig.log.update()
+    counts = {'watchdog': 0, 'disarm': 0, 'other': 0}
+    for event in rig.log.states():
+        if start_us <= event['t_us'] <= stop_us and event['state'] == 'DISARMED':
+            reason = event.get('reason', '')
+            key = reason if reason in counts else 'other'
+            counts[key] += 1
+    return counts
+
+
+def run_graph(root: Path, label: str, load: int, priority: int,
+              seconds: float) -> Dict[str, float]:
+    """Track a changing reference for ``seconds`` with ``load`` competitors; return figures."""
+    device_priority = DEVICE_PRIORITY if priority else 0
+    rig = _rig_class(priority).isolated(
+        root / label, {**S1_STEADY, **TRACKING_CONTROL},
+        device_args=('--realtime-priority', str(device_priority)))
+    burners: List[subprocess.Popen] = []
+    try:
+        rig.stimulate(reference=REFERENCES[0], steady=False)
+        burners = start_burners(load)
+        start_us = rig.log.update().last_t_us()
+        end = time.monotonic() + seconds
+        k, rearms = 1, 0
+        next_ref = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            if time.monotonic() >= next_ref:
+                rig.node.reference(REFERENCES[k % len(REFERENCES)])
+                k += 1
+                next_ref += 10.0
+            if not rig.log.update().armed():  # a trip: re-arm as an operator would
+                rearms += 1
+                rig.stimulate(reference=REFERENCES[(k - 1) % len(REFERENCES)], steady=False)
+            time.sleep(0.2)
+        stop_us = rig.log.update().last_t_us()
+        rig.node.arm(False)
+    finally:
+        stop(burners)
+        rig.stop()
+    commands = rig.log.pw_command_times_us()
+    commands = commands[(commands >= start_us) & (commands <= stop_us)]
+    samples, _ = rig.log.samples()
+    samples = samples[(samples >= start_us) & (samples <= stop_us)]
+    periods = realtime.period_stats(commands)
+    latency = realtime.latency_stats(samples, commands)
+    trips = _trips(rig, start_us, stop_us)
+    return {'minutes': seconds / 60.0, 'periods': float(periods.count),
+            'missed': float(periods.missed), 'period_p99_ms': periods.p99_s * 1e3,
+            'period_max_ms': periods.max_s * 1e3, 'latency_p50_ms': latency.p50_s * 1e3,
+            'latency_p99_ms': latency.p99_s * 1e3, 'watchdog_trips': float(trips['watchdog']),
+            'host_disarms': float(trips['disarm']), 'other_trips': float(trips['other']),
+            'rearms': float(rearms)}
+
+
+GRAPH_ROWS = (('minutes', 'tracking (min)', 1), ('periods', 'control periods (device clock)', 0),
+              ('missed', 'missed periods (> 30 ms)', 0),
+              ('period_p99_ms', 'period p99 (ms)', 2), ('period_max_ms', 'period max (ms)', 1),
+              ('latency_p50_ms', 'latency sample -> command p50 (ms)', 2),
+              ('latency_p99_ms', 'latency sample -> command p99 (ms)', 2),
+              ('watchdog_trips', 'device watchdog trips', 0),
+              ('host_disarms', 'host disarms (bridge timeout, controller guard)', 0),
+              ('other_trips', 'other unrequested disarms', 0),
+              ('rearms', 're-arms needed', 0))
+
+
+def part2(root: Path, minutes: float, baseline_minutes: float) -> None:
+    """Run the graph in three conditions and print them side by side."""
+    conditions = (('2 CPU-bound, realtime_priority 10', 2, NODE_PRIORITY, minutes),
+                  ('no competitors, realtime_priority 10', 0, NODE_PRIORITY, minutes),
+                  ('2 CPU-bound, realtime_priority 0 (before)', 2, 0, baseline_minutes))
+    results = []
+    for i, (label, load, priority, m) in enumerate(conditions):
+        if m <= 0:
+            continue
+        results.append((label, run_graph(root, f'graph_{i}', load, priority, m * 60.0)))
+        print(f'  {label}: {results[-1][1]}', flush=True)
+    print('\n## Part 2: the closed-loop graph (virtual S1, reference changing every 10 s)\n')
+    print('| figure | ' + ' | '.join(label for label, _ in results) + ' |')
+    print('|---|' + '---|' * len(results))
+    for key, text, digits in GRAPH_ROWS:
+        print(f'| {text} | ' + ' | '.join(f'{r[key]:.{digits}f}' for _, r in results) + ' |')
+    print()
+
+
 def main(argv=None) -> int:
     """Run the parts and print the tables."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--probe-seconds', type=float, default=60.0)
-    parser.add_argument('--graph-minutes', type=float, default=0.0)
+    parser.add_argument('--graph-minutes', type=float, default=30.0,
+                        help='minutes of tracking per real-time condition (0: part 1 only)')
+    parser.add_argument('--baseline-minutes', type=float, default=5.0,
+                        help='minutes of the normal-priority baseline under load')
     args = parser.parse_args(argv)
     root = Path(tempfile.mkdtemp(prefix='bench_load_'))
     print(f'bench_load: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start; '
           f'logs in {root}\n', flush=True)
-    part1(args.probe_seconds)
+    if args.probe_seconds > 0:
+        part1(args.probe_seconds)
+    if args.graph_minutes > 0:
+        part2(root, args.graph_minutes, args.baseline_minutes)
     return 0
 
 
