@@ -106,6 +106,7 @@ def _rig_class(priority: int) -> type:
     node_args = ('-p', f'realtime_priority:={priority}')
 
     class PriorityRig(GraphRig):
+
         def start(self, name, wait=True, extra=()):
             if name in ('stim_bridge', 'angle_filter', 'wiener_pid'):
                 extra = (*extra, *node_args)
