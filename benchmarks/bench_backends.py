@@ -34,8 +34,8 @@ import tempfile
 import time
 from typing import Dict, List
 
-import bench_safety
-from bench_safety import Rig, SUBJECT, TRACKING_CONTROL
+import _harness_path  # noqa: F401 (test/ on sys.path: the shared harness)
+from harness.rig import GraphRig, S1_STEADY, TRACKING_CONTROL
 import numpy as np
 
 from wrist_fes.control import tracking
@@ -79,8 +79,8 @@ def delivery_rehastim2(events: Dict[str, List[dict]], window: tuple) -> tuple:
 
 def run_once(root: Path, backend: str, rep: int, seconds: float) -> Dict[str, float]:
     """Track for ``seconds`` through ``backend``; return the figures."""
-    bench_safety.DEVICE['name'] = backend
-    rig = Rig(root, f'{backend}_{rep}', values={**SUBJECT, **TRACKING_CONTROL})
+    rig = GraphRig.isolated(root / f'{backend}_{rep}', {**S1_STEADY, **TRACKING_CONTROL},
+                            device=backend, operator='bench_backends_operator')
     refs = []
     rearms = 0
     try:
@@ -102,7 +102,7 @@ def run_once(root: Path, backend: str, rep: int, seconds: float) -> Dict[str, fl
         armed = rig.log.armed()
         rig.node.arm(False)
     finally:
-        rig.close()
+        rig.stop()
     events = realtime.read_event_log(rig.log.path)
     window = (start_us, stop_us)
     delivery = delivery_rehastim2 if backend == 'rehastim2' else delivery_v1
