@@ -58,7 +58,7 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     *(_FILTER[name] for name in CONFIG_FIELDS),
     ParamSpec('imu_topic', 'str', doc='sensor_msgs/Imu input: from stim_bridge or from any ROS '
               'IMU driver (m/s^2, rad/s, header stamp = sample time); set the axes and signs '
-              'for its convention (docs/angle_filter.md)', default='imu/data_raw'),
+              'for its convention (docs/angle_filter.md)', default=topics.IMU.name),
     ParamSpec('nominal_rate_hz', 'float', 1.0, 1000.0, 'Hz', 'nominal IMU rate; a gap of '
               'more than 5 periods re-initialises from the accelerometer', default=100.0),
     ParamSpec('calibration_s', 'float', 0.0, 60.0, 's', 'seconds at rest for gyro bias + '
