@@ -1,7 +1,7 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
 """
-The Wiener-inverse nonlinear PID of the paper's Fig. 3, and its guard.
+The Wiener-inverse nonlinear PID of the paper's Fig. 3.
 
 The paper's structure: the inverse F^-1 of the subject's sigmoid (Eq. 2) is applied to
 the reference y_d and to the measured angle y, so the PID acts on the error in the
@@ -36,7 +36,8 @@ What a real controller needs beyond the paper, all here:
 * a NaN or infinite input gives 0 us and a reset, never an exception or a NaN.
 
 ``mode='plain'`` skips the inverse (PID on degrees; gains in us per deg): the
-baseline of the benchmark. :class:`Guard` decides when the output must be 0.
+baseline of the benchmark. :mod:`wrist_fes.control.guard` decides when the output must
+be 0 and :mod:`wrist_fes.control.loop` runs the controller at the control rate.
 """
 
 from bisect import bisect_left
@@ -373,111 +374,3 @@ class WienerPid:
         self._stepped = True
         return ControlStep(reference, measured_deg, x_ref, x_meas, terms.error, terms.p,
                            terms.i, terms.d, ff, output, terms.saturated)
-
-
-@dataclass(frozen=True)
-class GuardStatus:
-    """
-    The guard's verdict: may the controller run, and if not, why (for log and diagnostics).
-
-    ``cause`` is the condition present now ('' if none); ``reason`` is why the
-    output is 0, which after the cause cleared is "waiting for a new reference".
-    """
-
-    active: bool
-    reason: str
-    cause: str
-
-
-NO_ANGLE = 'no angle received yet'
-NOT_ARMED = 'stimulator not armed'
-NO_REFERENCE = 'no reference yet'
-WAIT_CAUSES = (NO_ANGLE, NOT_ARMED, NO_REFERENCE)
-
-
-class Guard:
-    """
-    Decides when the output must be 0 us and when control may resume.
-
-    Causes (first one present wins): no angle received yet, stale feedback (newest
-    angle older than the timeout), a non-finite angle, angle above the safety
-    limit, not armed, no reference yet. Once a cause appears the guard latches and
-    resumes only on a reference message that arrives after the cause began (for
-    the waiting causes: no angle yet, not armed, no reference) or after it cleared
-    (for the faults: stale feedback, bad or excessive angle). So after a disarm
-    the controller resumes on the next arm plus a reference, in either order (the
-    bridge's ``stim/armed`` and the operator's reference travel on different
-    topics); after a fault a reference sent while the fault lasted does not count.
-    Every finite reference message counts as new (the node drops non-finite ones).
-
-    :param feedback_timeout_s: largest allowed angle age (s), > 0.
-    :param angle_max_deg: flexion above this stops stimulation (deg).
-    """
-
-    def __init__(self, feedback_timeout_s: float, angle_max_deg: float) -> None:
-        """Start latched on "no reference yet"."""
-        for name, value in (('feedback_timeout_s', feedback_timeout_s),
-                            ('angle_max_deg', angle_max_deg)):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ConfigError(f'{name}={value!r} is out of range: allowed a finite '
-                                  'number > 0')
-        self.feedback_timeout_s = float(feedback_timeout_s)
-        self.angle_max_deg = float(angle_max_deg)
-        self._references = 0
-        self._references_at_cause = 0
-        self._latched = NO_REFERENCE
-        self._waiting = True  # the latched cause is a waiting cause, not a fault
-
-    @property
-    def references_received(self) -> int:
-        """Return how many reference messages arrived."""
-        return self._references
-
-    def reference_received(self) -> None:
-        """Record the arrival of a (finite) reference message."""
-        self._references += 1
-
-    def cause(self, now_s: float, angle_deg: Optional[float], angle_time_s: Optional[float],
-              armed: bool) -> str:
-        """Return the first cause present now, '' if none (see the class docstring)."""
-        if angle_deg is None or angle_time_s is None:
-            return NO_ANGLE
-        age = now_s - angle_time_s
-        if not age <= self.feedback_timeout_s:
-            return (f'feedback stale: newest angle is {age:.3f} s old (timeout '
-                    f'{self.feedback_timeout_s:.3f} s)')
-        if not math.isfinite(angle_deg):
-            return f'angle {angle_deg!r} deg is not finite'
-        if angle_deg > self.angle_max_deg:
-            return (f'angle {angle_deg:.1f} deg above the safety limit '
-                    f'safety.angle_max_deg={self.angle_max_deg:g} deg')
-        if not armed:
-            return NOT_ARMED
-        if self._references == 0:
-            return NO_REFERENCE
-        return ''
-
-    def check(self, now_s: float, angle_deg: Optional[float], angle_time_s: Optional[float],
-              armed: bool) -> GuardStatus:
-        """
-        Return the verdict now; latch on a cause, release on a later reference.
-
-        :param now_s: the node's steady clock (s).
-        :param angle_deg: newest measured angle (deg) or None.
-        :param angle_time_s: when it arrived, same clock (s), or None.
-        :param armed: the bridge reports armed.
-        """
-        cause = self.cause(now_s, angle_deg, angle_time_s, armed)
-        if cause:
-            waiting = cause in WAIT_CAUSES
-            if not waiting or not (self._latched and self._waiting):
-                self._references_at_cause = self._references
-            self._latched, self._waiting = cause, waiting
-            return GuardStatus(False, cause, cause)
-        if self._latched:
-            if self._references > self._references_at_cause:
-                self._latched = ''
-            else:
-                return GuardStatus(False, f'waiting for a new reference after: {self._latched}',
-                                   '')
-        return GuardStatus(True, '', '')

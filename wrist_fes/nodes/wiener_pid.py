@@ -17,21 +17,12 @@ reliable, depth 10, volatile), ``wiener_pid/state`` (std_msgs/Float64MultiArray;
 ``layout.dim[0].label`` lists :data:`STATE_FIELDS` in order) and ``diagnostics``
 (1 Hz: guard state and reason).
 
-Timing: the controller steps when a new ``wrist/angle`` arrives, decimated to the
-50 Hz control rate: the angle comes at 100 Hz and a step runs on every sample that
-arrives at least 15 ms (steady clock) after the previous step, so each command
-follows its sample at once (the latency budget is IMU sample -> command). A 50 Hz
-timer is the guard: when no step ran in the last 30 ms (the feedback stopped) it
-asks the guard, and if the angle is older than ``safety.feedback_timeout_s`` it
-publishes 0 us with the reason, every period. ``stim/pulse_width`` is published
-from these two places only, at 50 Hz.
-
-Guards (each gives 0 us, an integrator reset, a log line and the diagnostics
-reason): no angle yet, stale angle, non-finite angle, angle above
-``safety.angle_max_deg``, bridge not armed, no reference yet. Control resumes only
-on a reference message after the cause began (not armed, no reference, no angle
-yet) or after it cleared (stale or excessive angle). A NaN/inf reference is
-rejected; one outside [0, angle_max] is clamped with a warning.
+Timing, guards, the oscillation guard and the output check are
+:class:`wrist_fes.control.loop.ControlLoop` (pure, time-injected; its docstring
+states the rules): this node feeds it the messages and a 50 Hz timer on the steady
+clock, publishes the :class:`~wrist_fes.control.loop.Command` it returns, prints
+its log lines and asks ``stim/arm`` to disarm when it says so.
+``stim/pulse_width`` is published from the angle callback and the timer only.
 
 Parameters are declared from :data:`wrist_fes.storage.subject.SCHEMA` (the subject
 file's dotted keys). ``control.*`` (kp, ki, kd, n, feedforward, slew_us_per_s, offset_us)
@@ -45,11 +36,9 @@ Shutdown (SIGINT, SIGTERM, errors) publishes 0 us before anything else.
 
 import array
 from dataclasses import replace
-import math
-import re
 import signal
 import sys
-from typing import Any, Dict, Optional
+from typing import Any, Dict
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
@@ -63,32 +52,27 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import SetBool
 
+from wrist_fes.control.guard import Guard
+from wrist_fes.control.loop import Command, CONTROL_PERIOD_S, ControlLoop, Level, Note
+from wrist_fes.control.loop import STATE_FIELDS
+from wrist_fes.control.oscillation import OscillationSettings
 from wrist_fes.control.pid import PidGains
-from wrist_fes.control.wiener_pid import ControlStep, Guard, WAIT_CAUSES, WienerPid
-from wrist_fes.control.wiener_pid import WienerPidConfig
+from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
 from wrist_fes.errors import ConfigError, WristFesError
 from wrist_fes.model.wiener import WienerModel
 from wrist_fes.nodes import conversions
 from wrist_fes.nodes.spinning import spin_until_shutdown
 from wrist_fes.storage.subject import check_value, SCHEMA, SCHEMA_BY_NAME, subject_from_parameters
 
-CONTROL_PERIOD_S = 0.02  # the paper's sample time: 50 Hz
-MIN_STEP_INTERVAL_S = 0.015  # step on the first angle at least this long after the last step
-GUARD_SILENCE_S = 0.03  # the timer acts when no step ran for this long
-MAX_DT_S = 0.1  # a longer gap since the last step restarts with the nominal period
-STATE_FIELDS = ('reference_deg', 'measurement_deg', 'x_ref', 'x_meas', 'error', 'p', 'i', 'd',
-                'feedforward_us', 'output_us', 'angle_age_s')
 LIVE_KEYS = ('control.kp', 'control.ki', 'control.kd', 'control.n', 'control.feedforward',
              'control.slew_us_per_s', 'control.offset_us')
 EXIT_CONFIG = 2
+DIAGNOSTIC_LEVELS = {Level.INFO: 'OK', Level.WARN: 'WARN', Level.ERROR: 'ERROR'}
 
 
 def _plain(value: Any) -> Any:
     """Return a parameter value with arrays as lists (rclpy may give array.array)."""
     return list(value) if isinstance(value, (array.array, tuple)) else value
-
-
-_NUMBERS = re.compile(r'[-+]?\d+(\.\d+)?')
 
 
 class WienerPidNode(Node):
@@ -104,20 +88,11 @@ class WienerPidNode(Node):
         self._values = self._declare_parameters()
         subject = subject_from_parameters(self._values, where='wiener_pid parameters')
         self._values = dict(subject.values)
-        self._model = WienerModel.from_subject(subject)
-        self._controller = WienerPid(WienerPidConfig.from_subject(subject), self._model)
-        self._guard = Guard(subject['safety.feedback_timeout_s'],
-                            subject['safety.angle_max_deg'])
+        model = WienerModel.from_subject(subject)
+        controller = WienerPid(WienerPidConfig.from_subject(subject), model)
+        guard = Guard(subject['safety.feedback_timeout_s'], subject['safety.angle_max_deg'])
+        self._loop = ControlLoop(controller, guard, OscillationSettings.from_values(subject))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._reference: Optional[float] = None
-        self._angle: Optional[float] = None
-        self._angle_t: Optional[float] = None
-        self._armed = False
-        self._last_step_t: Optional[float] = None
-        self._was_active = False
-        self._reason = ''
-        self._last: Optional[ControlStep] = None
-        self._steps = 0
         self._pw_pub = self.create_publisher(Float64, 'stim/pulse_width', 10)
         self._state_pub = self.create_publisher(Float64MultiArray, 'wiener_pid/state', 10)
         self._diag_pub = self.create_publisher(conversions.DiagnosticArray, 'diagnostics', 10)
@@ -128,12 +103,13 @@ class WienerPidNode(Node):
         self.create_timer(CONTROL_PERIOD_S, self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        g = self._controller.config.gains
+        config = controller.config
+        g = config.gains
         self.get_logger().info(
-            f'wiener_pid for {subject["subject.id"]}: mode {self._controller.config.mode}, '
+            f'wiener_pid for {subject["subject.id"]}: mode {config.mode}, '
             f'kp {g.kp:g}, ki {g.ki:g}, kd {g.kd:g}, '
-            f'N {g.n:g}, feedforward {self._controller.config.feedforward}, offset '
-            f'{self._controller.config.offset_us:g} us, pw_max '
+            f'N {g.n:g}, feedforward {config.feedforward}, offset '
+            f'{config.offset_us:g} us, pw_max '
             f'{subject["stimulation.pw_max_us"]:g} us, angle_max '
             f'{subject["safety.angle_max_deg"]:g} deg, feedback timeout '
             f'{subject["safety.feedback_timeout_s"]:g} s; 0 us until armed and a reference')
@@ -166,7 +142,7 @@ class WienerPidNode(Node):
             checked = {name: check_value(SCHEMA_BY_NAME[name], value, 'parameter set')
                        for name, value in changes.items()}
             values = {**self._values, **checked}
-            config = replace(self._controller.config,
+            config = replace(self._loop.controller.config,
                              gains=PidGains(values['control.kp'], values['control.ki'],
                                             values['control.kd'], values['control.n']),
                              feedforward=values['control.feedforward'],
@@ -174,7 +150,7 @@ class WienerPidNode(Node):
                              offset_us=values['control.offset_us'])
         except (ConfigError, TypeError) as err:
             return SetParametersResult(successful=False, reason=str(err))
-        self._controller.reconfigure(config)
+        self._loop.reconfigure(config)
         self._values = values
         if checked:
             self.get_logger().info(f'parameters changed (bumpless): {checked}')
@@ -186,93 +162,43 @@ class WienerPidNode(Node):
         return self._steady.now().nanoseconds * 1e-9
 
     def _on_reference(self, msg: Float64) -> None:
-        value = conversions.finite_or_none(msg)
-        if value is None:
-            self.get_logger().warning(f'reference {msg.data!r} deg rejected: allowed finite 0 '
-                                      f'to safety.angle_max_deg={self._guard.angle_max_deg:g}')
-            return
-        clamped = self._controller.clamp_reference(value)
-        if clamped != value:
-            self.get_logger().warning(f'reference {value:g} deg clamped to {clamped:g} deg '
-                                      f'(allowed 0 to {self._guard.angle_max_deg:g})')
-        self._reference = clamped
-        self._guard.reference_received()
+        notice = self._loop.on_reference(float(msg.data))
+        if notice.warning:
+            self.get_logger().warning(notice.warning)
 
     def _on_armed(self, msg: Bool) -> None:
-        self._armed = bool(msg.data)
+        self._loop.on_armed(bool(msg.data))
 
     def _on_angle(self, msg: Float64) -> None:
-        now = self._now()
-        self._angle, self._angle_t = float(msg.data), now
-        if self._last_step_t is None or now - self._last_step_t >= MIN_STEP_INTERVAL_S:
-            self._step(now)
-
-    # ------------------------------------------------------------------ control
-
-    def _step(self, now: float) -> None:
-        """Run one control step on the newest angle and publish the command."""
-        status = self._guard.check(now, self._angle, self._angle_t, self._armed)
-        reference = math.nan if self._reference is None else self._reference
-        measured = math.nan if self._angle is None else self._angle
-        if status.active:
-            dt = CONTROL_PERIOD_S
-            if self._was_active and self._last_step_t is not None:
-                elapsed = now - self._last_step_t
-                dt = elapsed if 0.0 < elapsed <= MAX_DT_S else CONTROL_PERIOD_S
-            step = self._controller.update(reference, measured, dt)
-        else:
-            step = self._controller.hold(reference, measured, status.reason)
-        self._last_step_t = now
-        self._was_active = status.active
-        self._publish(step, now, status.reason or step.reason, status.cause)
+        self._publish(self._loop.on_angle(self._now(), float(msg.data)))
 
     def _on_timer(self) -> None:
-        """Guard: without a recent step (no angles), publish 0 us once the angle is stale."""
-        now = self._now()
-        if self._last_step_t is not None and now - self._last_step_t <= GUARD_SILENCE_S:
-            return
-        status = self._guard.check(now, self._angle, self._angle_t, self._armed)
-        if status.active:
-            return  # the angle is late but within the timeout: the next sample steps
-        self._was_active = False
-        step = self._controller.hold(math.nan if self._reference is None else self._reference,
-                                     math.nan if self._angle is None else self._angle,
-                                     status.reason)
-        self._publish(step, now, status.reason, status.cause)
+        self._publish(self._loop.on_timer(self._now()))
 
-    def _publish(self, step: ControlStep, now: float, reason: str, cause: str) -> None:
-        output = step.output_us
-        if not (math.isfinite(output) and 0.0 <= output <= self._controller.config.pw_max_us):
-            output = 0.0  # unreachable by construction; never command it
-        self._pw_pub.publish(conversions.float64_msg(output))
-        age = math.nan if self._angle_t is None else now - self._angle_t
-        self._state_pub.publish(conversions.labelled_array_msg(STATE_FIELDS, (
-            step.reference_deg, step.measurement_deg, step.x_ref, step.x_meas, step.error,
-            step.p, step.i, step.d, step.feedforward_us, output, age)))
-        self._last = step
-        self._steps += 1
-        self._log_reason(reason, cause)
+    # ------------------------------------------------------------------ outputs
 
-    def _log_reason(self, reason: str, cause: str) -> None:
-        # Log (and disarm) once per kind of reason: the numbers in it (the angle's age,
-        # the angle) change every period, the kind does not.
-        same_kind = _NUMBERS.sub('#', reason) == _NUMBERS.sub('#', self._reason)
-        self._reason = reason
-        if same_kind:
+    def _publish(self, command: Command | None) -> None:
+        if command is None:
             return
+        self._pw_pub.publish(conversions.float64_msg(command.pulse_width_us))
+        self._state_pub.publish(conversions.labelled_array_msg(STATE_FIELDS, command.state))
+        for note in command.notes:
+            self._log(note)
+        if command.disarm:
+            self._request_disarm(command.reason)
+
+    def _log(self, note: Note) -> None:
+        # one call site per severity: rclpy refuses a severity change at one call site
         logger = self.get_logger()
-        if not reason:
-            logger.info(f'control running: reference {self._reference:g} deg')
-        elif cause and cause not in WAIT_CAUSES:
-            logger.error(f'0 us: {reason}')
-            self._request_disarm(reason)
+        if note.level is Level.ERROR:
+            logger.error(note.text)
+        elif note.level is Level.WARN:
+            logger.warning(note.text)
         else:
-            logger.info(f'0 us: {reason}')
+            logger.info(note.text)
 
     def _request_disarm(self, reason: str) -> None:
-        """After a fault (stale or over-limit angle), also ask the bridge to disarm."""
-        if not self._armed:
-            return
+        """After a fault (stale or over-limit angle, oscillation), ask the bridge to disarm."""
         if not self._arm_client.service_is_ready():
             self.get_logger().error(f'cannot disarm after "{reason}": stim/arm not available')
             return
@@ -292,32 +218,12 @@ class WienerPidNode(Node):
         self.publish_zero()
         super().destroy_node()
 
-    # ------------------------------------------------------------------ diagnostics
-
     def _publish_diagnostics(self) -> None:
-        now = self._now()
-        cause = self._guard.cause(now, self._angle, self._angle_t, self._armed)
-        if not self._reason:
-            level, message = 'OK', 'control running'
-        elif cause and cause not in WAIT_CAUSES:
-            level, message = 'ERROR', f'0 us: {self._reason}'
-        else:
-            level, message = 'WARN', f'0 us: {self._reason}'
-        g = self._controller.config.gains
-        last = self._last
-        values = {
-            'reason': self._reason or 'none', 'armed': self._armed,
-            'reference_deg': 'none' if self._reference is None else f'{self._reference:.2f}',
-            'angle_deg': 'none' if self._angle is None else f'{self._angle:.2f}',
-            'angle_age_s': 'none' if self._angle_t is None else f'{now - self._angle_t:.3f}',
-            'output_us': 'none' if last is None else f'{last.output_us:.1f}',
-            'steps': self._steps, 'kp': g.kp, 'ki': g.ki, 'kd': g.kd, 'n': g.n,
-            'feedforward': self._controller.config.feedforward,
-            'offset_us': self._controller.config.offset_us,
-        }
+        status = self._loop.diagnostics(self._now())
         self._diag_pub.publish(conversions.diagnostic_array_msg(
             self.get_clock().now().to_msg(),
-            [('wiener_pid: controller', 'stim/pulse_width', level, message, values)]))
+            [('wiener_pid: controller', 'stim/pulse_width', DIAGNOSTIC_LEVELS[status.level],
+              status.message, status.values)]))
 
 
 def main(args=None) -> int:

@@ -89,6 +89,21 @@ SCHEMA: Tuple[Key, ...] = (
         'dead-zone offset: pulse width added under the PID while the reference is above 0 '
         'deg (recruitment threshold compensation; needs feedforward false, below pw_max)',
         required=False, default=0.0),
+    Key('oscillation.window_s', 'float', 0.5, 20.0, 's',
+        'oscillation guard window: sign changes and error growth are counted within it',
+        required=False, default=3.0),
+    Key('oscillation.amplitude_deg', 'float', 0.2, 20.0, 'deg',
+        'oscillation guard band: an error sign change counts from beyond +-this to beyond '
+        'the other side', required=False, default=1.5),
+    Key('oscillation.sign_changes', 'int', 2, 20, 'count',
+        'error sign changes within the window that make an oscillation',
+        required=False, default=4),
+    Key('oscillation.growth_deg', 'float', 1.0, 60.0, 'deg',
+        'rise of |error| within the window at a constant reference that makes a growing '
+        'error', required=False, default=8.0),
+    Key('oscillation.gain_factor', 'float', 0.1, 0.9, '-',
+        'first event: every PID gain times this; a later event stops stimulation',
+        required=False, default=0.5),
 )
 SCHEMA_BY_NAME: Dict[str, Key] = {k.name: k for k in SCHEMA}
 
