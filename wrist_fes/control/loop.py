@@ -38,8 +38,8 @@ from wrist_fes.control.guard import Cause, Guard, GuardStatus
 from wrist_fes.control.oscillation import Action, OscillationGuard, OscillationSettings
 from wrist_fes.control.pid import PidGains
 from wrist_fes.control.wiener_pid import ControlStep, WienerPid, WienerPidConfig
+from wrist_fes.hardware import CONTROL_PERIOD_S
 
-CONTROL_PERIOD_S = 0.02  # the paper's sample time: 50 Hz
 MIN_STEP_INTERVAL_S = 0.015  # step on the first angle at least this long after the last step
 GUARD_SILENCE_S = 0.03  # the timer acts when no step ran for this long
 MAX_DT_S = 0.1  # a longer gap since the last step restarts with the nominal period

@@ -53,12 +53,13 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import SetBool
 
 from wrist_fes.control.guard import Guard
-from wrist_fes.control.loop import Command, CONTROL_PERIOD_S, ControlLoop, Level, Note
+from wrist_fes.control.loop import Command, ControlLoop, Level, Note
 from wrist_fes.control.loop import STATE_FIELDS
 from wrist_fes.control.oscillation import OscillationSettings
 from wrist_fes.control.pid import PidGains
 from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
 from wrist_fes.errors import ConfigError, WristFesError
+from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.model.wiener import WienerModel
 from wrist_fes.nodes import conversions
 from wrist_fes.nodes.spinning import spin_until_shutdown

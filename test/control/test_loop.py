@@ -7,10 +7,11 @@ import math
 import pytest
 
 from wrist_fes.control.guard import Cause, Guard
-from wrist_fes.control.loop import CONTROL_PERIOD_S, ControlLoop, Level, STATE_FIELDS
+from wrist_fes.control.loop import ControlLoop, Level, STATE_FIELDS
 from wrist_fes.control.oscillation import OscillationSettings
 from wrist_fes.control.pid import PidGains
 from wrist_fes.control.wiener_pid import ControlStep, WienerPid, WienerPidConfig
+from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.model.wiener import WienerModel
 
 MODEL = WienerModel.paper('S1')
