@@ -17,7 +17,7 @@ trial-to-trial variation, noise, the MPU6050; the complementary filter in the
 loop): a ramp identification session is simulated and fitted
 (wrist_fes.identification.fit, the kept structure), the controllers are tuned
 on the identified model by the same tuner (robust: muscle-like surrogates,
-:func:`wrist_fes.control.tuner.robust_variants`), then run on a fresh person of the
+:func:`wrist_fes.control.plants.robust_variants`), then run on a fresh person of the
 same subject (seed + 1): 5 trials x 10 s per reference (30 deg first, then 50
 deg), 0 us and 10 s rest between trials, a controller reset at each trial (the
 node resets on disarm). Controllers: the Wiener-inverse PID with feedforward (the
@@ -48,7 +48,8 @@ import numpy as np
 
 from wrist_fes.control.tracking import ReferenceSummary, SS_NOTE, summarize_by_reference
 from wrist_fes.control.tracking import TrackingMetrics, trial_metrics
-from wrist_fes.control.tuner import NOMINAL, robust_variants, time_optimal_settling_s, tune
+from wrist_fes.control.plants import NOMINAL, robust_variants
+from wrist_fes.control.tuner import time_optimal_settling_s, tune
 from wrist_fes.control.tuner import TuneResult
 from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
 from wrist_fes.estimation.complementary import FilterConfig, FilterState, update

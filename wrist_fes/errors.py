@@ -53,3 +53,21 @@ class BagError(WristFesError):
 
 class ControlError(WristFesError, ValueError):
     """A controller is stepped with an invalid time step or a non-finite input."""
+
+
+class TuningError(WristFesError):
+    """
+    No controller design met the tuning constraints.
+
+    ``fallback`` holds a conservative design that meets stricter margins (a slow
+    integral-only law), for a caller that chooses to use it knowingly.
+    """
+
+    def __init__(self, message: str, fallback: object = None) -> None:
+        """Keep the message and the conservative fallback design."""
+        super().__init__(message)
+        self.fallback = fallback
+
+
+class UnverifiedGainsError(ConfigError):
+    """A subject file's gains were not verified on the person by the tuning check."""

@@ -9,6 +9,7 @@ The test process plays the rest of the graph: it publishes ``wrist/angle`` (100 
 """
 
 import math
+from pathlib import Path
 import time
 from typing import Callable, List, Optional, Tuple
 
@@ -20,8 +21,10 @@ import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
+from wrist_fes.control.verification import fingerprint, verified
 from wrist_fes.storage.subject import paper_subject, write_subject
 
+REPO = Path(__file__).resolve().parents[2]
 S1 = paper_subject('S1')
 PW_MAX = S1['stimulation.pw_max_us']
 
@@ -107,9 +110,11 @@ def bench(rclpy_nodes):
     return rclpy_nodes[-1]
 
 
-def _start(procs, tmp_path, values=S1):
-    path = write_subject(tmp_path / 'S1.yaml', values)
-    proc = procs.start('wiener_pid', ['wiener_pid', '--ros-args', '--params-file', str(path)])
+def _start(procs, tmp_path, values=S1, check_mode=False):
+    path = write_subject(tmp_path / 'S1.yaml', values if check_mode else verified(values))
+    extra = ['-p', 'check_mode:=true'] if check_mode else []
+    proc = procs.start('wiener_pid', ['wiener_pid', '--ros-args', '--params-file', str(path),
+                                      *extra])
     proc.wait_for(r'wiener_pid for paper_S1')
     return proc
 
@@ -181,7 +186,8 @@ def test_over_angle_and_disarm_give_zero(procs, tmp_path, bench):
 
 @pytest.mark.ros
 def test_parameter_set_validates_live_gains(procs, tmp_path, bench):
-    _start(procs, tmp_path)
+    proc = _start(procs, tmp_path, check_mode=True)  # live gain changes: check mode only
+    assert 'check mode: these gains are not verified' in proc.wait_for('check mode').string
     _connected(bench)
     refused = bench.set_parameter('control.kp', -1.0)
     assert not refused.successful and 'control.kp' in refused.reason
@@ -223,3 +229,30 @@ def test_bad_subject_values_are_refused_at_start(procs, tmp_path, change, key):
     assert code != 0
     assert key in proc.output()
     assert 'no stimulation sent' in proc.output()
+
+
+@pytest.mark.ros
+def test_live_gain_changes_are_refused_outside_check_mode(procs, tmp_path, bench):
+    _start(procs, tmp_path)
+    _connected(bench)
+    refused = bench.set_parameter('control.kp', 0.2)
+    assert not refused.successful and 'verified on the person' in refused.reason
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('case', ['shipped', 'never verified', 'edited after the check'])
+def test_unverified_gains_are_refused_with_what_to_run(procs, tmp_path, case):
+    if case == 'shipped':
+        path = REPO / 'config' / 'paper_S1.yaml'
+    elif case == 'never verified':
+        path = write_subject(tmp_path / 'S1.yaml', S1)
+    else:
+        stamped = verified(S1)
+        path = write_subject(tmp_path / 'S1.yaml', {**stamped, 'control.kp': 0.9})
+        assert stamped['control.verified'] == fingerprint(S1)
+    proc = procs.start('wiener_pid', ['wiener_pid', '--ros-args', '--params-file', str(path)])
+    assert proc.wait_exit(timeout=30) == 2
+    out = proc.output()
+    assert 'closed-loop control refused' in out and 'wrist-fes check' in out
+    assert ('changed since' in out) == (case == 'edited after the check')
+    assert 'no stimulation sent' in out

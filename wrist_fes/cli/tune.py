@@ -20,7 +20,7 @@ Wiener-inverse PID (feedforward as the file sets it); ``--mode plain`` only the
 plain PID. By default the cost is evaluated on muscle-like surrogates of the
 model (its static curve first, its time constant split into two lags, 60 ms
 and 120 ms of electromechanical delay, 15 % less and 15 % more gain:
-:func:`~wrist_fes.control.tuner.robust_variants`), because a ramp-identified model
+:func:`~wrist_fes.control.plants.robust_variants`), because a ramp-identified model
 does not predict step responses on a person; ``--nominal`` tunes on the model
 alone, as the paper did.
 """
@@ -41,7 +41,7 @@ from ruamel.yaml import YAML
 from wrist_fes.cli.arguments import int_at_least
 from wrist_fes.control.pid import PidGains
 from wrist_fes.control.tracking import SS_NOTE, TrackingMetrics
-from wrist_fes.control.tuner import NOMINAL, robust_variants, simulate_step
+from wrist_fes.control.plants import NOMINAL, robust_variants, simulate_step
 from wrist_fes.control.tuner import time_optimal_settling_s, tune, TuneResult
 from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
 from wrist_fes.errors import ConfigError

@@ -1,51 +1,77 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
 """
-Gain tuning on an identified Wiener model, as the paper did in Simulink.
+Gain tuning on an identified model, with an overshoot limit and robustness margins.
 
 The paper tuned (Kp, Ki, Kd, N) on the identified model "to optimize for the
 least root mean squared error between the desired and measured angles". Here the
 closed loop runs step by step at the model's sample time (0.02 s) with the real
-controller core (:class:`WienerPid`) and the model's equations (:class:`FastPlant`,
-checked against :meth:`WienerModel.simulate`), far faster than real time, for
-steps (6 s by default) to each reference (30 and 50 deg) from rest. The cost of
-one step is::
+controller core (:class:`WienerPid`) and the plants of
+:mod:`wrist_fes.control.plants`, far faster than real time, for steps (6 s by
+default) to each reference (30 and 50 deg) from rest. The cost of one step is::
 
     RMSE(r - y) over the trial (deg) + w_os * overshoot (%) + w_settle * settling (s)
         + w_ss * RMSE over the second half of the trial (deg)
 
 (an unsettled trial counts as settling at the trial's end, plus a penalty),
-averaged over the references and over the plants (:class:`PlantVariant`): the
-model itself (:data:`NOMINAL`, as the paper), or muscle-like surrogates of it
-with delay and gain errors (:func:`robust_variants`), optionally with
-measurement noise (a fixed seed, so the cost is deterministic). It is
-minimised with Nelder-Mead from three starting points in a normalised,
-logarithmic gain space: kp = k / K (K the loop's DC gain in the PID's domain),
-Ti = kp / ki, Td = kd / kp, N; the gains are clipped to the subject schema's ranges.
-A law without feedforward may also tune its dead-zone offset (``offset=True``): a
+averaged over the references and over the cost plants (``variants``).
+
+**Constraints** (:class:`Constraints`; a design that violates one is rejected):
+
+* overshoot of the 10 s steps on the nominal plant (the identified model, or the
+  identified step dynamics when the subject file has them) <= 2 %;
+* over every plant of the uncertainty set (the nominal plant and every variant:
+  :func:`~wrist_fes.control.plants.robust_variants`, the prior corners of
+  :func:`~wrist_fes.control.plants.prior_variants` or, with identified dynamics,
+  :func:`~wrist_fes.control.plants.dynamics_variants`), linearised at each
+  reference's operating point (:mod:`wrist_fes.control.margins`): gain margin
+  >= 2 (6 dB), phase margin >= 45 deg, delay margin >= 40 ms (the real-time
+  graph's transport and jitter, on top of the delays the set already holds).
+
+The search minimises cost + 50 x the sum of the relative violations with
+Nelder-Mead from four starting points in a normalised, logarithmic gain space:
+kp = k / K (K the loop's DC gain in the PID's domain), Ti = kp / ki,
+Td = kd / kp, N; the gains are clipped to the subject schema's ranges. A law
+without feedforward may also tune its dead-zone offset (``offset=True``): a
 fifth coordinate, the offset as a fraction in [0, 1] of the model's recruitment
-threshold (:meth:`WienerModel.threshold_us`), searched with the gains.
+threshold (:meth:`WienerModel.threshold_us`). If the best design still violates
+a constraint, its gains are scaled down (x0.8 per try, at most 7 tries: x0.21); a
+design found that way is ``status='detuned'``. If none meets the constraints,
+:func:`tune` raises :class:`~wrist_fes.errors.TuningError` naming the violated
+constraints, with a conservative fallback attached: integral action only (no
+P, no D, no offset, no feedforward), its gain the largest that meets stricter
+margins (gain margin 3, phase margin 60 deg, delay margin 100 ms, or the caller's
+if stricter). Every result
+says which constraint bound (:attr:`DesignCheck.binding`: the smallest relative
+slack).
 
 :func:`time_optimal_settling_s` gives the bound no controller can beat under a
 pulse-width limit: full stimulation until the angle enters the 5 % band.
 """
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 import math
 import time
-from typing import Optional, Sequence, Tuple
+from typing import Sequence
 
 import numpy as np
 from scipy.optimize import minimize
 
+from wrist_fes.control.margins import linearise, loop_margins, Margins, PlantResponse
 from wrist_fes.control.pid import PidGains
-from wrist_fes.control.tracking import TrackingMetrics, trial_metrics
+from wrist_fes.control.plants import ClosedLoopRun, NOMINAL, PlantVariant, simulate_step
+from wrist_fes.control.tracking import TrackingMetrics
 from wrist_fes.control.wiener_pid import MODES, WienerPid, WienerPidConfig
-from wrist_fes.errors import ConfigError
-from wrist_fes.model.wiener import INPUT_SCALE_US, PW_HARD_MAX_US, WienerModel
+from wrist_fes.errors import ConfigError, TuningError
+from wrist_fes.hardware import PW_HARD_MAX_US
+from wrist_fes.model.wiener import WienerModel
 from wrist_fes.storage.subject import SCHEMA_BY_NAME
 
 TD_ZERO_S = 1e-4  # a derivative time below this is written as kd = 0
+PENALTY = 50.0  # cost per unit of relative constraint violation
+DETUNE_FACTOR = 0.8
+DETUNE_TRIES = 7  # down to x0.21: a slower design is no longer the tuned one
+OPERATING_FRACTIONS = (1.0 / 3.0, 2.0 / 3.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -63,221 +89,123 @@ class CostWeights:
     unsettled_penalty: float = 20.0
 
 
-@dataclass(frozen=True, eq=False)
-class ClosedLoopRun:
-    """A simulated step: times (s), true angle (deg) and pulse width (us) per sample."""
+@dataclass(frozen=True)
+class Constraints:
+    """
+    What a design must meet (module docstring); the stated values of the tuner.
 
-    t_s: np.ndarray = field(repr=False)
-    reference_deg: float
-    angle_deg: np.ndarray = field(repr=False)
-    pw_us: np.ndarray = field(repr=False)
+    :param overshoot_pct: largest predicted overshoot on the nominal plant (%).
+    :param gain_margin: smallest gain margin over the uncertainty set (ratio; 2 = 6 dB).
+    :param phase_margin_deg: smallest phase margin over the set (deg).
+    :param delay_margin_s: smallest delay margin over the set (s).
+    """
 
-    def metrics(self) -> TrackingMetrics:
-        """Return the tracking metrics of this step (measured on the true angle)."""
-        return trial_metrics(self.t_s, self.reference_deg, self.angle_deg, step_time_s=0.0,
-                             start_deg=float(self.angle_deg[0]))
+    overshoot_pct: float = 2.0
+    gain_margin: float = 2.0
+    phase_margin_deg: float = 45.0
+    delay_margin_s: float = 0.04
+
+    def __post_init__(self) -> None:
+        """Check every limit is finite and positive (gain margin > 1)."""
+        for name in ('overshoot_pct', 'phase_margin_deg', 'delay_margin_s'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f'{name}={value!r} is out of range: allowed a finite '
+                                  'number > 0')
+        if not (math.isfinite(self.gain_margin) and self.gain_margin > 1.0):
+            raise ConfigError(f'gain_margin={self.gain_margin!r} is out of range: allowed > 1')
 
 
-STRUCTURES = ('model', 'static_first')
+DEFAULT_CONSTRAINTS = Constraints()
+FALLBACK_CONSTRAINTS = Constraints(overshoot_pct=2.0, gain_margin=3.0, phase_margin_deg=60.0,
+                                   delay_margin_s=0.1)
 
 
 @dataclass(frozen=True)
-class PlantVariant:
+class ConstraintValue:
     """
-    One plant the gains must handle: the model, or a variant of it.
+    One constraint of a design: its worst value, the limit, where, and the slack.
 
-    ``structure='model'`` is the identified model as it is. ``'static_first'``
-    keeps its static curve (the ramp data pin it down) but puts the whole
-    nonlinearity before the linear dynamics (normalised to DC gain 1): a
-    Hammerstein surrogate. Slow ramps cannot tell where the nonlinearity sits;
-    a Wiener model with a steep sigmoid answers a step from rest only after the
-    linear block has charged, while a muscle (recruitment, then activation and
-    mechanics) answers at once. ``extra_delay_samples`` adds pure command delay
-    (electromechanical delay, the filter, transport); ``gain_scale`` multiplies
-    the angle the plant gives (a weaker muscle: fatigue, identification error);
-    ``extra_lag_s`` adds a first-order lag on the angle (s), the second pole of
-    activation plus limb mechanics that a first-order model lacks (the step
-    response of a muscle is S-shaped); ``time_scale`` scales the time constants
-    of the linear block (0.5: twice as fast), so that with ``extra_lag_s`` the
-    same response time can be split into two lags.
+    ``slack`` is relative (>= 0: met): (value - limit) / limit for the margins
+    (in dB for the gain margin), (limit - value) / limit for the overshoot.
     """
 
-    structure: str = 'model'
-    extra_delay_samples: int = 0
-    gain_scale: float = 1.0
-    extra_lag_s: float = 0.0
-    time_scale: float = 1.0
+    name: str
+    value: float
+    limit: float
+    unit: str
+    where: str
+    slack: float
 
-    def __post_init__(self) -> None:
-        """Check the structure name, delay >= 0 and gain > 0."""
-        if self.structure not in STRUCTURES:
-            raise ConfigError(f'structure={self.structure!r} is unknown: allowed '
-                              + ', '.join(STRUCTURES))
-        if isinstance(self.extra_delay_samples, bool) or not isinstance(
-                self.extra_delay_samples, int) or self.extra_delay_samples < 0:
-            raise ConfigError(f'extra_delay_samples={self.extra_delay_samples!r} is out of '
-                              'range: allowed an integer >= 0 samples')
-        if not (math.isfinite(self.gain_scale) and self.gain_scale > 0.0):
-            raise ConfigError(f'gain_scale={self.gain_scale!r} is out of range: allowed > 0')
-        if not (math.isfinite(self.time_scale) and self.time_scale > 0.0):
-            raise ConfigError(f'time_scale={self.time_scale!r} is out of range: allowed > 0')
-        if not (math.isfinite(self.extra_lag_s) and self.extra_lag_s >= 0.0):
-            raise ConfigError(f'extra_lag_s={self.extra_lag_s!r} is out of range: allowed '
-                              '>= 0 s')
+    @property
+    def ok(self) -> bool:
+        """Return True if the constraint is met."""
+        return self.slack >= 0.0
+
+    def text(self) -> str:
+        """Return e.g. 'phase margin 38.2 deg < 45 deg (late, weak at 50 deg)'."""
+        relation = ('<=' if self.name == 'overshoot' else '>=') if self.ok else (
+            '>' if self.name == 'overshoot' else '<')
+        return (f'{self.name} {self.value:.3g} {self.unit} {relation} {self.limit:g} '
+                f'{self.unit} ({self.where})')
 
 
-NOMINAL = (PlantVariant(),)
-EMD_SAMPLES = 3  # electromechanical delay of stimulated muscle, ~60 ms at 50 Hz
+@dataclass(frozen=True)
+class MarginRow:
+    """The margins of one plant at one reference's operating point."""
+
+    plant: str
+    reference_deg: float
+    margins: Margins
 
 
-def robust_variants(model: WienerModel) -> Tuple[PlantVariant, ...]:
+@dataclass(frozen=True)
+class DesignCheck:
+    """Every constraint of one design, worst case first found, and the margins table."""
+
+    constraints: tuple[ConstraintValue, ...]
+    margins: tuple[MarginRow, ...]
+
+    @property
+    def ok(self) -> bool:
+        """Return True if every constraint is met."""
+        return all(c.ok for c in self.constraints)
+
+    @property
+    def binding(self) -> ConstraintValue:
+        """Return the constraint with the smallest relative slack (the one that bound)."""
+        return min(self.constraints, key=lambda c: c.slack)
+
+    def violated(self) -> tuple[ConstraintValue, ...]:
+        """Return the constraints not met."""
+        return tuple(c for c in self.constraints if not c.ok)
+
+    def penalty(self) -> float:
+        """Return the sum of the relative violations (0 when every constraint is met)."""
+        return sum(-c.slack for c in self.constraints if not c.ok)
+
+
+@dataclass(frozen=True)
+class TuneResult:
     """
-    Return the plants the gains must handle on a person, built from ``model``.
+    The tuned gains, the cost, the predicted metrics on the nominal plant and the check.
 
-    Ramp identification pins down the static curve (to within the ramps'
-    hysteresis, fatigue and trial-to-trial variation) and the time scale, not the
-    step dynamics (a steep identified sigmoid makes a step from rest wait for the
-    linear block to charge; a muscle answers at once). So the robust set is
-    muscle-like surrogates: the model's static curve first, then its time
-    constant split into two equal lags (activation, then limb mechanics), after
-    an electromechanical delay of 3 samples (60 ms); the same with twice the
-    delay (fatigue lengthens it; a real-time graph adds transport) and 15 % less
-    gain (fatigue), and with twice the delay and 15 % more gain (a static curve
-    identified too low).
-    """
-    tau_s = model.linear.time_constant_samples * model.sample_time_s
-    muscle = PlantVariant('static_first', EMD_SAMPLES, 1.0, 0.5 * tau_s, 0.5)
-    slow = replace(muscle, extra_delay_samples=2 * EMD_SAMPLES)
-    return (muscle, replace(slow, gain_scale=0.85), replace(slow, gain_scale=1.15))
-
-
-def _scaled_poles(f: Sequence[float], time_scale: float) -> Tuple[float, ...]:
-    """Return F(z) coefficients (f1, f2, ...) with every pole p moved to p^(1 / time_scale)."""
-    if time_scale == 1.0:
-        return tuple(float(v) for v in f)
-    poles = np.roots(np.concatenate([[1.0], -np.asarray(f, dtype=float)]))
-    moved = [p ** (1.0 / time_scale) if p.imag == 0.0 and p.real >= 0.0 else
-             abs(p) ** (1.0 / time_scale) * np.exp(1j * np.angle(p) / time_scale)
-             for p in poles.astype(complex)]
-    return tuple(float(v) for v in -np.real(np.poly(moved))[1:])
-
-
-class FastPlant:
-    """
-    A :class:`PlantVariant` of the model, stepped with plain floats.
-
-    ``structure='model'`` runs the same equations as :meth:`WienerModel.step` (the
-    test suite checks it against :meth:`WienerModel.simulate`). Tuning runs the
-    closed loop hundreds of thousands of samples; numpy's scalar overhead would
-    dominate.
-
-    :param model: the Wiener model.
-    :param variant: which plant (see :class:`PlantVariant`).
+    ``status``: 'met' (the search's best design meets every constraint), 'detuned'
+    (its gains were scaled down to meet them) or 'fallback' (the conservative
+    integral-only design of a :class:`~wrist_fes.errors.TuningError`).
     """
 
-    def __init__(self, model: WienerModel, variant: PlantVariant = PlantVariant()) -> None:
-        """Start at rest (u = 0)."""
-        lin = model.linear
-        self._static_first = variant.structure == 'static_first'
-        self._f = _scaled_poles(lin.f, variant.time_scale)
-        scale = variant.gain_scale
-        # static_first: y_lin = B/F (S(u)) / dc, S the (gain-scaled) static curve
-        # keep the DC gain of B/F when the poles move (time_scale)
-        dc_ratio = (1.0 - sum(self._f)) / (1.0 - sum(lin.f))
-        self._b = tuple(b * dc_ratio / (lin.dc_gain if self._static_first else 1.0)
-                        for b in lin.b)
-        self._scale = scale
-        self._dc = lin.dc_gain
-        self._lag = 1 + lin.delay_samples
-        self._identity = model.is_identity_input
-        self._c = tuple(model.input_gain)
-        sig = model.sigmoid
-        self._a, self._sb, self._x0 = sig.a_deg, sig.b, sig.x0
-        rest = self._angle(0.0) if self._static_first else 0.0  # x and input at u = 0
-        self._x = [rest] * len(self._f)
-        self._v = [rest] * (self._lag + len(self._b) - 1)
-        self._pending = [0.0] * variant.extra_delay_samples
-        self._lag_pole = (math.exp(-model.sample_time_s / variant.extra_lag_s)
-                          if variant.extra_lag_s > 0.0 else 0.0)
-        self._y = self._raw_angle()
-
-    def _input(self, u: float) -> float:
-        if self._identity:
-            return u
-        s = u / INPUT_SCALE_US
-        acc = 0.0
-        for c in reversed(self._c):
-            acc = acc * s + c
-        return INPUT_SCALE_US * s * acc
-
-    def _angle(self, x: float) -> float:
-        z = (x - self._x0) / self._sb
-        if z >= 0.0:
-            return self._a / (1.0 + math.exp(-z))
-        e = math.exp(z)
-        return self._a * e / (1.0 + e)
-
-    def _raw_angle(self) -> float:
-        return self._scale * (self._x[0] if self._static_first else self._angle(self._x[0]))
-
-    def angle(self) -> float:
-        """Return the current angle y[k] (deg)."""
-        return self._y
-
-    def step(self, u_us: float) -> float:
-        """Apply u[k] (us, after any extra delay); return y[k + 1] (deg)."""
-        if self._pending:
-            self._pending.append(u_us)
-            u_us = self._pending.pop(0)
-        v = self._input(u_us)
-        if self._static_first:
-            v = self._angle(self._dc * v)
-        hist = self._v
-        hist.insert(0, v)
-        hist.pop()
-        past = hist[self._lag - 1:]
-        x_next = sum(f * x for f, x in zip(self._f, self._x)) + \
-            sum(b * w for b, w in zip(self._b, past))
-        self._x.insert(0, x_next)
-        self._x.pop()
-        pole = self._lag_pole
-        self._y = pole * self._y + (1.0 - pole) * self._raw_angle()
-        return self._y
-
-
-def simulate_step(model: WienerModel, controller: WienerPid, reference_deg: float,
-                  duration_s: float = 10.0, variant: PlantVariant = PlantVariant(),
-                  noise_deg: Optional[np.ndarray] = None) -> ClosedLoopRun:
-    """
-    Run a closed-loop step from rest at the model's sample time.
-
-    At sample k the controller sees y[k] (+ noise[k]) and chooses u[k]; the plant
-    (a :class:`PlantVariant` of the model) gives y[k + 1].
-
-    :param model: the model the plant is built from.
-    :param controller: a controller at rest (it is not reset here).
-    :param reference_deg: the step's reference (deg).
-    :param duration_s: trial length (s).
-    :param variant: the plant variant (default: the model itself).
-    :param noise_deg: measurement noise per sample (deg), length >= the sample count.
-    """
-    dt = model.sample_time_s
-    n = int(round(duration_s / dt))
-    if noise_deg is not None and len(noise_deg) < n:
-        raise ConfigError(f'noise_deg holds {len(noise_deg)} samples: allowed >= {n}')
-    plant = FastPlant(model, variant)
-    y = plant.angle()
-    angles = [y]
-    pws = []
-    for k in range(n):
-        seen = y if noise_deg is None else y + float(noise_deg[k])
-        u = controller.update(reference_deg, seen, dt).output_us
-        pws.append(u)
-        y = plant.step(u)
-        angles.append(y)
-    pws.append(pws[-1] if pws else 0.0)
-    t = np.arange(n + 1) * dt
-    return ClosedLoopRun(t, float(reference_deg), np.asarray(angles), np.asarray(pws))
+    gains: PidGains
+    mode: str
+    feedforward: bool
+    cost: float
+    metrics: tuple[TrackingMetrics, ...]
+    evaluations: int
+    elapsed_s: float
+    offset_us: float = 0.0
+    check: DesignCheck | None = None
+    status: str = 'met'
+    detune: float = 1.0
 
 
 def time_optimal_settling_s(model: WienerModel, reference_deg: float,
@@ -306,20 +234,6 @@ def time_optimal_settling_s(model: WienerModel, reference_deg: float,
     return float((k - 1 + (edge - y[k - 1]) / (y[k] - y[k - 1])) * dt)
 
 
-@dataclass(frozen=True)
-class TuneResult:
-    """The tuned gains, the cost, and the predicted metrics on the nominal model."""
-
-    gains: PidGains
-    mode: str
-    feedforward: bool
-    cost: float
-    metrics: Tuple[TrackingMetrics, ...]
-    evaluations: int
-    elapsed_s: float
-    offset_us: float = 0.0
-
-
 def loop_gain(model: WienerModel, references: Sequence[float], mode: str) -> float:
     """
     Return the DC gain K of the plant seen by the PID (linear-block units or deg per us).
@@ -346,11 +260,105 @@ def _bounds() -> dict:
             for name in ('control.kp', 'control.ki', 'control.kd', 'control.n')}
 
 
+def _name(variant: PlantVariant) -> str:
+    return variant.label or variant.describe()
+
+
+class Checker:
+    """
+    Checks designs against :class:`Constraints` on one model, law and uncertainty set.
+
+    The plants' frequency responses are computed once (:func:`linearise`); each
+    design then costs one loop evaluation per plant and reference, and one
+    simulated step per reference on the nominal plant.
+
+    :param model: the identified model.
+    :param base: the law (mode, feedforward, limits); its gains are replaced.
+    :param references: the operating points and step references (deg).
+    :param nominal: the nominal plant (overshoot).
+    :param uncertainty: the plants the margins must hold on (the nominal is added).
+    :param constraints: the limits.
+    """
+
+    def __init__(self, model: WienerModel, base: WienerPidConfig, references: Sequence[float],
+                 nominal: PlantVariant, uncertainty: Sequence[PlantVariant],
+                 constraints: Constraints = DEFAULT_CONSTRAINTS) -> None:
+        """Linearise every plant of the set at every reference."""
+        self.model, self.base, self.references = model, base, tuple(references)
+        self.nominal, self.constraints = nominal, constraints
+        plants = [nominal] + [v for v in uncertainty if v != nominal]
+        self.responses: list[PlantResponse] = []
+        self.unreachable: list[str] = []
+        self.operating_points = operating_angles(self.references)
+        for variant in plants:
+            for ref in self.operating_points:
+                try:
+                    self.responses.append(linearise(model, variant, ref, base.mode,
+                                                    base.margin_deg))
+                except ConfigError:
+                    self.unreachable.append(f'{_name(variant)} at {ref:g} deg')
+        if not self.responses:
+            raise ConfigError('no plant of the uncertainty set reaches the references '
+                              f'{self.references!r} deg')
+
+    def run(self, config: WienerPidConfig, reference_deg: float, duration_s: float = 10.0,
+            variant: PlantVariant | None = None) -> ClosedLoopRun:
+        """Simulate one step from rest on ``variant`` (default the nominal plant)."""
+        return simulate_step(self.model, WienerPid(config, self.model), reference_deg,
+                             duration_s, self.nominal if variant is None else variant)
+
+    def margin_rows(self, gains: PidGains) -> tuple[MarginRow, ...]:
+        """Return the margins of ``gains`` on every plant and reference."""
+        dt = self.model.sample_time_s
+        return tuple(MarginRow(_name(r.variant), r.reference_deg,
+                               loop_margins(r.loop(gains, dt), r.w)) for r in self.responses)
+
+    def check(self, config: WienerPidConfig, duration_s: float = 10.0,
+              constraints: Constraints | None = None) -> DesignCheck:
+        """Return every constraint's worst value for ``config``."""
+        c = self.constraints if constraints is None else constraints
+        rows = self.margin_rows(config.gains)
+        out = []
+        for name, unit, limit, value_of, slack_of in (
+                ('gain margin', '', c.gain_margin, lambda m: m.gain,
+                 lambda v: (_db(v) - _db(c.gain_margin)) / _db(c.gain_margin)),
+                ('phase margin', 'deg', c.phase_margin_deg, lambda m: m.phase_deg,
+                 lambda v: (v - c.phase_margin_deg) / c.phase_margin_deg),
+                ('delay margin', 's', c.delay_margin_s, lambda m: m.delay_s,
+                 lambda v: (v - c.delay_margin_s) / c.delay_margin_s)):
+            worst = min(rows, key=lambda row: value_of(row.margins))
+            value = value_of(worst.margins)
+            out.append(ConstraintValue(name, value, limit, unit,
+                                       f'{worst.plant} at {worst.reference_deg:g} deg',
+                                       slack_of(value) if math.isfinite(value) else math.inf))
+        overshoots = [(self.run(config, ref, duration_s).metrics().overshoot_pct, ref)
+                      for ref in self.references]
+        worst_os, ref = max(overshoots)
+        out.insert(0, ConstraintValue('overshoot', worst_os, c.overshoot_pct, '%',
+                                      f'{_name(self.nominal)} at {ref:g} deg',
+                                      (c.overshoot_pct - worst_os) / c.overshoot_pct))
+        return DesignCheck(tuple(out), rows)
+
+
+def operating_angles(references: Sequence[float]) -> tuple[float, ...]:
+    """
+    Return the angles (deg) the margins are checked at: 1/3, 2/3 and all of each reference.
+
+    A step passes through the lower angles, where the local loop gain of a
+    mismatched plant differs most (the sigmoid inverse is steepest near rest).
+    """
+    return tuple(sorted({round(f * r, 6) for r in references for f in OPERATING_FRACTIONS}))
+
+
+def _db(gain: float) -> float:
+    return 20.0 * math.log10(max(gain, 1e-12))
+
+
 @dataclass(frozen=True, eq=False)
 class _Case:
     reference_deg: float
     variant: PlantVariant
-    noise: Optional[np.ndarray]
+    noise: np.ndarray | None
 
 
 class _Problem:
@@ -363,10 +371,11 @@ class _Problem:
 
     def __init__(self, model: WienerModel, base: WienerPidConfig, references: Sequence[float],
                  variants: Sequence[PlantVariant], noise_deg: float, seed: int,
-                 duration_s: float, weights: CostWeights, threshold_us: float = 0.0) -> None:
+                 duration_s: float, weights: CostWeights, threshold_us: float,
+                 checker: Checker | None) -> None:
         self.model, self.base, self.references = model, base, tuple(references)
         self.threshold_us = min(threshold_us, 0.95 * base.pw_max_us)
-        self.duration_s, self.weights = duration_s, weights
+        self.duration_s, self.weights, self.checker = duration_s, weights, checker
         self.gain = loop_gain(model, references, base.mode)
         self.tau_s = model.linear.time_constant_samples * model.sample_time_s
         n = int(round(duration_s / model.sample_time_s))
@@ -415,32 +424,86 @@ class _Problem:
         return replace(self.base, gains=self.gains(theta), offset_us=self.offset_us(theta))
 
     def run(self, config: WienerPidConfig, case: _Case,
-            duration_s: Optional[float] = None) -> ClosedLoopRun:
+            duration_s: float | None = None) -> ClosedLoopRun:
         """Simulate one case with fresh controller state."""
         controller = WienerPid(config, self.model)
         return simulate_step(self.model, controller, case.reference_deg,
                              duration_s or self.duration_s, case.variant, case.noise)
 
+    def cost(self, config: WienerPidConfig) -> float:
+        """Return the mean step cost over the cases (no constraints)."""
+        return float(np.mean([self.case_cost(self.run(config, case)) for case in self.cases]))
+
     def __call__(self, theta: np.ndarray) -> float:
         self.evaluations += 1
         config = self.config(theta)
-        return float(np.mean([self.case_cost(self.run(config, case)) for case in self.cases]))
+        cost = self.cost(config)
+        if self.checker is not None:
+            cost += PENALTY * self.checker.check(config, self.duration_s).penalty()
+        return cost
 
     def starts(self) -> list:
         ti = math.log10(max(self.tau_s, 0.05))
         tail = [0.5] if self.threshold_us > 0.0 else []
-        return [np.array([math.log10(k), ti, -3.0, math.log10(20.0)] + tail)
-                for k in (2.0, 8.0, 30.0)]
+        ks = (2.0, 8.0, 30.0) if self.checker is None else (0.5, 2.0, 8.0, 30.0)
+        return [np.array([math.log10(k), ti, -3.0, math.log10(20.0)] + tail) for k in ks]
+
+
+def stricter(a: Constraints, b: Constraints) -> Constraints:
+    """Return the constraints that meet both ``a`` and ``b``."""
+    return Constraints(overshoot_pct=min(a.overshoot_pct, b.overshoot_pct),
+                       gain_margin=max(a.gain_margin, b.gain_margin),
+                       phase_margin_deg=max(a.phase_margin_deg, b.phase_margin_deg),
+                       delay_margin_s=max(a.delay_margin_s, b.delay_margin_s))
+
+
+def _scaled(config: WienerPidConfig, factor: float) -> WienerPidConfig:
+    g = config.gains
+    return replace(config, gains=PidGains(g.kp * factor, g.ki * factor, g.kd * factor, g.n))
+
+
+def conservative_design(checker: Checker, constraints: Constraints = FALLBACK_CONSTRAINTS
+                        ) -> tuple[WienerPidConfig, DesignCheck]:
+    """
+    Return the integral-only design with the largest gain that meets ``constraints``.
+
+    No P, no D, no offset, no feedforward: ki found by bisection on a log scale
+    (ki -> 0 meets every margin on a stable plant with a positive gain).
+
+    :raises TuningError: if even the smallest integral gain misses the constraints.
+    """
+    base = replace(checker.base, feedforward=False, offset_us=0.0)
+    low, high = -6.0, 4.0  # log10 ki
+
+    def config(log_ki: float) -> WienerPidConfig:
+        return replace(base, gains=PidGains(kp=0.0, ki=10.0 ** log_ki, kd=0.0,
+                                            n=base.gains.n))
+    smallest = checker.check(config(low), constraints=constraints)
+    if not smallest.ok:
+        raise TuningError('no conservative design either: integral gain 1e-06 misses '
+                          + '; '.join(c.text() for c in smallest.violated()))
+    best = (config(low), smallest)
+    for _ in range(30):
+        mid = 0.5 * (low + high)
+        result = checker.check(config(mid), constraints=constraints)
+        if result.ok:
+            low, best = mid, (config(mid), result)
+        else:
+            high = mid
+    return best
 
 
 def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30.0, 50.0),
-         mode: str = 'wiener', feedforward: Optional[bool] = None,
-         angle_max_deg: Optional[float] = None, variants: Sequence[PlantVariant] = NOMINAL,
+         mode: str = 'wiener', feedforward: bool | None = None,
+         angle_max_deg: float | None = None, variants: Sequence[PlantVariant] = NOMINAL,
          noise_deg: float = 0.0, seed: int = 0, duration_s: float = 6.0,
          slew_us_per_s: float = 0.0, max_evaluations: int = 300,
-         weights: CostWeights = CostWeights(), offset: bool = False) -> TuneResult:
+         weights: CostWeights = CostWeights(), offset: bool = False,
+         constraints: Constraints | None = DEFAULT_CONSTRAINTS,
+         nominal: PlantVariant = PlantVariant(label='model'),
+         uncertainty: Sequence[PlantVariant] | None = None) -> TuneResult:
     """
-    Choose (Kp, Ki, Kd, N) on the model for steps to ``references`` (see module docstring).
+    Choose (Kp, Ki, Kd, N) for steps to ``references`` under the constraints (module docstring).
 
     :param model: the identified model (the plants of the simulation are built from it).
     :param pw_max_us: the saturation of the controller output (us).
@@ -448,8 +511,8 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
     :param mode: 'wiener' (Fig. 3) or 'plain' (PID on degrees, the baseline).
     :param feedforward: add the static inverse; default True in wiener mode, False in plain.
     :param angle_max_deg: reference clamp (deg); default min(90, model ceiling).
-    :param variants: the plants the gains must handle (:data:`NOMINAL`: the model alone,
-        as the paper; :func:`robust_variants`: muscle-like surrogates of it).
+    :param variants: the plants of the cost (:data:`NOMINAL`: the model alone, as the
+        paper; :func:`~wrist_fes.control.plants.robust_variants`: muscle-like surrogates).
     :param noise_deg: sd of Gaussian measurement noise in every case (deg; 0: none).
     :param seed: noise seed (the cost is deterministic for a given seed).
     :param duration_s: length of each simulated step in the cost (s); 6 s covers the
@@ -459,10 +522,15 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
     :param weights: the cost weights.
     :param offset: also tune the dead-zone offset (0 to the model's recruitment
         threshold, :meth:`WienerModel.threshold_us`); only without feedforward.
-    :returns: the best gains (and offset), with metrics predicted on the nominal model
-        (no variant, no noise) over 10 s steps.
+    :param constraints: the limits a design must meet; None: unconstrained (the
+        paper's tuning, as before the margins existed).
+    :param nominal: the nominal plant (overshoot, predicted metrics).
+    :param uncertainty: the plants the margins must hold on; default ``variants``.
+    :returns: the design (status 'met' or 'detuned') with its metrics predicted on
+        the nominal plant over 10 s steps and its :class:`DesignCheck`.
     :raises ConfigError: for a bad mode, references outside the model's reach or budget,
         or an offset asked for with feedforward.
+    :raises TuningError: when no design meets the constraints (``fallback`` attached).
     """
     if mode not in MODES:
         raise ConfigError(f'mode={mode!r} is unknown: allowed ' + ', '.join(MODES))
@@ -482,8 +550,11 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
     angle_max = min(90.0, model.sigmoid.a_deg) if angle_max_deg is None else angle_max_deg
     base = WienerPidConfig(gains=PidGains(1.0), pw_max_us=pw_max_us, angle_max_deg=angle_max,
                            feedforward=ff, slew_us_per_s=slew_us_per_s, mode=mode)
+    checker = None if constraints is None else Checker(
+        model, base, references, nominal, variants if uncertainty is None else uncertainty,
+        constraints)
     problem = _Problem(model, base, references, variants, noise_deg, seed, duration_s,
-                       weights, model.threshold_us() if offset else 0.0)
+                       weights, model.threshold_us() if offset else 0.0, checker)
     starts = problem.starts()
     per_start = max(5, max_evaluations // len(starts))
     best_theta, best_cost = starts[0], math.inf
@@ -494,12 +565,43 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
         if result.fun < best_cost:
             best_theta, best_cost = result.x, float(result.fun)
     config = problem.config(best_theta)
-    nominal = [problem.run(config, _Case(ref, PlantVariant(), None), 10.0)
-               for ref in references]
-    return TuneResult(gains=config.gains, mode=mode, feedforward=ff, cost=best_cost,
-                      metrics=tuple(run.metrics() for run in nominal),
-                      evaluations=problem.evaluations,
-                      elapsed_s=time.perf_counter() - started, offset_us=config.offset_us)
+
+    def result_of(config: WienerPidConfig, status: str, check: DesignCheck | None,
+                  factor: float = 1.0) -> TuneResult:
+        nominal_runs = [simulate_step(model, WienerPid(config, model), ref, 10.0, nominal)
+                        for ref in references]
+        return TuneResult(gains=config.gains, mode=mode, feedforward=config.feedforward,
+                          cost=problem.cost(config),
+                          metrics=tuple(run.metrics() for run in nominal_runs),
+                          evaluations=problem.evaluations,
+                          elapsed_s=time.perf_counter() - started, offset_us=config.offset_us,
+                          check=check, status=status, detune=factor)
+    if checker is None:
+        return result_of(config, 'met', None)
+    check = checker.check(config)
+    if check.ok:
+        return result_of(config, 'met', check)
+    first = check
+    for k in range(1, DETUNE_TRIES + 1):
+        factor = DETUNE_FACTOR ** k
+        check = checker.check(_scaled(config, factor))
+        if check.ok:
+            return result_of(_scaled(config, factor), 'detuned', check, factor)
+    fallback_config, fallback_check = conservative_design(
+        checker, stricter(constraints, FALLBACK_CONSTRAINTS))
+    fallback = result_of(fallback_config, 'fallback', fallback_check)
+    raise TuningError(
+        f'no {mode} design met the constraints: the best one ({_gains_text(config)}) '
+        f'misses ' + '; '.join(c.text() for c in first.violated())
+        + f', and scaling its gains down to x{DETUNE_FACTOR ** DETUNE_TRIES:.3g} did not help; '
+        f'conservative fallback: integral only, ki {fallback.gains.ki:.4g} '
+        f'(binding: {fallback_check.binding.text()})', fallback)
+
+
+def _gains_text(config: WienerPidConfig) -> str:
+    g = config.gains
+    return (f'kp {g.kp:.4g}, ki {g.ki:.4g}, kd {g.kd:.4g}, n {g.n:.4g}, offset '
+            f'{config.offset_us:g} us')
 
 
 def _simplex(theta0: np.ndarray) -> np.ndarray:

@@ -7,8 +7,8 @@ The ``wiener_pid`` node: holds the wrist at the angle on ``wrist/reference``.
 
 The controller is :class:`wrist_fes.control.wiener_pid.WienerPid` (the paper's Fig. 3:
 sigmoid inverse on reference and measurement, PID in the linear block's domain,
-feedforward, saturation to [0, pw_max] us, anti-windup, slew limit) and its
-:class:`~wrist_fes.control.wiener_pid.Guard`; this file only wires them to ROS.
+feedforward, saturation to [0, pw_max] us, anti-windup, slew limit); this file only
+wires it to ROS.
 
 Topics: subscribes ``wrist/reference`` (std_msgs/Float64, deg, reliable),
 ``wrist/angle`` (std_msgs/Float64, deg, sensor-data QoS) and ``stim/armed``
@@ -24,14 +24,23 @@ clock, publishes the :class:`~wrist_fes.control.loop.Command` it returns, prints
 its log lines and asks ``stim/arm`` to disarm when it says so.
 ``stim/pulse_width`` is published from the angle callback and the timer only.
 
+Verified gains only: the subject file's ``control.verified`` must match its
+model, stimulation and control values (:mod:`wrist_fes.control.verification`:
+``wrist-fes check``, the tuning check on the person, writes it); otherwise the
+node logs what to run and exits with code 2 without stimulating. ``check_mode``
+(a read-only node parameter, default false) runs unverified gains for
+``wrist-fes check`` only.
+
 Parameters are declared from :data:`wrist_fes.storage.subject.SCHEMA` (the subject
-file's dotted keys). ``control.*`` (kp, ki, kd, n, feedforward, slew_us_per_s, offset_us)
-change live with ``ros2 param set`` (validated; the gain change is bumpless);
-``control.mode`` (wiener: the Fig. 3 law; plain: PID on degrees, gains in us per
-deg), ``model.*``, ``stimulation.*``, ``safety.*`` and ``subject.id`` are read-only.
-A missing, mistyped or out-of-range value at start is logged naming the key and
-its allowed range, and the process exits with code 2 without stimulating.
-Shutdown (SIGINT, SIGTERM, errors) publishes 0 us before anything else.
+file's dotted keys). ``control.*`` (kp, ki, kd, n, feedforward, slew_us_per_s,
+offset_us) change live with ``ros2 param set`` in check mode only (validated; the
+gain change is bumpless); outside it they are refused, because the running gains
+are the verified ones. ``control.mode`` (wiener: the Fig. 3 law; plain: PID on
+degrees, gains in us per deg), ``model.*``, ``stimulation.*``, ``safety.*``,
+``oscillation.*`` and ``subject.id`` are read-only. A missing, mistyped or
+out-of-range value at start is logged naming the key and its allowed range, and
+the process exits with code 2 without stimulating. Shutdown (SIGINT, SIGTERM,
+errors) publishes 0 us before anything else.
 """
 
 import array
@@ -58,7 +67,8 @@ from wrist_fes.control.loop import STATE_FIELDS
 from wrist_fes.control.oscillation import OscillationSettings
 from wrist_fes.control.pid import PidGains
 from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
-from wrist_fes.errors import ConfigError, WristFesError
+from wrist_fes.control.verification import verification_problem
+from wrist_fes.errors import ConfigError, UnverifiedGainsError, WristFesError
 from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.model.wiener import WienerModel
 from wrist_fes.nodes import conversions
@@ -86,9 +96,20 @@ class WienerPidNode(Node):
         :raises ConfigError: naming the bad key and its allowed range.
         """
         super().__init__('wiener_pid')
+        self._check_mode = bool(self.declare_parameter(
+            'check_mode', False, ParameterDescriptor(
+                description='run gains that are not verified yet, for wrist-fes check only '
+                '(live gain changes allowed); default false', read_only=True)).value)
         self._values = self._declare_parameters()
         subject = subject_from_parameters(self._values, where='wiener_pid parameters')
         self._values = dict(subject.values)
+        problem = verification_problem(self._values)
+        if problem and not self._check_mode:
+            raise UnverifiedGainsError(
+                f'{problem}: closed-loop control refused. Run the tuning check on this '
+                'person first: `wrist-fes check SUBJECT.yaml` with stim_bridge and '
+                'angle_filter running (or the main job, `wrist-fes demo`), then start '
+                'wiener_pid with the file it writes')
         model = WienerModel.from_subject(subject)
         controller = WienerPid(WienerPidConfig.from_subject(subject), model)
         guard = Guard(subject['safety.feedback_timeout_s'], subject['safety.angle_max_deg'])
@@ -114,6 +135,11 @@ class WienerPidNode(Node):
             f'{subject["stimulation.pw_max_us"]:g} us, angle_max '
             f'{subject["safety.angle_max_deg"]:g} deg, feedback timeout '
             f'{subject["safety.feedback_timeout_s"]:g} s; 0 us until armed and a reference')
+        if self._check_mode:
+            self.get_logger().warning(
+                'check mode: these gains are not verified on the person' +
+                (f' ({problem})' if problem else '') + '; for wrist-fes check only, live '
+                'gain changes allowed')
 
     # ------------------------------------------------------------------ parameters
 
@@ -139,6 +165,11 @@ class WienerPidNode(Node):
         if frozen:
             return SetParametersResult(successful=False, reason=(
                 f'{", ".join(frozen)}: read-only; restart with a new subject file'))
+        if changes and not self._check_mode:
+            return SetParametersResult(successful=False, reason=(
+                f'{", ".join(sorted(changes))}: the running gains are the ones verified on '
+                'the person; change them with a new tuning and wrist-fes check (live '
+                'changes only in check mode)'))
         try:
             checked = {name: check_value(SCHEMA_BY_NAME[name], value, 'parameter set')
                        for name, value in changes.items()}
@@ -251,6 +282,11 @@ def main(args=None) -> int:
             spin_until_shutdown(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except UnverifiedGainsError as err:
+        spinning['now'] = False
+        rclpy.logging.get_logger('wiener_pid').error(f'{err}; not started, no stimulation '
+                                                     'sent')
+        code = EXIT_CONFIG
     except (WristFesError, ParameterException) as err:
         spinning['now'] = False
         rclpy.logging.get_logger('wiener_pid').error(f'bad parameter: {err}; not started, '

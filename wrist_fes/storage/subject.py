@@ -89,6 +89,10 @@ SCHEMA: Tuple[Key, ...] = (
         'dead-zone offset: pulse width added under the PID while the reference is above 0 '
         'deg (recruitment threshold compensation; needs feedforward false, below pw_max)',
         required=False, default=0.0),
+    Key('control.verified', 'str', doc='fingerprint of the subject, model, stimulation and '
+        'control values whose gains wrist-fes check verified on the person (none: never; '
+        'wiener_pid refuses closed-loop control unless it matches)', required=False,
+        default='none'),
     Key('oscillation.window_s', 'float', 0.5, 20.0, 's',
         'oscillation guard window: sign changes and error growth are counted within it',
         required=False, default=3.0),
@@ -108,12 +112,16 @@ SCHEMA: Tuple[Key, ...] = (
 SCHEMA_BY_NAME: Dict[str, Key] = {k.name: k for k in SCHEMA}
 
 
+REPORT_SECTIONS = ('fit', 'check')  # free-form reports in the file, not read by the nodes
+
+
 @dataclass(frozen=True)
 class Subject:
-    """A validated subject file: flat dotted keys -> values, plus the fit report."""
+    """A validated subject file: flat dotted keys -> values, the fit report, the check report."""
 
     values: Mapping[str, Any]
     report: Mapping[str, Any] = field(default_factory=dict)
+    check: Mapping[str, Any] = field(default_factory=dict)
 
     def __getitem__(self, name: str) -> Any:
         """Return the value of dotted key ``name``."""
@@ -124,7 +132,8 @@ def _flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:
     flat: Dict[str, Any] = {}
     for key, value in tree.items():
         name = f'{prefix}{key}'
-        if isinstance(value, Mapping) and name != 'fit' and name not in SCHEMA_BY_NAME:
+        if isinstance(value, Mapping) and name not in REPORT_SECTIONS \
+                and name not in SCHEMA_BY_NAME:
             flat.update(_flatten(value, name + '.'))
         else:
             flat[name] = value
@@ -236,11 +245,12 @@ def subject_from_tree(tree: Any, where: str = 'subject') -> Subject:
         raise ConfigError(f'{where}: expected "ros__parameters:" under the node key')
     flat = _flatten(params['ros__parameters'])
     report = flat.pop('fit', {}) or {}
+    check = flat.pop('check', {}) or {}
     unknown = sorted(set(flat) - set(SCHEMA_BY_NAME))
     if unknown:
         raise ConfigError(f'{where}: unknown key {unknown[0]}: allowed keys are '
                           + ', '.join(SCHEMA_BY_NAME))
-    return Subject(values=validate(flat, where), report=report)
+    return Subject(values=validate(flat, where), report=report, check=check)
 
 
 def subject_from_parameters(params: Mapping[str, Any], where: str = 'parameters') -> Subject:
