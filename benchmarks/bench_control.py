@@ -46,9 +46,9 @@ from typing import List, Tuple
 from bench_identification import record_session  # the same simulated session
 import numpy as np
 
+from wrist_fes.control.plants import NOMINAL, robust_variants
 from wrist_fes.control.tracking import ReferenceSummary, SS_NOTE, summarize_by_reference
 from wrist_fes.control.tracking import TrackingMetrics, trial_metrics
-from wrist_fes.control.plants import NOMINAL, robust_variants
 from wrist_fes.control.tuner import time_optimal_settling_s, tune
 from wrist_fes.control.tuner import TuneResult
 from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig

@@ -9,8 +9,8 @@ import pytest
 
 from wrist_fes.cli import main as cli
 from wrist_fes.control.pid import PidGains
-from wrist_fes.control.tracking import SS_NOTE
 from wrist_fes.control.plants import simulate_step
+from wrist_fes.control.tracking import SS_NOTE
 from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
 from wrist_fes.model.wiener import WienerModel
 from wrist_fes.storage import bag_format, bag_messages, bag_writer

@@ -2,16 +2,19 @@
 # SPDX-License-Identifier: Apache-2.0
 """``wrist-fes tune``: in-place rewrite that keeps comments and other keys."""
 
+from dataclasses import replace
 import json
 
 import pytest
 
 from wrist_fes.cli import main as cli
-from wrist_fes.cli.tune import gains_of, rewrite_control, rewrite_gains
+from wrist_fes.cli.tune import gains_of, plants_for, rewrite_control, rewrite_gains
 from wrist_fes.control.pid import PidGains
+from wrist_fes.control.plants import NOMINAL
 from wrist_fes.control.tracking import SS_NOTE
-from wrist_fes.errors import ConfigError
-from wrist_fes.storage.subject import load_subject, paper_subject, write_subject
+from wrist_fes.errors import ConfigError, TuningError
+from wrist_fes.model.wiener import WienerModel
+from wrist_fes.storage.subject import load_subject, paper_subject, Subject, write_subject
 
 CONTROL_LINES = ('kp:', 'ki:', 'kd:', 'n:', 'mode:', 'feedforward:', 'offset_us:')
 FAST = ['--nominal', '--evaluations', '12']
@@ -123,3 +126,70 @@ def test_rewrite_adds_the_offset_to_a_file_written_before_it_existed(subject_fil
     rewrite_control(subject_file, PidGains(kp=1.0), 'plain', False, 110.5)
     subject = load_subject(subject_file)
     assert subject['control.offset_us'] == 110.5 and subject['control.mode'] == 'plain'
+
+
+def test_default_plants_report_the_constraints_and_the_binding_one(subject_file, capsys):
+    assert cli.main(['tune', str(subject_file), '--evaluations', '12', '--mode', 'plain',
+                     '--json']) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report['nominal']['label'] == 'muscle'
+    assert {v['label'] for v in report['uncertainty']} >= {'prior slow', 'prior fast'}
+    check = report['check']
+    assert check['ok'] and report['status'] in ('met', 'detuned')
+    assert [c['name'] for c in check['constraints']] == ['overshoot', 'gain margin',
+                                                         'phase margin', 'delay margin']
+    assert check['binding'].split()[0] in ('overshoot', 'gain', 'phase', 'delay')
+
+
+def test_identified_dynamics_become_the_nominal_plant():
+    values = {**paper_subject('S1'), 'dynamics.delay_s': 0.085,
+              'dynamics.activation_tau_s': 0.2, 'dynamics.natural_frequency_rad_s': 7.0,
+              'dynamics.damping_ratio': 0.5, 'dynamics.gain': 1.0}
+    model = WienerModel.paper('S1')
+    plants = plants_for(Subject(values=values), model)
+    assert plants.nominal.label == 'identified dynamics'
+    assert plants.cost[0] == plants.nominal and len(plants.uncertainty) == 4
+    ramp_only = plants_for(Subject(values=paper_subject('S1')), model)
+    assert ramp_only.nominal.label == 'muscle' and len(ramp_only.uncertainty) == 5
+    assert plants_for(Subject(values=values), model, nominal_only=True).cost == NOMINAL
+
+
+def _no_design(monkeypatch):
+    from wrist_fes.cli import tune as tune_cli
+    real = tune_cli.tune
+
+    def failing(*args, **kwargs):
+        result = real(*args, **kwargs)
+        fallback = replace(result, gains=PidGains(0.0, 0.01, 0.0, 20.0), status='fallback',
+                           offset_us=0.0, feedforward=False)
+        raise TuningError('no plain design met the constraints: phase margin 30 deg < 45 '
+                          'deg (prior slow at 50 deg)', fallback)
+    monkeypatch.setattr(tune_cli, 'tune', failing)
+
+
+def test_no_design_is_an_error_that_writes_nothing(subject_file, capsys, monkeypatch):
+    _no_design(monkeypatch)
+    before = subject_file.read_text()
+    assert cli.main(['tune', str(subject_file), *FAST, '--mode', 'plain']) == 3
+    err = capsys.readouterr().err
+    assert 'phase margin 30 deg < 45 deg' in err and 'nothing written' in err
+    assert subject_file.read_text() == before
+
+
+def test_fallback_flag_writes_the_conservative_design(subject_file, capsys, monkeypatch):
+    _no_design(monkeypatch)
+    assert cli.main(['tune', str(subject_file), *FAST, '--mode', 'plain', '--fallback',
+                     '--json']) == 0
+    captured = capsys.readouterr()
+    assert 'conservative integral-only fallback' in captured.err
+    assert json.loads(captured.out)['status'] == 'fallback'
+    assert gains_of(load_subject(subject_file)) == PidGains(0.0, 0.01, 0.0, 20.0)
+
+
+def test_a_new_tuning_resets_the_verification(subject_file):
+    text = subject_file.read_text().replace('verified: none', 'verified: 0123456789abcdef')
+    subject_file.write_text(text + '    check:\n      rounds: 1\n')
+    assert load_subject(subject_file).check == {'rounds': 1}
+    rewrite_gains(subject_file, PidGains(kp=1.0))
+    subject = load_subject(subject_file)
+    assert subject['control.verified'] == 'none' and subject.check == {}

@@ -16,6 +16,7 @@ from wrist_fes.model.wiener import LinearBlock, Sigmoid, WienerModel
 
 S1 = WienerModel.paper('S1')
 
+
 def test_fast_plant_matches_the_model_simulation():
     odd = WienerModel(LinearBlock(b=(0.6, 0.3), f=(1.2, -0.25), delay_samples=2), S1.sigmoid,
                       input_gain=(0.8, 0.5), structure='hammerstein_wiener')
@@ -24,7 +25,6 @@ def test_fast_plant_matches_the_model_simulation():
         plant = FastPlant(model)
         fast = [plant.angle()] + [plant.step(v) for v in u[:-1]]
         assert fast == pytest.approx(list(model.simulate(u)), abs=1e-9)
-
 
 
 def test_extra_delay_delays_the_command():
@@ -37,7 +37,6 @@ def test_extra_delay_delays_the_command():
     assert plain.angle_deg[2] > late.angle_deg[2]
 
 
-
 def test_weaker_plant_needs_the_integral_to_reach_the_reference():
     config = WienerPidConfig(gains=PidGains(kp=0.05, ki=0.0), pw_max_us=350.0,
                              angle_max_deg=67.32)
@@ -47,10 +46,8 @@ def test_weaker_plant_needs_the_integral_to_reach_the_reference():
     assert weak.angle_deg[-1] < 29.0  # feedforward from the nominal model falls short
 
 
-
 def _steps(plant, u, n):
     return np.array([plant.step(u) for _ in range(n)])
-
 
 
 def test_static_first_surrogate_keeps_the_static_curve_and_answers_at_once():
@@ -66,7 +63,6 @@ def test_static_first_surrogate_keeps_the_static_curve_and_answers_at_once():
     assert model[10] < 1.0 < 10.0 < surrogate[10]
 
 
-
 def test_time_scale_and_extra_lag_keep_the_static_gain():
     variant = PlantVariant('static_first', extra_delay_samples=3, extra_lag_s=0.1,
                            time_scale=0.5)
@@ -79,12 +75,10 @@ def test_time_scale_and_extra_lag_keep_the_static_gain():
     assert _steps(half, u, 30)[-1] > _steps(full, u, 30)[-1]  # twice as fast
 
 
-
 def test_robust_variants_are_muscle_like_surrogates():
     variants = robust_variants(S1)
     assert all(v.structure == 'static_first' and v.extra_delay_samples >= 3 for v in variants)
     assert min(v.gain_scale for v in variants) < 1.0 < max(v.gain_scale for v in variants)
-
 
 
 @pytest.mark.parametrize('kwargs,match', [({'structure': 'arx'}, 'structure'),
@@ -95,8 +89,6 @@ def test_robust_variants_are_muscle_like_surrogates():
 def test_plant_variant_rejects_bad_values(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         PlantVariant(**kwargs)
-
-
 
 
 def test_limb_stage_has_unit_dc_gain_and_the_overshoot_of_its_damping():
@@ -134,8 +126,8 @@ def test_identified_dynamics_need_every_key():
     around = dynamics_variants(plant)
     assert max(v.extra_delay_samples for v in around) == 6  # +40 ms
     assert min(v.damping_ratio for v in around) == pytest.approx(0.4)
-    assert {round(v.gain_scale, 3) for v in around} == {1.1, round(1.1 * 0.85, 3),
-                                                       round(1.1 * 1.15, 3)}
+    scales = {round(v.gain_scale, 3) for v in around}
+    assert scales == {1.1, round(1.1 * 0.85, 3), round(1.1 * 1.15, 3)}
 
 
 def test_prior_variants_are_the_slow_late_and_the_fast_early_corner():

@@ -5,7 +5,6 @@
 from dataclasses import replace
 import math
 
-import numpy as np
 import pytest
 
 from wrist_fes.control.pid import PidGains
@@ -27,7 +26,6 @@ def tuned_s1():
     return tune(S1, 350.0, duration_s=5.0, max_evaluations=60, constraints=None)
 
 
-
 def test_time_optimal_bound_matches_the_first_order_solution():
     # full 350 us from rest: x[k] = 350 K (1 - f1^k); the 5 % edge of 30 deg is 28.5 deg
     edge_x = S1.sigmoid.inverse(30.0 - 0.05 * (30.0 - S1.rest_angle_deg))
@@ -35,11 +33,9 @@ def test_time_optimal_bound_matches_the_first_order_solution():
     assert time_optimal_settling_s(S1, 30.0) == pytest.approx(k * 0.02, abs=0.002)
 
 
-
 def test_time_optimal_bound_is_nan_when_the_limit_cannot_reach_the_band():
     assert math.isnan(time_optimal_settling_s(S1, 50.0, u_max_us=100.0))
     assert time_optimal_settling_s(S1, 30.0, 277.0) > time_optimal_settling_s(S1, 30.0, 350.0)
-
 
 
 def test_tuned_gains_on_paper_s1_meet_overshoot_and_the_bound(tuned_s1):
@@ -52,7 +48,6 @@ def test_tuned_gains_on_paper_s1_meet_overshoot_and_the_bound(tuned_s1):
     assert tuned_s1.evaluations <= 60 + 3  # the budget holds (Nelder-Mead may overrun by one)
 
 
-
 def test_tuning_beats_its_starting_point(tuned_s1):
     k = 2.0  # the first starting point: kp = 2 / K, Ti = tau, no derivative
     tau = S1.linear.time_constant_samples * S1.sample_time_s
@@ -61,7 +56,6 @@ def test_tuning_beats_its_starting_point(tuned_s1):
     config = WienerPidConfig(gains=start, pw_max_us=350.0, angle_max_deg=67.32)
     run = simulate_step(S1, WienerPid(config, S1), 30.0).metrics()
     assert tuned_s1.metrics[0].settling_time_s < run.settling_time_s
-
 
 
 def test_offset_is_tuned_within_the_threshold_and_predicted_with_it():
@@ -74,14 +68,12 @@ def test_offset_is_tuned_within_the_threshold_and_predicted_with_it():
     assert tune(S1, 277.0, mode='plain', duration_s=5.0, max_evaluations=12).offset_us == 0.0
 
 
-
 def test_plain_mode_tunes_gains_in_us_per_deg():
     result = tune(S1, 277.0, mode='plain', duration_s=5.0, max_evaluations=30)
     assert result.mode == 'plain' and not result.feedforward
     assert all(m.overshoot_pct < 5.0 for m in result.metrics)
     # us per deg are ~ 1 / (deg per us) = 1 / (dy/du): far above the us per x-unit gains
     assert result.gains.kp > 1.0
-
 
 
 @pytest.mark.parametrize('kwargs,match', [({'mode': 'lqr'}, 'mode'),
@@ -93,7 +85,6 @@ def test_plain_mode_tunes_gains_in_us_per_deg():
 def test_tune_rejects_bad_arguments(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         tune(S1, 350.0, **kwargs)
-
 
 
 HW = WienerModel(LinearBlock(b=(1.0,), f=(0.92,), delay_samples=1),

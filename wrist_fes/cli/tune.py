@@ -13,20 +13,32 @@ the new text is validated and read back before it replaces the file (atomically)
 
 ``--mode auto`` (default) tunes three control laws with the same tuner and cost:
 the Wiener-inverse PID with and without feedforward, and a plain PID on degrees,
-and keeps the one with the lowest cost. The laws without feedforward also tune
-their dead-zone offset (``control.offset_us``, 0 up to the model's recruitment
-threshold) unless ``--no-offset`` is given. ``--mode wiener`` tunes only the
-Wiener-inverse PID (feedforward as the file sets it); ``--mode plain`` only the
-plain PID. By default the cost is evaluated on muscle-like surrogates of the
-model (its static curve first, its time constant split into two lags, 60 ms
-and 120 ms of electromechanical delay, 15 % less and 15 % more gain:
-:func:`~wrist_fes.control.plants.robust_variants`), because a ramp-identified model
-does not predict step responses on a person; ``--nominal`` tunes on the model
-alone, as the paper did.
+and keeps the one with the lowest cost among those that meet the constraints
+(:mod:`wrist_fes.control.tuner`: predicted overshoot <= 2 % on the nominal plant,
+gain margin >= 2, phase margin >= 45 deg, delay margin >= 40 ms over the
+uncertainty set). The laws without feedforward also tune their dead-zone offset
+(``control.offset_us``, 0 up to the model's recruitment threshold) unless
+``--no-offset`` is given. ``--mode wiener`` tunes only the Wiener-inverse PID
+(feedforward as the file sets it); ``--mode plain`` only the plain PID.
+
+The plants (:mod:`wrist_fes.control.plants`): with identified step dynamics in
+the file (``dynamics.*``) the nominal plant is those dynamics and the
+uncertainty set is around them (:func:`~wrist_fes.control.plants.dynamics_variants`);
+without them the nominal plant is the muscle-like surrogate of the ramp model and
+the set is the surrogates (:func:`~wrist_fes.control.plants.robust_variants`) plus
+two corners of the prior range of people
+(:func:`~wrist_fes.control.plants.prior_variants`). ``--nominal`` tunes on the
+model alone, as the paper did (the margins then hold on the model only).
+
+When no law meets the constraints the command names what was missed and exits
+with code 3 without writing; ``--fallback`` then writes the conservative
+integral-only design instead (it meets stricter margins; it is slow). A new
+tuning resets ``control.verified`` to none and removes an old ``check:`` report:
+the gains must be verified on the person again (``wrist-fes check``).
 """
 
 import argparse
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 import io
 import json
 import os
@@ -40,15 +52,19 @@ from ruamel.yaml import YAML
 
 from wrist_fes.cli.arguments import int_at_least
 from wrist_fes.control.pid import PidGains
+from wrist_fes.control.plants import dynamics_variants, identified_dynamics, NOMINAL
+from wrist_fes.control.plants import PlantVariant, prior_variants, robust_variants
+from wrist_fes.control.plants import simulate_step
 from wrist_fes.control.tracking import SS_NOTE, TrackingMetrics
-from wrist_fes.control.plants import NOMINAL, robust_variants, simulate_step
-from wrist_fes.control.tuner import time_optimal_settling_s, tune, TuneResult
+from wrist_fes.control.tuner import DesignCheck, time_optimal_settling_s, tune, TuneResult
+from wrist_fes.control.verification import UNVERIFIED, VERIFIED_KEY
 from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
-from wrist_fes.errors import ConfigError
+from wrist_fes.errors import ConfigError, TuningError
 from wrist_fes.model.wiener import WienerModel
 from wrist_fes.storage.subject import load_subject, Subject
 
 GAIN_KEYS = ('kp', 'ki', 'kd', 'n')
+EXIT_NO_DESIGN = 3
 
 
 def _floats(text: str) -> List[float]:
@@ -82,16 +98,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-offset', action='store_true',
                         help='keep control.offset_us at 0 (default: the laws without '
                         'feedforward tune it)')
+    parser.add_argument('--fallback', action='store_true',
+                        help='when no law meets the constraints, write the conservative '
+                        'integral-only design (default: exit 3, write nothing)')
 
 
 def _metrics_dict(metrics: Sequence[TrackingMetrics]) -> List[Dict[str, Any]]:
     return [{k: (v if v == v else None) for k, v in asdict(m).items()} for m in metrics]
 
 
-def predict(model: WienerModel, config: WienerPidConfig,
-            references: Sequence[float]) -> List[TrackingMetrics]:
-    """Return the metrics of 10 s steps to ``references`` on the model with ``config``."""
-    return [simulate_step(model, WienerPid(config, model), ref).metrics() for ref in references]
+def predict(model: WienerModel, config: WienerPidConfig, references: Sequence[float],
+            plant: PlantVariant = PlantVariant()) -> List[TrackingMetrics]:
+    """Return the metrics of 10 s steps to ``references`` on ``plant`` with ``config``."""
+    return [simulate_step(model, WienerPid(config, model), ref, 10.0, plant).metrics()
+            for ref in references]
 
 
 def gains_of(subject: Subject) -> PidGains:
@@ -123,7 +143,9 @@ def rewrite_control(path: Path, gains: PidGains, mode: Optional[str] = None,
     """
     Replace control.kp/ki/kd/n (and mode, feedforward, offset_us if given) in ``path``.
 
-    Comments, key order and every other key stay (ruamel.yaml round trip). The new
+    ``control.verified`` becomes none and a ``check:`` report is removed (the new
+    gains are not verified on the person). Comments, key order and every other key
+    stay (ruamel.yaml round trip). The new
     text is validated with :func:`load_subject` and read back before it atomically
     replaces the file.
 
@@ -140,6 +162,8 @@ def rewrite_control(path: Path, gains: PidGains, mode: Optional[str] = None,
                           'into') from err
     for key in GAIN_KEYS:
         control[key] = _yaml_float(yaml, getattr(gains, key))
+    control[VERIFIED_KEY.split('.')[1]] = UNVERIFIED  # new gains: not verified on the person
+    next(iter(tree.values()))['ros__parameters'].pop('check', None)
     expected = {}
     if mode is not None:
         control['mode'] = expected['control.mode'] = mode
@@ -170,10 +194,8 @@ def rewrite_gains(path: Path, gains: PidGains) -> None:
     rewrite_control(path, gains)
 
 
-def _variants_text(variants) -> str:
-    return '; '.join(f'{v.structure}, +{v.extra_delay_samples} samples, gain {v.gain_scale:g}'
-                     + (f', lag {v.extra_lag_s:.3f} s, time x{v.time_scale:g}'
-                        if v.structure == 'static_first' else '') for v in variants)
+def _variants_text(variants: Sequence[PlantVariant]) -> str:
+    return '; '.join(v.describe() for v in variants)
 
 
 def _law(mode: str, feedforward: bool, offset_us: float = 0.0) -> str:
@@ -192,20 +214,43 @@ def candidates(mode: str, file_feedforward: bool,
     return [('wiener', True, False), ('wiener', False, offset), ('plain', False, offset)]
 
 
+def _check_lines(check: Optional[DesignCheck]) -> List[str]:
+    if check is None:
+        return ['constraints: none (unconstrained tuning)']
+    lines = ['| constraint | worst value | limit | where | met |', '|---' * 5 + '|']
+    for c in check.constraints:
+        lines.append(f'| {c.name} | {c.value:.3g} {c.unit} | {c.limit:g} {c.unit} | '
+                     f'{c.where} | {"yes" if c.ok else "NO"} |')
+    lines += ['', f'binding: {check.binding.text()}']
+    return lines
+
+
+def _law_row(r: TuneResult, chosen: Optional[TuneResult]) -> str:
+    g = r.gains
+    mark = ' (chosen)' if r is chosen else ''
+    binding = r.check.binding.name if r.check is not None else '-'
+    status = r.status + (f' x{r.detune:.3g}' if r.status == 'detuned' else '')
+    return (f'| {_law(r.mode, r.feedforward, r.offset_us)}{mark} | {status} | {g.kp:.6g} | '
+            f'{g.ki:.6g} | {g.kd:.6g} | {g.n:.6g} | {r.cost:.3f} | {binding} | '
+            f'{r.elapsed_s:.1f} |')
+
+
 def _text_report(path: Path, results: Sequence[TuneResult], chosen: TuneResult,
                  before: PidGains, before_metrics: Sequence[TrackingMetrics],
-                 bounds: Sequence[float], written: bool, variants) -> str:
-    lines = [f'wrist-fes tune {path}; plants: {_variants_text(variants)}', '',
-             '| law | kp | ki | kd | n | cost | tuning (s) |', '|---' * 7 + '|']
-    for r in results:
-        g = r.gains
-        mark = ' (chosen)' if r is chosen else ''
-        lines.append(f'| {_law(r.mode, r.feedforward, r.offset_us)}{mark} | {g.kp:.6g} | '
-                     f'{g.ki:.6g} | {g.kd:.6g} | {g.n:.6g} | {r.cost:.3f} | '
-                     f'{r.elapsed_s:.1f} |')
+                 bounds: Sequence[float], written: bool, plants: 'Plants',
+                 errors: Sequence[str]) -> str:
+    lines = [f'wrist-fes tune {path}', f'nominal plant: {plants.nominal.describe()}',
+             f'cost plants: {_variants_text(plants.cost)}',
+             f'uncertainty set: {_variants_text(plants.uncertainty)}', '',
+             '| law | status | kp | ki | kd | n | cost | binding | tuning (s) |',
+             '|---' * 9 + '|']
+    lines += [_law_row(r, chosen) for r in results]
+    lines += [f'error: {e}' for e in errors]
     g = before
     lines += ['', f'before: kp {g.kp:.6g}, ki {g.ki:.6g}, kd {g.kd:.6g}, n {g.n:.6g}', '',
-              f'Predicted on the model, 10 s steps from rest ({SS_NOTE}):', '',
+              f'Constraints of the chosen design ({chosen.status}):', '']
+    lines += _check_lines(chosen.check)
+    lines += ['', f'Predicted on the nominal plant, 10 s steps from rest ({SS_NOTE}):', '',
               '| gains | reference (deg) | rise (s) | settling (s) | overshoot (%) | '
               'ss RMSE (deg) | time-optimal settling bound (s) |', '|---' * 7 + '|']
     for name, metrics in (('before', before_metrics), ('after', chosen.metrics)):
@@ -217,37 +262,101 @@ def _text_report(path: Path, results: Sequence[TuneResult], chosen: TuneResult,
     if written:
         lines.append(f'wrote control.kp/ki/kd/n, mode={chosen.mode}, feedforward='
                      f'{str(chosen.feedforward).lower()}, offset_us={chosen.offset_us:g} to '
-                     f'{path} (comments and other keys kept)')
+                     f'{path} (comments and other keys kept); control.verified=none: run '
+                     'wrist-fes check on the person before closed-loop use')
     else:
         lines.append('dry run: nothing written')
     return '\n'.join(lines)
 
 
+def _check_dict(check: Optional[DesignCheck]) -> Optional[Dict[str, Any]]:
+    if check is None:
+        return None
+    return {'ok': check.ok, 'binding': check.binding.text(),
+            'constraints': [{'name': c.name, 'value': _finite(c.value), 'limit': c.limit,
+                             'unit': c.unit, 'where': c.where, 'met': c.ok}
+                            for c in check.constraints]}
+
+
+def _finite(value: float) -> Optional[float]:
+    return value if value == value and abs(value) != float('inf') else None
+
+
 def _result_dict(result: TuneResult) -> Dict[str, Any]:
     return {'mode': result.mode, 'feedforward': result.feedforward,
             'offset_us': result.offset_us, 'gains': asdict(rounded(result.gains)),
-            'cost': result.cost,
+            'cost': result.cost, 'status': result.status, 'detune': result.detune,
+            'check': _check_dict(result.check),
             'evaluations': result.evaluations, 'elapsed_s': result.elapsed_s}
 
 
+@dataclass(frozen=True)
+class Plants:
+    """The plants of one tuning: nominal (overshoot), cost, uncertainty (margins)."""
+
+    nominal: PlantVariant
+    cost: Tuple[PlantVariant, ...]
+    uncertainty: Tuple[PlantVariant, ...]
+
+
+def plants_for(subject: Subject, model: WienerModel, nominal_only: bool = False) -> Plants:
+    """
+    Return the plants to tune on (module docstring): identified dynamics, or the surrogates.
+
+    :param nominal_only: the model alone, as the paper (``--nominal``).
+    """
+    if nominal_only:
+        return Plants(NOMINAL[0], NOMINAL, NOMINAL)
+    identified = identified_dynamics(subject.values)
+    if identified is not None:
+        around = dynamics_variants(identified, model.sample_time_s)
+        return Plants(identified, (identified,) + around, around)
+    robust = robust_variants(model)
+    return Plants(robust[0], robust, robust + prior_variants(model))
+
+
 def run(args: argparse.Namespace) -> int:
-    """Tune every candidate law, keep the lowest cost, and (unless a dry run) rewrite."""
+    """Tune every candidate law, keep the lowest cost that meets the constraints, rewrite."""
     subject = load_subject(args.subject)
     model = WienerModel.from_subject(subject)
-    variants = NOMINAL if args.nominal else robust_variants(model)
+    plants = plants_for(subject, model, args.nominal)
     file_config = WienerPidConfig.from_subject(subject)
-    results = []
+    results: List[TuneResult] = []
+    fallbacks: List[TuneResult] = []
+    errors: List[str] = []
     laws = candidates(args.mode, file_config.feedforward, offset=not args.no_offset)
     for mode, feedforward, offset in laws:
-        results.append(tune(model, file_config.pw_max_us, tuple(args.references), mode=mode,
-                            feedforward=feedforward, angle_max_deg=file_config.angle_max_deg,
-                            slew_us_per_s=file_config.slew_us_per_s,
-                            max_evaluations=args.evaluations, variants=variants,
-                            offset=offset))
-    chosen = min(results, key=lambda r: r.cost)
+        try:
+            results.append(tune(model, file_config.pw_max_us, tuple(args.references),
+                                mode=mode, feedforward=feedforward,
+                                angle_max_deg=file_config.angle_max_deg,
+                                slew_us_per_s=file_config.slew_us_per_s,
+                                max_evaluations=args.evaluations, variants=plants.cost,
+                                offset=offset, nominal=plants.nominal,
+                                uncertainty=plants.uncertainty))
+        except TuningError as err:
+            errors.append(f'{_law(mode, feedforward)}: {err}')
+            if isinstance(err.fallback, TuneResult):
+                fallbacks.append(err.fallback)
+    if results:
+        chosen = min(results, key=lambda r: r.cost)
+    elif args.fallback and fallbacks:
+        plain = [r for r in fallbacks if r.mode == 'plain']
+        chosen = (plain or fallbacks)[0]  # integral action on degrees: the simplest law
+        results = fallbacks
+        for text in errors:
+            print(f'wrist-fes tune: {text}', file=sys.stderr)
+        print('wrist-fes tune: no law met the constraints; writing the conservative '
+              'integral-only fallback (--fallback)', file=sys.stderr)
+    else:
+        for text in errors:
+            print(f'wrist-fes tune: {text}', file=sys.stderr)
+        print('wrist-fes tune: no law met the constraints; nothing written (--fallback '
+              'writes the conservative integral-only design)', file=sys.stderr)
+        return EXIT_NO_DESIGN
     after = rounded(chosen.gains)
     before = gains_of(subject)
-    before_metrics = predict(model, file_config, args.references)
+    before_metrics = predict(model, file_config, args.references, plants.nominal)
     bounds = [time_optimal_settling_s(model, ref, file_config.pw_max_us)
               for ref in args.references]
     write = not args.dry_run
@@ -257,9 +366,12 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         report = {'subject': str(args.subject), 'mode': chosen.mode,
                   'feedforward': chosen.feedforward, 'offset_us': chosen.offset_us,
-                  'written': write,
-                  'plants': [asdict(v) for v in variants],
-                  'candidates': [_result_dict(r) for r in results],
+                  'written': write, 'status': chosen.status,
+                  'nominal': asdict(plants.nominal),
+                  'plants': [asdict(v) for v in plants.cost],
+                  'uncertainty': [asdict(v) for v in plants.uncertainty],
+                  'candidates': [_result_dict(r) for r in results], 'errors': errors,
+                  'check': _check_dict(chosen.check),
                   'before': {'gains': asdict(before), 'mode': file_config.mode,
                              'feedforward': file_config.feedforward,
                              'predicted': _metrics_dict(before_metrics)},
@@ -271,6 +383,6 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2, allow_nan=False))
     else:
         print(_text_report(args.subject, results, chosen, before, before_metrics, bounds,
-                           write, variants))
+                           write, plants, errors))
     sys.stdout.flush()
     return 0

@@ -112,9 +112,9 @@ def operating_point(model: WienerModel, variant: PlantVariant, reference_deg: fl
     target = reference_deg / variant.gain_scale
     ceiling = model.sigmoid.a_deg
     if not 0.0 < target < ceiling - 0.05:
+        reach = variant.gain_scale * ceiling
         raise ConfigError(f'reference {reference_deg:g} deg is out of reach of plant '
-                          f'"{variant.describe()}": allowed below {variant.gain_scale * ceiling:.4g}'
-                          ' deg')
+                          f'"{variant.describe()}": allowed below {reach:.4g} deg')
     return float(model.static_inverse(target))
 
 

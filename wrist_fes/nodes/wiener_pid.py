@@ -66,8 +66,8 @@ from wrist_fes.control.loop import Command, ControlLoop, Level, Note
 from wrist_fes.control.loop import STATE_FIELDS
 from wrist_fes.control.oscillation import OscillationSettings
 from wrist_fes.control.pid import PidGains
-from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
 from wrist_fes.control.verification import verification_problem
+from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
 from wrist_fes.errors import ConfigError, UnverifiedGainsError, WristFesError
 from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.model.wiener import WienerModel
