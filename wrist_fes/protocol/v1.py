@@ -23,8 +23,6 @@ from wrist_fes.hardware import PW_HARD_MAX_US
 PROTOCOL_VERSION = 1
 DELIMITER = b'\x00'
 PW_HARD_LIMIT_US = int(PW_HARD_MAX_US)
-ACCEL_LSB_PER_G_2G = 16384.0
-GYRO_LSB_PER_DPS_250 = 131.0
 MAX_FRAME_BYTES = 64
 
 
@@ -289,6 +287,7 @@ class StreamDecoder:
         return packets
 
     def _decode(self, frame: bytes) -> Union[Packet, None]:
+        packet: Packet | None
         try:
             packet = decode_frame(frame)
         except (FramingError, CrcError, UnknownTypeError, LengthError) as err:

@@ -148,7 +148,8 @@ class BagWriter:
             shutil.rmtree(part_dir)
         part_dir.parent.mkdir(exist_ok=True)
         try:
-            writer = Writer(part_dir, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+            writer = Writer(part_dir, version=BAG_VERSION,  # type: ignore[arg-type]
+                            storage_plugin=StoragePlugin.MCAP)
             writer.open()
         except (WriterError, OSError) as err:
             raise BagError(f'bag {self.path}: cannot open part {part_dir}: {err}') from err
@@ -172,7 +173,7 @@ class BagWriter:
         if self._writer is None:
             self.open_part()
         assert self._writer is not None
-        data = message if isinstance(message, (bytes, bytearray, memoryview)) \
+        data = bytes(message) if isinstance(message, (bytes, bytearray, memoryview)) \
             else serialize(message)
         try:
             self._writer.write(self._connections[topic], int(t_ns), data)
@@ -225,15 +226,6 @@ class BagWriter:
         return PartInfo(self.path, target.name, len(self._files) - 1, note['label'], start,
                         start + int(entry['duration']['nanoseconds']),
                         int(entry['message_count']), note['excluded'], note['reason'])
-
-    def abort_part(self) -> None:
-        """Drop the open part (its data are discarded; metadata.yaml is unchanged)."""
-        writer, part_dir = self._writer, self._part_dir
-        self._writer, self._part_dir = None, None
-        if writer is not None:
-            writer.abort()
-        if part_dir is not None:
-            shutil.rmtree(part_dir, ignore_errors=True)
 
     def close(self) -> None:
         """Close the open part (if any) and the bag; idempotent."""
