@@ -191,7 +191,7 @@ def test_parameter_set_validates_live_gains(procs, tmp_path, bench):
     _connected(bench)
     refused = bench.set_parameter('control.kp', -1.0)
     assert not refused.successful and 'control.kp' in refused.reason
-    assert 'allowed 0 to 1000' in refused.reason
+    assert 'Min: 0.0, Max: 1000.0' in refused.reason  # rclpy's range check (nodes/params.py)
     read_only = bench.set_parameter('stimulation.pw_max_us', 350.0)
     assert not read_only.successful and 'read-only' in read_only.reason
     accepted = bench.set_parameter('control.kp', 0.2)

@@ -43,22 +43,14 @@ the process exits with code 2 without stimulating. Shutdown (SIGINT, SIGTERM,
 errors) publishes 0 us before anything else.
 """
 
-import array
 from dataclasses import replace
-import signal
 import sys
-from typing import Any, Dict
+from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
-from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import Bool, Float64, Float64MultiArray
+from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool
 
 from wrist_fes.control.guard import Guard
@@ -68,22 +60,19 @@ from wrist_fes.control.oscillation import OscillationSettings
 from wrist_fes.control.pid import PidGains
 from wrist_fes.control.verification import verification_problem
 from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
-from wrist_fes.errors import ConfigError, UnverifiedGainsError, WristFesError
+from wrist_fes.errors import ConfigError, UnverifiedGainsError
 from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.model.wiener import WienerModel
-from wrist_fes.nodes import conversions
-from wrist_fes.nodes.spinning import spin_until_shutdown
-from wrist_fes.storage.subject import check_value, SCHEMA, SCHEMA_BY_NAME, subject_from_parameters
+from wrist_fes.nodes import conversions, topics
+from wrist_fes.nodes.params import declare, NodeParams, on_set, ParamSpec
+from wrist_fes.nodes.runtime import run_node
+from wrist_fes.storage.subject import SCHEMA, subject_from_parameters
 
-LIVE_KEYS = ('control.kp', 'control.ki', 'control.kd', 'control.n', 'control.feedforward',
-             'control.slew_us_per_s', 'control.offset_us')
-EXIT_CONFIG = 2
+CHECK_MODE = ParamSpec('check_mode', 'bool', doc='run gains that are not verified on the '
+                       'person yet, for wrist-fes check only (live gain changes allowed)',
+                       default=False)
+PARAMETERS = (*SCHEMA, CHECK_MODE)
 DIAGNOSTIC_LEVELS = {Level.INFO: 'OK', Level.WARN: 'WARN', Level.ERROR: 'ERROR'}
-
-
-def _plain(value: Any) -> Any:
-    """Return a parameter value with arrays as lists (rclpy may give array.array)."""
-    return list(value) if isinstance(value, (array.array, tuple)) else value
 
 
 class WienerPidNode(Node):
@@ -94,16 +83,14 @@ class WienerPidNode(Node):
         Declare and validate the subject parameters, then wire topics and timers.
 
         :raises ConfigError: naming the bad key and its allowed range.
+        :raises UnverifiedGainsError: outside check mode, if the gains are not verified.
         """
         super().__init__('wiener_pid')
-        self._check_mode = bool(self.declare_parameter(
-            'check_mode', False, ParameterDescriptor(
-                description='run gains that are not verified yet, for wrist-fes check only '
-                '(live gain changes allowed); default false', read_only=True)).value)
-        self._values = self._declare_parameters()
-        subject = subject_from_parameters(self._values, where='wiener_pid parameters')
-        self._values = dict(subject.values)
-        problem = verification_problem(self._values)
+        self._params = declare(self, PARAMETERS)
+        self._check_mode = self._params.flag(CHECK_MODE.name)
+        subject = subject_from_parameters(self._params.as_dict(),
+                                          where='wiener_pid parameters')
+        problem = verification_problem(subject.values)
         if problem and not self._check_mode:
             raise UnverifiedGainsError(
                 f'{problem}: closed-loop control refused. Run the tuning check on this '
@@ -115,16 +102,16 @@ class WienerPidNode(Node):
         guard = Guard(subject['safety.feedback_timeout_s'], subject['safety.angle_max_deg'])
         self._loop = ControlLoop(controller, guard, OscillationSettings.from_values(subject))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._pw_pub = self.create_publisher(Float64, 'stim/pulse_width', 10)
-        self._state_pub = self.create_publisher(Float64MultiArray, 'wiener_pid/state', 10)
-        self._diag_pub = self.create_publisher(conversions.DiagnosticArray, 'diagnostics', 10)
-        self.create_subscription(Float64, 'wrist/reference', self._on_reference, 10)
-        self.create_subscription(Float64, 'wrist/angle', self._on_angle, qos_profile_sensor_data)
-        self.create_subscription(Bool, 'stim/armed', self._on_armed, 10)
-        self._arm_client = self.create_client(SetBool, 'stim/arm')
+        self._pw_pub = topics.publisher(self, topics.PULSE_WIDTH)
+        self._state_pub = topics.publisher(self, topics.CONTROLLER_STATE)
+        self._diag_pub = topics.publisher(self, topics.DIAGNOSTICS)
+        topics.subscription(self, topics.REFERENCE, self._on_reference)
+        topics.subscription(self, topics.ANGLE, self._on_angle)
+        topics.subscription(self, topics.ARMED, self._on_armed)
+        self._arm_client = self.create_client(SetBool, topics.ARM.name)
         self.create_timer(CONTROL_PERIOD_S, self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        on_set(self, self._params, self._apply)
         config = controller.config
         g = config.gains
         self.get_logger().info(
@@ -141,52 +128,24 @@ class WienerPidNode(Node):
                 (f' ({problem})' if problem else '') + '; for wrist-fes check only, live '
                 'gain changes allowed')
 
-    # ------------------------------------------------------------------ parameters
+    def _apply(self, checked: dict[str, Any], values: NodeParams) -> None:
+        """
+        Apply live control changes (bumpless); outside check mode refuse them.
 
-    def _declare_parameters(self) -> Dict[str, Any]:
-        values: Dict[str, Any] = {}
-        for key in SCHEMA:
-            live = key.name in LIVE_KEYS
-            text = (f'{key.doc}; {key.unit}; allowed {key.range_text()}; '
-                    + ('live (ros2 param set)' if live else 'read-only'))
-            try:
-                value = self.declare_parameter(
-                    key.name, key.default, ParameterDescriptor(
-                        description=text, read_only=not live, dynamic_typing=True)).value
-            except ParameterException as err:
-                raise ConfigError(f'parameter {key.name}: {err}; expected {text}') from err
-            if value is not None:
-                values[key.name] = _plain(value)
-        return values
-
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        changes = {p.name: _plain(p.value) for p in params if p.name in SCHEMA_BY_NAME}
-        frozen = sorted(set(changes) - set(LIVE_KEYS))
-        if frozen:
-            return SetParametersResult(successful=False, reason=(
-                f'{", ".join(frozen)}: read-only; restart with a new subject file'))
-        if changes and not self._check_mode:
-            return SetParametersResult(successful=False, reason=(
-                f'{", ".join(sorted(changes))}: the running gains are the ones verified on '
-                'the person; change them with a new tuning and wrist-fes check (live '
-                'changes only in check mode)'))
-        try:
-            checked = {name: check_value(SCHEMA_BY_NAME[name], value, 'parameter set')
-                       for name, value in changes.items()}
-            values = {**self._values, **checked}
-            config = replace(self._loop.controller.config,
-                             gains=PidGains(values['control.kp'], values['control.ki'],
-                                            values['control.kd'], values['control.n']),
-                             feedforward=values['control.feedforward'],
-                             slew_us_per_s=values['control.slew_us_per_s'],
-                             offset_us=values['control.offset_us'])
-        except (ConfigError, TypeError) as err:
-            return SetParametersResult(successful=False, reason=str(err))
-        self._loop.reconfigure(config)
-        self._values = values
-        if checked:
-            self.get_logger().info(f'parameters changed (bumpless): {checked}')
-        return SetParametersResult(successful=True)
+        :raises ConfigError: outside check mode, or for a combination the controller
+            refuses (e.g. an offset with feedforward on).
+        """
+        if not self._check_mode:
+            raise ConfigError(f'{", ".join(sorted(checked))}: the running gains are the ones '
+                              'verified on the person; change them with a new tuning and '
+                              'wrist-fes check (live changes only in check mode)')
+        self._loop.reconfigure(replace(
+            self._loop.controller.config,
+            gains=PidGains(values.number('control.kp'), values.number('control.ki'),
+                           values.number('control.kd'), values.number('control.n')),
+            feedforward=values.flag('control.feedforward'),
+            slew_us_per_s=values.number('control.slew_us_per_s'),
+            offset_us=values.number('control.offset_us')))
 
     # ------------------------------------------------------------------ inputs
 
@@ -245,10 +204,10 @@ class WienerPidNode(Node):
         except Exception:  # noqa: B902 - the context may be gone already; nothing else to do
             pass
 
-    def destroy_node(self) -> None:
+    def destroy_node(self) -> bool:
         """Publish 0 us first, then destroy."""
         self.publish_zero()
-        super().destroy_node()
+        return super().destroy_node()
 
     def _publish_diagnostics(self) -> None:
         status = self._loop.diagnostics(self._now())
@@ -259,46 +218,8 @@ class WienerPidNode(Node):
 
 
 def main(args=None) -> int:
-    """Run the wiener_pid node; return 2 on a bad parameter (nothing stimulated)."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 0
-    spinning = {'now': False, 'stop': False}
-
-    def on_signal(_signum, _frame) -> None:
-        # Leave spin with the context still alive, so 0 us can still go out; a signal
-        # during start-up or shutdown only marks the stop (no traceback mid-exit).
-        spinning['stop'] = True
-        if spinning['now']:
-            spinning['now'] = False
-            raise KeyboardInterrupt
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    try:
-        node = WienerPidNode()
-        if not spinning['stop']:
-            spinning['now'] = True
-            spin_until_shutdown(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except UnverifiedGainsError as err:
-        spinning['now'] = False
-        rclpy.logging.get_logger('wiener_pid').error(f'{err}; not started, no stimulation '
-                                                     'sent')
-        code = EXIT_CONFIG
-    except (WristFesError, ParameterException) as err:
-        spinning['now'] = False
-        rclpy.logging.get_logger('wiener_pid').error(f'bad parameter: {err}; not started, '
-                                                     'no stimulation sent')
-        code = EXIT_CONFIG
-    finally:
-        spinning['now'] = False
-        if node is not None:
-            node.publish_zero()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run the wiener_pid node; return its exit code (2: refused at start, nothing sent)."""
+    return run_node(WienerPidNode, 'wiener_pid', args, safe_exit=WienerPidNode.publish_zero)
 
 
 if __name__ == '__main__':
