@@ -38,6 +38,7 @@ import numpy as np
 import psutil
 
 from wrist_fes.cli.graph import executable, Graph, isolated_ros_env
+from wrist_fes.control.verification import verified
 from wrist_fes.sim import realtime
 from wrist_fes.storage import bag_reader
 from wrist_fes.storage.subject import paper_subject, write_subject
@@ -252,7 +253,8 @@ class Rig:
             os.environ[key] = self.env[key]
         self.graph = Graph(self.env, self.dir / 'logs')
         self.link = self.dir / 'tty'
-        self.subject = write_subject(self.dir / 'subject.yaml', values or SUBJECT)
+        # verified: this graph tests the safety paths, not the gains (docs/safety.md)
+        self.subject = write_subject(self.dir / 'subject.yaml', verified(values or SUBJECT))
         self.log = EventTail(self.dir / 'events.jsonl')
         self.clock = DeviceClock()
         self.bridge_args = list(bridge_args)

@@ -33,6 +33,7 @@ from rosbags.highlevel import AnyReader
 
 from wrist_fes.cli import demo
 from wrist_fes.cli.graph import isolated_ros_env
+from wrist_fes.control.verification import verified
 from wrist_fes.nodes.operator import OperatorThread
 from wrist_fes.sim import realtime
 from wrist_fes.storage import bag_reader
@@ -202,7 +203,8 @@ class SafetyGraph:
         self.procs = procs
         self.bridge_args = list(bridge_args)
         self.link = tmp_path / 'tty'
-        self.subject = write_subject(tmp_path / 'subject.yaml', values or S1)
+        # verified: these tests are about the safety paths, not the gains
+        self.subject = write_subject(tmp_path / 'subject.yaml', verified(values or S1))
         self.log = EventTail(tmp_path / 'events.jsonl')
         self.clock = DeviceClock()
         self.attempts = 0

@@ -5,8 +5,10 @@
 
 Starts the virtual device (or uses a real port), the bridge, the angle filter,
 the recorder and the identification node as separate processes; runs the
-identification session; fits and tunes; starts the controller with the new
-subject file; commands 30 and 50 deg on ``wrist/reference``; stops every
+identification session; fits and tunes; runs the tuning check on the person
+(``wrist-fes check``: small steps, detuned until within bounds, the verified gains
+written into the subject file); starts the controller with the verified subject
+file; commands 30 and 50 deg on ``wrist/reference``; stops every
 process; writes the report. Any failure turns stimulation off first, names
 the process and the cause, and exits non-zero.
 """
@@ -50,7 +52,8 @@ class Plan:
         ramp_s = 14.2
         ident = self.id_trials * ramp_s + (self.id_trials - 1) * self.id_rest_s + 15.0
         track = len(self.references) * self.track_trials * (self.track_s + self.track_rest_s)
-        return 25.0 + ident + 30.0 + track + 10.0
+        check = 30.0  # one round of the tuning check; more if it detunes
+        return 25.0 + ident + 30.0 + check + track + 10.0
 
 
 def plan_from_args(args: argparse.Namespace) -> Plan:
@@ -149,6 +152,7 @@ class DemoSession:
         self.subject_yaml = out / f'{plan.subject}.yaml'
         self.tracking_window_us: List[int] = []
         self.tune_json: dict = {}
+        self.check = None
         self.failed: Optional[str] = None
 
     def execute(self) -> None:
@@ -157,6 +161,7 @@ class DemoSession:
         self.identify()
         self.fit_and_tune()
         self.calibrate_angle()
+        self.check_on_person()
         self.track()
         self.stop_graph()
 
@@ -215,7 +220,8 @@ class DemoSession:
         """Tune the gains on the identified model (in place in the subject YAML)."""
         self.progress.enter('tuning the controller on the identified model')
         result = subprocess.run([executable('wrist-fes'), 'tune', str(self.subject_yaml),
-                                 '--json'], capture_output=True, text=True, timeout=600)
+                                 '--json', '--fallback'], capture_output=True, text=True,
+                                timeout=900)
         (self.out / 'tune.log').write_text(result.stdout + result.stderr)
         if result.returncode != 0:
             raise GraphError(f'wrist-fes tune failed ({result.returncode}):\n'
@@ -237,6 +243,22 @@ class DemoSession:
         if 'arc offsets not applied' in text and 'not enough arc' not in text \
                 and 'accel_offset_g is set' not in text:
             raise GraphError(f'angle_filter/calibrate: the arc offsets were refused: {text}')
+
+    def check_on_person(self) -> None:
+        """
+        Run the tuning check on the person: small steps, detune until within bounds.
+
+        Writes the verified gains, control.verified and the check's figures into the
+        subject file; a check that verifies nothing stops the run (no tracking).
+        """
+        from wrist_fes.cli.check import run_on_graph
+        from wrist_fes.control.check import CheckSettings
+        self.progress.enter('tuning check on the person (small steps, detune if needed)')
+        self.check = run_on_graph(self.graph, self.operator.node, self.subject_yaml,
+                                  CheckSettings(), self.out / 'check',
+                                  show=lambda text: print(text, flush=True))
+        if self.check.verified is None:
+            raise GraphError(f'the tuning check verified no gains: {self.check.summary()}')
 
     def track(self) -> None:
         """Start the controller and run the tracking trials."""

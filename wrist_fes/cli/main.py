@@ -20,6 +20,7 @@ SUBCOMMANDS = {
     'virtual-device': ('wrist_fes.cli.virtual_device', 'simulated stimulator + wrist on a pty'),
     'fit': ('wrist_fes.cli.fit', 'fit the Wiener model to identification bags'),
     'tune': ('wrist_fes.cli.tune', 'tune the PID gains on a subject YAML, in place'),
+    'check': ('wrist_fes.cli.check', 'the tuning check on the person: verify the gains'),
     'metrics': ('wrist_fes.cli.metrics', 'tracking metrics per trial from a bag'),
 }
 

@@ -175,6 +175,30 @@ def realtime_section(session) -> List[str]:
     return lines
 
 
+def check_section(session) -> List[str]:
+    """Tabulate the tuning check on the person (the subject file's check: report)."""
+    from wrist_fes.storage.subject import load_subject
+    check = session.check
+    if check is None:
+        return ['## Tuning check on the person', '', 'The check did not run.', '']
+    subject = load_subject(session.subject_yaml)
+    lines = ['## Tuning check on the person', '',
+             f'{check.summary()}. Steps to {subject.check.get("reference_deg", math.nan):.1f} '
+             'deg on the measured angle; bounds: '
+             f'{subject.check.get("bounds", "")}. Verified gains: kp '
+             f'{subject["control.kp"]:.6g}, ki {subject["control.ki"]:.6g}, kd '
+             f'{subject["control.kd"]:.6g} (control.verified {subject["control.verified"]}).',
+             '', '| round | gains x | step | overshoot (%) | settling 5 % (s) | '
+             'RMSE last 2 s (deg) | sign changes | result |', '|---' * 8 + '|']
+    for k, r in enumerate(check.rounds, 1):
+        for j, st in enumerate(r.steps, 1):
+            result = ', '.join(st.failures) if st.failures else ('slow' if st.slow else 'ok')
+            lines.append(f'| {k} | {r.factor:.3g} | {j} | {_f(st.overshoot_pct, 1)} | '
+                         f'{_f(st.settling_s)} | {_f(st.ss_rmse_deg, 3)} | {st.sign_changes} | '
+                         f'{result} |')
+    return lines + ['']
+
+
 def write_report(session) -> Path:
     """Write ``report.md`` (and figures) into the run folder; return its path."""
     out: Path = session.out
@@ -190,6 +214,7 @@ def write_report(session) -> Path:
     if session.failed:
         lines += [f'**The run failed: {session.failed}**', '']
     sections = (lambda: identification_section(session, figures),
+                lambda: check_section(session),
                 lambda: tracking_section(session, figures), lambda: realtime_section(session))
     for section in sections:
         try:

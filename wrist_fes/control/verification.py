@@ -25,6 +25,7 @@ VERIFIED_KEY = 'control.verified'
 UNVERIFIED = 'none'
 COVERED = ('subject.', 'model.', 'dynamics.', 'stimulation.', 'control.')
 FINGERPRINT_CHARS = 16
+PREFIX = 'v1-'  # never a number to a YAML reader
 
 
 def _canonical(value: Any) -> Any:
@@ -40,7 +41,7 @@ def _canonical(value: Any) -> Any:
 
 def fingerprint(values: Mapping[str, Any]) -> str:
     """
-    Return the fingerprint of the keys the closed loop depends on (16 hex digits).
+    Return the fingerprint of the keys the closed loop depends on ('v1-' + 16 hex digits).
 
     :param values: a subject's flat dotted values (validated here: defaults filled in).
     :raises ConfigError: if the values are not a valid subject.
@@ -48,7 +49,7 @@ def fingerprint(values: Mapping[str, Any]) -> str:
     covered = {k: _canonical(v) for k, v in sorted(validate(values, 'fingerprint').items())
                if k.startswith(COVERED) and k != VERIFIED_KEY and v is not None}
     text = json.dumps(covered, sort_keys=True, separators=(',', ':'))
-    return hashlib.sha256(text.encode('utf-8')).hexdigest()[:FINGERPRINT_CHARS]
+    return PREFIX + hashlib.sha256(text.encode('utf-8')).hexdigest()[:FINGERPRINT_CHARS]
 
 
 def verification_problem(values: Mapping[str, Any]) -> str:

@@ -8,9 +8,10 @@ this node, spun in a background thread of their own process. It never
 publishes ``stim/pulse_width``.
 """
 
+from collections import deque
 import threading
 import time
-from typing import Optional, Tuple
+from typing import Deque, List, Optional, Tuple
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -20,6 +21,9 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
 from wrist_fes.nodes import conversions
+
+
+ANGLE_BUFFER = 6000  # the last 60 s of wrist/angle at 100 Hz
 
 
 class Operator(Node):
@@ -34,6 +38,7 @@ class Operator(Node):
         self.angle_deg: Optional[float] = None
         self.angle_time: Optional[float] = None
         self.angle_count = 0
+        self.samples: Deque[Tuple[float, float]] = deque(maxlen=ANGLE_BUFFER)
         self.armed: Optional[bool] = None
         self.create_subscription(Float64, 'wrist/angle', self._on_angle, qos_profile_sensor_data)
         self.create_subscription(Bool, 'stim/armed', self._on_armed, 10)
@@ -42,6 +47,15 @@ class Operator(Node):
         self.angle_deg = msg.data
         self.angle_time = time.monotonic()
         self.angle_count += 1
+        self.samples.append((self.angle_time, float(msg.data)))
+
+    def angles_since(self, t_monotonic: float) -> List[Tuple[float, float]]:
+        """Return the (monotonic time s, angle deg) samples received after ``t_monotonic``."""
+        return [(t, a) for t, a in list(self.samples) if t > t_monotonic]
+
+    def writers(self) -> int:
+        """Return how many publishers ``stim/pulse_width`` has now."""
+        return self.count_publishers('stim/pulse_width')
 
     def _on_armed(self, msg: Bool) -> None:
         self.armed = bool(msg.data)

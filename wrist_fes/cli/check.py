@@ -1,0 +1,250 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+``wrist-fes check SUBJECT.yaml``: the tuning check on the person; verifies the gains.
+
+Needs ``stim_bridge`` and ``angle_filter`` running (the person's graph; the same
+ROS_DOMAIN_ID) and no other writer on ``stim/pulse_width``. Per round it starts
+``wiener_pid`` in check mode with the round's gains (``--ros-args -p
+check_mode:=true``), makes the check steps (arm, step to a fraction of the
+span, hold, back to 0 deg, disarm, rest), judges each on the measured
+``wrist/angle`` (:mod:`wrist_fes.control.check`: overshoot, oscillation,
+settling, the run-time oscillation guard) and stops ``wiener_pid``. A failed
+round repeats with every gain x0.6, at most 3 rounds. When a round passes, the
+file gets the verified gains, ``control.verified`` (the fingerprint that lets
+``wiener_pid`` run them) and the check's figures under ``check:``; when none
+passes, only the ``check:`` report (``result: failed``) is written, and the
+command exits with code 4. The main job (``wrist-fes demo``) runs the same
+check after tuning.
+"""
+
+import argparse
+from dataclasses import replace
+import io
+import json
+import os
+from pathlib import Path
+import shutil
+import sys
+import tempfile
+import time
+from typing import Any, Callable, Dict
+
+from ruamel.yaml import YAML
+
+from wrist_fes.cli.graph import Graph, GraphError
+from wrist_fes.cli.tune import gains_of, rewrite_control
+from wrist_fes.control.check import check_reference_deg, CheckSettings, judge_step
+from wrist_fes.control.check import StepResult, TuningCheck
+from wrist_fes.control.verification import fingerprint, VERIFIED_KEY
+from wrist_fes.errors import ConfigError
+from wrist_fes.model.wiener import WienerModel
+from wrist_fes.storage.subject import load_subject
+
+EXIT_NOT_VERIFIED = 4
+GUARD_LINES = ('gains reduced', 'oscillation guard')
+SETTLE_S = 1.0  # after wiener_pid is connected, before the first step
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Register the arguments of ``wrist-fes check``."""
+    parser.add_argument('subject', metavar='SUBJECT.yaml', type=Path,
+                        help='subject file; the verified gains and the check are written '
+                        'into it')
+    defaults = CheckSettings()
+    parser.add_argument('--fraction', type=float, default=defaults.fraction,
+                        help='check step to this fraction of the span (default 0.4)')
+    parser.add_argument('--steps', type=int, default=defaults.steps,
+                        help='check steps per round (default 2)')
+    parser.add_argument('--max-rounds', type=int, default=defaults.max_rounds,
+                        help='rounds at most, each after the first with gains x0.6 '
+                        '(default 3)')
+    parser.add_argument('--logs', type=Path,
+                        help='folder for the per-round subject files and wiener_pid logs '
+                        '(default: beside the subject file)')
+    parser.add_argument('--json', action='store_true', help='print the report as JSON')
+
+
+def settings_from(args: argparse.Namespace) -> CheckSettings:
+    """Return the check settings of the command line (validated)."""
+    return replace(CheckSettings(), fraction=args.fraction, steps=args.steps,
+                   max_rounds=args.max_rounds)
+
+
+def reference_for(path: Path, settings: CheckSettings) -> float:
+    """Return the check reference (deg) of a subject file: the fraction of its span."""
+    subject = load_subject(path)
+    model = WienerModel.from_subject(subject)
+    reach = float(model.static_curve(subject['stimulation.pw_max_us'])) - model.rest_angle_deg
+    return check_reference_deg(reach, subject['safety.angle_max_deg'], settings)
+
+
+def _yaml() -> YAML:
+    yaml = YAML(typ='rt')
+    yaml.preserve_quotes = True
+    yaml.width = 4096
+    return yaml
+
+
+def write_check(path: Path, check: TuningCheck) -> None:
+    """
+    Write the check into the subject file (ruamel round trip, atomic, read back).
+
+    Verified: the verified gains, ``control.verified`` and the ``check:`` report.
+    Failed: the ``check:`` report only (``control.verified`` stays none).
+    """
+    passed = check.verified
+    if passed is not None:
+        rewrite_control(path, passed.gains)  # resets control.verified, drops check:
+    yaml = _yaml()
+    tree = yaml.load(path.read_text(encoding='utf-8'))
+    params = next(iter(tree.values()))['ros__parameters']
+    params['check'] = check.report()
+    if passed is not None:
+        params['control'][VERIFIED_KEY.split('.')[1]] = fingerprint(load_subject(path).values)
+    out = io.StringIO()
+    yaml.dump(tree, out)
+    handle, tmp_name = tempfile.mkstemp(prefix=f'.{path.name}.', dir=str(path.parent))
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(handle, 'w', encoding='utf-8') as stream:
+            stream.write(out.getvalue())
+        written = load_subject(tmp)
+        if written.check.get('result') != check.report()['result']:
+            raise ConfigError(f'{path}: the check report does not read back')
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _guard_lines(text: str) -> int:
+    return sum(text.count(line) for line in GUARD_LINES)
+
+
+def _hold(graph: Graph, seconds: float, watched: list[str]) -> None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        graph.check_alive(watched)
+        time.sleep(0.05)
+
+
+def _step(graph: Graph, operator: Any, name: str, reference: float,
+          settings: CheckSettings, watched: list[str]) -> StepResult:
+    """Make one check step on the graph and judge it."""
+    member = graph.members[name]
+    guard_before = _guard_lines(member.output())
+    ok, text = operator.arm(True)
+    if not ok:
+        raise GraphError(f'stim_bridge refused to arm for the tuning check: {text}')
+    start_deg = operator.angle_deg
+    t0 = time.monotonic()
+    operator.reference(reference)
+    _hold(graph, settings.step_s, watched)
+    samples = operator.angles_since(t0)
+    operator.reference(0.0)
+    _hold(graph, 0.5, watched)
+    ok, text = operator.arm(False)
+    if not ok:
+        raise GraphError(f'stim_bridge did not disarm after a check step: {text}')
+    if len(samples) < 10:
+        raise GraphError(f'only {len(samples)} wrist/angle samples in a {settings.step_s:g} s '
+                         'check step')
+    acted = _guard_lines(member.output()) > guard_before
+    return judge_step([t - t0 for t, _ in samples], [a for _, a in samples], reference,
+                      float(start_deg), settings, acted)
+
+
+def run_on_graph(graph: Graph, operator: Any, path: Path, settings: CheckSettings,
+                 logs: Path, show: Callable[[str], None] = print) -> TuningCheck:
+    """
+    Run the tuning check on a running graph (bridge and filter); write the subject file.
+
+    :param graph: starts and stops ``wiener_pid`` (one process per round).
+    :param operator: an :class:`~wrist_fes.nodes.operator.Operator` on the same graph.
+    :param path: the subject file (rewritten in place).
+    :raises GraphError: if a process fails or the bridge refuses.
+    """
+    if operator.writers() > 0:
+        raise GraphError('another writer is on stim/pulse_width (a running wiener_pid or '
+                         'identification?): stop it before the tuning check')
+    reference = reference_for(path, settings)
+    check = TuningCheck(gains_of(load_subject(path)), settings)
+    logs.mkdir(parents=True, exist_ok=True)
+    while not check.done:
+        k = len(check.rounds) + 1
+        round_file = logs / f'{path.stem}.check{k}.yaml'
+        shutil.copyfile(path, round_file)
+        rewrite_control(round_file, check.gains)
+        name = f'wiener_pid_check{k}'
+        graph.start(name, ['wiener_pid', '--ros-args', '--params-file', str(round_file),
+                           '-p', 'check_mode:=true'])
+        try:
+            graph.wait_for(name, r'0 us until armed and a reference', 30)
+            deadline = time.monotonic() + 30
+            while not operator.node_on_topics('wiener_pid', 'stim/pulse_width',
+                                              'wrist/reference'):
+                graph.check_alive([name])
+                if time.monotonic() > deadline:
+                    raise GraphError(f'{name}: not connected within 30 s')
+                time.sleep(0.1)
+            _hold(graph, SETTLE_S, [name])
+            show(f'tuning check round {k}: gains x{check.factor:.3g} (kp {check.gains.kp:.4g}, '
+                 f'ki {check.gains.ki:.4g}, kd {check.gains.kd:.4g}), {settings.steps} steps '
+                 f'to {reference:.1f} deg')
+            steps = []
+            for j in range(settings.steps):
+                result = _step(graph, operator, name, reference, settings, [name])
+                steps.append(result)
+                show(f'  step {j + 1}: overshoot {result.overshoot_pct:.1f} %, settling '
+                     f'{result.settling_s:.2f} s, sign changes {result.sign_changes}'
+                     + (f'; failed: {", ".join(result.failures)}' if result.failures else '')
+                     + (' (slow)' if result.slow else ''))
+                _hold(graph, settings.rest_s, [name])
+        finally:
+            graph.stop(name)
+        check.record(steps)
+    write_check(path, check)
+    show(f'tuning check: {check.summary()}')
+    return check
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the check on the running graph; return 0 when verified, 4 when not."""
+    from wrist_fes.nodes.operator import OperatorThread
+    settings = settings_from(args)
+    path = args.subject.resolve()
+    load_subject(path)  # a bad file is refused before anything starts
+    logs = (args.logs or path.parent / f'{path.stem}-check').resolve()
+    graph = Graph(dict(os.environ), logs)
+    operator = OperatorThread('wrist_fes_check')
+    try:
+        node = operator.node
+        if not node.wait_for_bridge(30):
+            raise GraphError('stim_bridge: services stim/arm and stim/stop did not appear '
+                             'within 30 s (is the graph running in this ROS_DOMAIN_ID?)')
+        if not node.wait_for_angle(30):
+            raise GraphError('angle_filter: no wrist/angle within 30 s')
+        check = run_on_graph(graph, node, path, settings, logs,
+                             show=lambda text: print(text, flush=True))
+    except KeyboardInterrupt:
+        operator.node.arm(False)
+        print('wrist-fes check: interrupted; disarmed, nothing verified', file=sys.stderr)
+        return 130
+    except GraphError as err:
+        operator.node.arm(False)
+        print(f'wrist-fes check: {err}', file=sys.stderr)
+        return 1
+    finally:
+        graph.stop_all([])
+        operator.close()
+    if args.json:
+        print(json.dumps(_json_report(check), indent=2))
+    return 0 if check.verified is not None else EXIT_NOT_VERIFIED
+
+
+def _json_report(check: TuningCheck) -> Dict[str, Any]:
+    report = check.report()
+    report['verified_gains'] = (None if check.verified is None else
+                                {'kp': check.verified.gains.kp, 'ki': check.verified.gains.ki,
+                                 'kd': check.verified.gains.kd, 'n': check.verified.gains.n})
+    return report
