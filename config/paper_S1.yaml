@@ -1,8 +1,10 @@
 # Subject file for the paper's identified S1 model (Table 2 of the paper).
-# Use with: ros2 run wrist_fes wiener_pid --ros-args --params-file <this file>
-# Gains: placeholders (kp 0.5, ki 5.0), NOT tuned; on the virtual person they oscillate
-# between 0 us and pw_max. Before any use, tune a copy (`wrist-fes tune <copy>`) or, better,
-# identify the person (identification node or `wrist-fes demo`) and use that subject file.
+# Gains: a conservative placeholder, NOT verified on any person: integral action only
+# (plain law, ki 0.591 us/s per deg), the tuner's fallback design for this model
+# (gain margin >= 3, phase margin >= 60 deg, delay margin >= 0.1 s over its plant set);
+# stable but slow on every virtual subject (test/control/test_shipped_gains.py).
+# wiener_pid refuses it (control.verified: none). For a person: identify (identification
+# node or `wrist-fes demo`), `wrist-fes tune` the file, then `wrist-fes check` it.
 /**:
   ros__parameters:
     subject:
@@ -25,9 +27,18 @@
       angle_max_deg: 72.32  # deg; flexion above this stops stimulation
       feedback_timeout_s: 0.1  # s; angle older than this stops stimulation
     control:
-      kp: 0.5  # us per linear-block unit; proportional gain
-      ki: 5.0  # us/s per linear-block unit; integral gain
+      kp: 0.0  # us per linear-block unit; proportional gain
+      ki: 0.591  # us/s per linear-block unit; integral gain
       kd: 0.0  # us*s per linear-block unit; derivative gain
       n: 20.0  # 1/s; derivative filter coefficient N
-      feedforward: true  # add the inverse static model as feedforward
+      feedforward: false  # add the inverse static model as feedforward
       slew_us_per_s: 0.0  # us/s; pulse-width slew limit (0: none)
+      mode: plain  # control law: wiener (sigmoid inverse, paper Fig. 3) or plain (PID on degrees; gains in us per deg)
+      offset_us: 0.0  # us; dead-zone offset: pulse width added under the PID while the reference is above 0 deg (recruitment threshold compensation; needs feedforward false, below pw_max)
+      verified: none  # fingerprint of the subject, model, stimulation and control values whose gains wrist-fes check verified on the person (none: never; wiener_pid refuses closed-loop control unless it matches)
+    oscillation:
+      window_s: 3.0  # s; oscillation guard window: sign changes and error growth are counted within it
+      amplitude_deg: 1.5  # deg; oscillation guard band: an error sign change counts from beyond +-this to beyond the other side
+      sign_changes: 4  # count; error sign changes within the window that make an oscillation
+      growth_deg: 8.0  # deg; rise of |error| within the window at a constant reference that makes a growing error
+      gain_factor: 0.5  # -; first event: every PID gain times this; a later event stops stimulation

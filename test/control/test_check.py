@@ -96,3 +96,9 @@ def test_the_loop_is_bounded_and_fails_without_verifying():
 def test_settings_reject_out_of_range_values(field, value):
     with pytest.raises(ConfigError, match=field):
         CheckSettings(**{field: value})
+
+
+def test_a_round_that_only_failed_to_settle_ends_the_check():
+    check = TuningCheck(PidGains(2.0, 8.0))
+    check.record([judge_step(T, _response(final=17.0), REF, 0.0)])
+    assert check.done and check.verified is None and len(check.rounds) == 1

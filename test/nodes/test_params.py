@@ -137,7 +137,7 @@ def test_a_double_subject_key_never_becomes_an_integer(procs, client):
     refused = probe.set_value('control.kp', 1)
     assert not refused.successful and 'Wrong parameter type' in refused.reason
     value = probe.get('control.kp')
-    assert value.type == ParameterType.PARAMETER_DOUBLE and value.double_value == 0.5
+    assert value.type == ParameterType.PARAMETER_DOUBLE and value.double_value == 0.0
     assert probe.set_value('control.kp', 1.0).successful
     value = probe.get('control.kp')
     assert value.type == ParameterType.PARAMETER_DOUBLE and value.double_value == 1.0
@@ -151,7 +151,9 @@ def test_a_double_subject_key_never_becomes_an_integer(procs, client):
 
 def test_an_integer_for_a_double_in_the_params_file_is_refused_at_start(procs, tmp_path):
     path = tmp_path / 'subject.yaml'
-    path.write_text(Path(SUBJECT).read_text().replace('kp: 0.5', 'kp: 1'), encoding='utf-8')
+    text = Path(SUBJECT).read_text()
+    assert 'kp: 0.0' in text
+    path.write_text(text.replace('kp: 0.0', 'kp: 1'), encoding='utf-8')
     proc = procs.start('probe', [sys.executable, PROBE, 'subject', '--ros-args',
                                  '--params-file', str(path)])
     assert proc.wait_exit(30) == 2

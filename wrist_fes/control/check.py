@@ -18,7 +18,8 @@ main job) makes :attr:`CheckSettings.steps` steps from rest to
 
 Any of these fails the round: every PID gain is multiplied by
 :attr:`CheckSettings.detune_factor` and the round repeats, at most
-:attr:`CheckSettings.max_rounds` rounds (:class:`TuningCheck`). Settling slower
+:attr:`CheckSettings.max_rounds` rounds (:class:`TuningCheck`); a round that
+failed only for not settling ends the check (lower gains would settle later). Settling slower
 than :attr:`CheckSettings.settling_s` is reported ('slow') but does not fail a
 round: detuning cannot make it faster, and a slow, stable loop is safe. The
 gains of the first round that passes are the verified gains; if none passes,
@@ -205,8 +206,16 @@ class TuningCheck:
 
     @property
     def done(self) -> bool:
-        """Return True once a round passed or the rounds are used up."""
-        return self.verified is not None or len(self.rounds) >= self.settings.max_rounds
+        """
+        Return True once a round passed, the rounds are used up, or detuning cannot help.
+
+        A round that failed only because the angle did not settle (no overshoot, no
+        oscillation, no guard event) is too slow already: lower gains would be slower.
+        """
+        if self.verified is not None or len(self.rounds) >= self.settings.max_rounds:
+            return True
+        last = self.rounds[-1] if self.rounds else None
+        return last is not None and {f for s in last.steps for f in s.failures} == {'unsettled'}
 
     @property
     def verified(self) -> CheckRound | None:
