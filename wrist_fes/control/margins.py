@@ -10,7 +10,7 @@ constant command u* that holds the reference, then a small pulse +-delta in the
 PID's output units gives the impulse response h[k] of command -> measurement
 (through the controller's own input map and sigmoid inverse), so every plant
 structure and the controller's maps are covered by one method. The plant's
-frequency response is P(e^{jwT}) = sum_k h[k] e^{-jwkT}.
+frequency response is P(e^{jwT}) = sum_k h[k] e^{-jwkT} (an FFT, interpolated).
 
 The PID as :class:`~wrist_fes.control.pid.Pid` computes it (backward Euler
 integral, filtered derivative on the measurement; the loop transfer function is
@@ -49,6 +49,7 @@ MAX_HORIZON_SAMPLES = 8192
 TAIL = 1e-4  # the tail is small when |h| over the last 10 % is below this x max |h|
 N_FREQUENCIES = 600
 LOWEST_RAD_S = 0.01
+FFT_MIN = 1 << 14
 
 
 @dataclass(frozen=True)
@@ -157,9 +158,23 @@ def linearise(model: WienerModel, variant: PlantVariant, reference_deg: float, m
                 or horizon >= MAX_HORIZON_SAMPLES:
             break
         horizon *= 2
-    k = np.arange(1, horizon + 1)
-    response = np.exp(-1j * np.outer(grid * dt, k)) @ h
-    return PlantResponse(variant, float(reference_deg), u_star, grid, response)
+    return PlantResponse(variant, float(reference_deg), u_star, grid,
+                         frequency_response(h, dt, grid))
+
+
+def frequency_response(h: np.ndarray, sample_time_s: float, w: np.ndarray) -> np.ndarray:
+    """
+    Return sum_k h[k] e^{-jw(k+1)T} (h[0] is the response one sample after the pulse).
+
+    An FFT of the zero-padded response on a grid at least 8x finer than the lowest
+    frequency of ``w``, interpolated onto ``w`` (rad/s).
+    """
+    n = FFT_MIN
+    while 2.0 * math.pi / (n * sample_time_s) > w[0] / 8.0:
+        n *= 2
+    spectrum = np.fft.rfft(np.concatenate([[0.0], h]), n)  # index 0 is the pulse sample
+    grid = 2.0 * math.pi * np.arange(spectrum.size) / (n * sample_time_s)
+    return np.interp(w, grid, spectrum.real) + 1j * np.interp(w, grid, spectrum.imag)
 
 
 def _crossings(values: np.ndarray) -> np.ndarray:

@@ -314,8 +314,14 @@ class Checker:
                                loop_margins(r.loop(gains, dt), r.w)) for r in self.responses)
 
     def check(self, config: WienerPidConfig, duration_s: float = 10.0,
-              constraints: Constraints | None = None) -> DesignCheck:
-        """Return every constraint's worst value for ``config``."""
+              constraints: Constraints | None = None,
+              overshoots: dict[float, float] | None = None) -> DesignCheck:
+        """
+        Return every constraint's worst value for ``config``.
+
+        :param overshoots: the nominal steps' overshoot (%) by reference, when the
+            caller simulated them already (the tuning cost does).
+        """
         c = self.constraints if constraints is None else constraints
         rows = self.margin_rows(config.gains)
         out = []
@@ -331,9 +337,10 @@ class Checker:
             out.append(ConstraintValue(name, value, limit, unit,
                                        f'{worst.plant} at {worst.reference_deg:g} deg',
                                        slack_of(value) if math.isfinite(value) else math.inf))
-        overshoots = [(self.run(config, ref, duration_s).metrics().overshoot_pct, ref)
-                      for ref in self.references]
-        worst_os, ref = max(overshoots)
+        if overshoots is None:
+            overshoots = {ref: self.run(config, ref, duration_s).metrics().overshoot_pct
+                          for ref in self.references}
+        worst_os, ref = max((overshoots[r], r) for r in self.references)
         out.insert(0, ConstraintValue('overshoot', worst_os, c.overshoot_pct, '%',
                                       f'{_name(self.nominal)} at {ref:g} deg',
                                       (c.overshoot_pct - worst_os) / c.overshoot_pct))
@@ -432,14 +439,28 @@ class _Problem:
 
     def cost(self, config: WienerPidConfig) -> float:
         """Return the mean step cost over the cases (no constraints)."""
-        return float(np.mean([self.case_cost(self.run(config, case)) for case in self.cases]))
+        return self._cost_and_nominal(config)[0]
+
+    def _cost_and_nominal(self, config: WienerPidConfig) -> tuple[float, dict[float, float]]:
+        """Return the mean step cost and the nominal plant's overshoot by reference."""
+        costs, nominal = [], {}
+        wanted = self.checker.nominal if self.checker is not None else None
+        for case in self.cases:
+            run = self.run(config, case)
+            costs.append(self.case_cost(run))
+            if case.variant == wanted and case.noise is None:
+                nominal[case.reference_deg] = run.metrics().overshoot_pct
+        return float(np.mean(costs)), nominal
 
     def __call__(self, theta: np.ndarray) -> float:
         self.evaluations += 1
         config = self.config(theta)
-        cost = self.cost(config)
+        cost, nominal = self._cost_and_nominal(config)
         if self.checker is not None:
-            cost += PENALTY * self.checker.check(config, self.duration_s).penalty()
+            complete = set(nominal) >= set(self.references)
+            cost += PENALTY * self.checker.check(config, self.duration_s,
+                                                 overshoots=nominal if complete else None
+                                                 ).penalty()
         return cost
 
     def starts(self) -> list:
