@@ -110,15 +110,17 @@ class ControlLoop:
 
     :param controller: the Wiener-inverse PID (or plain PID).
     :param guard: the input guard (feedback timeout, angle limit).
-    :param oscillation: the oscillation guard's settings.
+    :param oscillation: the oscillation guard's settings; None runs without it (only
+        the benchmark's baseline does: the pipeline as it was before the guard).
     """
 
     def __init__(self, controller: WienerPid, guard: Guard,
-                 oscillation: OscillationSettings = OscillationSettings()) -> None:
+                 oscillation: OscillationSettings | None = OscillationSettings()) -> None:
         """Start at 0 us, waiting for an angle, arming and a reference."""
         self.controller = controller
         self.guard = guard
-        self.oscillation = OscillationGuard(oscillation)
+        self.oscillation = OscillationGuard(oscillation or OscillationSettings())
+        self._watching = oscillation is not None
         self.reference: float | None = None
         self.angle: float | None = None
         self.angle_time_s: float | None = None
@@ -219,6 +221,8 @@ class ControlLoop:
         if step.reason:  # the controller refused its own output
             self.guard.trip(Cause.CONTROLLER, step.reason)
             return (), True
+        if not self._watching:
+            return (), False
         event = self.oscillation.update(now_s, step.reference_deg,
                                         step.reference_deg - step.measurement_deg)
         if event.action is Action.NONE:

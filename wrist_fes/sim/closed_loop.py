@@ -110,13 +110,20 @@ class StepTrace:
                     None)
 
 
-def make_loop(values: dict, model: WienerModel, gains: PidGains | None = None) -> ControlLoop:
-    """Return the control loop ``wiener_pid`` builds from a subject's values (other gains)."""
+def make_loop(values: dict, model: WienerModel, gains: PidGains | None = None,
+              oscillation_guard: bool = True) -> ControlLoop:
+    """
+    Return the control loop ``wiener_pid`` builds from a subject's values.
+
+    :param gains: other gains than the file's.
+    :param oscillation_guard: False leaves the oscillation guard out (a baseline only).
+    """
     config = WienerPidConfig.from_subject(values)
     if gains is not None:
         config = replace(config, gains=gains)
     guard = Guard(values['safety.feedback_timeout_s'], values['safety.angle_max_deg'])
-    return ControlLoop(WienerPid(config, model), guard, OscillationSettings.from_values(values))
+    settings = OscillationSettings.from_values(values) if oscillation_guard else None
+    return ControlLoop(WienerPid(config, model), guard, settings)
 
 
 def run_step(person: VirtualPerson, loop: ControlLoop, reference_deg: float,
