@@ -5,6 +5,7 @@ Control benchmark: the tuned Wiener-inverse PID on the paper's models and on the
 
 Part 1, the paper's own models (Table 2 of docs/paper.md exactly, no noise): the
 gains are tuned on each model (wrist_fes.control.tuner, nominal: the model alone,
+unconstrained,
 as the paper did) and the 10 s steps to 30 and 50 deg are measured on the same
 model, beside the paper's Table 5 and the time-optimal bound (full stimulation
 until the 5 % band; no controller can settle sooner). The controller is
@@ -16,8 +17,11 @@ Part 2, the virtual persons (wrist_fes.sim.rig.VirtualRig: delay, fatigue,
 trial-to-trial variation, noise, the MPU6050; the complementary filter in the
 loop): a ramp identification session is simulated and fitted
 (wrist_fes.identification.fit, the kept structure), the controllers are tuned
-on the identified model by the same tuner (robust: muscle-like surrogates,
-:func:`wrist_fes.control.plants.robust_variants`), then run on a fresh person of the
+on the identified model as ``wrist-fes tune`` tunes them (its plants,
+:func:`wrist_fes.cli.tune.plants_for`: muscle-like surrogates, and its
+constraints: overshoot and robustness margins over the surrogates and the prior
+corners; ``--no-margins``: unconstrained on the surrogates, the pipeline before
+the margins), then run on a fresh person of the
 same subject (seed + 1): 5 trials x 10 s per reference (30 deg first, then 50
 deg), 0 us and 10 s rest between trials, a controller reset at each trial (the
 node resets on disarm). Controllers: the Wiener-inverse PID with feedforward (the
@@ -36,7 +40,7 @@ Run: ``.venv/bin/python benchmarks/bench_control.py [--quick] [--seed N]``.
 """
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 import statistics
 import sys
@@ -46,10 +50,11 @@ from typing import List, Tuple
 from bench_identification import record_session  # the same simulated session
 import numpy as np
 
-from wrist_fes.control.plants import NOMINAL, robust_variants
+from wrist_fes.cli.tune import plants_for
+from wrist_fes.control.plants import NOMINAL, PlantVariant
 from wrist_fes.control.tracking import ReferenceSummary, SS_NOTE, summarize_by_reference
 from wrist_fes.control.tracking import TrackingMetrics, trial_metrics
-from wrist_fes.control.tuner import time_optimal_settling_s, tune
+from wrist_fes.control.tuner import DEFAULT_CONSTRAINTS, time_optimal_settling_s, tune
 from wrist_fes.control.tuner import TuneResult
 from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
 from wrist_fes.estimation.complementary import FilterConfig, FilterState, update
@@ -59,7 +64,7 @@ from wrist_fes.identification.fit import identify
 from wrist_fes.model.wiener import PW_HARD_MAX_US, WienerModel
 from wrist_fes.paper import TABLE4, TABLE5
 from wrist_fes.sim.rig import VirtualRig
-from wrist_fes.storage.subject import paper_subject
+from wrist_fes.storage.subject import paper_subject, Subject, validate
 
 SUBJECTS = ('S1', 'S2')
 REFERENCES = (30.0, 50.0)
@@ -106,7 +111,7 @@ def part1(evaluations: int) -> List[Part1Row]:
         for limit in (PW_HARD_MAX_US, values['stimulation.pw_max_us']):
             result = tune(model, limit, REFERENCES, variants=NOMINAL,
                           angle_max_deg=values['safety.angle_max_deg'],
-                          max_evaluations=evaluations)
+                          max_evaluations=evaluations, constraints=None)
             bounds = tuple(time_optimal_settling_s(model, r, limit) for r in REFERENCES)
             rows.append(Part1Row(code, limit, result, bounds, bound_350))
     return rows
@@ -218,12 +223,17 @@ def part2(args: argparse.Namespace) -> List[Part2Row]:
         report = identify(filtered, seed=args.seed)
         values = subject_values(report, f'virtual_{code}')
         model = WienerModel.from_subject(values)
+        plants = plants_for(Subject(values=validate(values)), model)
+        if not args.margins:  # the pipeline before the margins: the surrogates only
+            plants = replace(plants, nominal=PlantVariant(label='model'))
         fit = report.kept_result.held_out[0]
         for label, mode, feedforward, offset in CONTROLLERS:
             base = WienerPidConfig.from_subject(values, mode=mode, feedforward=feedforward)
             tuned = tune(model, base.pw_max_us, REFERENCES, mode=mode, feedforward=feedforward,
-                         angle_max_deg=base.angle_max_deg, variants=robust_variants(model),
-                         max_evaluations=args.evaluations, offset=offset)
+                         angle_max_deg=base.angle_max_deg, variants=plants.cost,
+                         max_evaluations=args.evaluations, offset=offset,
+                         nominal=plants.nominal, uncertainty=plants.uncertainty,
+                         constraints=DEFAULT_CONSTRAINTS if args.margins else None)
             config = WienerPidConfig(gains=tuned.gains, pw_max_us=base.pw_max_us,
                                      angle_max_deg=base.angle_max_deg, feedforward=feedforward,
                                      mode=mode, offset_us=tuned.offset_us)
@@ -311,6 +321,8 @@ def main() -> int:
                         'smaller tuning budget')
     parser.add_argument('--seed', type=int, default=0, help='seed of the persons and splits')
     parser.add_argument('--part', choices=('1', '2', 'both'), default='both')
+    parser.add_argument('--no-margins', dest='margins', action='store_false',
+                        help='part 2 unconstrained, as before the margins (the baseline)')
     args = parser.parse_args()
     args.trials = 2 if args.quick else 5
     args.rest = 5.0 if args.quick else 10.0
