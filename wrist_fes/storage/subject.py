@@ -68,17 +68,40 @@ SCHEMA: Tuple[Key, ...] = (
         'dead-zone offset: pulse width added under the PID while the reference is above 0 '
         'deg (recruitment threshold compensation; needs feedforward false, below pw_max)',
         required=False, default=0.0),
+    Key('control.verified', 'str', doc='fingerprint of the subject, model, stimulation and '
+        'control values whose gains wrist-fes check verified on the person (none: never; '
+        'wiener_pid refuses closed-loop control unless it matches)', required=False,
+        default='none'),
+    Key('oscillation.window_s', 'float', 0.5, 20.0, 's',
+        'oscillation guard window: sign changes and error growth are counted within it',
+        required=False, default=3.0),
+    Key('oscillation.amplitude_deg', 'float', 0.2, 20.0, 'deg',
+        'oscillation guard band: an error sign change counts from beyond +-this to beyond '
+        'the other side', required=False, default=1.5),
+    Key('oscillation.sign_changes', 'int', 2, 20, 'count',
+        'error sign changes within the window that make an oscillation',
+        required=False, default=4),
+    Key('oscillation.growth_deg', 'float', 1.0, 60.0, 'deg',
+        'rise of |error| within the window at a constant reference that makes a growing '
+        'error', required=False, default=8.0),
+    Key('oscillation.gain_factor', 'float', 0.1, 0.9, '-',
+        'first event: every PID gain times this; a later event stops stimulation',
+        required=False, default=0.5),
 )
 SCHEMA = tuple(replace(k, live=True) if k.name in LIVE else k for k in SCHEMA)
 SCHEMA_BY_NAME: Dict[str, Key] = by_name(SCHEMA)
 
 
+REPORT_SECTIONS = ('fit', 'check')  # free-form reports in the file, not read by the nodes
+
+
 @dataclass(frozen=True)
 class Subject:
-    """A validated subject file: flat dotted keys -> values, plus the fit report."""
+    """A validated subject file: flat dotted keys -> values, the fit report, the check report."""
 
     values: Mapping[str, Any]
     report: Mapping[str, Any] = field(default_factory=dict)
+    check: Mapping[str, Any] = field(default_factory=dict)
 
     def __getitem__(self, name: str) -> Any:
         """Return the value of dotted key ``name``."""
@@ -89,7 +112,8 @@ def _flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:
     flat: Dict[str, Any] = {}
     for key, value in tree.items():
         name = f'{prefix}{key}'
-        if isinstance(value, Mapping) and name != 'fit' and name not in SCHEMA_BY_NAME:
+        if isinstance(value, Mapping) and name not in REPORT_SECTIONS \
+                and name not in SCHEMA_BY_NAME:
             flat.update(_flatten(value, name + '.'))
         else:
             flat[name] = value
@@ -160,11 +184,12 @@ def subject_from_tree(tree: Any, where: str = 'subject') -> Subject:
         raise ConfigError(f'{where}: expected "ros__parameters:" under the node key')
     flat = _flatten(params['ros__parameters'])
     report = flat.pop('fit', {}) or {}
+    check = flat.pop('check', {}) or {}
     unknown = sorted(set(flat) - set(SCHEMA_BY_NAME))
     if unknown:
         raise ConfigError(f'{where}: unknown key {unknown[0]}: allowed keys are '
                           + ', '.join(SCHEMA_BY_NAME))
-    return Subject(values=validate(flat, where), report=report)
+    return Subject(values=validate(flat, where), report=report, check=check)
 
 
 def subject_from_parameters(params: Mapping[str, Any], where: str = 'parameters') -> Subject:
