@@ -164,7 +164,7 @@ def rewrite_control(path: Path, gains: PidGains, mode: Optional[str] = None,
         control[key] = _yaml_float(yaml, getattr(gains, key))
     control[VERIFIED_KEY.split('.')[1]] = UNVERIFIED  # new gains: not verified on the person
     next(iter(tree.values()))['ros__parameters'].pop('check', None)
-    expected = {}
+    expected: dict[str, Any] = {}
     if mode is not None:
         control['mode'] = expected['control.mode'] = mode
     if feedforward is not None:

@@ -32,6 +32,7 @@ import math
 from typing import Any, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from wrist_fes.control.pid import PidGains
 from wrist_fes.control.tracking import trial_metrics
@@ -133,7 +134,7 @@ class StepResult:
         return not self.failures
 
 
-def judge_step(t_s: Sequence[float], angle_deg: Sequence[float], reference_deg: float,
+def judge_step(t_s: ArrayLike, angle_deg: ArrayLike, reference_deg: float,
                start_deg: float, settings: CheckSettings = CheckSettings(),
                guard_acted: bool = False) -> StepResult:
     """

@@ -609,7 +609,8 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
         if check.ok:
             return result_of(_scaled(config, factor), 'detuned', check, factor)
     fallback_config, fallback_check = conservative_design(
-        checker, stricter(constraints, FALLBACK_CONSTRAINTS))
+        checker, FALLBACK_CONSTRAINTS if constraints is None
+        else stricter(constraints, FALLBACK_CONSTRAINTS))
     fallback = result_of(fallback_config, 'fallback', fallback_check)
     raise TuningError(
         f'no {mode} design met the constraints: the best one ({_gains_text(config)}) '

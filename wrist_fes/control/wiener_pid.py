@@ -201,7 +201,7 @@ class InputMap:
     def __init__(self, model: Optional[WienerModel]) -> None:
         """Tabulate the polynomial of ``model`` (None or identity: nothing to do)."""
         self.identity = model is None or model.is_identity_input
-        if not self.identity:
+        if model is not None and not self.identity:
             grid_u = np.linspace(0.0, PW_HARD_MAX_US, 3501)
             grid_v = np.maximum.accumulate(np.asarray(model.input_map(grid_u), dtype=float))
             self._u, self._v = grid_u.tolist(), grid_v.tolist()
@@ -241,6 +241,10 @@ class WienerPid:
     :raises ConfigError: if the model is missing but needed.
     """
 
+    _stepped: bool
+    _last_reference: float
+    _last_ff: float
+
     def __init__(self, config: WienerPidConfig, model: Optional[WienerModel] = None) -> None:
         """Create the controller at rest (output 0 us)."""
         self._model = model
@@ -263,6 +267,7 @@ class WienerPid:
     def _make_inverse(self, config: WienerPidConfig) -> Callable[[float], float]:
         if config.mode == 'plain':
             return float
+        assert self._model is not None  # checked by the constructor for mode=wiener
         return scalar_inverse(self._model.sigmoid, config.margin_deg)
 
     @property
@@ -328,6 +333,7 @@ class WienerPid:
             return self._config.offset_us if reference_deg > 0.0 else 0.0
         cached_ref, cached_ff = self._ff_cache
         if cached_ref != reference_deg:
+            assert self._model is not None  # checked by the constructor for feedforward
             cached_ff = float(self._model.static_inverse(reference_deg, self._config.margin_deg))
             self._ff_cache = (reference_deg, cached_ff)
         return cached_ff

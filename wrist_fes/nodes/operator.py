@@ -14,6 +14,7 @@ import time
 from typing import Deque, List, Optional, Tuple
 
 import rclpy
+from rclpy.client import Client
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -31,9 +32,9 @@ class Operator(Node):
 
     def __init__(self, name: str = 'wrist_fes_operator') -> None:
         super().__init__(name)
-        self._arm = self.create_client(SetBool, 'stim/arm')
-        self._stop = self.create_client(Trigger, 'stim/stop')
-        self._calibrate = self.create_client(Trigger, 'angle_filter/calibrate')
+        self._arm: Client = self.create_client(SetBool, 'stim/arm')
+        self._stop: Client = self.create_client(Trigger, 'stim/stop')
+        self._calibrate: Client = self.create_client(Trigger, 'angle_filter/calibrate')
         self._reference = self.create_publisher(Float64, 'wrist/reference', 10)
         self.angle_deg: Optional[float] = None
         self.angle_time: Optional[float] = None

@@ -47,6 +47,7 @@ from dataclasses import replace
 import sys
 from typing import Any
 
+from rclpy.client import Client
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -100,7 +101,8 @@ class WienerPidNode(Node):
         model = WienerModel.from_subject(subject)
         controller = WienerPid(WienerPidConfig.from_subject(subject), model)
         guard = Guard(subject['safety.feedback_timeout_s'], subject['safety.angle_max_deg'])
-        self._loop = ControlLoop(controller, guard, OscillationSettings.from_values(subject))
+        oscillation = OscillationSettings.from_values(subject.values)
+        self._loop = ControlLoop(controller, guard, oscillation)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._pw_pub = topics.publisher(self, topics.PULSE_WIDTH)
         self._state_pub = topics.publisher(self, topics.CONTROLLER_STATE)
@@ -108,7 +110,7 @@ class WienerPidNode(Node):
         topics.subscription(self, topics.REFERENCE, self._on_reference)
         topics.subscription(self, topics.ANGLE, self._on_angle)
         topics.subscription(self, topics.ARMED, self._on_armed)
-        self._arm_client = self.create_client(SetBool, topics.ARM.name)
+        self._arm_client: Client = self.create_client(SetBool, topics.ARM.name)
         self.create_timer(CONTROL_PERIOD_S, self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
         on_set(self, self._params, self._apply)
@@ -204,10 +206,10 @@ class WienerPidNode(Node):
         except Exception:  # noqa: B902 - the context may be gone already; nothing else to do
             pass
 
-    def destroy_node(self) -> bool:
+    def destroy_node(self) -> None:
         """Publish 0 us first, then destroy."""
         self.publish_zero()
-        return super().destroy_node()
+        super().destroy_node()
 
     def _publish_diagnostics(self) -> None:
         status = self._loop.diagnostics(self._now())
