@@ -25,6 +25,7 @@ from harness.waiting import NotReady, wait_until
 import numpy as np
 
 from wrist_fes.cli.graph import Graph, Member
+from wrist_fes.control.verification import verified
 from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.nodes.operator import OperatorThread
 from wrist_fes.sim import realtime
@@ -82,8 +83,9 @@ class GraphRig:
         self.device_kind = device = device_named(device)
         self.bridge_args = list(bridge_args)
         self.link = workdir / 'tty'
+        # verified: the rigs test the safety paths, not the gains (docs/safety.md)
         self.subject = None if values is None else write_subject(workdir / 'subject.yaml',
-                                                                 values)
+                                                                 verified(values))
         self.log = EventTail(workdir / 'events.jsonl', device.pw_commands, device.normalise)
         self.clock = DeviceClock()
         self.attempts = 0
