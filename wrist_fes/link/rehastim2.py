@@ -15,7 +15,7 @@ Safety rules (docs/safety.md, docs/rehastim2.md):
 * The keep-alive (ScienceMode2 Watchdog packet, every 0.5 s) runs only while
   disarmed. While armed, only fresh pulse-width commands feed the device's
   1200 ms watchdog, so no thread of ours keeps stimulation going once commands
-  stop: the command timeout (the bridge's 0.1 s less 14 ms for the device's
+  stop: the command timeout (the bridge's 0.1 s less 6 ms for the device's
   execution delay, checked by the bridge and every 10 ms by the I/O thread itself)
   sends 0 mA and stops the list first.
 * A StimulationError from the device (emergency switch, electrode, module), a
@@ -44,11 +44,12 @@ from wrist_fes.protocol.command_guard import SanitizedCommand
 from wrist_fes.protocol.v1 import Packet as V1Packet, Sample, Status
 
 KEEPALIVE_S = 0.5
-# The device executes a command up to 24 ms after it arrives; the I/O thread checks the
-# timeout every 10 ms where the bridge's timer (protocol v1) checks every 20 ms. Acting
-# 24 - 10 = 14 ms before the bridge's timeout gives the same worst case as protocol v1:
-# timeout 100 + check 20 + pulse 20 = 140 ms from the last command to no current.
-EARLY_S = 0.014
+# The device executes a command up to 24 ms after it arrives and the I/O thread checks
+# the timeout every 10 ms, so no current follows the last command within timeout -
+# EARLY_S + 10 + 24 + one 20 ms interval. 6 ms is the least early action that keeps
+# that within the 150 ms target (94 + 10 + 24 + 20 = 148 ms) while leaving the most
+# tolerance of host stalls (94 ms between two commands; protocol v1's watchdog: 100 ms).
+EARLY_S = 0.006
 SILENT_DEVICE_S = 0.5  # armed and no response at all for this long: the link is a fault
 LinkFactory = Callable[..., SerialLink]
 
@@ -64,9 +65,8 @@ class Rehastim2Config:
         8 to 1025 ms in 0.5 ms steps (50 Hz = 20 ms).
     :param pw_limit_us: pulse-width limit (us, above 0 up to 350).
     :param command_timeout_s: the bridge's command timeout (s, 0.05 to 1.0). The backend
-        acts ``EARLY_S`` (14 ms) earlier, so that the current stops within the same worst
-        case after the last command as with protocol v1, whose device applies a command
-        at once.
+        acts ``EARLY_S`` (6 ms) earlier, so that the current stops within 150 ms of the
+        last command although the device executes a command up to 24 ms late.
     :param response_timeout_s: a response later than this is a fault (description: 100 ms).
     :param init_timeout_s: no Init for this long after the port opened is an ERROR.
     :param min_update_spacing: least time between two updates, as a fraction of the
@@ -92,7 +92,7 @@ class Rehastim2Config:
                               'mA, 1 to 130')
         if not 0.05 <= self.command_timeout_s <= 1.0:
             raise ConfigError(f'command_timeout_s={self.command_timeout_s!r} is out of range: '
-                              '0.05 to 1.0 s for a RehaStim2 (the backend acts 14 ms earlier)')
+                              '0.05 to 1.0 s for a RehaStim2 (the backend acts 6 ms earlier)')
         if not 0.0 <= self.min_update_spacing <= 1.0:
             raise ConfigError(f'min_update_spacing={self.min_update_spacing!r} is out of range: '
                               '0 to 1')
@@ -100,7 +100,7 @@ class Rehastim2Config:
 
     @property
     def effective_timeout_s(self) -> float:
-        """Return the command timeout the backend applies (s): the bridge's less 14 ms."""
+        """Return the command timeout the backend applies (s): the bridge's less 6 ms."""
         return self.command_timeout_s - EARLY_S
 
     @property
@@ -302,7 +302,7 @@ class Rehastim2Stimulator:
             return None
         age = self._timeout.age(now)
         reason = (f'no pulse-width command for {age:.3f} s (timeout '
-                  f'{self.config.command_timeout_s:.3f} s less 0.014 s for the execution '
+                  f'{self.config.command_timeout_s:.3f} s less 0.006 s for the execution '
                   'delay of the RehaStim2)' if age is not None
                   else 'armed without any pulse-width command')
         self.safe_off(reason)
