@@ -74,7 +74,12 @@ def live(seconds: float):
     link = str(tmp / 'tty')
     graph.start('virtual_device', ['wrist-fes', 'virtual-device', '--link', link])
     graph.wait_for('virtual_device', 'virtual device ready', 30)
-    graph.start('stim_bridge', ['stim_bridge', '--ros-args', '-p', f'port:={link}'])
+    from wrist_fes.storage.subject import write_stimulation
+    stimulation = write_stimulation(tmp / 'stimulation.yaml', {
+        'stimulation.amplitude_ma': 25.0, 'stimulation.frequency_hz': 50.0,
+        'stimulation.pw_max_us': 350.0})
+    graph.start('stim_bridge', ['stim_bridge', '--ros-args', '--params-file', str(stimulation),
+                                '-p', f'port:={link}'])
     graph.wait_for('stim_bridge', 'configure: ok', 30)
     rclpy.init()
     node = rclpy.create_node('bench_link')

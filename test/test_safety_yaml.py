@@ -4,8 +4,8 @@
 Hard limits over the YAML path (issue 7): whatever a subject file says, never above 350 us.
 
 A subject file's ``stimulation.pw_max_us`` is either refused at load with a
-ConfigError naming the key, or accepted at or below 350 us; the bridge's limit,
-``min(pw_limit_us, stimulation.pw_max_us)``, then bounds every command. The
+ConfigError naming the key, or accepted at or below 350 us; it is the bridge's one
+pulse-width limit (sent to the device with CONFIGURE) and bounds every command. The
 process tests start the real stim_bridge with such files against the virtual device.
 """
 
@@ -111,21 +111,21 @@ def test_a_missing_pw_max_is_refused_naming_the_key_and_range(tmp_path):
 
 
 @settings(max_examples=1000, deadline=None)
-@given(pw_limit=st.floats(allow_nan=True, allow_infinity=True),
-       pw_max=st.floats(min_value=1.0, max_value=350.0),
+@given(pw_max=st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                        st.floats(min_value=1.0, max_value=350.0)),
        command=st.one_of(st.floats(allow_nan=True, allow_infinity=True),
                          st.integers(-10**6, 10**6)))
-def test_bridge_limit_from_pw_limit_and_subject_pw_max_bounds_every_command(
-        pw_limit, pw_max, command):
-    # The bridge's StimConfig gets min(pw_limit_us, stimulation.pw_max_us) (stim_bridge.py).
+def test_bridge_limit_from_the_subject_pw_max_bounds_every_command(pw_max, command):
+    # The bridge's StimConfig gets the validated stimulation.pw_max_us (stim_bridge.py).
     try:
-        config = StimConfig(pw_limit_us=min(pw_limit, pw_max))
+        limit = SCHEMA_BY_NAME[KEY].check(pw_max, 'stim_bridge parameters')
     except ConfigError as err:
-        assert 'out of range' in str(err)
+        assert 'out of range' in str(err) or 'finite' in str(err)
         return
+    config = StimConfig(pw_limit_us=limit)
     assert config.pw_limit_us <= min(pw_max, PW_HARD_LIMIT_US)
     sent = sanitize_pulse_width(command, config.pw_limit_us).pw_us
-    assert 0 <= sent <= min(pw_max, pw_limit, PW_HARD_LIMIT_US)
+    assert 0 <= sent <= min(pw_max, PW_HARD_LIMIT_US)
     assert config.configure_message().pw_limit_us <= pw_max
 
 
@@ -148,11 +148,13 @@ def _bridge_against_device(procs, tmp_path, subject_text: str, bridge_args=()):
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize('pw_limit,pw_max,expected', [(300.0, 200.0, 200), (150.0, 200.0, 150)])
+@pytest.mark.parametrize('override,pw_max,expected', [(None, 200.0, 200), (150.0, 200.0, 150)])
 def test_bridge_with_a_subject_file_never_delivers_above_its_limit(
-        procs, tmp_path, pw_limit, pw_max, expected):
+        procs, tmp_path, override, pw_max, expected):
+    # -p after --params-file wins (ROS): an operator may lower the file's ceiling.
+    args = [] if override is None else ['-p', f'{KEY}:={override}']
     bridge, events = _bridge_against_device(
-        procs, tmp_path, _subject_text(_dump(pw_max)), ['-p', f'pw_limit_us:={pw_limit}'])
+        procs, tmp_path, _subject_text(_dump(pw_max)), args)
     bridge.wait_for(f'limit {expected:g} us', 30)
     bridge.wait_for('configure: ok', 30)
     op = OperatorThread('safety_yaml_operator')

@@ -198,7 +198,8 @@ def test_a_lost_configure_ack_is_retried():
     stim, ok, events = _dropping_session(drop=1)
     assert ok and stim.configured
     assert ('WARN', 'configure: no ACK from the device within 0.001 s (attempt 1 of 3)') in events
-    assert events[-1] == ('INFO', 'configure: ok')
+    assert events[-1] == ('INFO', 'configure: ok; the device acknowledged 25 mA, 50 Hz, '
+                          'pulse-width limit 350 us, watchdog 100 ms')
 
 
 def test_configure_gives_up_after_its_attempts_and_arming_stays_refused():
@@ -216,3 +217,31 @@ def test_a_reconnect_needs_a_new_configure():
     ok, text = stim.arm(True)
     assert not ok and 'has not acknowledged CONFIGURE' in text
     assert stim.configure() and stim.arm(True)[0]
+
+
+class ClampingDevice(VirtualStimulator):
+    """A device whose STATUS reports a lower current than it was configured with."""
+
+    def status_message(self):
+        from dataclasses import replace
+        return replace(super().status_message(), amplitude_ua=20000)
+
+
+def test_the_settings_the_device_reports_are_kept_and_a_mismatch_refuses_arming():
+    stim, _, _, _, events, _ = _session(amplitude_ma=15.0, frequency_hz=30.0, pw_limit_us=277.0)
+    assert stim.configured
+    assert (stim.acknowledged.amplitude_ma, stim.acknowledged.frequency_hz,
+            stim.acknowledged.pw_limit_us, stim.acknowledged.watchdog_ms) == (15.0, 30, 277, 100)
+    assert events[-1] == ('INFO', 'configure: ok; the device acknowledged 15 mA, 30 Hz, '
+                          'pulse-width limit 277 us, watchdog 100 ms')
+    device, events = ClampingDevice('S1', seed=1), []
+    stim = Stimulator(lambda on_packet, on_state: LoopLink(device, on_packet, on_state),
+                      StimConfig(amplitude_ma=25.0), lambda s: None,
+                      lambda level, text: events.append((level, text)), clock=Clock(),
+                      wall_clock=lambda: 1000.0)
+    stim.start()
+    assert not stim.configure(attempts=2) and stim.acknowledged is None
+    assert ('WARN', 'configure: the device reports 20 mA, 50 Hz, pulse-width limit 350 us, '
+            'watchdog 100 ms, not the 25 mA, 50 Hz, pulse-width limit 350 us, watchdog 100 ms '
+            'sent: arming stays refused (attempt 1 of 2)') in events
+    assert not stim.arm(True)[0]

@@ -94,6 +94,16 @@ def test_describe_shows_real_ranges_units_and_read_only(procs, tmp_path, client)
     assert calibration.additional_constraints == 'allowed 0 to 60 s'
     sign = angle.describe('sign')
     assert sign.type == ParameterType.PARAMETER_INTEGER and 'one of -1, 1' in sign.description
+    _start(procs, 'stim_bridge', ['--params-file', SUBJECT, '-p', f'port:={tmp_path / "none"}'])
+    bridge = client('stim_bridge')
+    amplitude = bridge.describe('stimulation.amplitude_ma')
+    assert (amplitude.floating_point_range[0].from_value,
+            amplitude.floating_point_range[0].to_value) == (1.0, 50.0)
+    assert amplitude.read_only and 'allowed 1 to 50 mA' in amplitude.description
+    watchdog = bridge.describe('watchdog_ms')
+    assert watchdog.type == ParameterType.PARAMETER_INTEGER
+    assert (watchdog.integer_range[0].from_value, watchdog.integer_range[0].to_value,
+            watchdog.integer_range[0].step) == (20, 1000, 0)
     split = recorder.describe('split_s')
     assert (split.floating_point_range[0].from_value,
             split.floating_point_range[0].to_value) == (0.0, 3600.0)
@@ -160,10 +170,10 @@ def test_an_integer_for_a_double_in_the_params_file_is_refused_at_start(procs, t
 
 
 @pytest.mark.parametrize('name,args,text', [
-    ('stim_bridge', ['-p', 'watchdog_ms:=5'],
+    ('stim_bridge', ['--params-file', SUBJECT, '-p', 'watchdog_ms:=5'],
      r'watchdog_ms=5 is out of range: allowed 20 to 1000 ms'),
-    ('stim_bridge', ['-p', 'pw_limit_us:=0.0'],
-     r'pw_limit_us=0\.0 is out of range: allowed \(0, 350\] us'),
+    ('stim_bridge', ['--params-file', SUBJECT, '-p', 'stimulation.amplitude_ma:=60.0'],
+     r'stimulation\.amplitude_ma=60\.0 is out of range: allowed 1 to 50 mA'),
     ('recorder', ['-p', 'split_s:=4000.0'],
      r'split_s=4000\.0 is out of range: allowed 0 to 3600 s'),
     ('angle_filter', ['-p', 'accel_axis:=w'], r"accel_axis='w' is not allowed: one of x, y, z"),

@@ -6,6 +6,7 @@ import signal
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 import pytest
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
@@ -13,6 +14,10 @@ from std_msgs.msg import Float64
 
 from wrist_fes.nodes.operator import OperatorThread
 from wrist_fes.sim import realtime
+from wrist_fes.storage.subject import write_stimulation
+
+STIMULATION = {'stimulation.amplitude_ma': 25.0, 'stimulation.frequency_hz': 50.0,
+               'stimulation.pw_max_us': 350.0}
 
 pytestmark = pytest.mark.ros
 
@@ -23,6 +28,7 @@ class Rig:
     def __init__(self, procs, tmp_path, bridge_args=(), device_args=()):
         self.link = tmp_path / 'tty'
         self.events = tmp_path / 'events.jsonl'
+        self.stimulation = write_stimulation(tmp_path / 'stimulation.yaml', STIMULATION)
         self.procs = procs
         self.device = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link',
                                            str(self.link), '--events', str(self.events),
@@ -43,7 +49,8 @@ class Rig:
         self.wait(lambda: len(self.imu) > 5, 20, 'IMU samples')
 
     def start_bridge(self, bridge_args):
-        bridge = self.procs.start('bridge', ['stim_bridge', '--ros-args', '-p',
+        bridge = self.procs.start('bridge', ['stim_bridge', '--ros-args', '--params-file',
+                                             str(self.stimulation), '-p',
                                              f'port:={self.link}', *bridge_args])
         bridge.wait_for('configure: ok')
         return bridge
@@ -100,7 +107,7 @@ def test_imu_is_si_and_stamps_are_monotonic_at_100_hz(rig):
 
 
 def test_commands_are_clamped_sanitised_and_delivered(rig):
-    r = rig(bridge_args=['-p', 'pw_limit_us:=200.0'])
+    r = rig(bridge_args=['-p', 'stimulation.pw_max_us:=200.0'])
     assert r.node.arm(True)[0]
     r.stream(120.0, 0.3)
     r.stream(600.0, 0.3)
@@ -211,4 +218,97 @@ def test_sigint_while_armed_sends_zero_then_disarms_and_logs_on_a_valid_context(
     last_on = max(k for k, e in enumerate(commands)
                   if e['msg'] == 'SET_PULSE_WIDTH' and e['value'] > 0)
     after = [(e['msg'], e['value']) for e in commands[last_on + 1:]]
-    assert after[:2] == [('SET_PULSE_WIDTH', 0), ('ARM', False)], after
+    assert after[:2] == [('SET_PULSE_WIDTH', 0), ('ARM', 0)], after
+
+
+# ------------------------------------------------- stimulation settings: the subject file only
+
+def _subject_file(tmp_path, **changes):
+    """Write paper S1's subject file with ``changes`` to its stimulation lines."""
+    from wrist_fes.storage.subject import paper_subject, subject_yaml_text
+    values = {**paper_subject('S1'), **{f'stimulation.{k}': v for k, v in changes.items()}}
+    path = tmp_path / 'subject.yaml'
+    path.write_text(subject_yaml_text(values), encoding='utf-8')
+    return path
+
+
+def _device(procs, tmp_path):
+    link, events = tmp_path / 'tty', tmp_path / 'events.jsonl'
+    device = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link', str(link),
+                                  '--events', str(events)])
+    device.wait_for('virtual device ready')
+    return link, events
+
+
+def _configures(events_path):
+    time.sleep(0.15)  # the device flushes its log every 50 ms
+    log = realtime.read_event_log(events_path)
+    return [e['value'] for e in log.get('command', []) if e['msg'] == 'CONFIGURE'], log
+
+
+def test_the_device_is_configured_with_the_subject_files_current_and_rate(procs, tmp_path):
+    link, events = _device(procs, tmp_path)
+    subject = _subject_file(tmp_path, amplitude_ma=15.0, frequency_hz=30.0, pw_max_us=277.0)
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '--params-file', str(subject),
+                                    '-p', f'port:={link}'])
+    bridge.wait_for('configure: ok; the device acknowledged 15 mA, 30 Hz, pulse-width limit '
+                    '277 us, watchdog 100 ms', 30)
+    configures, _ = _configures(events)
+    assert configures and all(c['amplitude_ua'] == 15000 and c['frequency_hz'] == 30
+                              and c['pw_limit_us'] == 277 for c in configures), configures
+    op = OperatorThread('stimulation_settings_operator')
+    try:
+        node = op.node
+        diagnostics = []
+        node.create_subscription(DiagnosticArray, 'diagnostics', diagnostics.append, 10)
+        pub = node.create_publisher(Float64, 'stim/pulse_width', 10)
+        assert node.wait_for_bridge(20)
+        deadline = time.monotonic() + 10
+        while not any(s.name == 'stim_bridge: link' for m in diagnostics for s in m.status):
+            assert time.monotonic() < deadline, 'no stim_bridge diagnostics'
+            time.sleep(0.05)
+        assert node.arm(True)[0]
+        end = time.monotonic() + 0.6
+        while time.monotonic() < end:
+            pub.publish(Float64(data=100.0))
+            time.sleep(0.02)
+        node.arm(False)
+    finally:
+        op.close()
+    status = next(s for m in diagnostics for s in m.status if s.name == 'stim_bridge: link')
+    values = {kv.key: kv.value for kv in status.values}
+    assert (values['device_amplitude_ma'], values['device_frequency_hz'],
+            values['device_pw_limit_us']) == ('15', '30', '277'), values
+    _, log = _configures(events)
+    t_us, pw = realtime.delivered_pulses(log)
+    on = t_us[pw > 0]
+    assert len(on) > 5
+    assert sorted(int(d) for d in on[1:] - on[:-1])[len(on) // 2 - 1] == 33333  # 30 Hz
+
+
+@pytest.mark.parametrize('given,key', [('amplitude_ma:=25.0', 'stimulation.amplitude_ma'),
+                                       ('frequency_hz:=50.0', 'stimulation.frequency_hz'),
+                                       ('pw_limit_us:=350.0', 'stimulation.pw_max_us')])
+def test_a_second_source_for_a_stimulation_setting_refuses_to_start(
+        procs, tmp_path, given, key):
+    link, events = _device(procs, tmp_path)
+    subject = _subject_file(tmp_path, amplitude_ma=15.0, frequency_hz=30.0)
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '--params-file', str(subject),
+                                    '-p', f'port:={link}', '-p', given])
+    assert bridge.wait_exit(30) == 2
+    name = given.split(':=')[0]
+    bridge.wait_for(f'{name}=.* was given, but this setting comes from {key} only', 1)
+    assert _configures(events)[0] == [], 'the device must not be configured at all'
+
+
+def test_a_file_without_the_current_refuses_to_start(procs, tmp_path):
+    link, events = _device(procs, tmp_path)
+    text = _subject_file(tmp_path).read_text(encoding='utf-8')
+    path = tmp_path / 'no_current.yaml'
+    path.write_text('\n'.join(line for line in text.splitlines()
+                              if 'amplitude_ma' not in line) + '\n', encoding='utf-8')
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '--params-file', str(path),
+                                    '-p', f'port:={link}'])
+    assert bridge.wait_exit(30) == 2
+    bridge.wait_for(r'required parameter stimulation\.amplitude_ma is missing', 1)
+    assert _configures(events)[0] == []

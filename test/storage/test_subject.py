@@ -74,11 +74,18 @@ def test_not_ros_format_and_unreadable_files_are_refused(tmp_path):
         s.load_subject(tmp_path / 'missing.yaml')
 
 
+@pytest.mark.parametrize('key', s.STIMULATION)
+def test_every_stimulation_setting_must_be_in_the_file(key):
+    # The current in a person's arm comes from that person's file, never from a default.
+    values = {k: v for k, v in s.paper_subject('S1').items() if k != key}
+    with pytest.raises(ConfigError, match=f'required key {key} is missing'):
+        s.validate(values)
+
+
 def test_optional_keys_get_defaults_and_writer_validates_first(tmp_path):
-    values = {k: v for k, v in s.paper_subject('S1').items()
-              if k not in ('control.slew_us_per_s', 'stimulation.amplitude_ma')}
+    values = {k: v for k, v in s.paper_subject('S1').items() if k != 'control.slew_us_per_s'}
     checked = s.validate(values)
-    assert checked['control.slew_us_per_s'] == 0.0 and checked['stimulation.amplitude_ma'] == 25.0
+    assert checked['control.slew_us_per_s'] == 0.0
     with pytest.raises(ConfigError, match='pw_max_us'):
         _write(tmp_path, {**values, 'stimulation.pw_max_us': 351.0})
 

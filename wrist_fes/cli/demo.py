@@ -68,6 +68,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--subject', choices=('S1', 'S2'), default='S1',
                         help='virtual subject (default S1)')
     parser.add_argument('--port', help='a real stimulator port instead of the virtual device')
+    parser.add_argument('--stimulation', type=Path,
+                        help="the person's stimulation file (stimulation.amplitude_ma, "
+                        'frequency_hz, pw_max_us; ROS parameter format): required with '
+                        "--port; default for the virtual device: the virtual subject's "
+                        'settings (paper: 25 mA, 50 Hz) with the 350 us ramp ceiling')
     parser.add_argument('--quick', action='store_true',
                         help='fewer trials and shorter rests: the whole run under 5 minutes')
     parser.add_argument('--out', type=Path, help='report folder (default runs/<timestamp>)')
@@ -109,6 +114,11 @@ def _clock(seconds: float) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run the main job; return the exit code."""
+    if args.port is not None and args.stimulation is None:
+        print('wrist-fes demo: error: --port needs --stimulation FILE: the current, pulse '
+              "rate and pulse-width ceiling of this person's stimulation come from their "
+              'file', file=sys.stderr)
+        return 2
     plan = plan_from_args(args)
     out = args.out or Path('runs') / datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
     out = out.resolve()
@@ -119,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
         os.environ[key] = env[key]  # this process's operator node joins the same graph
     graph = Graph(env, out / 'logs')
     print(f'wrist-fes demo: subject {plan.subject}, report in {out}', flush=True)
-    session = DemoSession(plan, out, graph, progress, port=args.port)
+    session = DemoSession(plan, out, graph, progress, port=args.port,
+                          stimulation=args.stimulation)
     try:
         session.execute()
     except (GraphError, WristFesError) as err:
@@ -137,7 +148,7 @@ class DemoSession:
     """The steps of one run, with the state they share."""
 
     def __init__(self, plan: Plan, out: Path, graph: Graph, progress: Progress,
-                 port: Optional[str]) -> None:
+                 port: Optional[str], stimulation: Optional[Path] = None) -> None:
         self.plan = plan
         self.out = out
         self.graph = graph
@@ -147,9 +158,20 @@ class DemoSession:
         self.events = out / 'device_events.jsonl'
         self.operator = None
         self.subject_yaml = out / f'{plan.subject}.yaml'
+        self.stimulation = stimulation or self._virtual_stimulation()
         self.tracking_window_us: List[int] = []
         self.tune_json: dict = {}
         self.failed: Optional[str] = None
+
+    def _virtual_stimulation(self) -> Path:
+        """Write the virtual subject's stimulation file (ramps reach the 350 us ceiling)."""
+        from wrist_fes.hardware import PW_HARD_MAX_US
+        from wrist_fes.storage.subject import paper_subject, STIMULATION, write_stimulation
+        values = {**{k: paper_subject(self.plan.subject)[k] for k in STIMULATION},
+                  'stimulation.pw_max_us': PW_HARD_MAX_US}
+        return write_stimulation(self.out / 'stimulation.yaml', values,
+                                 f'virtual subject {self.plan.subject}: the identification '
+                                 'session (ramps to the 350 us ceiling)')
 
     def execute(self) -> None:
         """Run every phase in order."""
@@ -170,8 +192,8 @@ class DemoSession:
                 '--seed', str(self.plan.seed), '--link', self.link,
                 '--events', str(self.events)])
             self.graph.wait_for('virtual_device', r'virtual device ready', 30)
-        self.graph.start('stim_bridge', ['stim_bridge', '--ros-args', '-p',
-                                         f'port:={self.link}'])
+        self.graph.start('stim_bridge', ['stim_bridge', '--ros-args', '--params-file',
+                                         str(self.stimulation), '-p', f'port:={self.link}'])
         self.graph.wait_for('stim_bridge', r'configure: ok', 30)
         self.graph.start('angle_filter', ['angle_filter', '--ros-args', '-p',
                                           f'calibration_s:={self.plan.calibration_s}'])

@@ -58,6 +58,34 @@ class StimConfig:
 
 
 @dataclass(frozen=True)
+class DeviceSettings:
+    """What the device reports it runs with (its STATUS after the CONFIGURE ACK)."""
+
+    amplitude_ma: float
+    frequency_hz: int
+    pw_limit_us: int
+    watchdog_ms: int
+
+    @classmethod
+    def from_status(cls, status: Status) -> 'DeviceSettings':
+        """Return the settings a STATUS reports (amplitude from uA to mA)."""
+        return cls(amplitude_ma=status.amplitude_ua / 1000.0, frequency_hz=status.frequency_hz,
+                   pw_limit_us=status.pw_limit_us, watchdog_ms=status.watchdog_ms)
+
+    @classmethod
+    def from_configure(cls, message: Configure) -> 'DeviceSettings':
+        """Return the settings a CONFIGURE message asks for."""
+        return cls(amplitude_ma=message.amplitude_ua / 1000.0,
+                   frequency_hz=message.frequency_hz, pw_limit_us=message.pw_limit_us,
+                   watchdog_ms=message.watchdog_ms)
+
+    def text(self) -> str:
+        """Describe the settings with their units."""
+        return (f'{self.amplitude_ma:g} mA, {self.frequency_hz} Hz, pulse-width limit '
+                f'{self.pw_limit_us} us, watchdog {self.watchdog_ms} ms')
+
+
+@dataclass(frozen=True)
 class StampedSample:
     """One IMU sample in SI with its host stamp (s) and the delivered pulse width (us)."""
 
@@ -124,6 +152,9 @@ class Stimulator:
         self._acks: dict = {}  # acked seq -> (result, receive time s)
         self._ack_cv = threading.Condition()
         self.status: Optional[Status] = None
+        self._statuses = 0  # STATUS frames received
+        self._statuses_at_ack = 0  # ... when the last ACK came (the device sends ACK, STATUS)
+        self.acknowledged: Optional[DeviceSettings] = None  # since the last CONFIGURE ACK
         self.device_state = State.DISARMED
         self.samples = 0
         self.configured = False  # CONFIGURE acknowledged since the last connect
@@ -221,6 +252,7 @@ class Stimulator:
         elif isinstance(message, Ack):
             with self._ack_cv:
                 self._acks[message.acked_seq] = (message.result, self._clock())
+                self._statuses_at_ack = self._statuses
                 self._ack_cv.notify_all()
 
     def _handle_sample(self, sample: Sample) -> None:
@@ -237,7 +269,10 @@ class Stimulator:
 
     def _handle_status(self, status: Status) -> None:
         previous = self.status
-        self.status = status
+        with self._ack_cv:
+            self.status = status
+            self._statuses += 1
+            self._ack_cv.notify_all()
         self.device_state = State(status.state) if status.state in (0, 1) else State.DISARMED
         if previous is None or previous.fault != status.fault:
             if status.fault != Fault.NONE:
@@ -251,6 +286,7 @@ class Stimulator:
 
     def _handle_link_state(self, connected: bool, reason: str) -> None:
         self.configured = False
+        self.acknowledged = None
         if connected:
             self._device_clock.reset()
             self._on_event('INFO', f'link up: {reason}; configuring, staying disarmed')
@@ -259,6 +295,28 @@ class Stimulator:
             self.device_state = State.DISARMED
             self._timeout.clear()
             self._on_event('INFO' if self._closing else 'ERROR', f'link down: {reason}')
+
+    def _check_reported(self, sent: DeviceSettings) -> Tuple[bool, str]:
+        """
+        Wait for the STATUS that follows the CONFIGURE ACK; compare it with what was sent.
+
+        :returns: (True, 'configure: ok; the device acknowledged ...') if the device
+            reports exactly the settings sent, else (False, why).
+        """
+        with self._ack_cv:
+            baseline = self._statuses_at_ack
+            got = self._ack_cv.wait_for(lambda: self._statuses > baseline,
+                                        timeout=self.config.ack_timeout_s)
+            status = self.status
+        if not got or status is None:
+            return False, (f'configure: acknowledged, but no STATUS within '
+                           f'{self.config.ack_timeout_s} s to confirm the settings')
+        reported = DeviceSettings.from_status(status)
+        if reported != sent:
+            return False, (f'configure: the device reports {reported.text()}, not the '
+                           f'{sent.text()} sent: arming stays refused')
+        self.acknowledged = reported
+        return True, f'configure: ok; the device acknowledged {reported.text()}'
 
     def configure(self, attempts: int = CONFIGURE_ATTEMPTS) -> bool:
         """
@@ -277,7 +335,10 @@ class Stimulator:
             ok, text = self._command_with_ack(Arm(False), 'disarm after connect')
             if not ok:
                 self._on_event('WARN', text)
-            ok, text = self._command_with_ack(self.config.configure_message(), 'configure')
+            message = self.config.configure_message()
+            ok, text = self._command_with_ack(message, 'configure')
+            if ok:
+                ok, text = self._check_reported(DeviceSettings.from_configure(message))
             if ok:
                 self.configured = True
                 self._on_event('INFO', text)

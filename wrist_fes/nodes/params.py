@@ -43,7 +43,7 @@ from rclpy.parameter import Parameter
 from wrist_fes.errors import ConfigError
 from wrist_fes.param_spec import by_name, ParamSpec
 
-__all__ = ['declare', 'descriptor', 'NodeParams', 'on_set', 'ParamSpec', 'plain']
+__all__ = ['declare', 'descriptor', 'NodeParams', 'on_set', 'ParamSpec', 'plain', 'refuse_given']
 
 ROS_TYPES: dict[str, tuple[int, Parameter.Type]] = {
     'float': (ParameterType.PARAMETER_DOUBLE, Parameter.Type.DOUBLE),
@@ -208,6 +208,27 @@ def declare(node: Node, specs: Iterable[ParamSpec], where: str = '') -> NodePara
     where = where or f'{node.get_name()} parameters'
     values = {spec.name: _declare_one(node, spec, where) for spec in specs}
     return NodeParams(specs, values)
+
+
+def refuse_given(node: Node, names: Mapping[str, str], where: str = '') -> None:
+    """
+    Refuse to start if a parameter that is not this node's any more was given.
+
+    ``names`` maps each such name to the parameter that now holds its setting; a
+    value given for it (``-p``, a params file) would be a second source for one
+    setting, so it is an error, not ignored. Nothing stays declared.
+
+    :raises ConfigError: naming the given parameter, its value and the one to use.
+    """
+    where = where or f'{node.get_name()} parameters'
+    for old, new in names.items():
+        given = plain(node.declare_parameter(
+            old, None, ParameterDescriptor(dynamic_typing=True)).value)
+        node.undeclare_parameter(old)
+        if given is not None:
+            raise ConfigError(f'{where}: {old}={given!r} was given, but this setting comes '
+                              f'from {new} only (the subject file): two sources for one '
+                              f'setting are refused; remove {old}')
 
 
 Apply = Callable[[dict[str, Any], NodeParams], None]

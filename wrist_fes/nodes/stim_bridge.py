@@ -11,7 +11,6 @@ either), forwards each command once as it arrives, and refuses commands while
 more than one node publishes ``stim/pulse_width``.
 """
 
-from dataclasses import replace
 import sys
 import time
 
@@ -23,10 +22,10 @@ from wrist_fes.estimation.imu import accel_variance_si, gyro_variance_si
 from wrist_fes.link.serial_link import SerialLink
 from wrist_fes.link.stimulator import StampedSample, StimConfig, Stimulator
 from wrist_fes.nodes import conversions, topics
-from wrist_fes.nodes.params import declare, ParamSpec
+from wrist_fes.nodes.params import declare, ParamSpec, refuse_given
 from wrist_fes.nodes.runtime import run_node
-from wrist_fes.protocol.v1 import Fault, PW_HARD_LIMIT_US, State
-from wrist_fes.storage.subject import SCHEMA_BY_NAME
+from wrist_fes.protocol.v1 import Fault, State
+from wrist_fes.storage.subject import SCHEMA_BY_NAME, STIMULATION
 
 DEFAULT_PORT = '/tmp/wrist_fes/ttyVFES0'
 PARAMETERS = (
@@ -35,16 +34,16 @@ PARAMETERS = (
     ParamSpec('baud', 'int', 1, 12_000_000, 'baud', 'baud rate (USB CDC ignores it)',
               default=921600),
     ParamSpec('frame_id', 'str', doc='frame_id of imu/data_raw', default='imu_link'),
-    ParamSpec('amplitude_ma', 'float', 1.0, 65.0, 'mA', 'constant current amplitude',
-              default=25.0),
-    ParamSpec('frequency_hz', 'float', 1.0, 100.0, 'Hz', 'pulse rate', default=50.0),
-    ParamSpec('pw_limit_us', 'float', 0.0, PW_HARD_LIMIT_US, 'us', 'device pulse-width limit',
-              default=350.0, low_open=True),
-    replace(SCHEMA_BY_NAME['stimulation.pw_max_us'], default=350.0),
+    # The current, the pulse rate and the pulse-width ceiling: from the subject file only.
+    *(SCHEMA_BY_NAME[name] for name in STIMULATION),
     ParamSpec('watchdog_ms', 'int', 20, 1000, 'ms', 'device watchdog', default=100),
     ParamSpec('command_timeout_s', 'float', 0.02, 1.0, 's',
               'no command for this long while armed: 0 us and disarm', default=0.1),
 )
+# Former bridge parameters: each would be a second source for a subject-file setting.
+RETIRED = {'amplitude_ma': 'stimulation.amplitude_ma',
+           'frequency_hz': 'stimulation.frequency_hz',
+           'pw_limit_us': 'stimulation.pw_max_us'}
 
 
 class StimBridge(Node):
@@ -52,11 +51,11 @@ class StimBridge(Node):
 
     def __init__(self) -> None:
         super().__init__('stim_bridge')
+        refuse_given(self, RETIRED)
         p = declare(self, PARAMETERS)
-        config = StimConfig(amplitude_ma=p.number('amplitude_ma'),
-                            frequency_hz=p.number('frequency_hz'),
-                            pw_limit_us=min(p.number('pw_limit_us'),
-                                            p.number('stimulation.pw_max_us')),
+        config = StimConfig(amplitude_ma=p.number('stimulation.amplitude_ma'),
+                            frequency_hz=p.number('stimulation.frequency_hz'),
+                            pw_limit_us=p.number('stimulation.pw_max_us'),
                             watchdog_ms=p.integer('watchdog_ms'),
                             command_timeout_s=p.number('command_timeout_s'))
         self._frame_id = p.text('frame_id')
@@ -87,10 +86,10 @@ class StimBridge(Node):
         self.create_timer(1.0, self._publish_diagnostics)
         self.stim.start()
         self.get_logger().info(
-            f'stim_bridge on {port}: limit {config.pw_limit_us:g} us, '
-            f'{config.amplitude_ma:g} mA, {config.frequency_hz:g} Hz, '
-            f'watchdog {config.watchdog_ms} ms, command timeout {config.command_timeout_s} s; '
-            'disarmed until stim/arm')
+            f'stim_bridge on {port}: from the subject file {config.amplitude_ma:g} mA, '
+            f'{config.frequency_hz:g} Hz, limit {config.pw_limit_us:g} us; watchdog '
+            f'{config.watchdog_ms} ms, command timeout {config.command_timeout_s} s; '
+            'disarmed until stim/arm and until the device acknowledged these settings')
 
     def shutdown(self) -> None:
         """Command 0 us and disarm first, then close the link."""
@@ -162,6 +161,15 @@ class StimBridge(Node):
         self._last_armed = armed
         self._armed_pub.publish(Bool(data=armed))
 
+    def _device_settings(self) -> dict:
+        """Return the settings the device acknowledged (diagnostics keys with units)."""
+        ack = self.stim.acknowledged
+        if ack is None:
+            return {'configured': False}
+        return {'configured': True, 'device_amplitude_ma': f'{ack.amplitude_ma:g}',
+                'device_frequency_hz': ack.frequency_hz, 'device_pw_limit_us': ack.pw_limit_us,
+                'device_watchdog_ms': ack.watchdog_ms}
+
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
         self._rate_hz = self._rate_count / max(now - self._rate_t, 1e-9)
@@ -183,6 +191,7 @@ class StimBridge(Node):
             'tx_errors': stats.tx_errors, 'connects': stats.connects,
             'disconnects': stats.disconnects, 'sample_rate_hz': f'{self._rate_hz:.2f}',
             'pw_limit_us': self.stim.config.pw_limit_us,
+            **self._device_settings(),
             'single_writer': self._writers_ok, 'last_error': stats.last_error,
             'last_reason': self._last_reason,
         }

@@ -45,10 +45,10 @@ SCHEMA: Tuple[Key, ...] = (
     Key('model.sigmoid_x0', 'float', -1e9, 1e9, 'linear-block units',
         'sigmoid centre x0 (Eq. 2)'),
     Key('stimulation.pw_max_us', 'float', 1.0, 350.0, 'us', 'pulse-width ceiling'),
-    Key('stimulation.amplitude_ma', 'float', 1.0, 50.0, 'mA', 'constant current amplitude',
-        required=False, default=25.0),
-    Key('stimulation.frequency_hz', 'float', 1.0, 100.0, 'Hz', 'pulse rate',
-        required=False, default=50.0),
+    Key('stimulation.amplitude_ma', 'float', 1.0, 50.0, 'mA',
+        'constant current amplitude (the stimulator is configured with it)'),
+    Key('stimulation.frequency_hz', 'float', 1.0, 100.0, 'Hz',
+        'pulse rate (the stimulator is configured with it)'),
     Key('safety.angle_max_deg', 'float', 5.0, 90.0, 'deg',
         'flexion above this stops stimulation'),
     Key('safety.feedback_timeout_s', 'float', 0.02, 1.0, 's',
@@ -71,6 +71,8 @@ SCHEMA: Tuple[Key, ...] = (
 )
 SCHEMA = tuple(replace(k, live=True) if k.name in LIVE else k for k in SCHEMA)
 SCHEMA_BY_NAME: Dict[str, Key] = by_name(SCHEMA)
+STIMULATION = ('stimulation.amplitude_ma', 'stimulation.frequency_hz', 'stimulation.pw_max_us')
+"""The stimulation settings: the stimulator is configured from the subject file only."""
 
 
 @dataclass(frozen=True)
@@ -209,6 +211,28 @@ def write_subject(path: Union[str, Path], values: Mapping[str, Any],
     """Validate and write a subject file; return its path."""
     path = Path(path)
     path.write_text(subject_yaml_text(values, report, header), encoding='utf-8')
+    return path
+
+
+def write_stimulation(path: Union[str, Path], values: Mapping[str, Any],
+                      header: str = '') -> Path:
+    """
+    Write a params file holding only the stimulation section; return its path.
+
+    For the bridge (and the identification session) before a person has a subject
+    file: ``values`` are the :data:`STIMULATION` keys, validated against the schema.
+
+    :raises ConfigError: if a key is missing or out of range.
+    """
+    checked = check_all([SCHEMA_BY_NAME[n] for n in STIMULATION], values, 'stimulation file')
+    lines = [f'# {line}'.rstrip() for line in header.splitlines()]
+    lines += ['/**:', '  ros__parameters:', '    stimulation:']
+    for name in STIMULATION:
+        key = SCHEMA_BY_NAME[name]
+        lines.append(f'      {name.split(".", 1)[1]}: {_yaml_scalar(checked[name])}  '
+                     f'# {key.unit}; {key.doc}')
+    path = Path(path)
+    path.write_text('\n'.join(lines) + '\n', encoding='utf-8')
     return path
 
 
