@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from wrist_fes.storage import bag_format, bag_messages, bag_writer
+from wrist_fes.storage.subject import write_stimulation
 
 REPO = Path(__file__).resolve().parents[1]
 T0_NS = 1_700_000_000_000_000_000
@@ -103,7 +104,11 @@ def test_identification_node_fits_at_the_end_of_a_session_in_the_runtime_venv(
     device.wait_for('virtual device ready', 60)
     # This test is about the install, not timing: generous watchdog and command timeout, so
     # that a loaded CI machine does not trip them (their bounds are tested elsewhere).
+    stimulation = write_stimulation(tmp_path / 'stimulation.yaml', {
+        'stimulation.amplitude_ma': 25.0, 'stimulation.frequency_hz': 50.0,
+        'stimulation.pw_max_us': 350.0})
     bridge = procs.start('bridge', [str(runtime_venv / 'stim_bridge'), '--ros-args',
+                                    '--params-file', str(stimulation),
                                     '-p', f'port:={link}', '-p', 'watchdog_ms:=1000',
                                     '-p', 'command_timeout_s:=0.5'])
     procs.start('filter', [str(runtime_venv / 'angle_filter'), '--ros-args',

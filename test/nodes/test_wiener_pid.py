@@ -9,6 +9,7 @@ The test process plays the rest of the graph: it publishes ``wrist/angle`` (100 
 """
 
 import math
+import re
 import time
 from typing import Callable, List, Optional, Tuple
 
@@ -223,3 +224,33 @@ def test_bad_subject_values_are_refused_at_start(procs, tmp_path, change, key):
     assert code != 0
     assert key in proc.output()
     assert 'no stimulation sent' in proc.output()
+
+
+WAITING = (r'\[INFO\] .*0 us: no reference yet: armed and the angle is fine; waiting for a '
+           r'reference on wrist/reference \(deg\), e\.g\. ros2 topic pub --once -w 1 '
+           r'--keep-alive 1\.0 /wrist/reference')
+
+
+def test_armed_without_a_reference_says_once_that_it_waits_for_one(procs, tmp_path, bench):
+    proc = _start(procs, tmp_path)
+    _connected(bench)
+    bench.spin_until(lambda: '0 us: stimulator not armed' in proc.output(), 10, 'not armed')
+    for _ in range(3):  # stim/armed comes at 2 Hz from the bridge: repeats change nothing
+        bench.armed_pub.publish(Bool(data=True))
+        bench.wait_commands(lambda us: us == 0.0, 20, 5.0, 'zero commands while waiting')
+    bench.spin_until(lambda: re.search(WAITING, proc.output()), 5, 'the waiting line')
+    assert len(re.findall(WAITING, proc.output())) == 1, proc.output()[-2000:]
+
+
+def test_a_reference_sent_before_the_controller_started_is_not_replayed(procs, tmp_path,
+                                                                        bench):
+    # wrist/reference is volatile (docs/architecture.md): a late or restarted controller
+    # never receives a reference that was published before it existed.
+    late = bench.create_publisher(Float64, 'wrist/reference', 10)
+    late.publish(Float64(data=30.0))
+    proc = _start(procs, tmp_path)
+    _connected(bench)
+    bench.armed_pub.publish(Bool(data=True))
+    bench.wait_commands(lambda us: us == 0.0, 50, 10.0, '1 s of zero commands')
+    bench.spin_until(lambda: re.search(WAITING, proc.output()), 5, 'the waiting line')
+    assert 'control running' not in proc.output()

@@ -42,14 +42,45 @@ def isolated_ros_env(domain_id: Optional[int] = None) -> Dict[str, str]:
     return env
 
 
+PACKAGE = 'wrist_fes'
+AMENT_MARKER = Path('share') / 'ament_index' / 'resource_index' / 'packages' / PACKAGE
+
+
+def executable_dirs() -> list[Path]:
+    """
+    Return the folders that may hold the package's executables, in the order searched.
+
+    The folder of the running command (``lib/wrist_fes`` when started by ``ros2 run``
+    or from a colcon install), the interpreter's ``bin/`` (a pip or venv install), then
+    ``<prefix>/lib/wrist_fes`` of every prefix on ``AMENT_PREFIX_PATH`` whose ament
+    index lists the package (a sourced ROS workspace).
+    """
+    dirs = []
+    if sys.argv and sys.argv[0]:
+        dirs.append(Path(sys.argv[0]).resolve().parent)
+    dirs.append(Path(sys.executable).parent)
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if prefix and (Path(prefix) / AMENT_MARKER).is_file():
+            dirs.append(Path(prefix) / 'lib' / PACKAGE)
+    return list(dict.fromkeys(dirs))
+
+
 def executable(name: str) -> str:
-    """Return the path of one of the package's executables (venv bin/ first)."""
-    candidate = Path(sys.executable).parent / name
-    if candidate.exists():
-        return str(candidate)
+    """
+    Return the path of one of the package's executables (see :func:`executable_dirs`).
+
+    :raises GraphError: naming the folders searched, if none holds it and PATH neither.
+    """
+    dirs = executable_dirs()
+    for folder in dirs:
+        candidate = folder / name
+        if candidate.is_file() and os.access(candidate, os.X_OK):
+            return str(candidate)
     found = shutil.which(name)
     if found is None:
-        raise GraphError(f'executable {name!r} not found next to {sys.executable} or on PATH')
+        raise GraphError(f'executable {name!r} not found in {", ".join(map(str, dirs))} or on '
+                         'PATH: install the package (pip install, or colcon build and source '
+                         'install/setup.bash)')
     return found
 
 

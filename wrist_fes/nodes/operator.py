@@ -13,6 +13,7 @@ import time
 from typing import Optional, Tuple
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -88,9 +89,21 @@ class Operator(Node):
         return (any(info.node_name == name for info in pubs)
                 and any(info.node_name == name for info in subs))
 
-    def reference(self, angle_deg: float) -> None:
-        """Publish the angle to hold (deg) on wrist/reference."""
+    def reference(self, angle_deg: float, timeout_s: float = 2.0) -> bool:
+        """
+        Publish the angle to hold (deg) on wrist/reference, once, so that it arrives.
+
+        Waits (at most ``timeout_s``) until a controller's subscription is matched, then
+        until the message is acknowledged (the topic is reliable and volatile: a message
+        published before the match, or dropped with its publisher, would be lost, and
+        nothing replays it). Returns True once acknowledged.
+        """
+        deadline = time.monotonic() + timeout_s
+        while self._reference.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
         self._reference.publish(conversions.float64_msg(angle_deg))
+        left = max(deadline - time.monotonic(), 0.1)
+        return bool(self._reference.wait_for_all_acked(Duration(seconds=left)))
 
 
 class OperatorThread:

@@ -64,11 +64,11 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import SetBool
 
 from wrist_fes.control.pid import PidGains
-from wrist_fes.control.wiener_pid import ControlStep, Guard, WAIT_CAUSES, WienerPid
+from wrist_fes.control.wiener_pid import ControlStep, Guard, NO_REFERENCE, WAIT_CAUSES, WienerPid
 from wrist_fes.control.wiener_pid import WienerPidConfig
 from wrist_fes.errors import ConfigError, WristFesError
 from wrist_fes.model.wiener import WienerModel
-from wrist_fes.nodes import conversions
+from wrist_fes.nodes import conversions, topics
 from wrist_fes.nodes.spinning import spin_until_shutdown
 from wrist_fes.storage.subject import check_value, SCHEMA, SCHEMA_BY_NAME, subject_from_parameters
 
@@ -81,6 +81,8 @@ STATE_FIELDS = ('reference_deg', 'measurement_deg', 'x_ref', 'x_meas', 'error', 
 LIVE_KEYS = ('control.kp', 'control.ki', 'control.kd', 'control.n', 'control.feedforward',
              'control.slew_us_per_s', 'control.offset_us')
 EXIT_CONFIG = 2
+REFERENCE_EXAMPLE = ('ros2 topic pub --once -w 1 --keep-alive 1.0 /wrist/reference '
+                     'std_msgs/msg/Float64 "{data: 30.0}"')
 
 
 def _plain(value: Any) -> Any:
@@ -266,6 +268,9 @@ class WienerPidNode(Node):
         elif cause and cause not in WAIT_CAUSES:
             logger.error(f'0 us: {reason}')
             self._request_disarm(reason)
+        elif cause == NO_REFERENCE:  # the one thing missing: say what is awaited, and where
+            logger.info(f'0 us: {reason}: armed and the angle is fine; waiting for a reference '
+                        f'on {topics.REFERENCE.name} (deg), e.g. {REFERENCE_EXAMPLE}')
         else:
             logger.info(f'0 us: {reason}')
 
