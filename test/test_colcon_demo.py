@@ -72,8 +72,8 @@ def test_demo_quick_runs_from_the_install_to_a_report(overlay, install, ros_env,
     command = install / 'lib' / 'wrist_fes' / 'wrist-fes'
     assert command.read_text().splitlines()[0] == f'#!{python}', 'built outside the overlay'
     site = next(install.glob('lib/python3*/site-packages'))
-    run_env = {**env, **{k: ros_env[k] for k in ('ROS_DOMAIN_ID', 'ROS_LOCALHOST_ONLY',
-                                                  'ROS_AUTOMATIC_DISCOVERY_RANGE')},
+    ros = ('ROS_DOMAIN_ID', 'ROS_LOCALHOST_ONLY', 'ROS_AUTOMATIC_DISCOVERY_RANGE')
+    run_env = {**env, **{k: ros_env[k] for k in ros},
                'PYTHONPATH': str(site), 'AMENT_PREFIX_PATH': str(install)}  # setup.bash's two
     out = tmp_path / 'report'
     result = _run([str(command), 'demo', '--quick', '--out', str(out)], tmp_path, run_env, 1500)
