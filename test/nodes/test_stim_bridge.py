@@ -312,3 +312,33 @@ def test_a_file_without_the_current_refuses_to_start(procs, tmp_path):
     assert bridge.wait_exit(30) == 2
     bridge.wait_for(r'required parameter stimulation\.amplitude_ma is missing', 1)
     assert _configures(events)[0] == []
+
+
+def test_imu_stamps_are_never_after_their_reception_on_a_delayed_line(procs, tmp_path):
+    # 5 ms transport delay plus up to 20 ms jitter per chunk: a sample that happened to
+    # be held long (or sat in the pty at open) must not drag the later stamps forward.
+    link = tmp_path / 'tty'
+    device = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link', str(link),
+                                  '--latency-ms', '5', '--jitter-ms', '20', '--seed', '3'])
+    device.wait_for('virtual device ready')
+    stimulation = write_stimulation(tmp_path / 'stimulation.yaml', STIMULATION)
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '--params-file',
+                                    str(stimulation), '-p', f'port:={link}'])
+    bridge.wait_for('configure: ok', 30)
+    op = OperatorThread('stamp_operator')
+    received = []
+    try:
+        op.node.create_subscription(Imu, 'imu/data_raw', lambda m: received.append(
+            (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, time.time())),
+            qos_profile_sensor_data)
+        deadline = time.monotonic() + 30
+        while len(received) < 600:
+            assert time.monotonic() < deadline, f'only {len(received)} IMU samples'
+            time.sleep(0.05)
+    finally:
+        op.close()
+    stamps = [s for s, _ in received]
+    lag_ms = [1e3 * (r - s) for s, r in received]
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    assert min(lag_ms) >= 0.0, f'a stamp {-min(lag_ms):.1f} ms after its reception'
+    assert min(lag_ms[100:]) <= 5.0, 'the stamps lag their receptions: no convergence'

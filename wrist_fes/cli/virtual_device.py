@@ -24,7 +24,8 @@ from typing import Optional, Sequence
 from wrist_fes.errors import ConfigError, WristFesError
 from wrist_fes.sim.device_model import VirtualStimulator
 from wrist_fes.sim.physiology import SUBJECTS
-from wrist_fes.sim.pty_device import DEFAULT_LINK, EventLog, LineNoise, PtyPort, READY
+from wrist_fes.sim.pty_device import DEFAULT_LINK, DelayLine, EventLog, LineNoise, PtyPort
+from wrist_fes.sim.pty_device import READY
 
 
 TICK_S = 0.01
@@ -51,6 +52,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='seconds without a port after SIGUSR1 (default 1.0)')
     parser.add_argument('--clock-start-us', type=int, default=0,
                         help='device clock at start (us), e.g. near 2^32 to test the wrap')
+    parser.add_argument('--latency-ms', type=float, default=0.0,
+                        help='transport delay of every byte the device sends, ms (0 to 1000)')
+    parser.add_argument('--jitter-ms', type=float, default=0.0,
+                        help='extra random delay per chunk sent, uniform 0 to this, ms (0 to '
+                             '1000; seeded by --seed)')
 
 
 def _check_args(args: argparse.Namespace) -> None:
@@ -65,6 +71,11 @@ def _check_args(args: argparse.Namespace) -> None:
     if not 0.0 <= args.reopen_delay <= 60.0:
         raise ConfigError(f'--reopen-delay={args.reopen_delay!r} is out of range: '
                           'allowed 0 to 60 s')
+    for name in ('latency_ms', 'jitter_ms'):
+        value = getattr(args, name)
+        if not 0.0 <= value <= 1000.0:
+            raise ConfigError(f'--{name.replace("_", "-")}={value!r} is out of range: '
+                              'allowed 0 to 1000 ms')
     if args.clock_start_us < 0:
         raise ConfigError(f'--clock-start-us={args.clock_start_us!r} is out of range: '
                           'allowed >= 0 us')
@@ -94,9 +105,12 @@ def _announce(port: PtyPort) -> None:
     print(READY.format(link=port.link, slave=port.slave_name), flush=True)
 
 
-def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, log: EventLog,
-          flags: _Flags, args: argparse.Namespace) -> None:
+def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, line: DelayLine,
+          log: EventLog, flags: _Flags, args: argparse.Namespace) -> None:
     t0 = time.monotonic()
+    # Tests map the device clock onto host time with this (wall clock, s).
+    print(f'virtual device clock: t_us {args.clock_start_us} at wall time {time.time():.6f} s',
+          flush=True)
     reopen_at: Optional[float] = None
     while not flags.stop:
         now = time.monotonic()
@@ -118,11 +132,18 @@ def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, log: Event
         if data:
             device.receive(data)
             out += device.advance_to(device_now)
-        port.write(noise.apply(out))
+        if line.active:
+            line.push(noise.apply(out), now)
+            port.write(line.pop_due(time.monotonic()))
+        else:
+            port.write(noise.apply(out))
         log.maybe_flush(now)
         # Wake for the next host byte or the device's next due event (a SAMPLE is
         # written at its own time, not at the next coarse tick), at least every tick.
         due = t0 + (device.next_event_us - args.clock_start_us) * 1e-6
+        release = line.next_due_s()
+        if release is not None:
+            due = min(due, release)
         timeout = max(0.0, min(due, time.monotonic() + TICK_S) - time.monotonic())
         if port.master is not None:
             try:
@@ -158,7 +179,8 @@ def run(args: argparse.Namespace) -> int:
         port.publish()
         _announce(port)
         _loop(device, port, LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed),
-              log, flags, args)
+              DelayLine(args.latency_ms * 1e-3, args.jitter_ms * 1e-3, args.seed), log, flags,
+              args)
     finally:
         port.write(device.power_off('shutdown'))
         log.maybe_flush(time.monotonic(), force=True)

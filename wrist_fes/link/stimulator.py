@@ -5,7 +5,8 @@ Host-side session with one stimulator over a :class:`SerialLink` (no rclpy).
 
 It configures the device on every (re)connect and leaves it disarmed (retrying a
 lost or refused CONFIGURE ACK, and refusing to arm until one came), turns
-SAMPLE frames into SI readings with jitter-free stamps from the device clock,
+SAMPLE frames into SI readings stamped from the device clock
+(:mod:`wrist_fes.link.device_clock`: jitter-free, never after their reception),
 sanitises every pulse-width command, waits for ACKs, and drops the output
 to 0 us and disarms when no fresh command comes for ``command_timeout_s``.
 """
@@ -17,6 +18,7 @@ from typing import Callable, Optional, Tuple
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.estimation.imu import ImuReading, ImuScale
+from wrist_fes.link.device_clock import DeviceClock
 from wrist_fes.link.serial_link import SerialLink
 from wrist_fes.protocol.command_guard import check_limit, CommandTimeout, sanitize_pulse_width
 from wrist_fes.protocol.command_guard import SanitizedCommand
@@ -93,36 +95,6 @@ class StampedSample:
     device_t_us: int
     pw_us: int
     armed: bool
-
-
-class DeviceClock:
-    """Unwrap the u32 microsecond device clock and map it onto host time."""
-
-    def __init__(self) -> None:
-        self._last_raw: Optional[int] = None
-        self._total = 0
-        self._base_host_s: Optional[float] = None
-        self._base_dev_us = 0
-        self._last_stamp = 0.0
-
-    def reset(self) -> None:
-        """Start a new mapping (after a reconnect); stamps stay monotonic."""
-        self._last_raw = None
-        self._base_host_s = None
-
-    def stamp(self, t_us: int, host_now_s: float) -> Tuple[int, float]:
-        """Return (unwrapped device us, host stamp s) for a raw device time."""
-        if self._last_raw is None:
-            self._total = t_us
-        else:
-            self._total += (t_us - self._last_raw) % (1 << 32)
-        self._last_raw = t_us
-        if self._base_host_s is None:
-            self._base_host_s = max(host_now_s, self._last_stamp)
-            self._base_dev_us = self._total
-        stamp = self._base_host_s + (self._total - self._base_dev_us) * 1e-6
-        self._last_stamp = max(stamp, self._last_stamp)
-        return self._total, self._last_stamp
 
 
 class Stimulator:

@@ -104,6 +104,47 @@ class LineNoise:
         return out + tail
 
 
+class DelayLine:
+    """
+    Hold outgoing bytes for a transport delay: ``latency_s`` plus a seeded jitter.
+
+    Each chunk is released ``latency_s + U(0, jitter_s)`` after it was pushed, and
+    never before the chunk ahead of it (a serial line keeps the order). Time is
+    passed in (s, any monotonic clock).
+    """
+
+    def __init__(self, latency_s: float, jitter_s: float, seed: int) -> None:
+        self._latency = float(latency_s)
+        self._jitter = float(jitter_s)
+        self._rng = np.random.default_rng([int(seed), 0xDE1A])
+        self._queue: list = []  # [release time s, bytes], release times non-decreasing
+
+    @property
+    def active(self) -> bool:
+        """Return True if the line delays anything."""
+        return self._latency > 0.0 or self._jitter > 0.0
+
+    def push(self, data: bytes, now_s: float) -> None:
+        """Queue ``data`` produced at ``now_s``."""
+        if not data:
+            return
+        release = now_s + self._latency + float(self._rng.uniform(0.0, self._jitter))
+        if self._queue:
+            release = max(release, self._queue[-1][0])
+        self._queue.append([release, data])
+
+    def pop_due(self, now_s: float) -> bytes:
+        """Return the bytes whose release time has come, in order."""
+        out = bytearray()
+        while self._queue and self._queue[0][0] <= now_s:
+            out += self._queue.pop(0)[1]
+        return bytes(out)
+
+    def next_due_s(self) -> Optional[float]:
+        """Return the release time of the next chunk, if any."""
+        return self._queue[0][0] if self._queue else None
+
+
 class PtyPort:
     """A pty whose slave is published through a symlink; the slave fd stays open."""
 
