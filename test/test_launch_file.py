@@ -59,3 +59,17 @@ def test_setup_cfg_installs_scripts_where_ros2_run_looks():
     cfg.read(REPO / 'setup.cfg')
     assert cfg['install']['install_scripts'] == '$base/lib/wrist_fes'
     assert cfg['develop']['script_dir'] == '$base/lib/wrist_fes'
+
+
+def test_package_xml_declares_every_package_the_launch_file_imports():
+    import xml.etree.ElementTree as ElementTree
+    tree = ast.parse(LAUNCH.read_text())
+    imported = {node.module.split('.')[0] for node in ast.walk(tree)
+                if isinstance(node, ast.ImportFrom) and node.module}
+    imported |= {alias.name.split('.')[0] for node in ast.walk(tree)
+                 if isinstance(node, ast.Import) for alias in node.names}
+    manifest = ElementTree.parse(REPO / 'package.xml').getroot()
+    exec_depends = {e.text for e in manifest.iter('exec_depend')}
+    assert imported == {'launch', 'launch_ros'}
+    assert imported <= exec_depends, f'missing exec_depend: {sorted(imported - exec_depends)}'
+    assert 'ros2launch' in exec_depends  # the `ros2 launch` verb itself

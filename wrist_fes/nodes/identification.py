@@ -74,7 +74,9 @@ PARAMETERS: Tuple[Tuple[str, object, str, Callable[[object], bool], str], ...] =
      lambda v: 1.0 <= v <= 100.0, '1 to 100 Hz'),
     ('autostart', True, 'start on launch (false: wait for identification/start)',
      lambda v: True, 'true or false'),
-    ('output_dir', 'runs/identification', 'folder of the session folders',
+    ('output_dir', str(files.runs_dir() / 'identification'),
+     'folder of the session folders (default: identification/ in the data folder, '
+     '$WRIST_FES_RUNS, else $ROS_HOME/wrist_fes/runs, else ~/.ros/wrist_fes/runs)',
      lambda v: bool(v.strip()), 'a non-empty path'),
     ('subject_id', 'subject', 'subject code (no names): parameter file <subject_id>.yaml',
      lambda v: re.fullmatch(r'[A-Za-z0-9_.-]{1,64}', v) is not None,

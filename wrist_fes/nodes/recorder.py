@@ -35,7 +35,9 @@ COMMAND_TOPICS = tuple(t.name for t in topics.COMMANDS)
 RELIABLE = QoSProfile(depth=100)
 PARAMETERS = (
     ParamSpec('output', 'str', doc="bag folder to create (must not exist); '' gives "
-              'runs/record_<date_time>', default='', pattern=r'.*'),
+              'record_<date_time> in the data folder ($WRIST_FES_RUNS, else '
+              '$ROS_HOME/wrist_fes/runs, else ~/.ros/wrist_fes/runs)', default='',
+              pattern=r'.*'),
     ParamSpec('topics', 'str[]', doc="topics to record: 'name' (known types) or "
               "'name:pkg/msg/Type'", default=list(KNOWN_TOPICS)),
     ParamSpec('split_s', 'float', 0.0, 3600.0, 's', 'close a file and rewrite metadata.yaml '
@@ -109,8 +111,8 @@ class Recorder(Node):
             raise ConfigError(f'parameter split_s={split_s!r} is out of range: allowed 0 '
                               'or 1 to 3600 s')
         recorded = parse_topics(p.texts('topics'))
-        path = Path(output) if output else Path(
-            'runs') / f'record_{datetime.now().strftime("%Y%m%d_%H%M%S")}'
+        path = Path(output).expanduser() if output else (
+            files.runs_dir() / f'record_{datetime.now().strftime("%Y%m%d_%H%M%S")}')
         files.check_writable(path.parent, 0)
         self.writer = bag_writer.BagWriter(path, custom_data={'wrist_fes.recorder': 'v1'})
         self.count = 0

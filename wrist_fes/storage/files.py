@@ -1,11 +1,31 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
-"""File-system helpers: free-space and permission checks, atomic text writes with fsync."""
+"""
+File-system helpers: the data folder, free-space and permission checks, atomic writes.
+
+Session data (identification sessions, recorder bags) go to :func:`runs_dir` unless a
+node is given a folder: ``$WRIST_FES_RUNS`` if set, else ``$ROS_HOME/wrist_fes/runs``,
+else ``~/.ros/wrist_fes/runs`` (beside ROS's own ``~/.ros/log``), never the current
+directory of whoever started the node.
+"""
 
 import os
 from pathlib import Path
 
 from wrist_fes.errors import BagError
+
+
+RUNS_ENV = 'WRIST_FES_RUNS'
+
+
+def runs_dir() -> Path:
+    """Return the default folder of session data (see the module docstring), absolute."""
+    chosen = os.environ.get(RUNS_ENV, '').strip()
+    if chosen:
+        return Path(chosen).expanduser().resolve()
+    ros_home = os.environ.get('ROS_HOME', '').strip()
+    base = Path(ros_home).expanduser() if ros_home else Path.home() / '.ros'
+    return (base / 'wrist_fes' / 'runs').resolve()
 
 
 def check_writable(directory: Path, min_free_bytes: int) -> None:
