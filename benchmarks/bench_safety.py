@@ -63,7 +63,8 @@ READY = {'stim_bridge': 'configure: ok', 'angle_filter': 'publishing wrist/angle
          'wiener_pid': 'wiener_pid for', 'identification': 'call identification/start'}
 IDENTIFICATION = ['-p', 'trials:=3', '-p', 'rest_s:=0.5', '-p', 'peak_us:=250.0',
                   '-p', 'step_us:=5.0', '-p', 'baseline_s:=0.5', '-p', 'min_free_mb:=1',
-                  '-p', 'fit:=false', '-p', 'feedback_timeout_s:=1.0', '-p', 'subject_id:=B1']
+                  '-p', 'fit:=false', '-p', 'feedback_timeout_s:=1.0', '-p', 'subject_id:=B1',
+                  '-p', 'stimulation.amplitude_ma:=25.0', '-p', 'stimulation.frequency_hz:=50.0']
 STOP_SCRIPT = """
 import os, sys, time
 import rclpy

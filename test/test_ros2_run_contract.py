@@ -83,7 +83,7 @@ def test_node_starts_and_exits_cleanly_on_sigint(install, ros_env, tmp_path, nam
     log = tmp_path / f'{name}.log'
     with open(log, 'wb') as out:
         args = [str(install / 'lib/wrist_fes' / name)]
-        if name in ('wiener_pid', 'stim_bridge'):  # they refuse to start without a subject file
+        if name in ('wiener_pid', 'stim_bridge', 'identification'):  # a subject file is needed
             args += ['--ros-args', '--params-file',
                      str(install / 'share/wrist_fes/config/paper_S1.yaml')]
         proc = subprocess.Popen(args, stdout=out,

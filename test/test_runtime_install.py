@@ -115,7 +115,8 @@ def test_identification_node_fits_at_the_end_of_a_session_in_the_runtime_venv(
                            '-p', 'calibration_s:=0.5'])
     bridge.wait_for('configure: ok', 60)
     node = procs.start('identification', [
-        str(runtime_venv / 'identification'), '--ros-args', '-p', 'trials:=2',
+        str(runtime_venv / 'identification'), '--ros-args', '--params-file', str(stimulation),
+        '-p', 'trials:=2',
         '-p', 'rest_s:=0.5', '-p', 'peak_us:=300.0', '-p', 'step_us:=5.0',
         '-p', 'baseline_s:=0.3', '-p', 'min_free_mb:=1', '-p', 'fit:=true',
         '-p', 'wait_timeout_s:=60.0', '-p', 'feedback_timeout_s:=2.0',

@@ -54,7 +54,8 @@ BIN = Path(sys.executable).parent
 IDENTIFICATION = ['-p', 'trials:=3', '-p', 'rest_s:=0.5', '-p', 'peak_us:=250.0',
                   '-p', 'step_us:=5.0', '-p', 'baseline_s:=0.5', '-p', 'min_free_mb:=1',
                   '-p', 'fit:=false', '-p', 'feedback_timeout_s:=1.0',
-                  '-p', 'subject_id:=K9']
+                  '-p', 'subject_id:=K9', '-p', 'stimulation.amplitude_ma:=25.0',
+                  '-p', 'stimulation.frequency_hz:=50.0']
 
 # A terminal of its own: started (and its rclpy loaded) before the test stimulates, so that
 # its start-up does not load the CPU at the moment measured; calls stim/stop once the

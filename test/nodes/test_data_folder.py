@@ -33,8 +33,9 @@ def test_recorder_default_bag_folder(procs, tmp_path, variable):
 @pytest.mark.parametrize('variable', ['WRIST_FES_RUNS', 'HOME'])
 def test_identification_default_session_folder(procs, tmp_path, variable):
     env, expected = _env(tmp_path, variable)
-    proc = procs.start('identification', ['identification', '--ros-args', '-p', 'min_free_mb:=1',
-                                          '-p', 'subject_id:=D1'], env=env)
+    proc = procs.start('identification', [
+        'identification', '--ros-args', '-p', 'min_free_mb:=1', '-p', 'subject_id:=D1',
+        '-p', 'stimulation.amplitude_ma:=25.0', '-p', 'stimulation.frequency_hz:=50.0'], env=env)
     match = proc.wait_for(r'session folder (\S+);', 30)
     proc.interrupt()
     proc.wait_exit(timeout=20)

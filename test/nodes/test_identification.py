@@ -28,7 +28,8 @@ from wrist_fes.storage import bag_format, bag_reader
 PEAK_US = 30.0
 FAST = ['-p', 'rest_s:=0.5', '-p', f'peak_us:={PEAK_US}', '-p', 'step_us:=1.0',
         '-p', 'baseline_s:=0.3', '-p', 'min_free_mb:=1', '-p', 'fit:=false',
-        '-p', 'wait_timeout_s:=30.0', '-p', 'feedback_timeout_s:=2.0']  # 2 s: a loaded CI
+        '-p', 'wait_timeout_s:=30.0', '-p', 'feedback_timeout_s:=2.0',  # 2 s: a loaded CI
+        '-p', 'stimulation.amplitude_ma:=25.0', '-p', 'stimulation.frequency_hz:=50.0']
 
 
 class FakeBridge(Node):

@@ -213,7 +213,8 @@ class DemoSession:
         self.progress.enter(f'identification: {plan.id_trials} ramp trials, '
                             f'{plan.id_rest_s:g} s rest')
         self.graph.start('identification', [
-            'identification', '--ros-args', '-p', f'trials:={plan.id_trials}',
+            'identification', '--ros-args', '--params-file', str(self.stimulation),
+            '-p', f'trials:={plan.id_trials}',
             '-p', f'rest_s:={plan.id_rest_s}', '-p', f'output_dir:={self.out / "identification"}',
             '-p', f'subject_id:={plan.subject}', '-p', 'exit_when_done:=true',
             '-p', f'seed:={plan.seed}'])

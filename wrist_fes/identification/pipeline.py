@@ -14,7 +14,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, List, Optional, Sequence, Tuple, Union
+from typing import Any, List, Mapping, Optional, Sequence, Tuple, Union
 
 from wrist_fes.errors import BagError, ConfigError, IdentificationError
 from wrist_fes.identification.export import subject_report, subject_values
@@ -95,15 +95,53 @@ def _apply_session_flags(paths: Sequence[Path], trials: List[Trial]) -> List[Tri
     return out
 
 
+SESSION_KEY = 'wrist_fes.session'  # bag custom_data: the session's settings (JSON)
+SESSION_STIMULATION = ('stimulation.amplitude_ma', 'stimulation.frequency_hz')
+
+
+def session_stimulation(bag_paths: Sequence[PathLike]) -> dict[str, float] | None:
+    """
+    Return the current and pulse rate the session bags were recorded with, if they say.
+
+    The identification node records them (``stimulation`` in the session's custom
+    data); bags from elsewhere (``ros2 bag record``) do not.
+
+    :raises ConfigError: if two bags say different things (fit them separately).
+    """
+    found: list[dict[str, float]] = []
+    for bag in bag_paths:
+        text = bag_reader.custom_data(Path(bag)).get(SESSION_KEY, '')
+        try:
+            settings = json.loads(text).get('stimulation') if text else None
+        except (ValueError, AttributeError):
+            settings = None
+        if isinstance(settings, dict):
+            found.append({k: float(settings[k]) for k in SESSION_STIMULATION if k in settings})
+    if not found:
+        return None
+    if any(f != found[0] for f in found):
+        raise ConfigError(f'the bags were recorded with different stimulation settings '
+                          f'({found}): a model holds for one current and rate; fit them '
+                          'separately')
+    return found[0]
+
+
 def _write_yaml(path: Path, report: IdentificationReport, subject_id: str,
-                sources: Sequence[Path]) -> Path:
+                sources: Sequence[Path], stimulation: Mapping[str, float] | None) -> Path:
     """Write the subject file atomically (temporary file, then rename)."""
+    base = dict(stimulation) if stimulation is not None else {}
+    known = all(k in base for k in SESSION_STIMULATION)
+    caution = ('' if known else
+               'CHECK stimulation.amplitude_ma and frequency_hz: the bags do not record the '
+               "current and rate of the trials, so the paper's are written; the model holds "
+               'only for the current and rate it was identified at.\n')
     header = ('wrist_fes subject parameter file, written by wrist-fes fit\n'
               f'bags: {", ".join(map(str, sources))}\n'
               f'{report}\n'
+              f'{caution}'
               'Start every node with --ros-args --params-file <this file>.\n'
               'control.* are defaults: run wrist-fes tune on this file.')
-    values = subject_values(report, subject_id)
+    values = subject_values(report, subject_id, base=base if known else None)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f'.{path.name}.tmp')
     write_subject(tmp, values, subject_report(report), header)
@@ -139,7 +177,8 @@ def read_fit_report(subject_yaml: PathLike) -> dict[str, Any]:
 def fit_bags(bag_paths: Sequence[PathLike], output_yaml: PathLike | None = None,
              seed: int = 0, subject_id: str = 'subject', pw_topic: str | None = None,
              angle_topic: str = ANGLE_TOPIC, structures: Sequence[str] = DEFAULT_STRUCTURES,
-             keep: str | None = None) -> FitOutcome:
+             keep: str | None = None,
+             stimulation: Mapping[str, float] | None = None) -> FitOutcome:
     """
     Fit the bags' ramp trials; write the subject YAML and its fit report if a path is given.
 
@@ -152,6 +191,10 @@ def fit_bags(bag_paths: Sequence[PathLike], output_yaml: PathLike | None = None,
     :param angle_topic: angle topic (deg).
     :param structures: structures to fit.
     :param keep: force the kept structure (None: best held-out).
+    :param stimulation: the trials' ``stimulation.amplitude_ma`` (mA) and
+        ``stimulation.frequency_hz`` (Hz) for the subject file; None: what the bags
+        record (:func:`session_stimulation`), else the paper's with a caution in the
+        file's header.
     :raises BagError: for unreadable bags or missing topics (named).
     :raises IdentificationError: if the trials are unusable.
     :raises ConfigError: if the subject file would not validate.
@@ -162,8 +205,10 @@ def fit_bags(bag_paths: Sequence[PathLike], output_yaml: PathLike | None = None,
     report = identify(trials, seed=seed, structures=structures, keep=keep)
     yaml_path = json_path = None
     if output_yaml is not None:
+        if stimulation is None:
+            stimulation = session_stimulation(bag_paths)
         yaml_path = _write_yaml(Path(output_yaml), report, subject_id,
-                                [Path(p) for p in bag_paths])
+                                [Path(p) for p in bag_paths], stimulation)
         json_path = fit_report_path(yaml_path)
         write_atomic(json_path, json.dumps(json_clean(report.to_json()), indent=1,
                                            allow_nan=False))

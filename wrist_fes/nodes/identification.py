@@ -46,9 +46,11 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
 from wrist_fes.errors import BagError, ConfigError, WristFesError
-from wrist_fes.identification.pipeline import fit_bags
+from wrist_fes.identification.pipeline import fit_bags, SESSION_STIMULATION
 from wrist_fes.identification.ramp import ramp_profile
+from wrist_fes.nodes.params import declare
 from wrist_fes.storage import bag_format, bag_messages, bag_reader, bag_writer, files
+from wrist_fes.storage.subject import SCHEMA_BY_NAME
 
 RISE_THRESHOLD_DEG = 2.0  # the angle must rise this much above baseline (electrode on)
 ARMED_GRACE_S = 0.5  # a stim/armed false this soon after arming may predate it
@@ -144,6 +146,10 @@ class Identification(Node):
         super().__init__('identification')
         p = self._declare_parameters()
         self.p = p
+        # The current and rate of the trials: the identified model holds for them only,
+        # so they go into the session bag and the subject file (the bridge's file).
+        self.stimulation = declare(self, [SCHEMA_BY_NAME[k] for k in SESSION_STIMULATION],
+                                   'identification parameters').as_dict()
         self.profile = ramp_profile(p['peak_us'], p['step_us'])
         self.tick_s = 1.0 / p['rate_hz']
         self.output_dir = Path(p['output_dir']).expanduser()
@@ -362,8 +368,9 @@ class Identification(Node):
         try:
             self.writer = bag_writer.BagWriter(self.bag_path, custom_data={
                 'wrist_fes.session': json.dumps(
-                    {k: self.p[k] for k in ('subject_id', 'trials', 'peak_us', 'step_us',
-                                            'rate_hz', 'baseline_s', 'rest_s')})})
+                    {**{k: self.p[k] for k in ('subject_id', 'trials', 'peak_us', 'step_us',
+                                               'rate_hz', 'baseline_s', 'rest_s')},
+                     'stimulation': self.stimulation})})
             for topic, msgtype in RECORDED:
                 self.writer.add_topic(topic, msgtype)
         except BagError as err:
@@ -611,7 +618,8 @@ class Identification(Node):
         yaml_path = self.session_dir / f'{self.p["subject_id"]}.yaml'
         self.get_logger().info(f'fitting {len(self.kept)} trial(s) of {self.bag_path}')
         try:
-            outcome = fit_bags([self.bag_path], yaml_path, self.p['seed'], self.p['subject_id'])
+            outcome = fit_bags([self.bag_path], yaml_path, self.p['seed'], self.p['subject_id'],
+                               stimulation=self.stimulation)
         except WristFesError as err:
             self.get_logger().error(f'fit failed: {err}; the bag {self.bag_path} is kept')
             return EXIT_FIT

@@ -238,6 +238,17 @@ def _load_metadata(bag: Path) -> Optional[dict]:
         raise BagError(f'bag {bag}: cannot read {meta}: {err}') from err
 
 
+def custom_data(bag: Path) -> Dict[str, str]:
+    """
+    Return a bag's metadata custom_data (empty for a single file or none recorded).
+
+    :raises BagError: if its metadata.yaml cannot be read.
+    """
+    info = _load_metadata(Path(bag))
+    data = (info or {}).get('custom_data') or {}
+    return {str(k): str(v) for k, v in data.items()} if isinstance(data, dict) else {}
+
+
 def bag_parts(bag_paths: Sequence[Path]) -> Tuple[PartInfo, ...]:
     """
     Return every closed file (part) of ``bag_paths``, in time order.
