@@ -240,7 +240,7 @@ def _load_metadata(bag: Path) -> Optional[dict]:
 
 def custom_data(bag: Path) -> Dict[str, str]:
     """
-    Return a bag's metadata custom_data (empty for a single file or none recorded).
+    Return the custom data of a bag's metadata (empty for a single file or none recorded).
 
     :raises BagError: if its metadata.yaml cannot be read.
     """
