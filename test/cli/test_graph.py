@@ -145,8 +145,8 @@ def test_found_through_the_ament_prefix_path(elsewhere, monkeypatch):
 def test_a_prefix_whose_index_lacks_the_package_is_not_used(elsewhere, monkeypatch):
     install = _prefix(elsewhere / 'install', indexed=False)
     monkeypatch.setenv('AMENT_PREFIX_PATH', str(install))
-    with pytest.raises(cli_graph.GraphError, match=r"executable 'stim_bridge' not found in .* or "
-                                               'on PATH'):
+    missing = r"executable 'stim_bridge' not found in .* or on PATH"
+    with pytest.raises(cli_graph.GraphError, match=missing):
         cli_graph.executable('stim_bridge')
 
 
