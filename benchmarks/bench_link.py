@@ -72,7 +72,12 @@ def live(seconds: float):
     link = tmp / 'tty'
     graph.start('virtual_device', PROTOCOL_V1.device_argv(link))
     graph.wait_for('virtual_device', PROTOCOL_V1.device_ready, 30)
-    graph.start('stim_bridge', ['stim_bridge', '--ros-args', *PROTOCOL_V1.bridge_ros_args(link)])
+    from wrist_fes.storage.subject import write_stimulation
+    stimulation = write_stimulation(tmp / 'stimulation.yaml', {
+        'stimulation.amplitude_ma': 25.0, 'stimulation.frequency_hz': 50.0,
+        'stimulation.pw_max_us': 350.0})
+    graph.start('stim_bridge', ['stim_bridge', '--ros-args', '--params-file', str(stimulation),
+                                *PROTOCOL_V1.bridge_ros_args(link)])
     graph.wait_for('stim_bridge', PROTOCOL_V1.bridge_ready, 30)
     rclpy.init()
     node = rclpy.create_node('bench_link')

@@ -80,7 +80,7 @@ def test_commands_answer_help(install, ros_env, name):
 @pytest.mark.parametrize('name', NODES)
 def test_node_starts_and_exits_cleanly_on_sigint(install, procs, ros_env, name):
     args = [str(install / 'lib/wrist_fes' / name)]
-    if name == 'wiener_pid':  # it refuses to start without a subject file
+    if name in ('wiener_pid', 'stim_bridge', 'identification'):  # they need a subject file
         args += ['--ros-args', '--params-file',
                  str(install / 'share/wrist_fes/config/paper_S1.yaml')]
     proc = procs.start(name, args, env=_env(install, ros_env))

@@ -6,6 +6,7 @@ import signal
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from harness.rig import GraphRig
 from harness.waiting import wait_until
 import pytest
@@ -13,13 +14,18 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 
+from wrist_fes.nodes.operator import OperatorThread
 from wrist_fes.sim import realtime
+from wrist_fes.storage.subject import write_stimulation
+
+STIMULATION = {'stimulation.amplitude_ma': 25.0, 'stimulation.frequency_hz': 50.0,
+               'stimulation.pw_max_us': 350.0}
 
 pytestmark = pytest.mark.ros
 
 
 class Rig(GraphRig):
-    """The harness's virtual device + bridge (no subject file) with a command publisher here."""
+    """The harness's virtual device + bridge (a stimulation-only file) with a publisher here."""
 
     def __init__(self, procs, tmp_path, bridge_args=(), device_args=(), device='protocol_v1'):
         super().__init__(procs, tmp_path, None, device=device, device_args=tuple(device_args),
@@ -83,7 +89,7 @@ def test_imu_is_si_and_stamps_are_monotonic_at_100_hz(rig):
 
 
 def test_commands_are_clamped_sanitised_and_delivered(rig):
-    r = rig(bridge_args=['-p', 'pw_limit_us:=200.0'])
+    r = rig(bridge_args=['-p', 'stimulation.pw_max_us:=200.0'])
     assert r.node.arm(True)[0]
     r.stream(120.0, 0.3)
     r.stream(600.0, 0.3)
@@ -196,4 +202,127 @@ def test_sigint_while_armed_sends_zero_then_disarms_and_logs_on_a_valid_context(
     last_on = max(k for k, e in enumerate(commands)
                   if e['msg'] == 'SET_PULSE_WIDTH' and e['value'] > 0)
     after = [(e['msg'], e['value']) for e in commands[last_on + 1:]]
-    assert after[:2] == [('SET_PULSE_WIDTH', 0), ('ARM', False)], after
+    assert after[:2] == [('SET_PULSE_WIDTH', 0), ('ARM', 0)], after
+
+
+# ------------------------------------------------- stimulation settings: the subject file only
+
+def _subject_file(tmp_path, **changes):
+    """Write paper S1's subject file with ``changes`` to its stimulation lines."""
+    from wrist_fes.storage.subject import paper_subject, subject_yaml_text
+    values = {**paper_subject('S1'), **{f'stimulation.{k}': v for k, v in changes.items()}}
+    path = tmp_path / 'subject.yaml'
+    path.write_text(subject_yaml_text(values), encoding='utf-8')
+    return path
+
+
+def _device(procs, tmp_path):
+    link, events = tmp_path / 'tty', tmp_path / 'events.jsonl'
+    device = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link', str(link),
+                                  '--events', str(events)])
+    device.wait_for('virtual device ready')
+    return link, events
+
+
+def _configures(events_path):
+    time.sleep(0.15)  # the device flushes its log every 50 ms
+    log = realtime.read_event_log(events_path)
+    return [e['value'] for e in log.get('command', []) if e['msg'] == 'CONFIGURE'], log
+
+
+def test_the_device_is_configured_with_the_subject_files_current_and_rate(procs, tmp_path):
+    link, events = _device(procs, tmp_path)
+    subject = _subject_file(tmp_path, amplitude_ma=15.0, frequency_hz=30.0, pw_max_us=277.0)
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '--params-file', str(subject),
+                                    '-p', f'port:={link}'])
+    bridge.wait_for('configure: ok; the device acknowledged 15 mA, 30 Hz, pulse-width limit '
+                    '277 us, watchdog 100 ms', 30)
+    configures, _ = _configures(events)
+    assert configures and all(c['amplitude_ua'] == 15000 and c['frequency_hz'] == 30
+                              and c['pw_limit_us'] == 277 for c in configures), configures
+    op = OperatorThread('stimulation_settings_operator')
+    try:
+        node = op.node
+        diagnostics = []
+        node.create_subscription(DiagnosticArray, 'diagnostics', diagnostics.append, 10)
+        pub = node.create_publisher(Float64, 'stim/pulse_width', 10)
+        assert node.wait_for_bridge(20)
+        deadline = time.monotonic() + 10
+        while not any(s.name == 'stim_bridge: link' for m in diagnostics for s in m.status):
+            assert time.monotonic() < deadline, 'no stim_bridge diagnostics'
+            time.sleep(0.05)
+        assert node.arm(True)[0]
+        end = time.monotonic() + 0.6
+        while time.monotonic() < end:
+            pub.publish(Float64(data=100.0))
+            time.sleep(0.02)
+        node.arm(False)
+    finally:
+        op.close()
+    status = next(s for m in diagnostics for s in m.status if s.name == 'stim_bridge: link')
+    values = {kv.key: kv.value for kv in status.values}
+    assert (values['device_amplitude_ma'], values['device_frequency_hz'],
+            values['device_pw_limit_us']) == ('15', '30', '277'), values
+    _, log = _configures(events)
+    t_us, pw = realtime.delivered_pulses(log)
+    on = t_us[pw > 0]
+    assert len(on) > 5
+    assert sorted(int(d) for d in on[1:] - on[:-1])[len(on) // 2 - 1] == 33333  # 30 Hz
+
+
+@pytest.mark.parametrize('given,key', [('amplitude_ma:=25.0', 'stimulation.amplitude_ma'),
+                                       ('frequency_hz:=50.0', 'stimulation.frequency_hz'),
+                                       ('pw_limit_us:=350.0', 'stimulation.pw_max_us')])
+def test_a_second_source_for_a_stimulation_setting_refuses_to_start(
+        procs, tmp_path, given, key):
+    link, events = _device(procs, tmp_path)
+    subject = _subject_file(tmp_path, amplitude_ma=15.0, frequency_hz=30.0)
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '--params-file', str(subject),
+                                    '-p', f'port:={link}', '-p', given])
+    assert bridge.wait_exit(30) == 2
+    name = given.split(':=')[0]
+    bridge.wait_for(f'{name}=.* was given, but this setting comes from {key} only', 1)
+    assert _configures(events)[0] == [], 'the device must not be configured at all'
+
+
+def test_a_file_without_the_current_refuses_to_start(procs, tmp_path):
+    link, events = _device(procs, tmp_path)
+    text = _subject_file(tmp_path).read_text(encoding='utf-8')
+    path = tmp_path / 'no_current.yaml'
+    path.write_text('\n'.join(line for line in text.splitlines()
+                              if 'amplitude_ma' not in line) + '\n', encoding='utf-8')
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '--params-file', str(path),
+                                    '-p', f'port:={link}'])
+    assert bridge.wait_exit(30) == 2
+    bridge.wait_for(r'required parameter stimulation\.amplitude_ma is missing', 1)
+    assert _configures(events)[0] == []
+
+
+def test_imu_stamps_are_never_after_their_reception_on_a_delayed_line(procs, tmp_path):
+    # 5 ms transport delay plus up to 20 ms jitter per chunk: a sample that happened to
+    # be held long (or sat in the pty at open) must not drag the later stamps forward.
+    link = tmp_path / 'tty'
+    device = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link', str(link),
+                                  '--latency-ms', '5', '--jitter-ms', '20', '--seed', '3'])
+    device.wait_for('virtual device ready')
+    stimulation = write_stimulation(tmp_path / 'stimulation.yaml', STIMULATION)
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '--params-file',
+                                    str(stimulation), '-p', f'port:={link}'])
+    bridge.wait_for('configure: ok', 30)
+    op = OperatorThread('stamp_operator')
+    received = []
+    try:
+        op.node.create_subscription(Imu, 'imu/data_raw', lambda m: received.append(
+            (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, time.time())),
+            qos_profile_sensor_data)
+        deadline = time.monotonic() + 30
+        while len(received) < 600:
+            assert time.monotonic() < deadline, f'only {len(received)} IMU samples'
+            time.sleep(0.05)
+    finally:
+        op.close()
+    stamps = [s for s, _ in received]
+    lag_ms = [1e3 * (r - s) for s, r in received]
+    assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    assert min(lag_ms) >= 0.0, f'a stamp {-min(lag_ms):.1f} ms after its reception'
+    assert min(lag_ms[100:]) <= 5.0, 'the stamps lag their receptions: no convergence'

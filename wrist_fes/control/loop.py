@@ -43,6 +43,8 @@ from wrist_fes.hardware import CONTROL_PERIOD_S
 MIN_STEP_INTERVAL_S = 0.015  # step on the first angle at least this long after the last step
 GUARD_SILENCE_S = 0.03  # the timer acts when no step ran for this long
 MAX_DT_S = 0.1  # a longer gap since the last step restarts with the nominal period
+REFERENCE_EXAMPLE = ('ros2 topic pub --once -w 1 --keep-alive 1.0 /wrist/reference '
+                     'std_msgs/msg/Float64 "{data: 30.0}"')
 STATE_FIELDS = ('reference_deg', 'measurement_deg', 'x_ref', 'x_meas', 'error', 'p', 'i', 'd',
                 'feedforward_us', 'output_us', 'angle_age_s')
 
@@ -266,6 +268,10 @@ class ControlLoop:
         if status.cause is not None and status.cause.fault:
             self.last_fault = status.reason
             return (Note(Level.ERROR, f'0 us: {status.reason}'),), self.armed
+        if status.cause is Cause.NO_REFERENCE:  # the one thing missing: say what, and where
+            return (Note(Level.INFO, f'0 us: {status.reason}: armed and the angle is fine; '
+                         'waiting for a reference on wrist/reference (deg), e.g. '
+                         f'{REFERENCE_EXAMPLE}'),), False
         return (Note(Level.INFO, f'0 us: {status.reason}'),), False
 
     # ------------------------------------------------------------------ diagnostics
