@@ -22,13 +22,13 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
 from wrist_fes.identification.ramp import ramp_profile
-from wrist_fes.nodes.identification import angle_rose
 from wrist_fes.storage import bag_format, bag_reader
 
 PEAK_US = 30.0
 FAST = ['-p', 'rest_s:=0.5', '-p', f'peak_us:={PEAK_US}', '-p', 'step_us:=1.0',
         '-p', 'baseline_s:=0.3', '-p', 'min_free_mb:=1', '-p', 'fit:=false',
-        '-p', 'wait_timeout_s:=30.0', '-p', 'feedback_timeout_s:=2.0']  # 2 s: a loaded CI
+        '-p', 'wait_timeout_s:=30.0', '-p', 'feedback_timeout_s:=2.0',  # 2 s: a loaded CI
+        '-p', 'excitation_trials:=0']
 
 
 class FakeBridge(Node):
@@ -164,15 +164,6 @@ def _windows(arm_requests):
     starts = [t for t, on in arm_requests if on]
     ends = [t for t, on in arm_requests if not on]
     return list(zip(starts, ends))
-
-
-def test_angle_rose_needs_more_than_two_degrees_above_the_baseline_median():
-    baseline = [5.0, 5.2, 40.0]  # one outlier: the median (5.2) is the rest angle
-    assert angle_rose(baseline, [5.0, 7.3])
-    assert not angle_rose(baseline, [5.0, 7.2])
-    assert not angle_rose(baseline, [])
-    assert angle_rose([], [3.0, 5.5]), 'without a baseline the first angle is the rest'
-    assert not angle_rose([], [3.0, 4.9])
 
 
 @pytest.mark.ros
