@@ -296,18 +296,29 @@ def test_publisher_is_released_when_the_session_ends(procs, bridge_factory, tmp_
 
 
 @pytest.mark.ros
-def test_fit_at_the_end_writes_the_subject_file(procs, bridge_factory, tmp_path):
-    bridge_factory()
+def test_excitation_after_the_ramps_then_the_fit_writes_the_subject_file(
+        procs, bridge_factory, tmp_path):
+    bridge = bridge_factory()
     node = procs.start('identification', ['identification', '--ros-args', *FAST,
                                           '-p', 'trials:=2', '-p', 'fit:=true',
+                                          '-p', 'excitation_trials:=1', '-p', 'excitation_s:=2.0',
                                           '-p', f'output_dir:={tmp_path}/out',
                                           '-p', 'subject_id:=T2'])
-    assert node.wait_exit(timeout=60) == 0, node.output()[-3000:]
-    session = _session_bag(tmp_path).parent
+    assert node.wait_exit(timeout=90) == 0, node.output()[-3000:]
+    bag = _session_bag(tmp_path)
+    assert [p.label for p in bag_reader.bag_parts([bag])] == ['trial 1', 'trial 2',
+                                                              'excitation 1']
+    commands, arm_requests = bridge.snapshot()
+    assert [on for _, on in arm_requests] == [True, False] * 3
+    steps = _armed_ramp(commands, _windows(arm_requests))[2]
+    assert steps.size >= 90 and 2 <= len(set(steps)) <= 3, 'steps among the levels'
+    assert 0.0 < steps.min() and steps.max() < PEAK_US
+    session = bag.parent
     subject_file = session / 'T2.yaml'
     assert subject_file.is_file()
     assert f'subject parameter file written: {subject_file}' in node.output()
-    assert 'T2' in subject_file.read_text()
+    text = subject_file.read_text()
+    assert 'T2' in text and 'delay_s:' in text and 'damping_ratio:' in text
 
 
 @pytest.mark.ros

@@ -1,11 +1,21 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
 """
-The identification pipeline: session bags -> ramp trials -> fit -> subject file and fit report.
+The identification pipeline: session bags -> trials -> fits -> subject file and fit report.
 
 Used by ``wrist-fes fit`` and by the ``identification`` node at the end of a session;
 the subject YAML and its fit report (``<subject>.fit.json``) are written side by side,
 so a later report reads the fit instead of repeating it.
+
+A session bag holds ramp trials (parts ``trial k``) and, after them, excitation
+trials (parts ``excitation k``, :mod:`wrist_fes.identification.excitation`). The
+ramps go to the paper's fit (:func:`~wrist_fes.identification.fit.identify`,
+unchanged); the excitation trials to the dynamics fit
+(:func:`~wrist_fes.identification.dynamics.fit_dynamics`) behind the kept ramp
+model, on the commanded pulse width (``stim/pulse_width``, what a controller drives)
+where the bag has it. Its result goes into the ``dynamics.*`` keys of the subject
+file and the ``dynamics`` section of the fit report; a bag without excitation trials
+gives a subject file without them.
 """
 
 import dataclasses
@@ -17,10 +27,13 @@ from pathlib import Path
 from typing import Any, List, Optional, Sequence, Tuple, Union
 
 from wrist_fes.errors import BagError, ConfigError, IdentificationError
+from wrist_fes.identification.dynamics import DynamicsFit, fit_dynamics
+from wrist_fes.identification.excitation import is_excitation
 from wrist_fes.identification.export import subject_report, subject_values
 from wrist_fes.identification.fit import DEFAULT_STRUCTURES, identify
 from wrist_fes.identification.results import IdentificationReport
 from wrist_fes.identification.trials import find_trials, STATUS_EXCLUDED, Trial
+from wrist_fes.model.structures import SAMPLE_TIME_S
 from wrist_fes.storage import bag_reader
 from wrist_fes.storage.files import write_atomic
 from wrist_fes.storage.subject import write_subject
@@ -59,27 +72,87 @@ def _resolve_pw_topic(paths: Sequence[Path], pw_topic: Optional[str],
     return pw_topic
 
 
-def load_trials(bag_paths: Sequence[PathLike], pw_topic: Optional[str] = None,
-                angle_topic: str = ANGLE_TOPIC) -> Tuple[List[Trial], str]:
+@dataclass(frozen=True)
+class SessionTrials:
     """
-    Read the bags and cut the ramp trials; return them and the pulse-width topic used.
+    The trials of a session: ramps (for the paper's fit) and excitation trials.
+
+    ``topic`` is the pulse-width topic of the ramps; ``excitation_topic`` that of the
+    excitation trials (the commanded one where the bag has it).
+    """
+
+    ramps: tuple[Trial, ...]
+    excitation: tuple[Trial, ...]
+    topic: str
+    excitation_topic: str
+
+
+def _excitation_parts(paths: Sequence[Path]) -> list[tuple[float, float]]:
+    return [(part.start_s, part.end_s) for part in bag_reader.bag_parts(paths)
+            if is_excitation(part.label)]
+
+
+def _inside(trial: Trial, spans: Sequence[tuple[float, float]]) -> bool:
+    middle = 0.5 * (float(trial.t_s[0]) + float(trial.t_s[-1]))
+    return any(start <= middle <= end for start, end in spans)
+
+
+def _renamed(trials: Sequence[Trial], prefix: str) -> list[Trial]:
+    return [dataclasses.replace(t, name=f'{prefix}{k + 1:02d}') for k, t in enumerate(trials)]
+
+
+def _cut(paths: Sequence[Path], topic: str, angle_topic: str,
+         hold_offset_s: float = 0.0) -> List[Trial]:
+    series = bag_reader.read_series(paths, [topic, angle_topic])
+    pw, angle = series[topic], series[angle_topic]
+    if len(pw) < 2:
+        raise IdentificationError(f'{topic} holds {len(pw)} message(s) in '
+                                  f'{", ".join(map(str, paths))}: no ramp to fit')
+    return _apply_session_flags(paths, find_trials(pw.t_s, pw.values, angle.t_s,
+                                                   angle.values, hold_offset_s=hold_offset_s))
+
+
+def load_session(bag_paths: Sequence[PathLike], pw_topic: Optional[str] = None,
+                 angle_topic: str = ANGLE_TOPIC) -> SessionTrials:
+    """
+    Read the bags and cut the ramp and the excitation trials.
 
     :raises BagError: naming missing topics or unreadable bags.
     :raises IdentificationError: if no ramp trial is found.
     """
     paths = [Path(p) for p in bag_paths]
     topic = _resolve_pw_topic(paths, pw_topic, angle_topic)
-    series = bag_reader.read_series(paths, [topic, angle_topic])
-    pw, angle = series[topic], series[angle_topic]
-    if len(pw) < 2:
-        raise IdentificationError(f'{topic} holds {len(pw)} message(s) in '
-                                  f'{", ".join(map(str, paths))}: no ramp to fit')
-    trials = _apply_session_flags(paths, find_trials(pw.t_s, pw.values, angle.t_s,
-                                                     angle.values))
-    if not trials:
+    spans = _excitation_parts(paths)
+    trials = _cut(paths, topic, angle_topic)
+    ramps = _renamed([t for t in trials if not _inside(t, spans)], 'trial')
+    if not ramps:
         raise IdentificationError(f'no ramp trial in {topic} of {", ".join(map(str, paths))}: '
                                   'a trial is a pulse width that leaves 0 and returns to 0')
-    return trials, topic
+    excitation_topic = topic
+    excitation: list[Trial] = []
+    if spans:
+        commanded = bag_reader.absolute(COMMANDED_PW_TOPIC) in bag_reader.bag_topics(paths)
+        if commanded and pw_topic in (None, AUTO):
+            excitation_topic = COMMANDED_PW_TOPIC
+        # steps: a command within half a sample of a grid point applies from that point
+        source = _cut(paths, excitation_topic, angle_topic, 0.5 * SAMPLE_TIME_S)
+        excitation = _renamed([t for t in source if _inside(t, spans)], 'excitation')
+    return SessionTrials(tuple(ramps), tuple(excitation), topic, excitation_topic)
+
+
+def load_trials(bag_paths: Sequence[PathLike], pw_topic: Optional[str] = None,
+                angle_topic: str = ANGLE_TOPIC) -> Tuple[List[Trial], str]:
+    """
+    Read the bags and cut the ramp trials; return them and the pulse-width topic used.
+
+    Excitation trials (parts labelled ``excitation k``) are left out: see
+    :func:`load_session`.
+
+    :raises BagError: naming missing topics or unreadable bags.
+    :raises IdentificationError: if no ramp trial is found.
+    """
+    session = load_session(bag_paths, pw_topic, angle_topic)
+    return list(session.ramps), session.topic
 
 
 def _apply_session_flags(paths: Sequence[Path], trials: List[Trial]) -> List[Trial]:
@@ -96,29 +169,54 @@ def _apply_session_flags(paths: Sequence[Path], trials: List[Trial]) -> List[Tri
 
 
 def _write_yaml(path: Path, report: IdentificationReport, subject_id: str,
-                sources: Sequence[Path]) -> Path:
+                sources: Sequence[Path], dynamics: DynamicsFit | None) -> Path:
     """Write the subject file atomically (temporary file, then rename)."""
     header = ('wrist_fes subject parameter file, written by wrist-fes fit\n'
               f'bags: {", ".join(map(str, sources))}\n'
               f'{report}\n'
-              'Start every node with --ros-args --params-file <this file>.\n'
+              + (f'dynamics from {len(dynamics.trials)} excitation trial(s): '
+                 f'{dynamics_text(dynamics)}\n' if dynamics is not None else
+                 'no dynamics.* keys: the session had no usable excitation trial\n')
+              + 'Start every node with --ros-args --params-file <this file>.\n'
               'control.* are defaults: run wrist-fes tune on this file.')
     values = subject_values(report, subject_id)
+    extra = subject_report(report)
+    if dynamics is not None:
+        values.update(dynamics.subject_values())
+        extra.update({f'dynamics_{k}': v for k, v in dynamics.to_json().items()
+                      if k in ('fit_percent', 'held_out_percent', 'rms_deg', 'trials')})
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f'.{path.name}.tmp')
-    write_subject(tmp, values, subject_report(report), header)
+    write_subject(tmp, values, extra, header)
     os.replace(tmp, path)
     return path
 
 
+def dynamics_text(fit: DynamicsFit) -> str:
+    """Return one line: delay, activation lag, wn, zeta, gain, held-out % best fit."""
+    d = fit.dynamics
+    return (f'delay {1000 * d.delay_s:.0f} ms, activation tau {1000 * d.activation_tau_s:.0f} '
+            f'ms, wn {d.natural_frequency_rad_s:.2f} rad/s, zeta {d.damping_ratio:.2f}, '
+            f'gain {d.gain:.2f}, {"held-out" if fit.held_out_percent else "in-sample"} best '
+            f'fit {fit.score_percent:.1f} %')
+
+
 @dataclass(frozen=True)
 class FitOutcome:
-    """What one fit of a session produced: the report, the trials, the files written."""
+    """
+    What one fit of a session produced: the report, the trials, the files written.
+
+    ``dynamics`` is the excitation block's fit (None without one; ``dynamics_note``
+    then says why), ``excitation`` its trials.
+    """
 
     report: IdentificationReport
     trials: tuple[Trial, ...]
     subject_file: Path | None
     fit_report_file: Path | None
+    dynamics: DynamicsFit | None = None
+    dynamics_note: str = ''
+    excitation: tuple[Trial, ...] = ()
 
 
 def fit_report_path(subject_yaml: PathLike) -> Path:
@@ -158,16 +256,33 @@ def fit_bags(bag_paths: Sequence[PathLike], output_yaml: PathLike | None = None,
     """
     if not subject_id:
         raise ConfigError('subject_id must be a non-empty code')
-    trials, _ = load_trials(bag_paths, pw_topic, angle_topic)
-    report = identify(trials, seed=seed, structures=structures, keep=keep)
+    session = load_session(bag_paths, pw_topic, angle_topic)
+    report = identify(list(session.ramps), seed=seed, structures=structures, keep=keep)
+    dynamics, note = _fit_dynamics(session, report)
     yaml_path = json_path = None
     if output_yaml is not None:
         yaml_path = _write_yaml(Path(output_yaml), report, subject_id,
-                                [Path(p) for p in bag_paths])
+                                [Path(p) for p in bag_paths], dynamics)
         json_path = fit_report_path(yaml_path)
-        write_atomic(json_path, json.dumps(json_clean(report.to_json()), indent=1,
-                                           allow_nan=False))
-    return FitOutcome(report, tuple(trials), yaml_path, json_path)
+        data = report.to_json()
+        data['dynamics'] = dynamics.to_json() if dynamics is not None else {'skipped': note}
+        if dynamics is not None:
+            data['dynamics']['pw_topic'] = session.excitation_topic
+        write_atomic(json_path, json.dumps(json_clean(data), indent=1, allow_nan=False))
+    return FitOutcome(report, session.ramps, yaml_path, json_path, dynamics, note,
+                      session.excitation)
+
+
+def _fit_dynamics(session: SessionTrials, report: IdentificationReport
+                  ) -> tuple[DynamicsFit | None, str]:
+    """Fit the excitation trials behind the kept model; (None, why) if there are none."""
+    if not session.excitation:
+        return None, 'the session has no excitation trials'
+    model = report.kept_model
+    try:
+        return fit_dynamics(session.excitation, model), ''
+    except IdentificationError as err:
+        return None, str(err)
 
 
 def json_clean(value: Any) -> Any:

@@ -132,7 +132,8 @@ def find_trials(t_s: Sequence[float], pw_us: Sequence[float], angle_t_s: Sequenc
                 rest_before_s: float = 1.0, rest_after_s: float = 1.0,
                 min_gap_s: float = 0.5, min_duration_s: float = 0.5,
                 max_gap_s: float = 0.25,
-                min_flexion_deg: float = MIN_FLEXION_DEG) -> List[Trial]:
+                min_flexion_deg: float = MIN_FLEXION_DEG,
+                hold_offset_s: float = 0.0) -> List[Trial]:
     """
     Cut ramp trials out of a pulse-width stream and an angle stream.
 
@@ -149,6 +150,11 @@ def find_trials(t_s: Sequence[float], pw_us: Sequence[float], angle_t_s: Sequenc
     :param pw_us: pulse widths (us).
     :param angle_t_s: angle times (s), same clock as ``t_s``.
     :param angle_deg: angles (deg, flexion +).
+    :param hold_offset_s: the pulse width of grid point k is the one in force at
+        ``t_k + hold_offset_s`` (s). 0 holds the value sent at or before t_k; half a
+        sample time takes a command sent within half a sample of t_k as applying
+        from t_k, so that steps sent on a regular tick (which the grid starts on) do
+        not fall a whole sample early or late by rounding.
     :returns: trials in time order, named trial01, trial02, ...; a trial whose angle
         never rises ``min_flexion_deg`` above rest gets status 'electrode_off', one
         that the angle stream does not cover gets 'no_angle'.
@@ -160,7 +166,7 @@ def find_trials(t_s: Sequence[float], pw_us: Sequence[float], angle_t_s: Sequenc
         raise IdentificationError(f'pulse-width stream has {t_pw.size} samples: need a ramp')
     grid = np.arange(t_pw[0], t_pw[-1] + 0.5 * sample_time_s, sample_time_s)
     pw_ok = _coverage(t_pw, grid, max_gap_s)
-    pw_grid = np.where(pw_ok, _hold(t_pw, pw, grid), np.nan)
+    pw_grid = np.where(pw_ok, _hold(t_pw, pw, grid + hold_offset_s), np.nan)
     if t_ang.size >= 2:
         ang_ok = _coverage(t_ang, grid, max_gap_s)
         ang_grid = np.where(ang_ok, np.interp(grid, t_ang, ang), np.nan)

@@ -21,8 +21,12 @@ Eq. 5-6; for a physical (right-handed) MPU6050 these two signs cannot both
 hold, so real firmware must invert one axis (docs/virtual_device.md).
 
 A small mounting roll phi about x mixes z into y (``sqrt(y^2 + z^2)`` is
-unchanged). Datasheet figures (PS-MPU-6000A-00 rev 3.4, research/fes_anchors.md
-3.5): accelerometer noise 400 ug/sqrt(Hz), gyro noise 0.005 (deg/s)/sqrt(Hz)
+unchanged). A tilt t of the sensor on the hand, about y (in the flexion plane),
+rotates x and z: the accelerometer then reads ``theta + t`` at rest (the angle
+filter's tare at rest removes it); the gyro is unchanged.
+
+Datasheet figures (PS-MPU-6000A-00 rev 3.4, research/fes_anchors.md 3.5):
+accelerometer noise 400 ug/sqrt(Hz), gyro noise 0.005 (deg/s)/sqrt(Hz)
 over the 44 Hz DLPF bandwidth, zero-g offsets within +-50 mg (x, y) and
 +-80 mg (z), gyro zero-rate output within +-20 deg/s. Outputs are rounded to
 16-bit counts at the configured full scale and clipped.
@@ -61,19 +65,27 @@ class Mpu6050Model:
         z gets 1.6 times it, within the +-80 mg spec).
     :param gyro_bias_dps: half-width of the uniform per-axis gyro bias (deg/s, <= 20).
     :param mounting_roll_deg: half-width of the uniform mounting roll about x (deg).
+    :param tilt_deg: fixed tilt of the sensor on the hand about y, in the flexion
+        plane (deg, -10 to 10; + = towards flexion).
+    :param gyro_bias_y_dps: fixed bias of the flexion-axis gyro (deg/s, -20 to 20);
+        None draws it like the other axes.
     :raises ConfigError: for a value outside the ranges above.
     """
 
     def __init__(self, seed: int = 0, accel_fs_g: int = 2, gyro_fs_dps: int = 250,
                  sensor_radius_m: float = 0.07, bandwidth_hz: float = DLPF_BANDWIDTH_HZ,
                  accel_offset_g: float = 0.03, gyro_bias_dps: float = 3.0,
-                 mounting_roll_deg: float = 2.0) -> None:
+                 mounting_roll_deg: float = 2.0, tilt_deg: float = 0.0,
+                 gyro_bias_y_dps: float | None = None) -> None:
         self.scale = ImuScale(accel_fs_g, gyro_fs_dps)
         checks = (('sensor_radius_m', sensor_radius_m, 0.0, 0.2, 'm'),
                   ('bandwidth_hz', bandwidth_hz, 5.0, 260.0, 'Hz'),
                   ('accel_offset_g', accel_offset_g, 0.0, 0.05, 'g'),
                   ('gyro_bias_dps', gyro_bias_dps, 0.0, 20.0, 'deg/s'),
-                  ('mounting_roll_deg', mounting_roll_deg, 0.0, 10.0, 'deg'))
+                  ('mounting_roll_deg', mounting_roll_deg, 0.0, 10.0, 'deg'),
+                  ('tilt_deg', tilt_deg, -10.0, 10.0, 'deg'),
+                  ('gyro_bias_y_dps', 0.0 if gyro_bias_y_dps is None else gyro_bias_y_dps,
+                   -20.0, 20.0, 'deg/s'))
         for name, value, low, high, unit in checks:
             if not (isinstance(value, (int, float)) and math.isfinite(value)
                     and low <= value <= high):
@@ -84,9 +96,14 @@ class Mpu6050Model:
         self.radius_m = float(sensor_radius_m)
         offsets = rng.uniform(-1.0, 1.0, 3) * accel_offset_g * np.array([1.0, 1.0, 1.6])
         self.accel_offset_g: Tuple[float, float, float] = tuple(float(v) for v in offsets)
-        self.gyro_bias_dps: Tuple[float, float, float] = tuple(
-            float(v) for v in rng.uniform(-gyro_bias_dps, gyro_bias_dps, 3))
+        bias = [float(v) for v in rng.uniform(-gyro_bias_dps, gyro_bias_dps, 3)]
+        if gyro_bias_y_dps is not None:
+            bias[1] = float(gyro_bias_y_dps)
+        self.gyro_bias_dps: Tuple[float, float, float] = (bias[0], bias[1], bias[2])
         self.mounting_roll_deg = float(rng.uniform(-mounting_roll_deg, mounting_roll_deg))
+        self.tilt_deg = float(tilt_deg)
+        tilt = math.radians(self.tilt_deg)
+        self._sin_tilt, self._cos_tilt = math.sin(tilt), math.cos(tilt)
         self.accel_sigma_g = ACCEL_NOISE_DENSITY_G * math.sqrt(bandwidth_hz)
         self.gyro_sigma_dps = GYRO_NOISE_DENSITY_DPS * math.sqrt(bandwidth_hz)
         roll = math.radians(self.mounting_roll_deg)
@@ -115,8 +132,10 @@ class Mpu6050Model:
         theta = math.radians(angle_deg)
         omega = math.radians(velocity_dps)
         alpha = math.radians(acceleration_dps2)
-        fx = math.sin(theta) + self.radius_m * omega * omega / STANDARD_GRAVITY
-        fz = math.cos(theta) - self.radius_m * alpha / STANDARD_GRAVITY
+        hx = math.sin(theta) + self.radius_m * omega * omega / STANDARD_GRAVITY
+        hz = math.cos(theta) - self.radius_m * alpha / STANDARD_GRAVITY
+        fx = hx * self._cos_tilt + hz * self._sin_tilt  # hand axes -> tilted sensor axes
+        fz = hz * self._cos_tilt - hx * self._sin_tilt
         accel = (fx, fz * self._sin_roll, fz * self._cos_roll)
         gyro = (0.0, velocity_dps * self._cos_roll, -velocity_dps * self._sin_roll)
         return accel, gyro

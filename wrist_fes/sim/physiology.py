@@ -251,6 +251,11 @@ class VirtualWrist:
         """Return the static resting angle without stimulation (deg)."""
         return math.degrees(self._rest_theta())
 
+    def holding_torque_nm(self, angle_deg: float) -> float:
+        """Return the active torque that holds the wrist still at ``angle_deg`` (N m, step 6)."""
+        theta = math.radians(angle_deg)
+        return self._torque_passive(theta) - self._mgl * math.cos(theta)
+
     def recruitment(self, pw_us: float) -> float:
         """Return the recruited fraction r (0..1) for ``pw_us`` at 25 mA (step 3)."""
         p = self.profile

@@ -16,8 +16,9 @@ from typing import List, Optional, Tuple
 from wrist_fes.errors import ConfigError
 from wrist_fes.estimation.imu import ImuReading
 from wrist_fes.protocol.v1 import PW_HARD_LIMIT_US
+from wrist_fes.sim.family import SensorMount, virtual_subject
 from wrist_fes.sim.mpu6050 import Mpu6050Model, RawSample
-from wrist_fes.sim.physiology import AMPLITUDE_REF_UA, FREQUENCY_REF_HZ, SubjectProfile, SUBJECTS
+from wrist_fes.sim.physiology import AMPLITUDE_REF_UA, FREQUENCY_REF_HZ, SubjectProfile
 from wrist_fes.sim.physiology import VirtualWrist
 
 PULSE_PERIOD_US = 20000  # 50 Hz
@@ -26,34 +27,37 @@ SAMPLE_PERIOD_US = 10000  # 100 Hz
 
 def subject_profile(subject: str) -> SubjectProfile:
     """
-    Return the profile of virtual subject ``subject`` ('S1' or 'S2').
+    Return the profile of virtual subject ``subject`` (S1, S2, F01 .. F20).
 
-    :raises ConfigError: for an unknown subject code.
+    :raises ConfigError: for an unknown subject name.
     """
-    try:
-        return SUBJECTS[subject]
-    except (KeyError, TypeError):
-        raise ConfigError(f'virtual subject {subject!r} unknown: allowed '
-                          + ', '.join(sorted(SUBJECTS))) from None
+    return virtual_subject(subject).profile
 
 
 class VirtualRig:
     """
     Physiology plus MPU6050, stepped by stimulation pulses.
 
-    :param subject: virtual subject code, 'S1' or 'S2'.
+    :param subject: virtual subject name (S1, S2, F01 .. F20,
+        :mod:`wrist_fes.sim.family`); it gives the physiology and the sensor mount.
     :param seed: seed of the person and the sensor (the sensor uses its own stream).
     :param profile: a custom profile instead of ``subject``'s (e.g. variation off).
     :param accel_fs_g: accelerometer full scale (g).
     :param gyro_fs_dps: gyro full scale (deg/s).
+    :param mount: a custom sensor mount instead of ``subject``'s.
     """
 
     def __init__(self, subject: str = 'S1', seed: int = 0, *,
                  profile: Optional[SubjectProfile] = None, accel_fs_g: int = 2,
-                 gyro_fs_dps: int = 250) -> None:
-        self.profile = profile if profile is not None else subject_profile(subject)
+                 gyro_fs_dps: int = 250, mount: Optional[SensorMount] = None) -> None:
+        member = virtual_subject(subject) if profile is None or mount is None else None
+        self.profile = profile if profile is not None else member.profile
+        self.mount = mount if mount is not None else member.mount
         self.wrist = VirtualWrist(self.profile, seed)
-        self.imu = Mpu6050Model(seed, accel_fs_g=accel_fs_g, gyro_fs_dps=gyro_fs_dps)
+        self.imu = Mpu6050Model(seed, accel_fs_g=accel_fs_g, gyro_fs_dps=gyro_fs_dps,
+                                mounting_roll_deg=self.mount.roll_deg,
+                                tilt_deg=self.mount.tilt_deg,
+                                gyro_bias_y_dps=self.mount.gyro_bias_dps)
         self.scale = self.imu.scale
         self._t_us = 0
         self._raw_last: Optional[RawSample] = None

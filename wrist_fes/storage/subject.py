@@ -89,7 +89,26 @@ SCHEMA: Tuple[Key, ...] = (
         'dead-zone offset: pulse width added under the PID while the reference is above 0 '
         'deg (recruitment threshold compensation; needs feedforward false, below pw_max)',
         required=False, default=0.0),
+    # the step dynamics from the excitation block (all or none; absent without the block):
+    # (wrist_fes.model.dynamics): delay, activation rising/falling, limb second order
+    Key('dynamics.delay_s', 'float', 0.0, 0.5, 's',
+        'delay from the stim/pulse_width command to the first response on wrist/angle',
+        required=False),
+    Key('dynamics.activation_tau_s', 'float', 0.005, 5.0, 's',
+        'muscle activation time constant while it rises', required=False),
+    Key('dynamics.deactivation_tau_s', 'float', 0.005, 5.0, 's',
+        'muscle activation time constant while it falls', required=False),
+    Key('dynamics.natural_frequency_rad_s', 'float', 0.5, 100.0, 'rad/s',
+        'limb second order: natural frequency wn', required=False),
+    Key('dynamics.damping_ratio', 'float', 0.05, 5.0, '-',
+        'limb second order: damping ratio zeta (< 1: under-damped)', required=False),
+    Key('dynamics.gain', 'float', 0.2, 5.0, '-',
+        'static gain of the steps relative to the ramp model (1: the same)', required=False),
+    Key('dynamics.fit_percent', 'float', -1000.0, 100.0, '%',
+        'held-out % best fit (Eq. 3) of the dynamics on the excitation trials',
+        required=False),
 )
+DYNAMICS_KEYS = tuple(k.name for k in SCHEMA if k.name.startswith('dynamics.'))
 SCHEMA_BY_NAME: Dict[str, Key] = {k.name: k for k in SCHEMA}
 
 
@@ -162,11 +181,17 @@ def validate(flat: Mapping[str, Any], where: str = 'subject') -> Dict[str, Any]:
     """
     Validate flat dotted keys against :data:`SCHEMA`; fill optional defaults.
 
+    An optional key without a default (``dynamics.*``) stays absent when it is absent
+    (or None).
+
     :raises ConfigError: for the first missing, mistyped or out-of-range key.
     """
     out: Dict[str, Any] = {}
     for key in SCHEMA:
-        if key.name not in flat:
+        if key.name not in flat or (flat[key.name] is None and not key.required
+                                    and key.default is None):
+            if not key.required and key.default is None:
+                continue  # optional without a default: absent stays absent
             if key.required:
                 raise ConfigError(f'{where}: required key {key.name} is missing '
                                   f'({key.doc}; allowed {key.range_text()} {key.unit})'.rstrip())
@@ -189,6 +214,11 @@ def _check_consistency(values: Mapping[str, Any], where: str) -> None:
     if offset > 0.0 and values['control.feedforward']:
         raise ConfigError(f'{where}: control.offset_us={offset} needs control.feedforward '
                           'false: the static inverse already covers the dead zone')
+    present = [name for name in DYNAMICS_KEYS if name in values]
+    if present and len(present) != len(DYNAMICS_KEYS):
+        missing = [name for name in DYNAMICS_KEYS if name not in values]
+        raise ConfigError(f'{where}: {", ".join(present)} given without {", ".join(missing)}: '
+                          'the dynamics.* keys come together (from the excitation block)')
     angle_max, ceiling = values['safety.angle_max_deg'], values['model.sigmoid_a_deg']
     if angle_max > ceiling + 30.0:
         raise ConfigError(f'{where}: safety.angle_max_deg={angle_max} is far above the model '
@@ -252,6 +282,8 @@ def subject_yaml_text(values: Mapping[str, Any], report: Optional[Mapping[str, A
     lines += ['/**:', '  ros__parameters:']
     section = None
     for key in SCHEMA:
+        if key.name not in checked:
+            continue
         group, leaf = key.name.split('.', 1)
         if group != section:
             lines.append(f'    {group}:')
