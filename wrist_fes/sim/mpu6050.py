@@ -95,11 +95,12 @@ class Mpu6050Model:
         self._rng = rng
         self.radius_m = float(sensor_radius_m)
         offsets = rng.uniform(-1.0, 1.0, 3) * accel_offset_g * np.array([1.0, 1.0, 1.6])
-        self.accel_offset_g: Tuple[float, float, float] = tuple(float(v) for v in offsets)
-        bias = [float(v) for v in rng.uniform(-gyro_bias_dps, gyro_bias_dps, 3)]
+        ox, oy, oz = (float(v) for v in offsets)
+        self.accel_offset_g: Tuple[float, float, float] = (ox, oy, oz)
+        bx, by, bz = (float(v) for v in rng.uniform(-gyro_bias_dps, gyro_bias_dps, 3))
         if gyro_bias_y_dps is not None:
-            bias[1] = float(gyro_bias_y_dps)
-        self.gyro_bias_dps: Tuple[float, float, float] = (bias[0], bias[1], bias[2])
+            by = float(gyro_bias_y_dps)
+        self.gyro_bias_dps: Tuple[float, float, float] = (bx, by, bz)
         self.mounting_roll_deg = float(rng.uniform(-mounting_roll_deg, mounting_roll_deg))
         self.tilt_deg = float(tilt_deg)
         tilt = math.radians(self.tilt_deg)
