@@ -123,3 +123,19 @@ def test_rewrite_adds_the_offset_to_a_file_written_before_it_existed(subject_fil
     rewrite_control(subject_file, PidGains(kp=1.0), 'plain', False, 110.5)
     subject = load_subject(subject_file)
     assert subject['control.offset_us'] == 110.5 and subject['control.mode'] == 'plain'
+
+
+def test_default_references_follow_the_identified_range(tmp_path, capsys):
+    values = {**paper_subject('S1'), 'model.sigmoid_a_deg': 45.0, 'safety.angle_max_deg': 50.0}
+    path = write_subject(tmp_path / 'low.yaml', values)
+    assert cli.main(['tune', str(path), *FAST, '--mode', 'plain', '--dry-run', '--json']) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report['references_source'] == 'range'
+    assert report['references'] == [pytest.approx(0.4 * 44.7, abs=0.3),
+                                    pytest.approx(0.6 * 44.7, abs=0.3)]
+    assert '40 % and 60 % of the identified range' in report['references_text']
+    assert [m['reference_deg'] for m in report['after']['predicted']] == report['references']
+    assert cli.main(['tune', str(path), *FAST, '--mode', 'plain', '--dry-run', '--json',
+                     '--references', '10,20']) == 0
+    given = json.loads(capsys.readouterr().out)
+    assert given['references'] == [10.0, 20.0] and given['references_source'] == 'argument'

@@ -6,7 +6,9 @@
 Starts the virtual device (or uses a real port), the bridge, the angle filter,
 the recorder and the identification node as separate processes; runs the
 identification session; fits and tunes; starts the controller with the new
-subject file; commands 30 and 50 deg on ``wrist/reference``; stops every
+subject file; commands the references the tuner chose on ``wrist/reference``
+(the paper's 30 and 50 deg where the identified range covers them with margin,
+else 40 % and 60 % of the range: :mod:`wrist_fes.control.references`); stops every
 process; writes the report. Any failure turns stimulation off first, names
 the process and the cause, and exits non-zero.
 """
@@ -25,6 +27,7 @@ from typing import List, Optional
 
 from wrist_fes.cli.graph import executable, Graph, GraphError, isolated_ros_env
 from wrist_fes.errors import WristFesError
+from wrist_fes.sim.family import NAMES
 
 STOP_ORDER = ['wiener_pid', 'identification', 'angle_filter', 'recorder', 'stim_bridge',
               'virtual_device']
@@ -39,16 +42,19 @@ class Plan:
     seed: int
     id_trials: int
     id_rest_s: float
-    references: tuple
+    references: tuple  # until the tuner has chosen (see DemoSession.references)
     track_trials: int
     track_s: float
     track_rest_s: float
     calibration_s: float
+    excitation_trials: int = 2
+    excitation_s: float = 6.0
 
     def estimate_s(self) -> float:
         """Return a rough total duration (s) for the progress display."""
         ramp_s = 14.2
         ident = self.id_trials * ramp_s + (self.id_trials - 1) * self.id_rest_s + 15.0
+        ident += self.excitation_trials * (self.excitation_s + 2.0 + self.id_rest_s)
         track = len(self.references) * self.track_trials * (self.track_s + self.track_rest_s)
         return 25.0 + ident + 30.0 + track + 10.0
 
@@ -65,8 +71,9 @@ def plan_from_args(args: argparse.Namespace) -> Plan:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the demo's options."""
-    parser.add_argument('--subject', choices=('S1', 'S2'), default='S1',
-                        help='virtual subject (default S1)')
+    parser.add_argument('--subject', choices=NAMES, default='S1', metavar='NAME',
+                        help='virtual subject: S1, S2 (calibrated to the paper) or a family '
+                        'member F01 .. F20 (docs/virtual_device.md; default S1)')
     parser.add_argument('--port', help='a real stimulator port instead of the virtual device')
     parser.add_argument('--quick', action='store_true',
                         help='fewer trials and shorter rests: the whole run under 5 minutes')
@@ -149,6 +156,8 @@ class DemoSession:
         self.subject_yaml = out / f'{plan.subject}.yaml'
         self.tracking_window_us: List[int] = []
         self.tune_json: dict = {}
+        self.references: tuple = plan.references
+        self.references_text = 'not chosen yet (the run stopped before tuning)'
         self.failed: Optional[str] = None
 
     def execute(self) -> None:
@@ -194,12 +203,14 @@ class DemoSession:
             'identification', '--ros-args', '-p', f'trials:={plan.id_trials}',
             '-p', f'rest_s:={plan.id_rest_s}', '-p', f'output_dir:={self.out / "identification"}',
             '-p', f'subject_id:={plan.subject}', '-p', 'exit_when_done:=true',
-            '-p', f'seed:={plan.seed}'])
+            '-p', f'seed:={plan.seed}', '-p', f'excitation_trials:={plan.excitation_trials}',
+            '-p', f'excitation_s:={plan.excitation_s}'])
         member = self.graph.members['identification']
         while member.popen.poll() is None:
             self.graph.check_alive(['stim_bridge', 'angle_filter', 'recorder']
                                    + (['virtual_device'] if self.port is None else []))
-            lines = [ln for ln in member.output().splitlines() if 'trial' in ln.lower()]
+            lines = [ln for ln in member.output().splitlines()
+                     if 'trial' in ln.lower() or 'excitation' in ln.lower()]
             self.progress.show(lines[-1].split(']')[-1].strip() if lines else '')
             time.sleep(0.5)
         if member.popen.returncode != 0:
@@ -221,6 +232,10 @@ class DemoSession:
             raise GraphError(f'wrist-fes tune failed ({result.returncode}):\n'
                              f'{result.stderr[-2000:]}')
         self.tune_json = _last_json(result.stdout)
+        if self.tune_json.get('references'):
+            self.references = tuple(float(r) for r in self.tune_json['references'])
+            self.references_text = str(self.tune_json.get('references_text', ''))
+        print(f'references: {self.references_text}', flush=True)
 
     def calibrate_angle(self) -> None:
         """
@@ -257,9 +272,9 @@ class DemoSession:
         # let the graph settle so the first trial does not start in it.
         self._hold(3.0, 'letting the graph settle with the controller running')
         self.tracking_window_us.append(_last_device_time_us(self.events))
-        total = len(plan.references) * plan.track_trials
+        total = len(self.references) * plan.track_trials
         k = 0
-        for reference in plan.references:
+        for reference in self.references:
             for _ in range(plan.track_trials):
                 k += 1
                 self._tracking_trial(reference, k, total)

@@ -64,9 +64,10 @@ def identification_section(session, figures: Path) -> List[str]:
              'the sensor, the filter and the recording chain.', '',
              '| characteristic | ours (mean +- sd) | paper |', '|---|---|---|']
     mean_sd = data['characteristics']['mean_sd']
+    table1 = paper.TABLE1.get(code, {})
     for key, label in TABLE1_FIELDS:
         mean, sd = mean_sd.get(key, (math.nan, math.nan))
-        lines.append(f'| {label} | {_f(mean)} +- {_f(sd)} | {paper.TABLE1[code][key]} |')
+        lines.append(f'| {label} | {_f(mean)} +- {_f(sd)} | {table1.get(key, "-")} |')
     lines += ['', '% best fit (Eq. 3) on the validation trials of three seeded 8/2 splits '
               '(mean +- sd per iteration):', '',
               '| structure | iteration 1 | iteration 2 | iteration 3 | fit time (s) |',
@@ -76,13 +77,57 @@ def identification_section(session, figures: Path) -> List[str]:
                  for it in result['iterations']]
         mark = ' (kept)' if name == data['kept']['structure'] else ''
         lines.append(f'| {name}{mark} | ' + ' | '.join(cells) + f' | {_f(result["fit_time_s"])} |')
-    lines.append('| paper (first-order Wiener) | ' + ' | '.join(
-        f'{m} +- {s}' for m, s in paper.TABLE3[code]) + ' | - |')
+    if code in paper.TABLE3:
+        lines.append('| paper (first-order Wiener) | ' + ' | '.join(
+            f'{m} +- {s}' for m, s in paper.TABLE3[code]) + ' | - |')
     kept = data['kept']
+    paper_fit = f' (paper: {paper.KEPT_FIT[code]} %)' if code in paper.KEPT_FIT else ''
     lines += ['', f'Kept: {kept["structure"]}, iteration {kept["iteration"]}, '
-              f'{_f(kept["mean_percent"])} % (paper: {paper.KEPT_FIT[code]} %).', '']
+              f'{_f(kept["mean_percent"])} %{paper_fit}.', '']
+    lines += dynamics_section(data.get('dynamics') or {}, code, session.port is None)
     for png in sorted(figures.glob('*.png')):
         lines += [f'![{png.stem}](figures/{png.name})', '']
+    return lines
+
+
+def dynamics_section(dynamics: dict, code: str, virtual: bool) -> List[str]:
+    """Tabulate the excitation block's dynamics fit (and the virtual subject's truth)."""
+    lines = ['### Step dynamics (excitation block)', '']
+    if 'delay_s' not in dynamics:
+        return lines + [f'No dynamics fit: {dynamics.get("skipped", "no excitation block")}.',
+                        '']
+    truth: dict = {}
+    if virtual:
+        from wrist_fes.sim.family import virtual_subject
+        member = virtual_subject(code)
+        p, design = member.profile, member.design
+        truth = {'delay_s': p.emd_s, 'activation_tau_s': p.tau_rise_s,
+                 'deactivation_tau_s': p.tau_fall_s}
+        if design is not None:
+            truth.update(natural_frequency_rad_s=design.natural_frequency_rad_s,
+                         damping_ratio=design.damping_ratio)
+    rows = (('delay_s', 'delay (ms)', 1000.0),
+            ('activation_tau_s', 'activation rise (ms)', 1000.0),
+            ('deactivation_tau_s', 'activation fall (ms)', 1000.0),
+            ('natural_frequency_rad_s', 'limb natural frequency (rad/s)', 1.0),
+            ('damping_ratio', 'limb damping ratio', 1.0), ('gain', 'static gain vs ramps', 1.0))
+    lines += ['| figure | identified | ' + ('virtual subject (simulator) |' if virtual else '|'),
+              '|---|---|' + ('---|' if virtual else '')]
+    for key, label, scale in rows:
+        cell = _f(scale * dynamics[key], 1 if scale > 1 else 2)
+        true = (f' {_f(scale * truth[key], 1 if scale > 1 else 2)} |' if key in truth
+                else ' - |') if virtual else ''
+        lines.append(f'| {label} | {cell} |{true}')
+    held = dynamics.get('held_out_percent') or []
+    lines += ['', f'{len(dynamics.get("trials", []))} excitation trial(s) on '
+              f'`{dynamics.get("pw_topic", "?")}`; % best fit (Eq. 3): in-sample '
+              + ', '.join(_f(v) for v in dynamics.get('fit_percent', []))
+              + (f'; held out {", ".join(_f(v) for v in held)}' if held else '')
+              + f'; RMS residual {_f(dynamics.get("rms_deg"))} deg.', '']
+    if virtual:
+        lines += ["The simulator's delay is its electromechanical delay; the identified one is "
+                  'from the command to the filtered angle. The limb figures of the simulator '
+                  'are its design values at half the maximum flexion (family members only).', '']
     return lines
 
 
@@ -108,7 +153,7 @@ def tracking_section(session, figures: Path) -> List[str]:
     for s in summaries:
         ours = [f'{_f(s.mean[k])} +- {_f(s.sd[k])}' for k, _, _ in T4_FIELDS]
         lines.append(f'| {s.reference_deg:g} deg | ours (n={s.n}) | ' + ' | '.join(ours) + ' |')
-        row = paper.TABLE4[code].get(float(s.reference_deg))
+        row = paper.TABLE4.get(code, {}).get(float(s.reference_deg))
         if row:
             lines.append(f'| {s.reference_deg:g} deg | paper Table 4 | '
                          + ' | '.join(str(row[p]) for _, p, _ in T4_FIELDS) + ' |')
@@ -183,10 +228,12 @@ def write_report(session) -> Path:
     plan = session.plan
     lines = [f'# wrist_fes run: subject {plan.subject} (virtual)' if session.port is None
              else f'# wrist_fes run: {plan.subject} on {session.port}', '',
-             f'Identification: {plan.id_trials} trials, {plan.id_rest_s:g} s rest. Tracking: '
-             f'{plan.track_trials} x {plan.track_s:g} s at '
-             + ', '.join(f'{r:g}' for r in plan.references) + ' deg. Seed '
-             f'{plan.seed}. Subject file: `{session.subject_yaml.name}`.', '']
+             f'Identification: {plan.id_trials} trials, {plan.id_rest_s:g} s rest, then '
+             f'{plan.excitation_trials} excitation trial(s) of {plan.excitation_s:g} s. '
+             f'Tracking: {plan.track_trials} x {plan.track_s:g} s at '
+             + ', '.join(f'{r:g}' for r in session.references) + ' deg. Seed '
+             f'{plan.seed}. Subject file: `{session.subject_yaml.name}`.', '',
+             f'References: {session.references_text}.', '']
     if session.failed:
         lines += [f'**The run failed: {session.failed}**', '']
     sections = (lambda: identification_section(session, figures),

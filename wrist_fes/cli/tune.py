@@ -4,8 +4,11 @@
 ``wrist-fes tune SUBJECT.yaml``: tune the PID gains on the subject's model, in place.
 
 Reads and validates the subject file, tunes (Kp, Ki, Kd, N) on its model for
-30 and 50 deg steps (wrist_fes.control.tuner), prints the gains before and after
-with the metrics each predicts on the model, and rewrites ``control.kp``,
+steps to the references (wrist_fes.control.tuner): the paper's 30 and 50 deg where
+the model reaches them with margin, else 40 % and 60 % of the identified range
+(:func:`wrist_fes.control.references.references_for`; ``--references`` overrides),
+prints the gains before and after with the metrics each predicts on the model, and
+rewrites ``control.kp``,
 ``control.ki``, ``control.kd``, ``control.n``, ``control.mode``,
 ``control.feedforward`` and ``control.offset_us`` in the same file. The rewrite is a
 ruamel.yaml round trip: comments, key order and every other key stay as they were;
@@ -40,6 +43,7 @@ from ruamel.yaml import YAML
 
 from wrist_fes.cli.arguments import int_at_least
 from wrist_fes.control.pid import PidGains
+from wrist_fes.control.references import ReferenceChoice, references_for
 from wrist_fes.control.tracking import SS_NOTE, TrackingMetrics
 from wrist_fes.control.tuner import NOMINAL, robust_variants, simulate_step
 from wrist_fes.control.tuner import time_optimal_settling_s, tune, TuneResult
@@ -75,8 +79,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--nominal', action='store_true',
                         help='tune on the model alone, as the paper (default: on '
                         'muscle-like surrogates of it)')
-    parser.add_argument('--references', type=_floats, default=[30.0, 50.0],
-                        help='step references in deg, comma-separated (default 30,50)')
+    parser.add_argument('--references', type=_floats, default=None,
+                        help='step references in deg, comma-separated (default: 30,50 where '
+                        'the model reaches them with margin, else 40 %% and 60 %% of its '
+                        'range)')
     parser.add_argument('--evaluations', type=int_at_least(10), default=200,
                         help='cost evaluations of the optimiser per law (default 200)')
     parser.add_argument('--no-offset', action='store_true',
@@ -236,6 +242,11 @@ def run(args: argparse.Namespace) -> int:
     model = WienerModel.from_subject(subject)
     variants = NOMINAL if args.nominal else robust_variants(model)
     file_config = WienerPidConfig.from_subject(subject)
+    choice: ReferenceChoice | None = None
+    if args.references is None:
+        choice = references_for(model, file_config.pw_max_us)
+        args.references = list(choice.references_deg)
+    source = choice.text if choice is not None else 'given by --references'
     results = []
     laws = candidates(args.mode, file_config.feedforward, offset=not args.no_offset)
     for mode, feedforward, offset in laws:
@@ -265,11 +276,15 @@ def run(args: argparse.Namespace) -> int:
                              'predicted': _metrics_dict(before_metrics)},
                   'after': {'gains': asdict(after), 'predicted': _metrics_dict(chosen.metrics)},
                   'time_optimal_settling_s': [b if b == b else None for b in bounds],
+                  'references': list(args.references),
+                  'references_source': choice.source if choice is not None else 'argument',
+                  'references_text': source,
                   'note': SS_NOTE, 'cost': chosen.cost,
                   'evaluations': sum(r.evaluations for r in results),
                   'elapsed_s': sum(r.elapsed_s for r in results)}
         print(json.dumps(report, indent=2, allow_nan=False))
     else:
+        print(f'references: {source}')
         print(_text_report(args.subject, results, chosen, before, before_metrics, bounds,
                            write, variants))
     sys.stdout.flush()

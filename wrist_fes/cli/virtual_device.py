@@ -3,8 +3,9 @@
 """
 The virtual device process: the firmware model and the virtual person on a pty.
 
-``wrist-fes virtual-device --subject S1`` opens a pseudo-terminal, points a
-stable symlink (``--link``, default /tmp/wrist_fes/ttyVFES0) at its slave side,
+``wrist-fes virtual-device --subject S1`` (or a family member, ``--subject F07``:
+:mod:`wrist_fes.sim.family`) opens a pseudo-terminal, points a stable symlink
+(``--link``, default /tmp/wrist_fes/ttyVFES0) at its slave side,
 prints ``virtual device ready: <link> -> <slave>`` and then runs
 :class:`~wrist_fes.sim.device_model.VirtualStimulator` in real time (device
 clock = microseconds since start, from time.monotonic). Options inject line
@@ -23,7 +24,7 @@ from typing import Optional, Sequence
 
 from wrist_fes.errors import ConfigError, WristFesError
 from wrist_fes.sim.device_model import VirtualStimulator
-from wrist_fes.sim.physiology import SUBJECTS
+from wrist_fes.sim.family import NAMES
 from wrist_fes.sim.pty_device import DEFAULT_LINK, EventLog, LineNoise, PtyPort, READY
 
 
@@ -32,8 +33,9 @@ TICK_S = 0.01
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the virtual device's options on ``parser``."""
-    parser.add_argument('--subject', default='S1', choices=sorted(SUBJECTS),
-                        help='virtual subject (default S1)')
+    parser.add_argument('--subject', default='S1', choices=NAMES, metavar='NAME',
+                        help='virtual subject: S1, S2 or a family member F01 .. F20 '
+                        '(default S1)')
     parser.add_argument('--seed', type=int, default=0, help='seed of the person and the IMU')
     parser.add_argument('--link', default=DEFAULT_LINK,
                         help=f'symlink to the pty slave (default {DEFAULT_LINK})')

@@ -62,7 +62,7 @@ class VirtualStimulator:
     """
     The virtual stimulator with the virtual person attached.
 
-    :param subject: virtual subject code ('S1' or 'S2').
+    :param subject: virtual subject name (S1, S2, F01 .. F20: :mod:`wrist_fes.sim.family`).
     :param seed: seed of the person and the IMU.
     :param on_event: called as ``on_event(kind, t_us, **fields)`` for 'pulse',
         'command', 'sample' and 'state' (see docs/virtual_device.md).
