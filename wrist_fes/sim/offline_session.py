@@ -11,8 +11,9 @@ carries out its actions against an ideal bridge (arm and disarm answered within 
 sample, a command delivered from the next pulse while armed) and writes the session
 bag with :class:`~wrist_fes.storage.bag_writer.BagWriter`, so the bag goes through
 :func:`wrist_fes.identification.pipeline.fit_bags` like a recorded one. The true angle
-is kept beside it for benchmarks. Compared with the process graph this leaves out the
-transport: the command reaches the next pulse at once (the graph adds 0-20 ms until
+is kept beside it for benchmarks, in memory and on ``sim/true_angle`` in the bag (a
+topic no node publishes; ``fit_bags(..., angle_topic='sim/true_angle')`` fits it).
+Compared with the process graph this leaves out the transport: the command reaches the next pulse at once (the graph adds 0-20 ms until
 that pulse plus a few ms of messaging), and the angle is on time.
 """
 
@@ -32,9 +33,10 @@ from wrist_fes.storage import bag_format, bag_messages
 from wrist_fes.storage.bag_writer import BagWriter
 
 EPOCH_S = 1.7e9  # bag times: this many s since the epoch + the rig clock
+TRUE_ANGLE_TOPIC = 'sim/true_angle'  # the rig's true angle (deg), for benchmarks only
 TOPICS = (('stim/pulse_width', bag_format.FLOAT64),
           ('stim/applied_pulse_width', bag_format.FLOAT64),
-          ('wrist/angle', bag_format.FLOAT64))
+          ('wrist/angle', bag_format.FLOAT64), (TRUE_ANGLE_TOPIC, bag_format.FLOAT64))
 CALIBRATION_S = 2.0
 MAX_CALIBRATION_S = 30.0
 
@@ -114,6 +116,7 @@ class _OfflineNode:
         self.truth.append(self.rig.true_angle_deg)
         self._write('stim/applied_pulse_width', delivered_us)
         self._write('wrist/angle', angle)
+        self._write(TRUE_ANGLE_TOPIC, self.rig.true_angle_deg)
         self.session.on_angle(now, angle)
         answers, self.answers = self.answers, []
         for arm in answers:
