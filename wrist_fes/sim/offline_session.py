@@ -13,8 +13,9 @@ bag with :class:`~wrist_fes.storage.bag_writer.BagWriter`, so the bag goes throu
 :func:`wrist_fes.identification.pipeline.fit_bags` like a recorded one. The true angle
 is kept beside it for benchmarks, in memory and on ``sim/true_angle`` in the bag (a
 topic no node publishes; ``fit_bags(..., angle_topic='sim/true_angle')`` fits it).
-Compared with the process graph this leaves out the transport: the command reaches the next pulse at once (the graph adds 0-20 ms until
-that pulse plus a few ms of messaging), and the angle is on time.
+Compared with the process graph this leaves out the transport: the command reaches
+the next pulse at once (the graph adds 0-20 ms until that pulse plus a few ms of
+messaging), and the angle is on time.
 """
 
 from dataclasses import dataclass, field
