@@ -89,7 +89,7 @@ RANGES: dict[str, tuple[float, float]] = {
     'fall_ratio': (0.4, 0.9),
     'fatigue_time_s': (100.0, 300.0),
     'fitness_min': (0.2, 0.5),
-    'tremor_deg': (0.02, 0.25),
+    'tremor_deg': (0.02, 0.10),  # at 12 Hz, 0.1 deg is 0.07 g at the sensor
     'tremor_hz': (8.0, 12.0),
     'stiffness_nm_per_rad': (0.8, 1.6),
     'neutral_deg': (-15.0, -5.0),
