@@ -14,6 +14,8 @@ from typing import Callable, List, Tuple
 
 import numpy as np
 import pytest
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import DescribeParameters
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -332,3 +334,37 @@ def test_bridge_disarming_by_itself_mid_ramp_aborts_the_session(procs, bridge_fa
     commands, arm_requests = bridge.snapshot()
     assert [on for _, on in arm_requests] == [True, False], 'no second trial, one disarm'
     assert commands[-1][1] == 0.0
+
+
+@pytest.mark.ros
+def test_parameters_show_their_ranges_and_a_bad_start_value_exits_2(
+        procs, bridge_factory, tmp_path):
+    bridge = bridge_factory()
+    node = procs.start('identification', ['identification', '--ros-args', *FAST,
+                                          '-p', 'autostart:=false',
+                                          '-p', f'output_dir:={tmp_path}/out'])
+    node.wait_for('call identification/start', timeout=30)
+    client = bridge.create_client(DescribeParameters, 'identification/describe_parameters')
+    assert client.wait_for_service(timeout_sec=10)
+    answer = client.call_async(DescribeParameters.Request(
+        names=['excitation_trials', 'excitation_high', 'peak_us']))
+    wait_until(answer.done, 10, 'the describe_parameters answer')
+    trials, high, peak = answer.result().descriptors
+    assert trials.type == ParameterType.PARAMETER_INTEGER and trials.read_only
+    assert (trials.integer_range[0].from_value, trials.integer_range[0].to_value) == (0, 10)
+    assert 'allowed (0, 1]' in high.description
+    assert (peak.floating_point_range[0].from_value, peak.floating_point_range[0].to_value) \
+        == (0.0, 350.0) and 'allowed (0, 350] us' in peak.description
+    node.interrupt()
+    assert node.wait_exit(timeout=20) == 0
+    for args, text in ((['-p', 'trials:=0'], 'trials=0 is out of range: allowed 1 to 100'),
+                       (['-p', 'peak_us:=20.0', '-p', 'step_us:=40.0'],
+                        'step_us=40.0 is out of range: allowed above 0 up to peak_us=20.0'),
+                       (['-p', 'excitation_low:=0.7', '-p', 'excitation_high:=0.5'],
+                        'excitation_low=0.7 and excitation_high=0.5 are out of range')):
+        bad = procs.start('identification', ['identification', '--ros-args', *FAST, *args,
+                                             '-p', f'output_dir:={tmp_path}/out'])
+        assert bad.wait_exit(timeout=30) == 2, bad.output()[-2000:]
+        assert 'bad parameter: ' in bad.output() and text in bad.output()
+        assert 'Traceback' not in bad.output()
+    assert not any(on for _, on in bridge.snapshot()[1]), 'never armed'

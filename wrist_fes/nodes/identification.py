@@ -18,88 +18,93 @@ one part per trial, labelled ``trial k`` or ``excitation k``), and at the end fi
 model (:func:`wrist_fes.identification.pipeline.fit_bags`) into
 ``<output_dir>/<session>/<subject_id>.yaml``.
 
-Exit code: 0 done (or stopped before any trial), 1 aborted, 2 bad parameter or output
-folder, 3 fit failed (:class:`wrist_fes.identification.session.Outcome`).
+Parameters: :data:`PARAMETERS` through :func:`wrist_fes.nodes.params.declare` (the
+session's defaults come from :class:`~wrist_fes.identification.session.SessionConfig`,
+so each is written once); topics and services from :mod:`wrist_fes.nodes.topics`; the
+process life cycle from :func:`wrist_fes.nodes.runtime.run_node` (the first SIGINT or
+SIGTERM aborts the session: 0 us and disarm first; a second one exits). Exit code
+(:class:`wrist_fes.nodes.runtime.ExitCode`): 0 done (or stopped before any trial),
+1 aborted, 2 bad parameter or output folder, 3 fit failed.
 """
 
 from datetime import datetime
 import json
-import math
 from pathlib import Path
-import re
-import signal
 import sys
 import time
 from typing import Any, Callable
 
-from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
-from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
-from sensor_msgs.msg import Imu
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
-from wrist_fes.errors import BagError, ConfigError, WristFesError
+from wrist_fes.errors import BagError, WristFesError
 from wrist_fes.identification import session as ids
 from wrist_fes.identification.pipeline import fit_bags
-from wrist_fes.storage import bag_format, bag_messages, bag_reader, bag_writer, files
+from wrist_fes.nodes import topics
+from wrist_fes.nodes.params import declare, ParamSpec
+from wrist_fes.nodes.runtime import ExitCode, run_node
+from wrist_fes.storage import bag_messages, bag_reader, bag_writer, files
 
-RECORDED = (('stim/pulse_width', bag_format.FLOAT64),
-            ('stim/applied_pulse_width', bag_format.FLOAT64),
-            ('wrist/angle', bag_format.FLOAT64), ('imu/data_raw', bag_format.IMU),
-            ('stim/armed', bag_format.BOOL))
+RECORDED = tuple((t.name, t.type_name) for t in (
+    topics.PULSE_WIDTH, topics.APPLIED_PULSE_WIDTH, topics.ANGLE, topics.IMU, topics.ARMED))
+_D = ids.SessionConfig()  # the session's defaults: each written once, there
+PARAMETERS = (
+    ParamSpec('trials', 'int', 1, 100, '', 'number of ramp trials', default=_D.trials),
+    ParamSpec('rest_s', 'float', 0.0, 600.0, 's', 'rest between trials', default=_D.rest_s),
+    ParamSpec('baseline_s', 'float', 0.0, 10.0, 's',
+              'recorded rest (0 us, disarmed) before and after each trial',
+              default=_D.baseline_s),
+    ParamSpec('peak_us', 'float', 0.0, 350.0, 'us', 'ramp peak pulse width', low_open=True,
+              default=_D.peak_us),
+    ParamSpec('step_us', 'float', 0.0, 350.0, 'us',
+              'ramp step per stimulation pulse (at most peak_us)', low_open=True,
+              default=_D.step_us),
+    ParamSpec('rate_hz', 'float', 1.0, 100.0, 'Hz',
+              'ramp steps per second (the stimulation rate)', default=_D.rate_hz),
+    ParamSpec('autostart', 'bool', doc='start on launch (false: wait for '
+              'identification/start)', default=_D.autostart),
+    ParamSpec('output_dir', 'str', doc='folder of the session folders',
+              default='runs/identification', pattern=r'.*\S.*'),
+    ParamSpec('subject_id', 'str', doc='subject code (no names): parameter file '
+              '<subject_id>.yaml', default='subject', pattern=r'[A-Za-z0-9_.-]{1,64}'),
+    ParamSpec('min_free_mb', 'int', 0, 10**7, 'MB',
+              'free space needed in output_dir before stimulating', default=100),
+    ParamSpec('feedback_timeout_s', 'float', 0.02, 10.0, 's',
+              'abort if no wrist/angle for this long during a trial',
+              default=_D.feedback_timeout_s),
+    ParamSpec('arm_timeout_s', 'float', 0.1, 30.0, 's', 'wait this long for stim/arm to answer',
+              default=_D.arm_timeout_s),
+    ParamSpec('wait_timeout_s', 'float', 1.0, 3600.0, 's',
+              'wait this long for the bridge services and the first angle',
+              default=_D.wait_timeout_s),
+    ParamSpec('exit_when_done', 'bool', doc='exit after the session and the fit (code 0 if '
+              'done)', default=_D.exit_when_done),
+    ParamSpec('seed', 'int', 0, 2**31 - 1, '', 'random seed of the fit (train/validation '
+              'splits) and of the excitation steps', default=_D.seed),
+    ParamSpec('fit', 'bool', doc='fit the model at the end (identification.pipeline.fit_bags)',
+              default=_D.fit),
+    ParamSpec('excitation_trials', 'int', 0, 10, '',
+              'excitation trials after the ramps (pulse-width steps; 0: none)',
+              default=_D.excitation_trials),
+    ParamSpec('excitation_s', 'float', 1.0, 60.0, 's', 'length of one excitation trial',
+              default=_D.excitation_s),
+    ParamSpec('excitation_low', 'float', 0.0, 1.0, '-', 'lowest step level, fraction of the '
+              'ramp span pw_thresh -> pw_sat (below excitation_high)', high_open=True,
+              default=_D.excitation_low),
+    ParamSpec('excitation_high', 'float', 0.0, 1.0, '-', 'highest step level, fraction of the '
+              'span pw_thresh -> pw_sat (above excitation_low)', low_open=True,
+              default=_D.excitation_high),
+)
 SESSION_KEYS = ('trials', 'rest_s', 'baseline_s', 'peak_us', 'step_us', 'rate_hz', 'autostart',
                 'feedback_timeout_s', 'arm_timeout_s', 'wait_timeout_s', 'exit_when_done',
                 'fit', 'excitation_trials', 'excitation_s', 'excitation_low',
                 'excitation_high', 'seed')
-
-# name, default, description, check(value) -> True if allowed, allowed range in words
-PARAMETERS: tuple[tuple[str, object, str, Callable[[Any], bool], str], ...] = (
-    ('trials', 10, 'number of ramp trials', lambda v: 1 <= v <= 100, '1 to 100'),
-    ('rest_s', 30.0, 'rest between trials, s', lambda v: 0.0 <= v <= 600.0, '0 to 600 s'),
-    ('baseline_s', 1.0, 'recorded rest (0 us, disarmed) before and after each ramp, s',
-     lambda v: 0.0 <= v <= 10.0, '0 to 10 s'),
-    ('peak_us', 350.0, 'ramp peak pulse width, us', lambda v: 0.0 < v <= 350.0,
-     'above 0 up to 350 us'),
-    ('step_us', 1.0, 'ramp step per stimulation pulse, us', lambda v: 0.0 < v <= 350.0,
-     'above 0 up to peak_us'),
-    ('rate_hz', 50.0, 'ramp steps per second (the stimulation rate), Hz',
-     lambda v: 1.0 <= v <= 100.0, '1 to 100 Hz'),
-    ('autostart', True, 'start on launch (false: wait for identification/start)',
-     lambda v: True, 'true or false'),
-    ('output_dir', 'runs/identification', 'folder of the session folders',
-     lambda v: bool(v.strip()), 'a non-empty path'),
-    ('subject_id', 'subject', 'subject code (no names): parameter file <subject_id>.yaml',
-     lambda v: re.fullmatch(r'[A-Za-z0-9_.-]{1,64}', v) is not None,
-     '1 to 64 of A-Z a-z 0-9 _ . -'),
-    ('min_free_mb', 100, 'free space needed in output_dir before stimulating, MB',
-     lambda v: 0 <= v <= 10**7, '0 to 10000000 MB'),
-    ('feedback_timeout_s', 0.5, 'abort if no wrist/angle for this long during a trial, s',
-     lambda v: 0.02 <= v <= 10.0, '0.02 to 10 s'),
-    ('arm_timeout_s', 2.0, 'wait this long for stim/arm to answer, s',
-     lambda v: 0.1 <= v <= 30.0, '0.1 to 30 s'),
-    ('wait_timeout_s', 60.0, 'wait this long for the bridge services and the first angle, s',
-     lambda v: 1.0 <= v <= 3600.0, '1 to 3600 s'),
-    ('exit_when_done', True, 'exit after the session and the fit (code 0 if done)',
-     lambda v: True, 'true or false'),
-    ('seed', 0, 'random seed of the fit (train/validation splits)', lambda v: v >= 0, '>= 0'),
-    ('fit', True, 'fit the model at the end (identification.pipeline.fit_bags)', lambda v: True,
-     'true or false'),
-    ('excitation_trials', 2, 'excitation trials after the ramps (steps; 0: none)',
-     lambda v: 0 <= v <= 10, '0 to 10'),
-    ('excitation_s', 6.0, 'length of one excitation trial, s', lambda v: 1.0 <= v <= 60.0,
-     '1 to 60 s'),
-    ('excitation_low', 0.2, 'lowest step level, fraction of the ramp span pw_thresh -> pw_sat',
-     lambda v: 0.0 <= v < 1.0, '0 to below 1, below excitation_high'),
-    ('excitation_high', 0.6, 'highest step level, fraction of pw_thresh -> pw_sat',
-     lambda v: 0.0 < v <= 1.0, 'above excitation_low up to 1'),
-)
+EXIT_CODES = {ids.Outcome.DONE: ExitCode.DONE, ids.Outcome.ABORTED: ExitCode.ABORTED,
+              ids.Outcome.CONFIG: ExitCode.BAD_PARAMETER, ids.Outcome.FIT: ExitCode.FIT_FAILED}
 
 
 class Identification(Node):
@@ -107,29 +112,29 @@ class Identification(Node):
 
     def __init__(self) -> None:
         super().__init__('identification')
-        p = self._declare_parameters()
+        p = declare(self, PARAMETERS).as_dict()
         self.p = p
         self.output_dir = Path(p['output_dir']).expanduser()
-        files.check_writable(self.output_dir, int(p['min_free_mb']) * 1_000_000)
         self.session_dir = self._new_session_dir(p['subject_id'])
         self.bag_path = self.session_dir / 'bag'
-        self.session = ids.RampSession(ids.SessionConfig(
-            **{k: p[k] for k in SESSION_KEYS}, where=str(self.session_dir),
-            bag=str(self.bag_path)), time.monotonic())
-        self.done: Future = Future()
+        config = ids.SessionConfig(**{k: p[k] for k in SESSION_KEYS},
+                                   where=str(self.session_dir), bag=str(self.bag_path))
+        files.check_writable(self.output_dir, int(p['min_free_mb']) * 1_000_000)
+        self.session = ids.RampSession(config, time.monotonic())
+        self.exit_code: ExitCode | None = None
         self.writer: bag_writer.BagWriter | None = None
-        self.pub: Any = self.create_publisher(Float64, 'stim/pulse_width', 10)
-        self.arm_client = self.create_client(SetBool, 'stim/arm')
-        self.stop_client = self.create_client(Trigger, 'stim/stop')
-        sensor = qos_profile_sensor_data
-        self.create_subscription(Float64, 'wrist/angle', self._on_angle, sensor, raw=True)
-        self.create_subscription(Float64, 'stim/applied_pulse_width',
-                                 self._recorder('stim/applied_pulse_width'), sensor, raw=True)
-        self.create_subscription(Imu, 'imu/data_raw',
-                                 self._recorder('imu/data_raw'), sensor, raw=True)
-        self.create_subscription(Bool, 'stim/armed', self._on_armed, 10, raw=True)
-        self.create_service(Trigger, 'identification/start', self._on_start)
-        self.create_service(Trigger, 'identification/stop', self._on_stop)
+        self.pub: Any = topics.publisher(self, topics.PULSE_WIDTH)
+        self.arm_client = self.create_client(topics.ARM.srv_type, topics.ARM.name)
+        self.stop_client = self.create_client(topics.STOP.srv_type, topics.STOP.name)
+        topics.subscription(self, topics.ANGLE, self._on_angle, raw=True)
+        topics.subscription(self, topics.APPLIED_PULSE_WIDTH,
+                            self._recorder(topics.APPLIED_PULSE_WIDTH.name), raw=True)
+        topics.subscription(self, topics.IMU, self._recorder(topics.IMU.name), raw=True)
+        topics.subscription(self, topics.ARMED, self._on_armed, raw=True)
+        self.create_service(topics.IDENTIFICATION_START.srv_type,
+                            topics.IDENTIFICATION_START.name, self._on_start)
+        self.create_service(topics.IDENTIFICATION_STOP.srv_type,
+                            topics.IDENTIFICATION_STOP.name, self._on_stop)
         self.create_timer(self.session.tick_s, self._tick)
         excite = (f'; then {p["excitation_trials"]} excitation trial(s) of '
                   f'{p["excitation_s"]:g} s' if p['excitation_trials'] else '')
@@ -139,36 +144,6 @@ class Identification(Node):
             f'each), rest {p["rest_s"]:g} s{excite}; session folder {self.session_dir}; '
             + ('starts when the bridge is up' if p['autostart']
                else 'waiting for identification/start'))
-
-    # ------------------------------------------------------------------ parameters
-
-    def _declare_parameters(self) -> dict:
-        """
-        Declare and check every parameter.
-
-        :raises ConfigError: naming the parameter and its allowed range.
-        """
-        values = {}
-        for name, default, text, check, allowed in PARAMETERS:
-            value = self.declare_parameter(
-                name, default, ParameterDescriptor(description=f'{text} ({allowed})',
-                                                   read_only=True)).value
-            if isinstance(default, float) and isinstance(value, int) \
-                    and not isinstance(value, bool):
-                value = float(value)
-            if type(value) is not type(default) or (
-                    isinstance(value, float) and not math.isfinite(value)) or not check(value):
-                raise ConfigError(f'parameter {name}={value!r} is out of range: '
-                                  f'allowed {allowed}')
-            values[name] = value
-        if values['step_us'] > values['peak_us']:
-            raise ConfigError(f'parameter step_us={values["step_us"]!r} is out of range: '
-                              f'allowed above 0 up to peak_us={values["peak_us"]!r} us')
-        if values['excitation_low'] >= values['excitation_high']:
-            raise ConfigError(f'parameter excitation_low={values["excitation_low"]!r} is out '
-                              'of range: allowed below excitation_high='
-                              f'{values["excitation_high"]!r}')
-        return values
 
     def _new_session_dir(self, subject_id: str) -> Path:
         """Return a session folder path that does not exist yet: <subject>_<date_time>."""
@@ -254,13 +229,18 @@ class Identification(Node):
             self.stop_client.call_async(Trigger.Request())
 
     def _do_disarm_now(self, action: ids.DisarmNow) -> None:
-        """On the way out: disarm with a bounded wait; stim/stop if that fails."""
+        """On the way out (the spin has ended): disarm, bounded wait; stim/stop if it fails."""
         disarmed = False
         if self.arm_client.service_is_ready():
             future = self.arm_client.call_async(SetBool.Request(data=False))
-            rclpy.spin_until_future_complete(self, future, timeout_sec=self.p['arm_timeout_s'])
-            disarmed = future.done() and future.result() is not None \
-                and future.result().success
+            executor = SingleThreadedExecutor(context=self.context)
+            executor.add_node(self)
+            try:
+                executor.spin_until_future_complete(future, timeout_sec=self.p['arm_timeout_s'])
+            finally:
+                executor.remove_node(self)
+            result = future.result() if future.done() else None
+            disarmed = result is not None and bool(result.success)
         if not disarmed:
             self._do_stop(ids.Stop())
 
@@ -330,8 +310,8 @@ class Identification(Node):
         self._apply(self.session.fit_done(time.monotonic(), True))
 
     def _do_finish(self, action: ids.Finish) -> None:
-        if action.leave and not self.done.done():
-            self.done.set_result(int(action.code))
+        if action.leave and self.exit_code is None:
+            self.exit_code = EXIT_CODES[action.code]
 
     def _do_log(self, action: ids.Log) -> None:
         logger = self.get_logger()  # one call site per severity: rclpy caches it per site
@@ -349,10 +329,19 @@ class Identification(Node):
         ids.Finish: _do_finish, ids.Log: _do_log,
     }
 
-    def emergency_stop(self, reason: str) -> None:
+    def on_signal(self, name: str) -> bool:
+        """Abort the session on the first SIGINT/SIGTERM (0 us, disarm); a second one exits."""
+        if self.session.abort_reason is not None:
+            return False
+        self.session.request_abort(f'{name} received')
+        return True
+
+    def safe_exit(self) -> None:
         """Last-resort stop on the way out: 0 us, disarm (bounded wait), close files."""
+        if self.exit_code is None:  # the spin ended before the session did
+            self.exit_code = ExitCode.ABORTED if self.session.started else ExitCode.DONE
         try:
-            self._apply(self.session.shutdown(reason))
+            self._apply(self.session.shutdown('process exit'))
         except Exception as err:  # noqa: B902 - whatever failed, the files must be closed
             self.get_logger().error(f'stop on exit: {err}')
             self._do_close_bag(ids.CloseBag())
@@ -360,36 +349,9 @@ class Identification(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the identification node; return the exit code."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node: Identification | None = None
-    code = int(ids.Outcome.DONE)
-
-    def on_signal(signum: int, _frame: Any) -> None:
-        name = signal.Signals(signum).name
-        if node is None or node.session.abort_reason is not None:
-            raise KeyboardInterrupt
-        node.session.request_abort(f'{name} received')
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    try:
-        node = Identification()
-        rclpy.spin_until_future_complete(node, node.done)
-        code = node.done.result() if node.done.done() else int(ids.Outcome.ABORTED)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = int(ids.Outcome.ABORTED if node is not None and node.session.started
-                   else ids.Outcome.DONE)
-    except (ConfigError, BagError, ParameterException) as err:
-        rclpy.logging.get_logger('identification').error(
-            f'{err}; no stimulation was sent')
-        code = int(ids.Outcome.CONFIG)
-    finally:
-        if node is not None:
-            node.emergency_stop('process exit')
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run the identification node; return its exit code (wrist_fes.nodes.runtime)."""
+    return run_node(Identification, 'identification', args, safe_exit=Identification.safe_exit,
+                    on_signal=Identification.on_signal, finished=lambda node: node.exit_code)
 
 
 if __name__ == '__main__':
