@@ -23,7 +23,7 @@ import shutil
 import subprocess
 import sys
 import time
-from typing import List, Optional
+from typing import Any, List, Optional
 
 from wrist_fes.cli.graph import executable, Graph, GraphError, isolated_ros_env
 from wrist_fes.errors import WristFesError
@@ -152,7 +152,7 @@ class DemoSession:
         self.port = port
         self.link = port or str(out / 'ttyVFES')
         self.events = out / 'device_events.jsonl'
-        self.operator = None
+        self.operator: Any = None  # an OperatorThread once the graph is up
         self.subject_yaml = out / f'{plan.subject}.yaml'
         self.tracking_window_us: List[int] = []
         self.tune_json: dict = {}

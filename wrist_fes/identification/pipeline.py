@@ -54,7 +54,7 @@ def _resolve_pw_topic(paths: Sequence[Path], pw_topic: Optional[str],
     """Return the pulse-width topic to read; BagError names every missing topic."""
     present = bag_reader.bag_topics(paths)
     missing: List[str] = []
-    if pw_topic in (None, AUTO):
+    if pw_topic is None or pw_topic == AUTO:
         if bag_reader.absolute(APPLIED_PW_TOPIC) in present:
             pw_topic = APPLIED_PW_TOPIC
         elif bag_reader.absolute(COMMANDED_PW_TOPIC) in present:

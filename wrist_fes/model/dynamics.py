@@ -172,10 +172,10 @@ class LimbDynamics:
         t = (np.arange(n * substeps) + 0.5) * h  # the middle of each integration step
         seg = np.searchsorted(seg_t, t, side='right') - 1
         active = seg >= 0
-        k = seg[active]
+        index = seg[active]
         activation = np.zeros((t.size, levels.size))
-        decay = np.exp(-(t[active] - seg_t[k]) / taus[k])[:, None]
-        activation[active] = unit[k] + (start_values[k] - unit[k]) * decay
+        relax = np.exp(-(t[active] - seg_t[index]) / taus[index])[:, None]
+        activation[active] = unit[index] + (start_values[index] - unit[index]) * relax
         b, a = zoh(self.limb_denominator(), h)
         return signal.lfilter(b, a, activation, axis=0)[::substeps], levels
 

@@ -124,8 +124,8 @@ class Identification(Node):
         self.exit_code: ExitCode | None = None
         self.writer: bag_writer.BagWriter | None = None
         self.pub: Any = topics.publisher(self, topics.PULSE_WIDTH)
-        self.arm_client = self.create_client(topics.ARM.srv_type, topics.ARM.name)
-        self.stop_client = self.create_client(topics.STOP.srv_type, topics.STOP.name)
+        self.arm_client: Any = self.create_client(topics.ARM.srv_type, topics.ARM.name)
+        self.stop_client: Any = self.create_client(topics.STOP.srv_type, topics.STOP.name)
         topics.subscription(self, topics.ANGLE, self._on_angle, raw=True)
         topics.subscription(self, topics.APPLIED_PULSE_WIDTH,
                             self._recorder(topics.APPLIED_PULSE_WIDTH.name), raw=True)
@@ -278,6 +278,7 @@ class Identification(Node):
         except BagError as err:
             self._apply(self.session.part_closed(time.monotonic(), error=str(err)))
             return
+        assert part is not None  # a part was open (checked above)
         self._apply(self.session.part_closed(time.monotonic(), part.file, part.message_count))
 
     def _do_close_bag(self, action: ids.CloseBag) -> None:

@@ -171,6 +171,7 @@ class _OfflineNode:
     def _closepart(self, a: ids.ClosePart) -> None:
         assert self.writer is not None
         part = self.writer.close_part(a.label, excluded=a.excluded, reason=a.reason)
+        assert part is not None  # the session closes only a part it opened
         self.apply(self.session.part_closed(self.rig.t_s, part.file, part.message_count))
 
     def _closebag(self, a: ids.CloseBag) -> None:

@@ -49,9 +49,12 @@ class VirtualRig:
     def __init__(self, subject: str = 'S1', seed: int = 0, *,
                  profile: Optional[SubjectProfile] = None, accel_fs_g: int = 2,
                  gyro_fs_dps: int = 250, mount: Optional[SensorMount] = None) -> None:
-        member = virtual_subject(subject) if profile is None or mount is None else None
-        self.profile = profile if profile is not None else member.profile
-        self.mount = mount if mount is not None else member.mount
+        if profile is None or mount is None:
+            member = virtual_subject(subject)
+            profile = member.profile if profile is None else profile
+            mount = member.mount if mount is None else mount
+        self.profile: SubjectProfile = profile
+        self.mount: SensorMount = mount
         self.wrist = VirtualWrist(self.profile, seed)
         self.imu = Mpu6050Model(seed, accel_fs_g=accel_fs_g, gyro_fs_dps=gyro_fs_dps,
                                 mounting_roll_deg=self.mount.roll_deg,
