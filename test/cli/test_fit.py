@@ -100,6 +100,22 @@ def test_fit_command_prints_json_and_writes_the_subject_file(tmp_path):
     assert subject['stimulation.pw_max_us'] <= 350.0
     assert '# deg; flexion above this stops stimulation' in out.read_text()
     assert (tmp_path / 'figs' / 'static_curve.png').is_file()
+    assert report['dynamics'] == {'skipped': 'the session has no excitation trials'}
+    assert 'dynamics.delay_s' not in subject.values
+
+
+def test_fit_command_fits_the_excitation_block_of_a_session(tmp_path):
+    from wrist_fes.identification.session import SessionConfig
+    from wrist_fes.sim.offline_session import record_session
+    config = SessionConfig(trials=3, rest_s=2.0, excitation_trials=2, excitation_s=4.0)
+    bag = record_session('F05', 0, config, tmp_path / 'bag').bag
+    out = tmp_path / 'F05.yaml'
+    result = _wrist_fes('fit', str(bag), '-o', str(out), '--structures', 'wiener1')
+    assert result.returncode == 0, result.stderr
+    assert 'dynamics (excitation block): delay ' in result.stdout
+    subject = load_subject(out)
+    assert 0.0 < subject['dynamics.delay_s'] < 0.15  # F05: 90 ms electromechanical delay
+    assert 5.0 < subject['dynamics.natural_frequency_rad_s'] < 13.0  # F05: 9 rad/s
 
 
 def test_fit_command_names_the_missing_angle_topic(tmp_path):

@@ -6,8 +6,10 @@
 Reads the pulse-width and angle topics (std_msgs/Float64) from any rosbag2 bag
 (sqlite3 or MCAP, also one made by ``ros2 bag record``), finds the trials from
 the pulse width (each ramp that leaves 0 and returns to 0 is one), fits every
-structure on the same seeded 8/2 splits (wrist_fes.identification.fit) and
-writes the subject YAML (ROS parameter format) and the PNG figures. The node
+structure on the same seeded 8/2 splits (wrist_fes.identification.fit), fits the
+step dynamics on the session's excitation trials if it has any
+(wrist_fes.identification.dynamics), and writes the subject YAML (ROS parameter
+format, with the ``dynamics.*`` keys) and the PNG figures. The node
 ``identification`` runs the same pipeline (:mod:`wrist_fes.identification.pipeline`).
 """
 
@@ -19,7 +21,8 @@ import sys
 from wrist_fes.cli.arguments import int_at_least
 from wrist_fes.identification.fit import DEFAULT_STRUCTURES, PAPER_BEST_FIT_PERCENT
 from wrist_fes.identification.pipeline import ANGLE_TOPIC, APPLIED_PW_TOPIC, AUTO
-from wrist_fes.identification.pipeline import COMMANDED_PW_TOPIC, fit_bags, json_clean
+from wrist_fes.identification.pipeline import COMMANDED_PW_TOPIC, dynamics_text, fit_bags
+from wrist_fes.identification.pipeline import json_clean
 from wrist_fes.identification.results import IdentificationReport
 from wrist_fes.model.structures import ALL_STRUCTURES, WIENER_STRUCTURES
 
@@ -88,9 +91,14 @@ def run(args: argparse.Namespace) -> int:
         out = report.to_json()
         out['subject_file'] = str(args.output) if args.output is not None else None
         out['figures_dir'] = str(args.figures) if args.figures is not None else None
+        out['dynamics'] = (outcome.dynamics.to_json() if outcome.dynamics is not None
+                           else {'skipped': outcome.dynamics_note})
         print(json.dumps(json_clean(out), allow_nan=False))
     else:
         print(_summary_text(report))
+        print('dynamics (excitation block): '
+              + (dynamics_text(outcome.dynamics) if outcome.dynamics is not None
+                 else f'not fitted: {outcome.dynamics_note}'))
         if args.output is not None:
             print(f'subject file: {args.output}')
         else:
