@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from wrist_fes.errors import ConfigError
-from wrist_fes.scheduling import FALLBACK_NICE, request_realtime
+from wrist_fes.scheduling import FALLBACK_NICE, request_normal, request_realtime
 
 
 def _refuse(*_args) -> None:
@@ -67,3 +67,15 @@ def test_a_real_process_gets_what_the_outcome_says():
     policy, main_fifo, child_fifo = result.stdout.split()[-3:]
     expected = str(policy == 'SCHED_FIFO')
     assert (main_fifo, child_fifo) == (expected, expected)
+
+
+def test_request_normal_puts_every_thread_back_and_reports_a_refusal():
+    seen = []
+    outcome = request_normal(threads=lambda: [11, 12], set_other=seen.append)
+    assert seen == [11, 12] and outcome.policy == 'normal' and outcome.threads == 2
+
+    def refuse(tid):
+        raise PermissionError(1, 'Operation not permitted')
+    refused = request_normal(threads=lambda: [11], set_other=refuse)
+    assert refused.threads == 0 and 'back to normal refused: Operation not permitted' in \
+        refused.reason

@@ -100,3 +100,26 @@ def request_realtime(priority: int, *, threads: Callable[[], Iterable[int]] = th
     except (PermissionError, OSError) as err:
         return SchedulingOutcome('normal', 0, 0, f'{refused}; nice {FALLBACK_NICE}: '
                                                  f'{err.strerror or err}')
+
+
+def _set_other(tid: int) -> None:
+    os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+    os.setpriority(os.PRIO_PROCESS, tid, 0)
+
+
+def request_normal(*, threads: Callable[[], Iterable[int]] = thread_ids,
+                   set_other: Callable[[int], None] = _set_other) -> SchedulingOutcome:
+    """
+    Put every thread of this process back under normal scheduling (SCHED_OTHER, nice 0).
+
+    For long CPU-bound work in a node that no longer commands the stimulator (the
+    identification node's fit, after it has given up ``stim/pulse_width``): under
+    SCHED_FIFO that work would hold a core for seconds. Never raises for a refusal.
+    """
+    tids = list(threads())
+    try:
+        for tid in tids:
+            set_other(tid)
+    except (PermissionError, OSError) as err:
+        return SchedulingOutcome('normal', 0, 0, f'back to normal refused: {err.strerror or err}')
+    return SchedulingOutcome('normal', 0, len(tids), 'back to normal scheduling')

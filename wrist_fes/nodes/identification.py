@@ -22,7 +22,10 @@ Parameters: :data:`PARAMETERS` through :func:`wrist_fes.nodes.params.declare` (t
 session's defaults come from :class:`~wrist_fes.identification.session.SessionConfig`,
 so each is written once); topics and services from :mod:`wrist_fes.nodes.topics`; the
 process life cycle from :func:`wrist_fes.nodes.runtime.run_node` (the first SIGINT or
-SIGTERM aborts the session: 0 us and disarm first; a second one exits). Exit code
+SIGTERM aborts the session: 0 us and disarm first; a second one exits). While it
+commands the stimulator it is on the safety path (``realtime_priority``, SCHED_FIFO 10
+like the bridge and the filter: a tick more than 100 ms late trips the bridge's
+timeout); before the fit it returns to normal scheduling. Exit code
 (:class:`wrist_fes.nodes.runtime.ExitCode`): 0 done (or stopped before any trial),
 1 aborted, 2 bad parameter or output folder, 3 fit failed.
 """
@@ -46,7 +49,8 @@ from wrist_fes.identification import session as ids
 from wrist_fes.identification.pipeline import fit_bags
 from wrist_fes.nodes import topics
 from wrist_fes.nodes.params import declare, ParamSpec
-from wrist_fes.nodes.runtime import ExitCode, run_node
+from wrist_fes.nodes.runtime import ExitCode, run_node, SAFETY_PATH_PRIORITY
+from wrist_fes.scheduling import request_normal
 from wrist_fes.storage import bag_messages, bag_reader, bag_writer, files
 
 RECORDED = tuple((t.name, t.type_name) for t in (
@@ -299,7 +303,9 @@ class Identification(Node):
 
     def _do_fit(self, action: ids.Fit) -> None:
         yaml_path = self.session_dir / f'{self.p["subject_id"]}.yaml'
-        self.get_logger().info(f'fitting the trials of {self.bag_path}')
+        # stim/pulse_width is released: seconds of CPU-bound fitting must not hold a core
+        # under SCHED_FIFO
+        self.get_logger().info(f'{request_normal()}; fitting the trials of {self.bag_path}')
         try:
             outcome = fit_bags([self.bag_path], yaml_path, self.p['seed'], self.p['subject_id'])
         except WristFesError as err:
@@ -352,7 +358,8 @@ class Identification(Node):
 def main(args: list[str] | None = None) -> int:
     """Run the identification node; return its exit code (wrist_fes.nodes.runtime)."""
     return run_node(Identification, 'identification', args, safe_exit=Identification.safe_exit,
-                    on_signal=Identification.on_signal, finished=lambda node: node.exit_code)
+                    on_signal=Identification.on_signal, finished=lambda node: node.exit_code,
+                    realtime_priority=SAFETY_PATH_PRIORITY)
 
 
 if __name__ == '__main__':
