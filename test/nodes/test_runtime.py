@@ -10,6 +10,7 @@ import sys
 import pytest
 
 from wrist_fes.nodes.runtime import ExitCode
+from wrist_fes.storage.subject import write_stimulation
 
 pytestmark = pytest.mark.ros
 
@@ -43,6 +44,14 @@ def test_a_refused_start_is_logged_and_exits_2(procs):
     assert 'safe exit' not in proc.output() and 'Traceback' not in proc.output()
 
 
+def _stimulation(tmp_path: Path) -> list[str]:
+    """Return the --params-file arguments of a stimulation-only file (the bridge needs one)."""
+    path = write_stimulation(tmp_path / 'stimulation.yaml', {
+        'stimulation.amplitude_ma': 25.0, 'stimulation.frequency_hz': 50.0,
+        'stimulation.pw_max_us': 350.0})
+    return ['--params-file', str(path)]
+
+
 def _thread_policies(pid: int) -> set[int]:
     return {os.sched_getscheduler(int(tid.name)) for tid in Path(f'/proc/{pid}/task').iterdir()}
 
@@ -50,7 +59,7 @@ def _thread_policies(pid: int) -> set[int]:
 def test_a_safety_path_node_runs_every_thread_at_its_realtime_priority(procs, tmp_path):
     device = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link', str(tmp_path / 'tty')])
     device.wait_for('virtual device ready', 30)
-    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '-p',
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', *_stimulation(tmp_path), '-p',
                                     f'port:={tmp_path / "tty"}'])
     match = bridge.wait_for(r'(real-time scheduling: SCHED_FIFO priority 10 on \d+ thread|'
                             r'real-time scheduling refused)', 30)
@@ -67,7 +76,7 @@ def test_realtime_priority_zero_keeps_normal_scheduling(procs, tmp_path):
     device = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link', str(tmp_path / 'tty'),
                                   '--realtime-priority', '0'])
     device.wait_for('virtual device ready', 30)
-    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '-p',
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', *_stimulation(tmp_path), '-p',
                                     f'port:={tmp_path / "tty"}', '-p', 'realtime_priority:=0'])
     bridge.wait_for(r'normal scheduling \(realtime_priority is 0\)', 30)
     bridge.wait_for('configure: ok', 30)
@@ -76,7 +85,7 @@ def test_realtime_priority_zero_keeps_normal_scheduling(procs, tmp_path):
 
 
 def test_an_out_of_range_realtime_priority_is_a_refused_start(procs, tmp_path):
-    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '-p', f'port:={tmp_path}/tty',
-                                    '-p', 'realtime_priority:=80'])
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', *_stimulation(tmp_path),
+                                    '-p', f'port:={tmp_path}/tty', '-p', 'realtime_priority:=80'])
     assert bridge.wait_exit(30) == ExitCode.BAD_PARAMETER
     assert 'realtime_priority' in bridge.output() and 'Traceback' not in bridge.output()

@@ -8,7 +8,9 @@ the recorder and the identification node as separate processes; runs the
 identification session; fits and tunes; runs the tuning check on the person
 (``wrist-fes check``: small steps, detuned until within bounds, the verified gains
 written into the subject file); starts the controller with the verified subject
-file; commands 30 and 50 deg on ``wrist/reference``; stops every
+file; commands the references the tuner chose on ``wrist/reference``
+(the paper's 30 and 50 deg where the identified range covers them with margin,
+else 40 % and 60 % of the range: :mod:`wrist_fes.control.references`); stops every
 process; writes the report. Any failure turns stimulation off first, names
 the process and the cause, and exits non-zero.
 """
@@ -28,6 +30,7 @@ from typing import Any, List, Optional
 from wrist_fes.cli.graph import executable, Graph, GraphError, isolated_ros_env
 from wrist_fes.errors import WristFesError
 from wrist_fes.link.backend import READY_PATTERN
+from wrist_fes.sim.family import NAMES
 
 STOP_ORDER = ['wiener_pid', 'identification', 'angle_filter', 'recorder', 'stim_bridge',
               'virtual_device']
@@ -42,16 +45,19 @@ class Plan:
     seed: int
     id_trials: int
     id_rest_s: float
-    references: tuple
+    references: tuple  # until the tuner has chosen (see DemoSession.references)
     track_trials: int
     track_s: float
     track_rest_s: float
     calibration_s: float
+    excitation_trials: int = 2
+    excitation_s: float = 6.0
 
     def estimate_s(self) -> float:
         """Return a rough total duration (s) for the progress display."""
         ramp_s = 14.2
         ident = self.id_trials * ramp_s + (self.id_trials - 1) * self.id_rest_s + 15.0
+        ident += self.excitation_trials * (self.excitation_s + 2.0 + self.id_rest_s)
         track = len(self.references) * self.track_trials * (self.track_s + self.track_rest_s)
         check = 30.0  # one round of the tuning check; more if it detunes
         return 25.0 + ident + 30.0 + check + track + 10.0
@@ -69,14 +75,20 @@ def plan_from_args(args: argparse.Namespace) -> Plan:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the demo's options."""
-    parser.add_argument('--subject', choices=('S1', 'S2'), default='S1',
-                        help='virtual subject (default S1)')
+    parser.add_argument('--subject', choices=NAMES, default='S1', metavar='NAME',
+                        help='virtual subject: S1, S2 (calibrated to the paper) or a family '
+                        'member F01 .. F20 (docs/virtual_device.md; default S1)')
     parser.add_argument('--port', help='a real stimulator port instead of the virtual device')
     parser.add_argument('--device', choices=('protocol_v1', 'rehastim2'), default='protocol_v1',
                         help='stimulator: the protocol v1 board (default) or a RehaStim2 '
                              '(ScienceMode2) with a separate IMU')
     parser.add_argument('--imu-port',
                         help='rehastim2 with --port: the IMU port (protocol v1 SAMPLE frames)')
+    parser.add_argument('--stimulation', type=Path,
+                        help="the person's stimulation file (stimulation.amplitude_ma, "
+                        'frequency_hz, pw_max_us; ROS parameter format): required with '
+                        "--port; default for the virtual device: the virtual subject's "
+                        'settings (paper: 25 mA, 50 Hz) with the 350 us ramp ceiling')
     parser.add_argument('--quick', action='store_true',
                         help='fewer trials and shorter rests: the whole run under 5 minutes')
     parser.add_argument('--out', type=Path, help='report folder (default runs/<timestamp>)')
@@ -118,6 +130,11 @@ def _clock(seconds: float) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run the main job; return the exit code."""
+    if args.port is not None and args.stimulation is None:
+        print('wrist-fes demo: error: --port needs --stimulation FILE: the current, pulse '
+              "rate and pulse-width ceiling of this person's stimulation come from their "
+              'file', file=sys.stderr)
+        return 2
     plan = plan_from_args(args)
     out = args.out or Path('runs') / datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
     out = out.resolve()
@@ -128,7 +145,8 @@ def run(args: argparse.Namespace) -> int:
         os.environ[key] = env[key]  # this process's operator node joins the same graph
     graph = Graph(env, out / 'logs')
     print(f'wrist-fes demo: subject {plan.subject}, report in {out}', flush=True)
-    session = DemoSession(plan, out, graph, progress, port=args.port, device=args.device,
+    session = DemoSession(plan, out, graph, progress, port=args.port,
+                          stimulation=args.stimulation, device=args.device,
                           imu_port=args.imu_port)
     try:
         session.execute()
@@ -147,8 +165,8 @@ class DemoSession:
     """The steps of one run, with the state they share."""
 
     def __init__(self, plan: Plan, out: Path, graph: Graph, progress: Progress,
-                 port: Optional[str], device: str = 'protocol_v1',
-                 imu_port: Optional[str] = None) -> None:
+                 port: Optional[str], stimulation: Optional[Path] = None,
+                 device: str = 'protocol_v1', imu_port: Optional[str] = None) -> None:
         self.plan = plan
         self.out = out
         self.graph = graph
@@ -160,10 +178,23 @@ class DemoSession:
         self.events = out / 'device_events.jsonl'
         self.operator: Any = None  # an OperatorThread once the graph is up
         self.subject_yaml = out / f'{plan.subject}.yaml'
+        self.stimulation = stimulation or self._virtual_stimulation()
         self.tracking_window_us: List[int] = []
         self.tune_json: dict = {}
         self.check: Any = None  # the TuningCheck once it ran
+        self.references: tuple = plan.references
+        self.references_text = 'not chosen yet (the run stopped before tuning)'
         self.failed: Optional[str] = None
+
+    def _virtual_stimulation(self) -> Path:
+        """Write the virtual subject's stimulation file (ramps reach the 350 us ceiling)."""
+        from wrist_fes.hardware import PW_HARD_MAX_US
+        from wrist_fes.storage.subject import paper_subject, STIMULATION, write_stimulation
+        values = {**{k: paper_subject(self.plan.subject)[k] for k in STIMULATION},
+                  'stimulation.pw_max_us': PW_HARD_MAX_US}
+        return write_stimulation(self.out / 'stimulation.yaml', values,
+                                 f'virtual subject {self.plan.subject}: the identification '
+                                 'session (ramps to the 350 us ceiling)')
 
     def execute(self) -> None:
         """Run every phase in order."""
@@ -186,7 +217,8 @@ class DemoSession:
                 '--events', str(self.events), '--device', self.device]
                 + (['--imu-link', self.imu_link] if self.device == 'rehastim2' else []))
             self.graph.wait_for('virtual_device', r'virtual device ready', 30)
-        bridge = ['stim_bridge', '--ros-args', '-p', f'port:={self.link}']
+        bridge = ['stim_bridge', '--ros-args', '--params-file', str(self.stimulation), '-p',
+                  f'port:={self.link}']
         if self.device == 'rehastim2':
             bridge += ['-p', 'device:=rehastim2', '-p', f'imu_port:={self.imu_link}']
         self.graph.start('stim_bridge', bridge)
@@ -209,15 +241,18 @@ class DemoSession:
         self.progress.enter(f'identification: {plan.id_trials} ramp trials, '
                             f'{plan.id_rest_s:g} s rest')
         self.graph.start('identification', [
-            'identification', '--ros-args', '-p', f'trials:={plan.id_trials}',
+            'identification', '--ros-args', '--params-file', str(self.stimulation),
+            '-p', f'trials:={plan.id_trials}',
             '-p', f'rest_s:={plan.id_rest_s}', '-p', f'output_dir:={self.out / "identification"}',
             '-p', f'subject_id:={plan.subject}', '-p', 'exit_when_done:=true',
-            '-p', f'seed:={plan.seed}'])
+            '-p', f'seed:={plan.seed}', '-p', f'excitation_trials:={plan.excitation_trials}',
+            '-p', f'excitation_s:={plan.excitation_s}'])
         member = self.graph.members['identification']
         while member.popen.poll() is None:
             self.graph.check_alive(['stim_bridge', 'angle_filter', 'recorder']
                                    + (['virtual_device'] if self.port is None else []))
-            lines = [ln for ln in member.output().splitlines() if 'trial' in ln.lower()]
+            lines = [ln for ln in member.output().splitlines()
+                     if 'trial' in ln.lower() or 'excitation' in ln.lower()]
             self.progress.show(lines[-1].split(']')[-1].strip() if lines else '')
             time.sleep(0.5)
         if member.popen.returncode != 0:
@@ -240,6 +275,10 @@ class DemoSession:
             raise GraphError(f'wrist-fes tune failed ({result.returncode}):\n'
                              f'{result.stderr[-2000:]}')
         self.tune_json = _last_json(result.stdout)
+        if self.tune_json.get('references'):
+            self.references = tuple(float(r) for r in self.tune_json['references'])
+            self.references_text = str(self.tune_json.get('references_text', ''))
+        print(f'references: {self.references_text}', flush=True)
 
     def calibrate_angle(self) -> None:
         """
@@ -292,9 +331,9 @@ class DemoSession:
         # let the graph settle so the first trial does not start in it.
         self._hold(3.0, 'letting the graph settle with the controller running')
         self.tracking_window_us.append(_last_device_time_us(self.events))
-        total = len(plan.references) * plan.track_trials
+        total = len(self.references) * plan.track_trials
         k = 0
-        for reference in plan.references:
+        for reference in self.references:
             for _ in range(plan.track_trials):
                 k += 1
                 self._tracking_trial(reference, k, total)

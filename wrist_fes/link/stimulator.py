@@ -5,7 +5,8 @@ Host-side session with one stimulator over a :class:`SerialLink` (no rclpy).
 
 It configures the device on every (re)connect and leaves it disarmed (retrying a
 lost or refused CONFIGURE ACK, and refusing to arm until one came), turns
-SAMPLE frames into SI readings with jitter-free stamps from the device clock,
+SAMPLE frames into SI readings stamped from the device clock
+(:mod:`wrist_fes.link.device_clock`: jitter-free, never after their reception),
 sanitises every pulse-width command, waits for ACKs, and drops the output
 to 0 us and disarms when no fresh command comes for ``command_timeout_s``.
 """
@@ -18,6 +19,7 @@ from typing import Callable, Optional, Tuple
 from wrist_fes.errors import ConfigError
 from wrist_fes.estimation.imu import ImuReading, ImuScale
 from wrist_fes.link.backend import BackendDiagnostics
+from wrist_fes.link.device_clock import DeviceClock
 from wrist_fes.link.serial_link import SerialLink
 from wrist_fes.protocol.command_guard import check_limit, CommandTimeout, sanitize_pulse_width
 from wrist_fes.protocol.command_guard import SanitizedCommand
@@ -59,6 +61,34 @@ class StimConfig:
 
 
 @dataclass(frozen=True)
+class DeviceSettings:
+    """What the device reports it runs with (its STATUS after the CONFIGURE ACK)."""
+
+    amplitude_ma: float
+    frequency_hz: int
+    pw_limit_us: int
+    watchdog_ms: int
+
+    @classmethod
+    def from_status(cls, status: Status) -> 'DeviceSettings':
+        """Return the settings a STATUS reports (amplitude from uA to mA)."""
+        return cls(amplitude_ma=status.amplitude_ua / 1000.0, frequency_hz=status.frequency_hz,
+                   pw_limit_us=status.pw_limit_us, watchdog_ms=status.watchdog_ms)
+
+    @classmethod
+    def from_configure(cls, message: Configure) -> 'DeviceSettings':
+        """Return the settings a CONFIGURE message asks for."""
+        return cls(amplitude_ma=message.amplitude_ua / 1000.0,
+                   frequency_hz=message.frequency_hz, pw_limit_us=message.pw_limit_us,
+                   watchdog_ms=message.watchdog_ms)
+
+    def text(self) -> str:
+        """Describe the settings with their units."""
+        return (f'{self.amplitude_ma:g} mA, {self.frequency_hz} Hz, pulse-width limit '
+                f'{self.pw_limit_us} us, watchdog {self.watchdog_ms} ms')
+
+
+@dataclass(frozen=True)
 class StampedSample:
     """One IMU sample in SI with its host stamp (s) and the delivered pulse width (us)."""
 
@@ -66,36 +96,6 @@ class StampedSample:
     device_t_us: int
     pw_us: int
     armed: bool
-
-
-class DeviceClock:
-    """Unwrap the u32 microsecond device clock and map it onto host time."""
-
-    def __init__(self) -> None:
-        self._last_raw: Optional[int] = None
-        self._total = 0
-        self._base_host_s: Optional[float] = None
-        self._base_dev_us = 0
-        self._last_stamp = 0.0
-
-    def reset(self) -> None:
-        """Start a new mapping (after a reconnect); stamps stay monotonic."""
-        self._last_raw = None
-        self._base_host_s = None
-
-    def stamp(self, t_us: int, host_now_s: float) -> Tuple[int, float]:
-        """Return (unwrapped device us, host stamp s) for a raw device time."""
-        if self._last_raw is None:
-            self._total = t_us
-        else:
-            self._total += (t_us - self._last_raw) % (1 << 32)
-        self._last_raw = t_us
-        if self._base_host_s is None:
-            self._base_host_s = max(host_now_s, self._last_stamp)
-            self._base_dev_us = self._total
-        stamp = self._base_host_s + (self._total - self._base_dev_us) * 1e-6
-        self._last_stamp = max(stamp, self._last_stamp)
-        return self._total, self._last_stamp
 
 
 class SampleStamper:
@@ -122,7 +122,7 @@ def fault_name(fault: int) -> str:
 
 class Stimulator:
     """
-    One stimulator session over protocol v1 (the backend of the custom STM32 board).
+    One stimulator session.
 
     :param link_factory: builds the SerialLink given (on_packet, on_state).
     :param config: stimulation settings.
@@ -143,10 +143,13 @@ class Stimulator:
         self._clock = clock
         self._wall = wall_clock
         self._timeout = CommandTimeout(config.command_timeout_s)
-        self._stamper = SampleStamper(wall_clock)
+        self._device_clock = DeviceClock()
         self._acks: dict = {}  # acked seq -> (result, receive time s)
         self._ack_cv = threading.Condition()
         self.status: Optional[Status] = None
+        self._statuses = 0  # STATUS frames received
+        self._statuses_at_ack = 0  # ... when the last ACK came (the device sends ACK, STATUS)
+        self.acknowledged: Optional[DeviceSettings] = None  # since the last CONFIGURE ACK
         self.device_state = State.DISARMED
         self.samples = 0
         self.configured = False  # CONFIGURE acknowledged since the last connect
@@ -166,9 +169,9 @@ class Stimulator:
     def describe(self) -> str:
         """Return the start-up log line."""
         c = self.config
-        return (f'protocol v1 on {self.link.port}: limit {c.pw_limit_us:g} us, '
-                f'{c.amplitude_ma:g} mA, {c.frequency_hz:g} Hz, watchdog {c.watchdog_ms} ms, '
-                f'command timeout {c.command_timeout_s} s')
+        return (f'protocol v1 on {self.link.port}: from the subject file {c.amplitude_ma:g} mA, '
+                f'{c.frequency_hz:g} Hz, limit {c.pw_limit_us:g} us; watchdog '
+                f'{c.watchdog_ms} ms, command timeout {c.command_timeout_s} s')
 
     def diagnostics(self) -> BackendDiagnostics:
         """Return the link status: ERROR while down or faulted, WARN on bad/lost frames."""
@@ -180,6 +183,11 @@ class Stimulator:
             level = 'ERROR'
         elif stats.decoder.bad or stats.decoder.lost:
             level = 'WARN'
+        ack = self.acknowledged
+        settings = ({'configured': False} if ack is None else {
+            'configured': True, 'device_amplitude_ma': f'{ack.amplitude_ma:g}',
+            'device_frequency_hz': ack.frequency_hz, 'device_pw_limit_us': ack.pw_limit_us,
+            'device_watchdog_ms': ack.watchdog_ms})
         values = {
             'link': 'up' if stats.connected else 'down', 'port': self.link.port,
             'state': State(self.device_state).name, 'fault': fault,
@@ -187,7 +195,7 @@ class Stimulator:
             'frames_lost': stats.decoder.lost, 'tx_frames': stats.tx_frames,
             'tx_errors': stats.tx_errors, 'connects': stats.connects,
             'disconnects': stats.disconnects, 'pw_limit_us': self.config.pw_limit_us,
-            'last_error': stats.last_error,
+            **settings, 'last_error': stats.last_error,
         }
         message = 'link up' if stats.connected else f'link down: {stats.last_error}'
         return BackendDiagnostics(level, message, values)
@@ -278,10 +286,16 @@ class Stimulator:
         elif isinstance(message, Ack):
             with self._ack_cv:
                 self._acks[message.acked_seq] = (message.result, self._clock())
+                self._statuses_at_ack = self._statuses
                 self._ack_cv.notify_all()
 
     def _handle_sample(self, sample: Sample) -> None:
-        reading, dev_us = self._stamper.reading(sample, self.status)
+        status = self.status
+        scale = (ImuScale(status.accel_fs_g, status.gyro_fs_dps) if status is not None
+                 else ImuScale())
+        dev_us, stamp = self._device_clock.stamp(sample.t_us, self._wall())
+        reading = ImuReading(t_s=stamp, accel=scale.accel_to_si((sample.ax, sample.ay, sample.az)),
+                             gyro=scale.gyro_to_si((sample.gx, sample.gy, sample.gz)))
         self.device_state = State(sample.state) if sample.state in (0, 1) else State.DISARMED
         self.samples += 1
         self._on_sample(StampedSample(reading=reading, device_t_us=dev_us, pw_us=sample.pw_us,
@@ -289,12 +303,16 @@ class Stimulator:
 
     def _handle_status(self, status: Status) -> None:
         previous = self.status
-        self.status = status
+        with self._ack_cv:
+            self.status = status
+            self._statuses += 1
+            self._ack_cv.notify_all()
         self.device_state = State(status.state) if status.state in (0, 1) else State.DISARMED
         if previous is None or previous.fault != status.fault:
             if status.fault != Fault.NONE:
-                self._on_event('ERROR', f'device fault {fault_name(status.fault)}: output is 0 '
-                                        'and disarmed')
+                name = Fault(status.fault).name if status.fault in Fault._value2member_map_ \
+                    else str(status.fault)
+                self._on_event('ERROR', f'device fault {name}: output is 0 and disarmed')
         if status.protocol_version != 1 and (previous is None or
                                              previous.protocol_version != status.protocol_version):
             self._on_event('ERROR', f'device speaks protocol v{status.protocol_version}, '
@@ -302,14 +320,37 @@ class Stimulator:
 
     def _handle_link_state(self, connected: bool, reason: str) -> None:
         self.configured = False
+        self.acknowledged = None
         if connected:
-            self._stamper.clock.reset()
+            self._device_clock.reset()
             self._on_event('INFO', f'link up: {reason}; configuring, staying disarmed')
             threading.Thread(target=self.configure, daemon=True).start()
         else:
             self.device_state = State.DISARMED
             self._timeout.clear()
             self._on_event('INFO' if self._closing else 'ERROR', f'link down: {reason}')
+
+    def _check_reported(self, sent: DeviceSettings) -> Tuple[bool, str]:
+        """
+        Wait for the STATUS that follows the CONFIGURE ACK; compare it with what was sent.
+
+        :returns: (True, 'configure: ok; the device acknowledged ...') if the device
+            reports exactly the settings sent, else (False, why).
+        """
+        with self._ack_cv:
+            baseline = self._statuses_at_ack
+            got = self._ack_cv.wait_for(lambda: self._statuses > baseline,
+                                        timeout=self.config.ack_timeout_s)
+            status = self.status
+        if not got or status is None:
+            return False, (f'configure: acknowledged, but no STATUS within '
+                           f'{self.config.ack_timeout_s} s to confirm the settings')
+        reported = DeviceSettings.from_status(status)
+        if reported != sent:
+            return False, (f'configure: the device reports {reported.text()}, not the '
+                           f'{sent.text()} sent: arming stays refused')
+        self.acknowledged = reported
+        return True, f'configure: ok; the device acknowledged {reported.text()}'
 
     def configure(self, attempts: int = CONFIGURE_ATTEMPTS) -> bool:
         """
@@ -328,7 +369,10 @@ class Stimulator:
             ok, text = self._command_with_ack(Arm(False), 'disarm after connect')
             if not ok:
                 self._on_event('WARN', text)
-            ok, text = self._command_with_ack(self.config.configure_message(), 'configure')
+            message = self.config.configure_message()
+            ok, text = self._command_with_ack(message, 'configure')
+            if ok:
+                ok, text = self._check_reported(DeviceSettings.from_configure(message))
             if ok:
                 self.configured = True
                 self._on_event('INFO', text)

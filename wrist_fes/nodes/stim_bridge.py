@@ -11,7 +11,6 @@ either), forwards each command once as it arrives, and refuses commands while
 more than one node publishes ``stim/pulse_width``.
 """
 
-from dataclasses import replace
 import sys
 import time
 
@@ -23,10 +22,9 @@ from wrist_fes.estimation.imu import accel_variance_si, gyro_variance_si
 from wrist_fes.link.backend import BackendSettings, DEVICES, open_backend
 from wrist_fes.link.stimulator import StampedSample
 from wrist_fes.nodes import conversions, topics
-from wrist_fes.nodes.params import declare, ParamSpec
+from wrist_fes.nodes.params import declare, ParamSpec, refuse_given
 from wrist_fes.nodes.runtime import run_node, SAFETY_PATH_PRIORITY
-from wrist_fes.protocol.v1 import PW_HARD_LIMIT_US
-from wrist_fes.storage.subject import SCHEMA_BY_NAME
+from wrist_fes.storage.subject import SCHEMA_BY_NAME, STIMULATION
 
 DEFAULT_PORT = '/tmp/wrist_fes/ttyVFES0'
 PARAMETERS = (
@@ -44,16 +42,16 @@ PARAMETERS = (
     ParamSpec('channel', 'int', 1, 8, '', 'rehastim2 only: stimulation channel on the '
               'wrist flexors', default=1),
     ParamSpec('frame_id', 'str', doc='frame_id of imu/data_raw', default='imu_link'),
-    ParamSpec('amplitude_ma', 'float', 1.0, 65.0, 'mA', 'constant current amplitude',
-              default=25.0),
-    ParamSpec('frequency_hz', 'float', 1.0, 100.0, 'Hz', 'pulse rate', default=50.0),
-    ParamSpec('pw_limit_us', 'float', 0.0, PW_HARD_LIMIT_US, 'us', 'device pulse-width limit',
-              default=350.0, low_open=True),
-    replace(SCHEMA_BY_NAME['stimulation.pw_max_us'], default=350.0),
+    # The current, the pulse rate and the pulse-width ceiling: from the subject file only.
+    *(SCHEMA_BY_NAME[name] for name in STIMULATION),
     ParamSpec('watchdog_ms', 'int', 20, 1000, 'ms', 'device watchdog', default=100),
     ParamSpec('command_timeout_s', 'float', 0.02, 1.0, 's',
               'no command for this long while armed: 0 us and disarm', default=0.1),
 )
+# Former bridge parameters: each would be a second source for a subject-file setting.
+RETIRED = {'amplitude_ma': 'stimulation.amplitude_ma',
+           'frequency_hz': 'stimulation.frequency_hz',
+           'pw_limit_us': 'stimulation.pw_max_us'}
 
 
 class StimBridge(Node):
@@ -61,14 +59,14 @@ class StimBridge(Node):
 
     def __init__(self) -> None:
         super().__init__('stim_bridge')
+        refuse_given(self, RETIRED)
         p = declare(self, PARAMETERS)
         settings = BackendSettings(
             device=p.text('device'), port=p.text('port'), baud=p.integer('baud'),
             imu_port=p.text('imu_port'), imu_baud=p.integer('imu_baud'),
-            channel=p.integer('channel'), amplitude_ma=p.number('amplitude_ma'),
-            frequency_hz=p.number('frequency_hz'),
-            pw_limit_us=min(p.number('pw_limit_us'), p.number('stimulation.pw_max_us')),
-            watchdog_ms=p.integer('watchdog_ms'),
+            channel=p.integer('channel'), amplitude_ma=p.number('stimulation.amplitude_ma'),
+            frequency_hz=p.number('stimulation.frequency_hz'),
+            pw_limit_us=p.number('stimulation.pw_max_us'), watchdog_ms=p.integer('watchdog_ms'),
             command_timeout_s=p.number('command_timeout_s'))
         self._frame_id = p.text('frame_id')
         self._accel_var = accel_variance_si()
@@ -94,7 +92,8 @@ class StimBridge(Node):
         self.create_timer(0.5, self._publish_armed)
         self.create_timer(1.0, self._publish_diagnostics)
         self.stim.start()
-        self.get_logger().info(f'stim_bridge: {self.stim.describe()}; disarmed until stim/arm')
+        self.get_logger().info(f'stim_bridge: {self.stim.describe()}; disarmed until stim/arm '
+                               'and until the device acknowledged these settings')
 
     def shutdown(self) -> None:
         """Command 0 us and disarm first, then close the link."""

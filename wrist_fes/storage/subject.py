@@ -45,10 +45,10 @@ SCHEMA: Tuple[Key, ...] = (
     Key('model.sigmoid_x0', 'float', -1e9, 1e9, 'linear-block units',
         'sigmoid centre x0 (Eq. 2)'),
     Key('stimulation.pw_max_us', 'float', 1.0, 350.0, 'us', 'pulse-width ceiling'),
-    Key('stimulation.amplitude_ma', 'float', 1.0, 50.0, 'mA', 'constant current amplitude',
-        required=False, default=25.0),
-    Key('stimulation.frequency_hz', 'float', 1.0, 100.0, 'Hz', 'pulse rate',
-        required=False, default=50.0),
+    Key('stimulation.amplitude_ma', 'float', 1.0, 50.0, 'mA',
+        'constant current amplitude (the stimulator is configured with it)'),
+    Key('stimulation.frequency_hz', 'float', 1.0, 100.0, 'Hz',
+        'pulse rate (the stimulator is configured with it)'),
     Key('safety.angle_max_deg', 'float', 5.0, 90.0, 'deg',
         'flexion above this stops stimulation'),
     Key('safety.feedback_timeout_s', 'float', 0.02, 1.0, 's',
@@ -87,9 +87,30 @@ SCHEMA: Tuple[Key, ...] = (
     Key('oscillation.gain_factor', 'float', 0.1, 0.9, '-',
         'first event: every PID gain times this; a later event stops stimulation',
         required=False, default=0.5),
+    # the step dynamics from the excitation block (all or none; absent without the block):
+    # (wrist_fes.model.dynamics): delay, activation rising/falling, limb second order
+    Key('dynamics.delay_s', 'float', 0.0, 0.5, 's',
+        'delay from the stim/pulse_width command to the first response on wrist/angle',
+        required=False),
+    Key('dynamics.activation_tau_s', 'float', 0.005, 5.0, 's',
+        'muscle activation time constant while it rises', required=False),
+    Key('dynamics.deactivation_tau_s', 'float', 0.005, 5.0, 's',
+        'muscle activation time constant while it falls', required=False),
+    Key('dynamics.natural_frequency_rad_s', 'float', 0.5, 100.0, 'rad/s',
+        'limb second order: natural frequency wn', required=False),
+    Key('dynamics.damping_ratio', 'float', 0.05, 5.0, '-',
+        'limb second order: damping ratio zeta (< 1: under-damped)', required=False),
+    Key('dynamics.gain', 'float', 0.2, 5.0, '-',
+        'static gain of the steps relative to the ramp model (1: the same)', required=False),
+    Key('dynamics.fit_percent', 'float', -1000.0, 100.0, '%',
+        'held-out % best fit (Eq. 3) of the dynamics on the excitation trials',
+        required=False),
 )
 SCHEMA = tuple(replace(k, live=True) if k.name in LIVE else k for k in SCHEMA)
 SCHEMA_BY_NAME: Dict[str, Key] = by_name(SCHEMA)
+DYNAMICS_KEYS = tuple(k.name for k in SCHEMA if k.name.startswith('dynamics.'))
+STIMULATION = ('stimulation.amplitude_ma', 'stimulation.frequency_hz', 'stimulation.pw_max_us')
+"""The stimulation settings: the stimulator is configured from the subject file only."""
 
 
 REPORT_SECTIONS = ('fit', 'check')  # free-form reports in the file, not read by the nodes
@@ -129,13 +150,24 @@ def check_value(key: Key, value: Any, where: str = 'subject') -> Any:
     return key.check(value, where)
 
 
+def _may_be_absent(name: str) -> bool:
+    """Return True for an optional key without a default (absent stays absent)."""
+    spec = SCHEMA_BY_NAME.get(name)
+    return spec is not None and not spec.required and spec.default is None
+
+
 def validate(flat: Mapping[str, Any], where: str = 'subject') -> Dict[str, Any]:
     """
     Validate flat dotted keys against :data:`SCHEMA`; fill optional defaults.
 
+    An optional key without a default (``dynamics.*``) stays absent when it is absent
+    (or None).
+
     :raises ConfigError: for the first missing, mistyped or out-of-range key.
     """
-    out = check_all(SCHEMA, flat, where)
+    given = {k: v for k, v in flat.items() if not (v is None and _may_be_absent(k))}
+    out = {k: v for k, v in check_all(SCHEMA, given, where).items()
+           if not (v is None and _may_be_absent(k))}
     _check_consistency(out, where)
     return out
 
@@ -152,6 +184,11 @@ def _check_consistency(values: Mapping[str, Any], where: str) -> None:
     if offset > 0.0 and values['control.feedforward']:
         raise ConfigError(f'{where}: control.offset_us={offset} needs control.feedforward '
                           'false: the static inverse already covers the dead zone')
+    present = [name for name in DYNAMICS_KEYS if name in values]
+    if present and len(present) != len(DYNAMICS_KEYS):
+        missing = [name for name in DYNAMICS_KEYS if name not in values]
+        raise ConfigError(f'{where}: {", ".join(present)} given without {", ".join(missing)}: '
+                          'the dynamics.* keys come together (from the excitation block)')
     angle_max, ceiling = values['safety.angle_max_deg'], values['model.sigmoid_a_deg']
     if angle_max > ceiling + 30.0:
         raise ConfigError(f'{where}: safety.angle_max_deg={angle_max} is far above the model '
@@ -216,6 +253,8 @@ def subject_yaml_text(values: Mapping[str, Any], report: Optional[Mapping[str, A
     lines += ['/**:', '  ros__parameters:']
     section = None
     for key in SCHEMA:
+        if key.name not in checked:
+            continue
         group, leaf = key.name.split('.', 1)
         if group != section:
             lines.append(f'    {group}:')
@@ -234,6 +273,28 @@ def write_subject(path: Union[str, Path], values: Mapping[str, Any],
     """Validate and write a subject file; return its path."""
     path = Path(path)
     path.write_text(subject_yaml_text(values, report, header), encoding='utf-8')
+    return path
+
+
+def write_stimulation(path: Union[str, Path], values: Mapping[str, Any],
+                      header: str = '') -> Path:
+    """
+    Write a params file holding only the stimulation section; return its path.
+
+    For the bridge (and the identification session) before a person has a subject
+    file: ``values`` are the :data:`STIMULATION` keys, validated against the schema.
+
+    :raises ConfigError: if a key is missing or out of range.
+    """
+    checked = check_all([SCHEMA_BY_NAME[n] for n in STIMULATION], values, 'stimulation file')
+    lines = [f'# {line}'.rstrip() for line in header.splitlines()]
+    lines += ['/**:', '  ros__parameters:', '    stimulation:']
+    for name in STIMULATION:
+        key = SCHEMA_BY_NAME[name]
+        lines.append(f'      {name.split(".", 1)[1]}: {_yaml_scalar(checked[name])}  '
+                     f'# {key.unit}; {key.doc}')
+    path = Path(path)
+    path.write_text('\n'.join(lines) + '\n', encoding='utf-8')
     return path
 
 
