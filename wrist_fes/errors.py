@@ -53,3 +53,7 @@ class BagError(WristFesError):
 
 class ControlError(WristFesError, ValueError):
     """A controller is stepped with an invalid time step or a non-finite input."""
+
+
+class ProfileError(ConfigError):
+    """A reference profile is malformed: refused before anything moves."""
