@@ -11,7 +11,7 @@ import pytest
 from wrist_fes.errors import ConfigError
 from wrist_fes.identification.characteristics import ramp_characteristics, summarize
 from wrist_fes.identification.ramp import run_ramp_trials
-from wrist_fes.sim.physiology import SUBJECTS, VirtualWrist
+from wrist_fes.sim.physiology import FATIGUE, SUBJECTS, VirtualWrist, with_fatigue
 
 # PAPER_NOTES.md, Table 1 (mean of ten ramp trials)
 TABLE_1 = {
@@ -169,3 +169,62 @@ def test_profile_rejects_impossible_parameters(change):
 def test_resting_angle_is_near_horizontal():
     for profile in SUBJECTS.values():
         assert abs(VirtualWrist(profile).rest_angle_deg) < 10.0
+
+
+# --------------------------------------------------------------------------- fatigue presets
+
+def _hold(wrist, reference_deg, seconds, kp=1.5, ki=6.0, offset_us=130.0):
+    """Hold ``reference_deg`` by a PI plus offset on the true angle; return the pulse widths."""
+    integral, pws = 0.0, []
+    for _ in range(int(round(seconds / 0.02))):
+        error = reference_deg - wrist.angle_deg
+        pw = offset_us + kp * error + integral
+        if 0.0 < pw < 350.0:
+            integral += ki * error * 0.02
+        pw = min(max(pw, 0.0), 350.0)
+        wrist.step(pw, 0.02)
+        pws.append(pw)
+    return np.array(pws)
+
+
+def test_with_fatigue_replaces_only_the_three_fatigue_fields():
+    base = SUBJECTS['S1']
+    tired = with_fatigue(base, 'session')
+    assert (tired.fitness_min, tired.fatigue_time_s, tired.recovery_time_s) == (0.3, 70.0, 150.0)
+    assert dataclasses.replace(tired, fitness_min=base.fitness_min,
+                               fatigue_time_s=base.fatigue_time_s,
+                               recovery_time_s=base.recovery_time_s) == base
+    assert with_fatigue(base, 'mild') is base
+    with pytest.raises(ConfigError, match='unknown: allowed mild, session'):
+        with_fatigue(base, 'heavy')
+    assert set(FATIGUE) == {'mild', 'session'}
+
+
+@pytest.mark.parametrize('code', ['S1', 'S2'])
+def test_session_fatigue_a_35_deg_hold_loses_about_40_percent_in_120_s(code):
+    wrist = VirtualWrist(with_fatigue(SUBJECTS[code], 'session'), seed=0)
+    pws = _hold(wrist, 35.0, 120.0)
+    assert 0.33 <= 1.0 - wrist.fitness <= 0.47, f'fitness {wrist.fitness:.3f} after 120 s'
+    assert abs(wrist.angle_deg - 35.0) < 1.5  # still reachable
+    assert pws[-50:].mean() > pws[500:550].mean() + 15.0  # the pulse width climbs
+    later = _hold(wrist, 35.0, 100.0)  # the integral restarts from 0: it climbs again
+    assert later[-500:].min() == 350.0  # unreachable by 220 s: saturated
+    assert wrist.angle_deg < 34.0
+
+
+def test_session_fatigue_a_10_minute_session_loses_30_to_50_percent_and_recovers():
+    wrist = VirtualWrist(with_fatigue(SUBJECTS['S1'], 'session'), seed=0)
+    trials = run_ramp_trials(wrist, trials=5, rest_s=10.0)
+    assert len(trials) == 5
+    for k in range(20):  # tasks: a 20 s hold at 30 deg or three 40 deg moves, 5 s rest each
+        if k % 2:
+            _hold(wrist, 30.0, 20.0)
+        else:
+            for _ in range(3):
+                _hold(wrist, 40.0, 2.0)
+                _run(wrist, 0.0, 1.0)
+        _run(wrist, 0.0, 5.0)
+    assert 0.30 <= 1.0 - wrist.fitness <= 0.50, f'fitness {wrist.fitness:.3f} at the end'
+    deficit = 1.0 - wrist.fitness
+    _run(wrist, 0.0, 150.0)
+    assert 1.0 - wrist.fitness == pytest.approx(deficit * math.exp(-1.0), rel=0.05)

@@ -23,8 +23,9 @@ from typing import Optional, Sequence
 
 from wrist_fes.errors import ConfigError, WristFesError
 from wrist_fes.sim.device_model import VirtualStimulator
-from wrist_fes.sim.physiology import SUBJECTS
+from wrist_fes.sim.physiology import FATIGUE, SUBJECTS, with_fatigue
 from wrist_fes.sim.pty_device import DEFAULT_LINK, EventLog, LineNoise, PtyPort, READY
+from wrist_fes.sim.rig import VirtualRig
 
 
 TICK_S = 0.01
@@ -35,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--subject', default='S1', choices=sorted(SUBJECTS),
                         help='virtual subject (default S1)')
     parser.add_argument('--seed', type=int, default=0, help='seed of the person and the IMU')
+    parser.add_argument('--fatigue', default='mild', choices=sorted(FATIGUE),
+                        help="fatigue preset: mild (the subject's own) or session (a "
+                             '10-minute session loses 30-50 %% of capacity)')
     parser.add_argument('--link', default=DEFAULT_LINK,
                         help=f'symlink to the pty slave (default {DEFAULT_LINK})')
     parser.add_argument('--events', default=None,
@@ -151,8 +155,10 @@ def run(args: argparse.Namespace) -> int:
     log = EventLog(handle)
     flags = _Flags()
     _install_signals(flags)
+    rig = VirtualRig(profile=with_fatigue(SUBJECTS[args.subject], args.fatigue),
+                     seed=args.seed)
     device = VirtualStimulator(args.subject, args.seed, on_event=log,
-                               start_us=args.clock_start_us)
+                               start_us=args.clock_start_us, rig=rig)
     port = PtyPort(Path(args.link))
     try:
         port.publish()

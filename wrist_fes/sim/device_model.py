@@ -288,7 +288,7 @@ class VirtualStimulator:
         self._send(Sample(t_us=self._t % U32, ax=ax, ay=ay, az=az, gx=gx, gy=gy, gz=gz,
                           pw_us=self._delivered_pw, state=int(self._state)))
         self._emit('sample', self._t, seq=seq, true_angle_deg=self.rig.true_angle_deg,
-                   pw_us=self._delivered_pw)
+                   pw_us=self._delivered_pw, fitness=self.rig.wrist.fitness)
         self._next_sample += SAMPLE_PERIOD_US
 
     def _run_person_to(self, t_us: int) -> None:

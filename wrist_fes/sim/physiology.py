@@ -33,7 +33,7 @@ Everything is deterministic under the seed.
 """
 
 from collections import deque
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 import math
 from typing import Dict
 
@@ -140,6 +140,28 @@ SUBJECTS: Dict[str, SubjectProfile] = {
         fatigue_time_s=140.0, recovery_time_s=120.0, tremor_deg=0.07, tremor_hz=10.5,
         drift_nm=0.003, **_COMMON),
 }
+
+# Fatigue presets (Riener fitness: fitness_min, fatigue_time_s, recovery_time_s). 'mild'
+# keeps each subject's own values (ten ramps lose a few degrees). 'session' makes a
+# 10-minute session honest: a 35 deg hold loses ~40 % of capacity in 120 s and
+# becomes unreachable near 180 s, and a session of identification plus 20 tasks ends
+# 30-40 % down, recovering at rest with T_rec = 150 s (docs/virtual_device.md).
+FATIGUE: Dict[str, Dict[str, float]] = {
+    'mild': {},
+    'session': {'fitness_min': 0.3, 'fatigue_time_s': 70.0, 'recovery_time_s': 150.0},
+}
+
+
+def with_fatigue(profile: SubjectProfile, preset: str) -> SubjectProfile:
+    """
+    Return ``profile`` with the fatigue parameters of ``preset`` (see :data:`FATIGUE`).
+
+    :raises ConfigError: for an unknown preset.
+    """
+    if preset not in FATIGUE:
+        raise ConfigError(f'fatigue preset {preset!r} is unknown: allowed '
+                          + ', '.join(FATIGUE))
+    return replace(profile, **FATIGUE[preset]) if FATIGUE[preset] else profile
 
 
 def _softplus(x: float) -> float:
