@@ -596,10 +596,45 @@ class CheckedProfile:
 
     def section_at(self, t_s: float) -> Section | None:
         """Return the section holding time ``t_s`` (s), None past the end."""
-        for section in self.profile.sections():
+        for section in self._sections:
             if section.start_s <= t_s < section.end_s:
                 return section
         return None
+
+    def __post_init__(self) -> None:
+        """Cache the sections (one list walked per published sample)."""
+        object.__setattr__(self, '_sections', self.profile.sections())
+
+    def lookahead(self, t_s: float, samples: int) -> 'Lookahead':
+        """
+        Return the next ``samples`` references from ``t_s`` on (one per period, clamped,
+        the last value held past the end) and the repetition ``t_s`` falls in.
+        """
+        times = t_s + np.arange(max(1, int(samples))) * self.period_s
+        values = tuple(float(v) for v in self.values(times))
+        section = self.section_at(t_s)
+        if section is None or section.repetition is None:
+            return Lookahead(values)
+        index = int(round((t_s - section.start_s) / self.period_s))
+        length = max(2, int(round(section.duration_s / self.period_s)))
+        return Lookahead(values, section.task_key, section.repetition, min(index, length - 1),
+                         length)
+
+
+@dataclass(frozen=True, slots=True)
+class Lookahead:
+    """
+    The references ahead of one time (deg, one per period) and its repetition.
+
+    ``task_key``/``repetition`` name the repetition of a repeated task ('' and 0
+    outside one), ``index`` is the sample within it and ``samples`` its length.
+    """
+
+    values_deg: tuple[float, ...]
+    task_key: str = ''
+    repetition: int = 0
+    index: int = 0
+    samples: int = 0
 
 
 def check_profile(profile: Profile, angle_max_deg: float,

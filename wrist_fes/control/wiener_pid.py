@@ -169,21 +169,23 @@ class ControlStep:
     reason: str = ''
 
 
-def scalar_inverse(sigmoid: Sigmoid, margin_deg: float) -> Callable[[float], float]:
+def scalar_inverse(sigmoid: Sigmoid, margin_deg: float,
+                   capacity: Callable[[], float] = lambda: 1.0) -> Callable[[float], float]:
     """
     Return a fast float-only version of :meth:`Sigmoid.inverse` (same clamp, same formula).
 
     The control loop and the tuner call the inverse every sample; numpy's scalar
-    overhead would dominate. The test suite checks both agree.
+    overhead would dominate. The test suite checks both agree. ``capacity()`` scales
+    the ceiling a (the fatigue estimate, 1: the identified muscle), read at each call.
 
     :raises ModelError: if ``margin_deg`` is outside (0, a / 2) deg.
     """
     sigmoid.inverse(sigmoid.a_deg / 2.0, margin_deg)  # validates the margin
-    a, b, x0 = sigmoid.a_deg, sigmoid.b, sigmoid.x0
-    low, high = margin_deg, a - margin_deg
+    a0, b, x0 = sigmoid.a_deg, sigmoid.b, sigmoid.x0
 
     def inverse(y_deg: float) -> float:
-        y = min(max(y_deg, low), high)
+        a = a0 * capacity()
+        y = min(max(y_deg, margin_deg), a - margin_deg)
         return x0 + b * math.log(y / (a - y))
     return inverse
 
@@ -249,6 +251,7 @@ class WienerPid:
         self._pid = self._make_pid(config)
         self._inverse = self._make_inverse(config)
         self._ff_cache = (math.nan, 0.0)
+        self._capacity = 1.0
         self.reset()
 
     def _make_pid(self, config: WienerPidConfig) -> Pid:
@@ -262,12 +265,32 @@ class WienerPid:
     def _make_inverse(self, config: WienerPidConfig) -> Callable[[float], float]:
         if config.mode == 'plain':
             return float
-        return scalar_inverse(self._model.sigmoid, config.margin_deg)
+        return scalar_inverse(self._model.sigmoid, config.margin_deg, lambda: self._capacity)
 
     @property
     def config(self) -> WienerPidConfig:
         """Return the current configuration."""
         return self._config
+
+    @property
+    def capacity(self) -> float:
+        """Return the capacity the inverse uses (1: the identified muscle)."""
+        return self._capacity
+
+    def set_capacity(self, capacity: float) -> None:
+        """
+        Scale the model's muscle by ``capacity`` (the fatigue estimate, 0.2 to 1.5).
+
+        In wiener mode the sigmoid inverse uses the ceiling ``capacity * a`` (a
+        weaker muscle: the same angle is further up its curve); in plain mode the
+        PID's error is divided by ``capacity`` (its gain grows as the muscle fades).
+
+        :raises ConfigError: outside 0.2 to 1.5.
+        """
+        if isinstance(capacity, bool) or not isinstance(capacity, (int, float)) \
+                or not (math.isfinite(capacity) and 0.2 <= capacity <= 1.5):
+            raise ConfigError(f'capacity={capacity!r} is out of range: allowed 0.2 to 1.5')
+        self._capacity = float(capacity)
 
     @property
     def last_output_us(self) -> float:
@@ -331,13 +354,19 @@ class WienerPid:
             self._ff_cache = (reference_deg, cached_ff)
         return cached_ff
 
-    def update(self, reference_deg: float, measured_deg: float, dt_s: float) -> ControlStep:
+    def update(self, reference_deg: float, measured_deg: float, dt_s: float, *,
+               feedforward_us: Optional[float] = None,
+               ceiling_us: Optional[float] = None) -> ControlStep:
         """
         Advance one control period and return the step (output in [0, pw_max] us).
 
         :param reference_deg: desired angle y_d (deg); clamped to [0, angle_max].
         :param measured_deg: measured angle y (deg).
         :param dt_s: time since the previous step (s), > 0 (0.02 at 50 Hz).
+        :param feedforward_us: a feedforward from outside (us, e.g. the model inverse
+            along a known profile plus a learned correction) in place of the
+            configured one (static inverse or offset); None: the configured one.
+        :param ceiling_us: a lower output ceiling for this step (us, e.g. a ramp-down).
         :returns: the step; a non-finite input gives a 0 us step with a reason.
         :raises ControlError: if dt_s is not a finite number > 0.
         """
@@ -352,10 +381,19 @@ class WienerPid:
                              'deg is not finite')
         cfg = self._config
         reference = self.clamp_reference(reference_deg)
-        x_ref = self._inverse(reference)
-        x_meas = self._inverse(measured_deg)
+        if cfg.mode == 'plain' and self._capacity != 1.0:
+            x_ref, x_meas = reference / self._capacity, measured_deg / self._capacity
+        else:
+            x_ref, x_meas = self._inverse(reference), self._inverse(measured_deg)
         ff = self._feedforward(reference)
+        if feedforward_us is not None:
+            if not math.isfinite(feedforward_us):
+                return self.hold(reference_deg, measured_deg, f'feedforward {feedforward_us!r} '
+                                 'us is not finite')
+            ff = min(max(float(feedforward_us), 0.0), cfg.pw_max_us)
         low, high = 0.0, cfg.pw_max_us
+        if ceiling_us is not None:
+            high = min(high, max(0.0, ceiling_us)) if math.isfinite(ceiling_us) else 0.0
         if cfg.slew_us_per_s > 0.0:  # rises only: stimulation may always drop at once
             high = min(high, self._last_output + cfg.slew_us_per_s * dt_s)
         to_v = self._map.forward
