@@ -158,6 +158,7 @@ class Run:
     capacity: List[float] = field(default_factory=list)
     fitness: List[float] = field(default_factory=list)
     state: List[str] = field(default_factory=list)
+    reachable: List[float] = field(default_factory=list)
     messages: List[Tuple[float, str, str]] = field(default_factory=list)
     disarmed_at: Optional[float] = None
 
@@ -178,10 +179,13 @@ def session_controller(values: dict, law: Law, settings: SessionSettings) -> Ses
 
 def run_profile(person: Person, checked: CheckedProfile, controller: object,
                 run: Optional[Run] = None, t0: float = 0.0,
-                stop_on_disarm: bool = True) -> Run:
+                stop_on_disarm: bool = True, reach_us: Optional[float] = None) -> Run:
     """
     Play ``checked`` on ``person`` through ``controller`` (a :class:`SessionController`
     or a :class:`WienerPid`); return the record (times from ``t0``).
+
+    With ``reach_us`` the record holds, per period, the angle the person's muscle could
+    hold at that pulse width (the simulator's truth, minus the resting angle).
     """
     run = run if run is not None else Run()
     n = int(round(checked.duration_s / DT))
@@ -211,6 +215,8 @@ def run_profile(person: Person, checked: CheckedProfile, controller: object,
         run.pw.append(pw)
         run.fitness.append(person.fitness)
         run.angle.append(person.true_angle_deg)
+        if reach_us is not None and k % 10 == 0:
+            run.reachable.append(person.rig.wrist.static_angle_deg(reach_us) - person.rest_deg)
         person.period(pw)
         if stop_on_disarm and run.disarmed_at is not None:
             break

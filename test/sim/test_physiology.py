@@ -228,3 +228,14 @@ def test_session_fatigue_a_10_minute_session_loses_30_to_50_percent_and_recovers
     deficit = 1.0 - wrist.fitness
     _run(wrist, 0.0, 150.0)
     assert 1.0 - wrist.fitness == pytest.approx(deficit * math.exp(-1.0), rel=0.05)
+
+
+def test_static_angle_is_where_a_constant_pulse_width_settles_and_falls_with_fatigue():
+    wrist = VirtualWrist(_quiet('S1'), seed=0)
+    assert wrist.static_angle_deg(0.0) == pytest.approx(wrist.rest_angle_deg, abs=0.01)
+    angles = _run(wrist, 220.0, 3.0)  # the burst's gain is drawn when stimulation starts
+    assert angles[-1] == pytest.approx(wrist.static_angle_deg(220.0), abs=0.2)
+    tired = VirtualWrist(with_fatigue(_quiet('S1'), 'session'), seed=0)
+    fresh_top = tired.static_angle_deg(277.0)
+    _run(tired, 300.0, 60.0)
+    assert tired.static_angle_deg(277.0) < fresh_top - 10.0

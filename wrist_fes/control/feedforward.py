@@ -13,7 +13,13 @@ inverse along a reference known ``n`` samples ahead (the preview r[k + j]) is:
     v[k]   = (x_d[n] - sum_i f_i x_d[n - i]) / sum_j b_j,   n = nk + lead
     u[k]   = clamp(P^-1(v[k]), 0, pw_max)                                   (us)
 
-so the command at k is what makes the model reach r[k + n] at k + n: the static
+written as a static part ``x_d[n] (1 - sum f)`` and a dynamic part
+``sum f_i (x_d[n] - x_d[n - i])``; the dynamic part uses the references clamped to at
+least ``floor_deg`` (3 deg): near rest the sigmoid inverse is a logarithm whose slope
+grows without bound, and a muscle leaving its dead zone answers far faster than
+the identified curve's thin lower tail suggests (without the floor the command
+kicks to 250 us at the start of a move from rest and the wrist overshoots by
+20 deg). So the command at k is what makes the model reach r[k + n] at k + n: the static
 inverse plus the lead the model's dynamics need, and ``lead`` extra samples for
 the delays the model does not have (electromechanical delay, the angle filter,
 transport). For b of one coefficient (the paper's B = 1) this is the exact
@@ -39,10 +45,11 @@ class ModelFeedforward:
     :param pw_max_us: the output ceiling (us).
     :param lead_s: extra preview beyond the model's own delay (s), 0 to 1.
     :param margin_deg: clamp margin of the sigmoid inverse (deg).
+    :param floor_deg: below this angle the dynamic part is not inverted (deg).
     """
 
     def __init__(self, model: WienerModel, pw_max_us: float, lead_s: float = 0.0,
-                 margin_deg: float = 0.05) -> None:
+                 margin_deg: float = 0.05, floor_deg: float = 3.0) -> None:
         """Tabulate the inverse input polynomial; check the settings."""
         if not (isinstance(pw_max_us, (int, float)) and math.isfinite(pw_max_us)
                 and 0.0 < pw_max_us <= PW_HARD_MAX_US):
@@ -54,6 +61,9 @@ class ModelFeedforward:
         self.pw_max_us = float(pw_max_us)
         self.lead_samples = int(round(lead_s / model.sample_time_s))
         self.margin_deg = float(margin_deg)
+        if not (isinstance(floor_deg, (int, float)) and 0.0 <= floor_deg <= 20.0):
+            raise ConfigError(f'floor_deg={floor_deg!r} is out of range: allowed 0 to 20 deg')
+        self.floor_deg = float(floor_deg)
         sig = model.sigmoid
         sig.inverse(sig.a_deg / 2.0, margin_deg)  # validates the margin
         self._a, self._b, self._x0 = sig.a_deg, sig.b, sig.x0
@@ -96,9 +106,12 @@ class ModelFeedforward:
         if values[0] <= 0.0 and values[n] <= 0.0:
             return 0.0
         c = _capacity(capacity)
-        x = [self._x(v, c) for v in values]
-        v_cmd = x[n] - sum(f * x[max(n - 1 - i, 0)] for i, f in enumerate(self._f))
-        return self._command(v_cmd / self._bsum)
+        x = [self._x(max(v, self.floor_deg), c) for v in values]
+        # v = x[n] (1 - sum f) / B + sum_i f_i (x[n] - x[n - i]) / B: static part at the
+        # reference itself, dynamic part above the floor (the log of the inverse near rest)
+        static = self._x(values[n], c) * (1.0 - sum(self._f))
+        dynamic = sum(f * (x[n] - x[max(n - 1 - i, 0)]) for i, f in enumerate(self._f))
+        return self._command((static + dynamic) / self._bsum)
 
 
 def _capacity(capacity: float) -> float:

@@ -70,10 +70,10 @@ class IlcConfig:
     """
 
     pw_max_us: float
-    gain: float = 0.5
-    lead_s: float = 0.1
-    q_cutoff_hz: float = 2.0
-    max_step_us: float = 15.0
+    gain: float = 1.0
+    lead_s: float = 0.16
+    q_cutoff_hz: float = 4.0
+    max_step_us: float = 40.0
     min_coverage: float = 0.9
     period_s: float = CONTROL_PERIOD_S
 

@@ -274,6 +274,26 @@ class VirtualWrist:
         """Return the static resting angle without stimulation (deg)."""
         return math.degrees(self._rest_theta())
 
+    def static_angle_deg(self, pw_us: float) -> float:
+        """
+        Return the angle (deg) the muscle as it is now would hold at a constant ``pw_us``.
+
+        The torque balance of step 6 at rest velocity with the current fitness and
+        burst gain (no drift, no tremor): the truth a benchmark compares with ("is
+        this target still reachable at pw_max?").
+        """
+        p = self.profile
+        active = self._fitness * self._gain * p.torque_max_nm * self.recruitment(pw_us)
+        low, high = math.radians(p.end_extension_deg - 30.0), math.radians(
+            p.end_flexion_deg + 30.0)
+        for _ in range(60):  # the net torque falls monotonically with the angle
+            mid = 0.5 * (low + high)
+            if active - self._torque_passive(mid) + self._mgl * math.cos(mid) > 0.0:
+                low = mid
+            else:
+                high = mid
+        return math.degrees(0.5 * (low + high))
+
     def recruitment(self, pw_us: float) -> float:
         """Return the recruited fraction r (0..1) for ``pw_us`` at 25 mA (step 3)."""
         p = self.profile
