@@ -64,7 +64,7 @@ class Person:
 
     @property
     def fitness(self) -> float:
-        """Return the simulator's Riener fitness (-)."""
+        """Return the Riener fitness of the simulated muscle (-)."""
         return self.rig.wrist.fitness
 
     def period(self, pw_us: float) -> float:
@@ -181,8 +181,10 @@ def run_profile(person: Person, checked: CheckedProfile, controller: object,
                 run: Optional[Run] = None, t0: float = 0.0,
                 stop_on_disarm: bool = True, reach_us: Optional[float] = None) -> Run:
     """
-    Play ``checked`` on ``person`` through ``controller`` (a :class:`SessionController`
-    or a :class:`WienerPid`); return the record (times from ``t0``).
+    Play a checked profile on a person; return the record (times from ``t0``).
+
+    ``controller`` is a :class:`SessionController` (it gets the preview) or a
+    :class:`WienerPid` (the reference only).
 
     With ``reach_us`` the record holds, per period, the angle the person's muscle could
     hold at that pulse width (the simulator's truth, minus the resting angle).

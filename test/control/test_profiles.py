@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from wrist_fes.control.profiles import check_profile, MinimumJerk, minimum_jerk, Move
+from wrist_fes.control.profiles import check_profile, minimum_jerk, MinimumJerk, Move
 from wrist_fes.control.profiles import parse_profile, profile_from_dict, Ramp, read_csv
 from wrist_fes.control.profiles import Repeat, Samples, Sequence, Sine, Step
 from wrist_fes.errors import ConfigError, ProfileError

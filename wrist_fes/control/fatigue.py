@@ -141,8 +141,10 @@ class CapacityEstimator:
 
     def update(self, pw_us: float, angle_deg: float) -> CapacityEstimate:
         """
-        Take one sample: the pulse width delivered over the last period (us), then the
-        angle measured at its end (deg).
+        Take one sample: a pulse width and the angle it produced.
+
+        ``pw_us`` is the pulse width delivered over the last period (us) and
+        ``angle_deg`` the angle measured at its end (deg).
 
         A non-finite input is skipped (the model still advances with 0 us for a NaN
         pulse width).
@@ -317,8 +319,8 @@ class FatigueMonitor:
         self._near_since = _since(self._near_since, reference_deg > 0.0 and command_us
                                   >= s.near_max_fraction * self.pw_max_us, now_s)
         if self.state == FatigueState.UNREACHABLE:
-            fine = reference_deg <= 0.0 or (math.isfinite(angle_deg)
-                                             and reference_deg - angle_deg <= s.tolerance_deg)
+            close = math.isfinite(angle_deg) and reference_deg - angle_deg <= s.tolerance_deg
+            fine = reference_deg <= 0.0 or close
             self._fine_since = _since(self._fine_since, fine, now_s)
             if self._fine_since is not None and now_s - self._fine_since >= s.saturation_s:
                 self.state = FatigueState.OK

@@ -180,8 +180,11 @@ class IterativeLearning:
     def record(self, k: int, error_deg: float, slope_us_per_deg: float, base_us: float,
                saturated_high: bool) -> None:
         """
-        Record sample ``k``: error r - y (deg), inverse slope (us/deg), output without the
-        correction (us), and whether the command sat at pw_max.
+        Record sample ``k`` of the repetition.
+
+        ``error_deg`` is r - y (deg), ``slope_us_per_deg`` the inverse slope,
+        ``base_us`` the output without the correction (us), ``saturated_high``
+        whether the command sat at pw_max.
 
         Samples outside the repetition or with non-finite values are ignored.
         """

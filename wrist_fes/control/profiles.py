@@ -31,8 +31,8 @@ given per section; iterative learning works on the repetitions, whose ``task_key
 tells repetitions of the same task apart from a new one.
 """
 
-from dataclasses import dataclass, field
 import csv
+from dataclasses import dataclass, field
 import hashlib
 import json
 import math
@@ -607,8 +607,10 @@ class CheckedProfile:
 
     def lookahead(self, t_s: float, samples: int) -> 'Lookahead':
         """
-        Return the next ``samples`` references from ``t_s`` on (one per period, clamped,
-        the last value held past the end) and the repetition ``t_s`` falls in.
+        Return the references ahead of ``t_s`` and the repetition it falls in.
+
+        ``samples`` references from ``t_s`` on, one per period, clamped, the last
+        value held past the end.
         """
         times = t_s + np.arange(max(1, int(samples))) * self.period_s
         values = tuple(float(v) for v in self.values(times))

@@ -150,7 +150,7 @@ class SessionController:
         return self.estimator.capacity
 
     def reset(self) -> None:
-        """A disarm or a guard trip: PID reset, fatigue policy back to OK (capacity kept)."""
+        """Reset after a disarm or a guard trip: PID, fatigue policy (the capacity is kept)."""
         self.pid.reset()
         self.monitor.reset()
         self._end_repetition()
@@ -207,8 +207,8 @@ class SessionController:
         if reference_deg <= 1.0:
             return 0.0
         ff = self.feedforward
-        du = ff.static_us(reference_deg + 0.5, capacity) - ff.static_us(reference_deg - 0.5,
-                                                                          capacity)
+        du = ff.static_us(reference_deg + 0.5, capacity) \
+            - ff.static_us(reference_deg - 0.5, capacity)
         return min(max(du, 0.0), MAX_SLOPE_US_PER_DEG)
 
     def step(self, now_s: float, reference_deg: float, measured_deg: float, dt_s: float,
