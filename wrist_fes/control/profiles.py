@@ -605,6 +605,18 @@ class CheckedProfile:
         """Cache the sections (one list walked per published sample)."""
         object.__setattr__(self, '_sections', self.profile.sections())
 
+    @property
+    def sections(self) -> tuple[Section, ...]:
+        """Return the profile's sections (cached)."""
+        return self._sections  # type: ignore[attr-defined, no-any-return]
+
+    def section_index(self, t_s: float) -> int:
+        """Return the index of the section holding ``t_s`` in :attr:`sections` (-1: none)."""
+        for k, section in enumerate(self._sections):  # type: ignore[attr-defined]
+            if section.start_s <= t_s < section.end_s:
+                return k
+        return -1
+
     def lookahead(self, t_s: float, samples: int) -> 'Lookahead':
         """
         Return the references ahead of ``t_s`` and the repetition it falls in.
