@@ -14,6 +14,7 @@ NODES = [
     'identification = wrist_fes.nodes.identification:main',
     'wiener_pid = wrist_fes.nodes.wiener_pid:main',
     'recorder = wrist_fes.nodes.recorder:main',
+    'reference_profile = wrist_fes.nodes.reference_profile:main',
 ]
 COMMANDS = [
     'wrist-fes = wrist_fes.cli.main:main',

@@ -20,7 +20,8 @@ import time
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-NODES = ('stim_bridge', 'angle_filter', 'identification', 'wiener_pid', 'recorder')
+NODES = ('stim_bridge', 'angle_filter', 'identification', 'wiener_pid', 'recorder',
+         'reference_profile')
 COMMANDS = ('wrist-fes', 'virtual_device')
 
 
@@ -83,7 +84,7 @@ def test_node_starts_and_exits_cleanly_on_sigint(install, ros_env, tmp_path, nam
     log = tmp_path / f'{name}.log'
     with open(log, 'wb') as out:
         args = [str(install / 'lib/wrist_fes' / name)]
-        if name == 'wiener_pid':  # it refuses to start without a subject file
+        if name in ('wiener_pid', 'reference_profile'):  # they need a subject file
             args += ['--ros-args', '--params-file',
                      str(install / 'share/wrist_fes/config/paper_S1.yaml')]
         proc = subprocess.Popen(args, stdout=out,

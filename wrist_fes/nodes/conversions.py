@@ -120,3 +120,50 @@ def labelled_array_msg(labels: Iterable[str], values: Iterable[float]):
     msg.layout.dim = [MultiArrayDimension(label=','.join(labels), size=len(msg.data),
                                           stride=len(msg.data))]
     return msg
+
+
+PREVIEW_HEADER = ('task', 'repetition', 'index', 'samples', 'period_s')
+
+
+def preview_msg(lookahead, period_s: float):
+    """
+    Build ``wrist/reference_preview``: a Float64MultiArray of two labelled dimensions.
+
+    ``dim[0]`` ('task,repetition,index,samples,period_s', 5 values): the task key (hex,
+    as an integer: exact in a float64), the repetition (0 outside one), the sample
+    within it, its length, the sample period (s); ``dim[1]`` ('preview_deg'): the
+    references from now on, one per period (deg).
+    """
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    task = float(int(lookahead.task_key, 16)) if lookahead.task_key else 0.0
+    head = [task, float(lookahead.repetition), float(lookahead.index),
+            float(lookahead.samples), float(period_s)]
+    values = [float(v) for v in lookahead.values_deg]
+    msg = Float64MultiArray()
+    msg.data = head + values
+    msg.layout.dim = [
+        MultiArrayDimension(label=','.join(PREVIEW_HEADER), size=len(head), stride=len(head)),
+        MultiArrayDimension(label='preview_deg', size=len(values), stride=len(values))]
+    return msg
+
+
+def preview_from_msg(msg, received_s: float):
+    """
+    Return the :class:`~wrist_fes.control.session.Preview` of a preview message, or None.
+
+    None for a message of another layout or with a non-finite value.
+    """
+    from wrist_fes.control.session import Preview
+    data = list(msg.data)
+    dims = list(msg.layout.dim)
+    if len(dims) != 2 or dims[0].label != ','.join(PREVIEW_HEADER) or dims[0].size != 5 \
+            or len(data) != 5 + dims[1].size or dims[1].size < 1:
+        return None
+    if not all(math.isfinite(v) for v in data):
+        return None
+    task, repetition, index, samples, period = data[:5]
+    if not 0.0 < period <= 1.0:
+        return None
+    key = f'{int(task):012x}' if task > 0.0 else ''
+    return Preview(tuple(data[5:]), received_s, period, key, int(repetition), int(index),
+                   int(samples))
