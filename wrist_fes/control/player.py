@@ -132,7 +132,7 @@ class ProfilePlayer:
         return f'paused at {self._elapsed:.2f} s'
 
     def disarmed(self, now_s: float) -> str:
-        """Pause a running profile because the stimulator disarmed ('' if not running)."""
+        """Pause a running profile because the stimulator disarmed; '' if it was not running."""
         if self.state != PlayerState.RUNNING:
             return ''
         return self.pause(now_s) + ': the stimulator disarmed (start resumes)'

@@ -607,7 +607,7 @@ class CheckedProfile:
 
     @property
     def sections(self) -> tuple[Section, ...]:
-        """Return the profile's sections (cached)."""
+        """Return the profile's sections, computed once."""
         return self._sections  # type: ignore[attr-defined, no-any-return]
 
     def section_index(self, t_s: float) -> int:
