@@ -20,15 +20,16 @@ from wrist_fes.control.profiles import CheckedProfile
 from wrist_fes.control.session import Preview, SessionController, SessionSettings
 from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
 from wrist_fes.estimation.complementary import FilterConfig, FilterState, update
-from wrist_fes.estimation.rest import apply_calibration, BiasCalibrator
+from wrist_fes.estimation.offsets import ArcAccumulator
+from wrist_fes.estimation.rest import apply_calibration, BiasCalibrator, calibrate_at_rest
 from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.identification.export import subject_values
 from wrist_fes.identification.fit import identify
 from wrist_fes.identification.ramp import ramp_profile
 from wrist_fes.identification.trials import find_trials
 from wrist_fes.model.wiener import WienerModel
-from wrist_fes.sim.physiology import SubjectProfile, SUBJECTS, with_fatigue
-from wrist_fes.sim.rig import SAMPLE_PERIOD_US, VirtualRig
+from wrist_fes.sim.physiology import SubjectProfile, with_fatigue
+from wrist_fes.sim.rig import SAMPLE_PERIOD_US, subject_profile, VirtualRig
 
 DT = CONTROL_PERIOD_S
 PREVIEW_SAMPLES = 25  # 0.5 s ahead, as the profile node publishes
@@ -37,9 +38,9 @@ PREVIEW_SAMPLES = 25  # 0.5 s ahead, as the profile node publishes
 class Person:
     """A virtual person with the IMU and the calibrated complementary filter."""
 
-    def __init__(self, profile: SubjectProfile, seed: int) -> None:
+    def __init__(self, subject: str, profile: SubjectProfile, seed: int) -> None:
         """Create the rig and calibrate the filter at rest (as the node does at start)."""
-        self.rig = VirtualRig(profile=profile, seed=seed)
+        self.rig = VirtualRig(subject, seed, profile=profile)
         self.config = FilterConfig(rest_accel_threshold_g=0.15)
         self.state = FilterState()
         calibrator = BiasCalibrator(self.config, 2.0)
@@ -53,6 +54,8 @@ class Person:
         else:
             raise RuntimeError(f'rest calibration refused for 30 s: {result.reason}')
         self.state = apply_calibration(self.state, result)
+        self.calibrator = calibrator
+        self.arc = ArcAccumulator(self.config)
         self.angle = self.state.angle_deg
         self.rest_deg = self.rig.true_angle_deg
         self.log: Dict[str, List[float]] = {'t': [], 'pw': [], 'angle': []}
@@ -67,16 +70,43 @@ class Person:
         """Return the Riener fitness of the simulated muscle (-)."""
         return self.rig.wrist.fitness
 
+    @property
+    def torque_capacity(self) -> float:
+        """Return the torque multiplier now: fitness times the burst's gain (-)."""
+        return self.rig.wrist.fitness * self.rig.wrist.burst_gain
+
     def period(self, pw_us: float) -> float:
         """Deliver one 20 ms pulse period; return the newest filtered angle (deg)."""
         self.log['t'].append(self.rig.t_s)
         self.log['pw'].append(pw_us)
         for reading in self.rig.pulse(pw_us):
+            self._feed(reading)
             self.state, out = update(self.config, self.state, reading)
             if out.valid:
                 self.angle = out.angle_deg
                 self.log['angle'].append(out.angle_deg)
         return self.angle
+
+    def _feed(self, reading) -> None:
+        self.calibrator.add(reading)
+        self.arc.add(reading, self.state.bias_rad_s)
+
+    def calibrate(self) -> str:
+        """
+        Recalibrate at rest as ``angle_filter/calibrate`` does before tracking.
+
+        Bias, tare and the accelerometer offsets fitted to the arc of the ramps
+        (:func:`wrist_fes.estimation.rest.calibrate_at_rest`); rests 3 s first.
+        """
+        self.rest(3.0)
+        done = calibrate_at_rest(self.config, self.calibrator, self.arc)
+        if not done.calibration.ok:
+            raise RuntimeError(f'calibration at rest refused: {done.calibration.reason}')
+        self.config = done.config
+        self.state = apply_calibration(self.state, done.calibration)
+        self.rest_deg = self.rig.true_angle_deg
+        self.angle = self.state.angle_deg
+        return done.arc_note
 
     def rest(self, seconds: float) -> None:
         """Rest at 0 us for ``seconds``."""
@@ -86,15 +116,19 @@ class Person:
 
 def make_person(code: str, seed: int, fatigue: str) -> Person:
     """Return a fresh virtual person of subject ``code`` with a fatigue preset."""
-    return Person(with_fatigue(SUBJECTS[code], fatigue), seed)
+    return Person(code, with_fatigue(subject_profile(code), fatigue), seed)
 
 
 @dataclass(frozen=True)
 class Identified:
-    """An identification on a person: subject values and the fitness during the ramps."""
+    """
+    An identification: subject values, the calibration's note, and ``mean_capacity``:
+    the mean torque multiplier (fitness x burst gain) during the ramps.
+    """
 
     values: dict
-    mean_fitness: float
+    mean_capacity: float
+    calibration: str
 
 
 def identify_person(person: Person, trials: int, rest_s: float, seed: int,
@@ -111,7 +145,9 @@ def identify_person(person: Person, trials: int, rest_s: float, seed: int,
         pw_v.append(pw)
         for _ in range(2):
             person.rig.advance_us(SAMPLE_PERIOD_US, pw)
-            person.state, out = update(person.config, person.state, person.rig.sample())
+            reading = person.rig.sample()
+            person._feed(reading)
+            person.state, out = update(person.config, person.state, reading)
             if out.valid:
                 ang_t.append(out.t_s)
                 ang_v.append(out.angle_deg)
@@ -122,11 +158,12 @@ def identify_person(person: Person, trials: int, rest_s: float, seed: int,
             period(0.0)
         for pw in ramp_profile():
             period(float(pw))
-            fitness.append(person.fitness)
+            fitness.append(person.torque_capacity)
     for _ in range(int(round(rest_s / DT))):
         period(0.0)
     report = identify(find_trials(pw_t, pw_v, ang_t, ang_v), seed=seed)
-    return Identified(subject_values(report, subject_id), float(np.mean(fitness)))
+    note = person.calibrate()
+    return Identified(subject_values(report, subject_id), float(np.mean(fitness)), note)
 
 
 @dataclass(frozen=True)
@@ -157,6 +194,7 @@ class Run:
     pw: List[float] = field(default_factory=list)
     capacity: List[float] = field(default_factory=list)
     fitness: List[float] = field(default_factory=list)
+    torque: List[float] = field(default_factory=list)
     state: List[str] = field(default_factory=list)
     reachable: List[float] = field(default_factory=list)
     messages: List[Tuple[float, str, str]] = field(default_factory=list)
@@ -165,7 +203,7 @@ class Run:
     def arrays(self) -> Dict[str, np.ndarray]:
         """Return every record as a numpy array."""
         return {k: np.asarray(getattr(self, k)) for k in (
-            't', 'reference', 'angle', 'measured', 'pw', 'capacity', 'fitness')}
+            't', 'reference', 'angle', 'measured', 'pw', 'capacity', 'fitness', 'torque')}
 
 
 Controller = Callable[[float, float, float, Optional[Preview]], Tuple[float, object]]
@@ -216,6 +254,7 @@ def run_profile(person: Person, checked: CheckedProfile, controller: object,
         run.measured.append(y)
         run.pw.append(pw)
         run.fitness.append(person.fitness)
+        run.torque.append(person.torque_capacity)
         run.angle.append(person.true_angle_deg)
         if reach_us is not None and k % 10 == 0:
             run.reachable.append(person.rig.wrist.static_angle_deg(reach_us) - person.rest_deg)

@@ -85,6 +85,8 @@ class SessionSettings:
     :param capacity: the estimator's settings.
     :param fatigue: the policy's settings.
     :param preview_timeout_s: a preview older than this is not used (s).
+    :param floor_deg: while a preview is used, the PID's sigmoid inverse clamps angles
+        below this (deg; wiener mode): near rest the feedforward acts, not the log.
     """
 
     ff_mode: str = 'model'
@@ -94,6 +96,7 @@ class SessionSettings:
     capacity: CapacitySettings = field(default_factory=CapacitySettings)
     fatigue: FatigueSettings = field(default_factory=FatigueSettings)
     preview_timeout_s: float = 0.1
+    floor_deg: float = 2.0
 
     def __post_init__(self) -> None:
         """Check the mode and the timeout."""
@@ -232,6 +235,7 @@ class SessionController:
         correction = self.ilc.correction_us(index) if self.ilc is not None and index >= 0 \
             else 0.0
         feedforward = None
+        self.pid.set_inverse_floor(self.settings.floor_deg if used is not None else 0.0)
         if used is not None:
             _, ahead = used.shifted(now_s)
             feedforward = self.feedforward.dynamic_us(ahead, capacity) + correction

@@ -170,13 +170,15 @@ class ControlStep:
 
 
 def scalar_inverse(sigmoid: Sigmoid, margin_deg: float,
-                   capacity: Callable[[], float] = lambda: 1.0) -> Callable[[float], float]:
+                   capacity: Callable[[], float] = lambda: 1.0,
+                   floor: Callable[[], float] = lambda: 0.0) -> Callable[[float], float]:
     """
     Return a fast float-only version of :meth:`Sigmoid.inverse` (same clamp, same formula).
 
     The control loop and the tuner call the inverse every sample; numpy's scalar
     overhead would dominate. The test suite checks both agree. ``capacity()`` scales
-    the ceiling a (the fatigue estimate, 1: the identified muscle), read at each call.
+    the ceiling a (the fatigue estimate, 1: the identified muscle) and ``floor()``
+    raises the lower clamp (deg), both read at each call.
 
     :raises ModelError: if ``margin_deg`` is outside (0, a / 2) deg.
     """
@@ -185,7 +187,7 @@ def scalar_inverse(sigmoid: Sigmoid, margin_deg: float,
 
     def inverse(y_deg: float) -> float:
         a = a0 * capacity()
-        y = min(max(y_deg, margin_deg), a - margin_deg)
+        y = min(max(y_deg, margin_deg, floor()), a - margin_deg)
         return x0 + b * math.log(y / (a - y))
     return inverse
 
@@ -252,6 +254,7 @@ class WienerPid:
         self._inverse = self._make_inverse(config)
         self._ff_cache = (math.nan, 0.0)
         self._capacity = 1.0
+        self._floor = 0.0
         self.reset()
 
     def _make_pid(self, config: WienerPidConfig) -> Pid:
@@ -265,7 +268,8 @@ class WienerPid:
     def _make_inverse(self, config: WienerPidConfig) -> Callable[[float], float]:
         if config.mode == 'plain':
             return float
-        return scalar_inverse(self._model.sigmoid, config.margin_deg, lambda: self._capacity)
+        return scalar_inverse(self._model.sigmoid, config.margin_deg, lambda: self._capacity,
+                              lambda: self._floor)
 
     @property
     def config(self) -> WienerPidConfig:
@@ -291,6 +295,22 @@ class WienerPid:
                 or not (math.isfinite(capacity) and 0.2 <= capacity <= 1.5):
             raise ConfigError(f'capacity={capacity!r} is out of range: allowed 0.2 to 1.5')
         self._capacity = float(capacity)
+
+    def set_inverse_floor(self, floor_deg: float) -> None:
+        """
+        Clamp angles below ``floor_deg`` (deg, 0 to 10) to it before the sigmoid inverse.
+
+        Wiener mode only (plain mode has no inverse). Near rest the inverse is a
+        logarithm: a fraction of a degree of noise or dead zone becomes a large error
+        in the linear block's domain. Along a known profile (feedforward on) the
+        feedback need not act there; 0 (the default) keeps the paper's law.
+
+        :raises ConfigError: outside 0 to 10 deg.
+        """
+        if isinstance(floor_deg, bool) or not isinstance(floor_deg, (int, float)) \
+                or not (math.isfinite(floor_deg) and 0.0 <= floor_deg <= 10.0):
+            raise ConfigError(f'floor_deg={floor_deg!r} is out of range: allowed 0 to 10 deg')
+        self._floor = float(floor_deg)
 
     @property
     def last_output_us(self) -> float:
