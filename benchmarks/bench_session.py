@@ -52,7 +52,7 @@ import time
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
-from session_sim import DT, identify_person, Law, make_person, Person, run_profile, Run
+from session_sim import DT, identify_person, Law, make_person, Person, Run, run_profile
 from session_sim import session_controller
 
 from wrist_fes.control.ilc import IlcConfig
@@ -323,7 +323,7 @@ def main() -> int:
         _log(f'{code}: session done')
     print(f'## Session benchmark (offline, faster than real time; seed {args.seed}; '
           f'fatigue preset "session")\n')
-    print('| subject | kept model | pw_max (us) | today\'s law | fitness during the ramps '
+    print("| subject | kept model | pw_max (us) | today's law | fitness during the ramps "
           'x burst gain (mean) | identification (s) | tuning (s) |')
     print('|---' * 7 + '|')
     for p in preps:
@@ -349,7 +349,7 @@ def main() -> int:
                  'first warning (s)', 'warning lead (s)', 'unreachable reported (s)',
                  'disarmed (s)', 'at pw_max, short (s)'), tables['hold'])
     print_table('4. 10-minute session: identification, then 20 tasks',
-                'Fitness: the simulator\'s Riener mu (1 = fresh); capacity error: |estimate - '
+                "Fitness: the simulator's Riener mu (1 = fresh); capacity error: |estimate - "
                 'truth| / truth while a task stimulates, truth = mu x burst gain over its mean '
                 f'during the identification ramps; target: 95th percentile <= '
                 f'{CAPACITY_TOLERANCE * 100:.0f} %. The last column compares with the '

@@ -122,8 +122,10 @@ def make_person(code: str, seed: int, fatigue: str) -> Person:
 @dataclass(frozen=True)
 class Identified:
     """
-    An identification: subject values, the calibration's note, and ``mean_capacity``:
-    the mean torque multiplier (fitness x burst gain) during the ramps.
+    An identification of one person.
+
+    The subject values, the calibration's note, and ``mean_capacity``: the mean
+    torque multiplier (fitness x burst gain) during the ramps.
     """
 
     values: dict

@@ -174,11 +174,11 @@ def test_a_bad_profile_at_start_exits_2_before_anything_moves(procs, tmp_path, p
         'reference_profile', '--ros-args', '--params-file', str(subject), '-p',
         f'profile_file:={path}'])
     assert proc.wait_exit(timeout=30) == 2
-    assert message in proc.output() and 'not started' in proc.output()
+    assert message in proc.output() and 'not started, no stimulation sent' in proc.output()
 
 
 @pytest.mark.ros
 def test_the_subject_limit_is_required(procs, tmp_path):
     proc = procs.start('reference_profile', ['reference_profile'])
     assert proc.wait_exit(timeout=30) == 2
-    assert 'safety.angle_max_deg is required' in proc.output()
+    assert 'required parameter safety.angle_max_deg is missing' in proc.output()

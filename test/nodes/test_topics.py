@@ -12,7 +12,7 @@ from wrist_fes.nodes import recorder, topics
 
 REPO = Path(__file__).resolve().parents[2]
 DOC = REPO / 'docs' / 'architecture.md'
-CONVERTED = ('stim_bridge', 'angle_filter', 'recorder')
+CONVERTED = ('stim_bridge', 'angle_filter', 'recorder', 'reference_profile')
 
 
 def _doc_rows():

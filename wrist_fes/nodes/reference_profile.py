@@ -32,38 +32,45 @@ Parameters: ``profile`` (string, live; refused while a profile runs or is paused
 ``profile_file`` (a JSON file read at start instead of ``profile``: a JSON object
 is awkward to quote in ``-p``), ``profile_dir`` (folder of relative CSV paths),
 ``preview_s`` (s, 0.02 to 2),
-``autostart`` (start once the profile is loaded). A bad value at start exits with
-code 2. Shutdown publishes 0 deg.
+``autostart`` (start once the profile is loaded). A bad value or profile at start
+exits with code 2 (:mod:`wrist_fes.nodes.runtime`). Shutdown publishes 0 deg.
 """
 
 import json
-import math
-import signal
 import sys
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import Bool, Float64, Float64MultiArray, String
+from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
-from wrist_fes.control.player import PlayerState, ProfilePlayer
+from wrist_fes.control.player import PlayerState, ProfilePlayer, Tick
 from wrist_fes.control.profiles import check_profile, parse_profile
-from wrist_fes.errors import ConfigError, ProfileError, WristFesError
+from wrist_fes.errors import ConfigError, ProfileError
 from wrist_fes.hardware import CONTROL_PERIOD_S
-from wrist_fes.nodes import conversions
-from wrist_fes.nodes.spinning import spin_until_shutdown
-from wrist_fes.storage.subject import check_value, SCHEMA_BY_NAME
+from wrist_fes.nodes import conversions, topics
+from wrist_fes.nodes.params import declare, NodeParams, on_set, ParamSpec
+from wrist_fes.nodes.runtime import run_node
+from wrist_fes.storage.subject import SCHEMA_BY_NAME
 
 PROGRESS_FIELDS = ('state', 'elapsed_s', 'duration_s', 'section', 'repetition', 'repetitions',
                    'reference_deg')
 PROGRESS_EVERY = 5  # ticks: 10 Hz
-EXIT_CONFIG = 2
+ANY_TEXT = r'(?s).*'  # the empty string allowed
+PARAMETERS = (
+    SCHEMA_BY_NAME['safety.angle_max_deg'],
+    ParamSpec('profile', 'str', doc='the profile as JSON (kind step, ramp, sine, minjerk, '
+              'csv, samples, sequence, repeat); refused while a profile runs', default='',
+              pattern=ANY_TEXT, live=True),
+    ParamSpec('profile_file', 'str', doc='a JSON file holding the profile (read at start)',
+              default='', pattern=ANY_TEXT),
+    ParamSpec('profile_dir', 'str', doc='folder that relative csv paths are read from',
+              default='.'),
+    ParamSpec('preview_s', 'float', 0.02, 2.0, 's', 'how far ahead each preview reaches',
+              default=0.5),
+    ParamSpec('autostart', 'bool', doc='start as soon as a profile is loaded', default=False),
+)
 
 
 class ReferenceProfileNode(Node):
@@ -76,56 +83,31 @@ class ReferenceProfileNode(Node):
         :raises ConfigError: naming the bad parameter and its allowed range.
         """
         super().__init__('reference_profile')
-        key = SCHEMA_BY_NAME['safety.angle_max_deg']
-        limit = self.declare_parameter(key.name, math.nan, ParameterDescriptor(
-            description=f'{key.doc}; {key.unit}; allowed {key.range_text()}; read-only',
-            read_only=True)).value
-        if isinstance(limit, float) and math.isnan(limit):
-            raise ConfigError('parameter safety.angle_max_deg is required (the subject file: '
-                              '--params-file <subject>.yaml); allowed '
-                              f'{key.range_text()} {key.unit}')
-        self.angle_max_deg = check_value(key, limit, 'reference_profile parameters')
-        self.profile_dir = str(self.declare_parameter('profile_dir', '.', ParameterDescriptor(
-            description='folder that relative csv paths are read from', read_only=True)).value)
-        preview_s = self.declare_parameter('preview_s', 0.5, ParameterDescriptor(
-            description='how far ahead each preview reaches, s; allowed 0.02 to 2',
-            read_only=True)).value
-        if not (isinstance(preview_s, float) and 0.02 <= preview_s <= 2.0):
-            raise ConfigError(f'parameter preview_s={preview_s!r} is out of range: allowed a '
-                              'floating-point number 0.02 to 2 s')
-        self.autostart = bool(self.declare_parameter('autostart', False, ParameterDescriptor(
-            description='start as soon as a profile is loaded', read_only=True)).value)
+        params = declare(self, PARAMETERS)
+        self.angle_max_deg = params.number('safety.angle_max_deg')
+        self.profile_dir = params.text('profile_dir')
+        self.autostart = params.flag('autostart')
+        preview_s = params.number('preview_s')
         self.player = ProfilePlayer(int(round(preview_s / CONTROL_PERIOD_S)) + 1)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._ticks = 0
         self._last_state = self.player.state
-        self._last_tick = None
+        self._last_tick: Tick | None = None
         self._armed: bool | None = None
         self._info = ''
-        self._reference_pub = self.create_publisher(Float64, 'wrist/reference', 10)
-        self._preview_pub = self.create_publisher(Float64MultiArray, 'wrist/reference_preview',
-                                                  10)
-        self._progress_pub = self.create_publisher(Float64MultiArray,
-                                                   'reference_profile/progress', 10)
-        self._profile_pub = self.create_publisher(String, 'reference_profile/profile', 10)
-        self._diag_pub = self.create_publisher(conversions.DiagnosticArray, 'diagnostics', 10)
-        self.create_subscription(Bool, 'stim/armed', self._on_armed, 10)
-        self.create_service(Trigger, 'reference_profile/start', self._on_start)
-        self.create_service(Trigger, 'reference_profile/pause', self._on_pause)
-        self.create_service(Trigger, 'reference_profile/stop', self._on_stop)
-        text = str(self.declare_parameter('profile', '', ParameterDescriptor(
-            description='the profile as JSON (kind step, ramp, sine, minjerk, csv, samples, '
-                        'sequence, repeat); live: refused while a profile runs')).value)
-        path = str(self.declare_parameter('profile_file', '', ParameterDescriptor(
-            description='a JSON file holding the profile (read at start)',
-            read_only=True)).value)
-        if path and text:
-            raise ConfigError('parameters profile and profile_file are both set: give one')
-        if path:
-            text = _read(path)
+        self._reference_pub = topics.publisher(self, topics.REFERENCE)
+        self._preview_pub = topics.publisher(self, topics.REFERENCE_PREVIEW)
+        self._progress_pub = topics.publisher(self, topics.PROFILE_PROGRESS)
+        self._profile_pub = topics.publisher(self, topics.PROFILE)
+        self._diag_pub = topics.publisher(self, topics.DIAGNOSTICS)
+        topics.subscription(self, topics.ARMED, self._on_armed)
+        self.create_service(Trigger, topics.PROFILE_START.name, self._on_start)
+        self.create_service(Trigger, topics.PROFILE_PAUSE.name, self._on_pause)
+        self.create_service(Trigger, topics.PROFILE_STOP.name, self._on_stop)
+        text = self._initial_text(params)
         if text:
-            self._load(str(text))  # a bad profile raises ProfileError: exit 2
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+            self._load(text)  # a bad profile raises ProfileError: exit 2
+        on_set(self, params, self._apply_parameters)
         self.create_timer(CONTROL_PERIOD_S, self._on_timer)
         self.create_timer(1.0, self._on_second)
         self.get_logger().info(
@@ -134,6 +116,13 @@ class ReferenceProfileNode(Node):
             + ('; autostart' if self.autostart and text else ''))
         if self.autostart and text:
             self.get_logger().info(self.player.start(self._now()))
+
+    @staticmethod
+    def _initial_text(params: NodeParams) -> str:
+        text, path = params.text('profile'), params.text('profile_file')
+        if path and text:
+            raise ConfigError('parameters profile and profile_file are both set: give one')
+        return _read(path) if path else text
 
     # ------------------------------------------------------------------ profile
 
@@ -159,16 +148,14 @@ class ReferenceProfileNode(Node):
         self.get_logger().info(summary)
         return summary
 
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        for param in params:
-            if param.name != 'profile':
-                continue
+    def _apply_parameters(self, checked: dict[str, Any], candidate: NodeParams) -> None:
+        """Load a new profile (ConfigError refuses the change, naming why)."""
+        if 'profile' in checked:
             try:
-                self._load(str(param.value))
-            except (ProfileError, ConfigError) as err:
+                self._load(str(checked['profile']))
+            except ProfileError as err:
                 self.get_logger().error(f'profile refused: {err}')
-                return SetParametersResult(successful=False, reason=str(err))
-        return SetParametersResult(successful=True)
+                raise
 
     # ------------------------------------------------------------------ services
 
@@ -217,7 +204,7 @@ class ReferenceProfileNode(Node):
         if changed or (tick.state != PlayerState.IDLE and self._ticks % PROGRESS_EVERY == 0):
             self._publish_progress(tick)
 
-    def _publish_progress(self, tick) -> None:
+    def _publish_progress(self, tick: Tick) -> None:
         checked = self.player.checked
         duration = checked.duration_s if checked is not None else 0.0
         self._progress_pub.publish(conversions.labelled_array_msg(PROGRESS_FIELDS, (
@@ -239,7 +226,7 @@ class ReferenceProfileNode(Node):
         level = 'OK' if state != PlayerState.PAUSED else 'WARN'
         self._diag_pub.publish(conversions.diagnostic_array_msg(
             self.get_clock().now().to_msg(),
-            [('reference_profile: player', 'wrist/reference', level,
+            [('reference_profile: player', topics.REFERENCE.name, level,
               f'profile {state.name.lower()}', values)]))
 
     def publish_zero(self) -> None:
@@ -261,39 +248,9 @@ def _read(path: str) -> str:
 
 
 def main(args=None) -> int:
-    """Run the reference_profile node; return 2 on a bad parameter or profile."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 0
-    spinning = {'now': False, 'stop': False}
-
-    def on_signal(_signum, _frame) -> None:
-        spinning['stop'] = True
-        if spinning['now']:
-            spinning['now'] = False
-            raise KeyboardInterrupt
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    try:
-        node = ReferenceProfileNode()
-        if not spinning['stop']:
-            spinning['now'] = True
-            spin_until_shutdown(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (WristFesError, ParameterException) as err:
-        spinning['now'] = False
-        rclpy.logging.get_logger('reference_profile').error(f'bad parameter: {err}; not '
-                                                            'started')
-        code = EXIT_CONFIG
-    finally:
-        spinning['now'] = False
-        if node is not None:
-            node.publish_zero()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run the reference_profile node; return its exit code (wrist_fes.nodes.runtime)."""
+    return run_node(ReferenceProfileNode, 'reference_profile', args,
+                    safe_exit=ReferenceProfileNode.publish_zero)
 
 
 if __name__ == '__main__':

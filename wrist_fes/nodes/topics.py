@@ -24,7 +24,7 @@ from rclpy.publisher import Publisher
 from rclpy.qos import qos_profile_sensor_data, QoSProfile
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import Bool, Float64, Float64MultiArray
+from std_msgs.msg import Bool, Float64, Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 SENSOR = 'sensor'
@@ -105,12 +105,20 @@ ANGLE = Topic('wrist/angle', Float64, SENSOR, 'deg, flexion +',
               'angle_filter -> wiener_pid, identification')
 JOINT_STATES = Topic('joint_states', JointState, SENSOR, 'rad, rad/s',
                      "angle_filter (stamped with the IMU sample's stamp)")
-REFERENCE = Topic('wrist/reference', Float64, RELIABLE, 'deg', 'operator/demo -> wiener_pid')
+REFERENCE = Topic('wrist/reference', Float64, RELIABLE, 'deg',
+                  'operator/demo or reference_profile -> wiener_pid')
+REFERENCE_PREVIEW = Topic('wrist/reference_preview', Float64MultiArray, RELIABLE, 'deg',
+                          'reference_profile -> wiener_pid (the profile ahead, with each '
+                          'reference)')
+PROFILE_PROGRESS = Topic('reference_profile/progress', Float64MultiArray, RELIABLE, 'see node',
+                         'reference_profile, 10 Hz and on change')
+PROFILE = Topic('reference_profile/profile', String, RELIABLE, 'JSON',
+                'reference_profile, on load and at 1 Hz')
 CONTROLLER_STATE = Topic('wiener_pid/state', Float64MultiArray, RELIABLE, 'see node',
                          'wiener_pid')
 DIAGNOSTICS = Topic('diagnostics', DiagnosticArray, RELIABLE, '-', 'every node, 1 Hz')
 TOPICS = (IMU, APPLIED_PULSE_WIDTH, ARMED, PULSE_WIDTH, ANGLE, JOINT_STATES, REFERENCE,
-          CONTROLLER_STATE, DIAGNOSTICS)
+          CONTROLLER_STATE, DIAGNOSTICS, REFERENCE_PREVIEW, PROFILE_PROGRESS, PROFILE)
 BY_NAME = {t.name: t for t in TOPICS}
 COMMANDS = (PULSE_WIDTH, REFERENCE)  # replaying these drives the stimulator
 
@@ -120,7 +128,14 @@ CALIBRATE = Service('angle_filter/calibrate', Trigger, 'service of angle_filter'
 IDENTIFICATION_START = Service('identification/start', Trigger, 'service of identification')
 IDENTIFICATION_STOP = Service('identification/stop', Trigger,
                               'service of identification (0 us, disarm, abort)')
-SERVICES = (ARM, STOP, CALIBRATE, IDENTIFICATION_START, IDENTIFICATION_STOP)
+PROFILE_START = Service('reference_profile/start', Trigger,
+                        'service of reference_profile (start, or resume when paused)')
+PROFILE_PAUSE = Service('reference_profile/pause', Trigger,
+                        'service of reference_profile (the reference holds)')
+PROFILE_STOP = Service('reference_profile/stop', Trigger,
+                       'service of reference_profile (0 deg once)')
+SERVICES = (ARM, STOP, CALIBRATE, IDENTIFICATION_START, IDENTIFICATION_STOP, PROFILE_START,
+            PROFILE_PAUSE, PROFILE_STOP)
 
 
 def publisher(node: Node, topic: Topic) -> Publisher:
