@@ -78,3 +78,58 @@ def test_metrics_names_missing_topics(tmp_path, capsys):
     writer.close()
     assert cli.main(['metrics', str(path)]) == 2
     assert 'wrist/reference' in capsys.readouterr().err
+
+
+@pytest.fixture(scope='module')
+def profile_bag(tmp_path_factory):
+    """Write a played repeated task (3 repetitions, 1 s rests), the angle 0.1 s late."""
+    from wrist_fes.control.player import ProfilePlayer
+    from wrist_fes.control.profiles import check_profile, MinimumJerk, Move, Repeat
+    from wrist_fes.nodes.reference_profile import PROGRESS_FIELDS
+    checked = check_profile(Repeat(MinimumJerk(0.0, (Move(30.0, 1.0, 0.5),
+                                                     Move(0.0, 1.0, 0.5))), 3, 1.0), 60.0)
+    path = tmp_path_factory.mktemp('bags') / 'profile'
+    writer = bag_writer.BagWriter(path)
+    writer.add_topic('wrist/reference', bag_format.FLOAT64)
+    writer.add_topic('wrist/angle', bag_format.FLOAT64, reliable=False)
+    writer.add_topic('reference_profile/progress', bag_format.FLOAT64_ARRAY)
+    writer.add_topic('reference_profile/profile', bag_format.STRING)
+    info = {'profile': checked.profile.to_dict(), 'key': checked.profile.key(), 'sections': [
+        {'label': s.label} for s in checked.sections]}
+    writer.write('reference_profile/profile', T0_NS, bag_messages.string(json.dumps(info)))
+    player = ProfilePlayer()
+    player.load(checked)
+    player.start(1.0)
+    k = 0
+    while True:
+        t = 1.0 + k * 0.02
+        tick = player.tick(t)
+        if not tick.publish:
+            break
+        ns = T0_NS + int(round(t * 1e9))
+        writer.write('wrist/reference', ns, bag_messages.float64(tick.reference_deg))
+        late = checked.value(max(0.0, tick.elapsed_s - 0.1))
+        writer.write('wrist/angle', ns + 1, bag_messages.float64(late))
+        if k % 5 == 0:
+            writer.write('reference_profile/progress', ns + 2, bag_messages.labelled_array(
+                PROGRESS_FIELDS, (tick.state.value, tick.elapsed_s, checked.duration_s,
+                                  tick.section, tick.repetition, 3, tick.reference_deg)))
+        k += 1
+    writer.close()
+    return path
+
+
+def test_metrics_of_a_played_profile_per_repetition(profile_bag, capsys):
+    assert cli.main(['metrics', str(profile_bag), '--json']) == 0
+    report = json.loads(capsys.readouterr().out)
+    rows = report['trajectories']
+    labels = [r['label'] for r in rows]
+    assert labels == ['repeat 1: repetition 1', 'repeat 1: rest 1', 'repeat 1: repetition 2',
+                      'repeat 1: rest 2', 'repeat 1: repetition 3', 'repeat 1: rest 3']
+    assert all(r['lag_s'] is None for r in rows if 'rest' in r['label'])  # 0 deg: no lag
+    for row in (r for r in rows if 'repetition' in r['label']):
+        assert row['lag_s'] == pytest.approx(0.1, abs=0.02)
+        assert 0.5 < row['rmse_deg'] < 5.0 and row['rmse_without_lag_deg'] < 0.3
+    assert report['trials'] == []  # the profile's moves are not step trials
+    assert cli.main(['metrics', str(profile_bag)]) == 0
+    assert '| repeat 1: repetition 2 |' in capsys.readouterr().out

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from wrist_fes.control.trajectory import estimate_lag, format_metrics, hold_reference
-from wrist_fes.control.trajectory import metrics_dict, section_metrics, trajectory_metrics
+from wrist_fes.control.trajectory import metrics_dict, running_segments, section_metrics
+from wrist_fes.control.trajectory import trajectory_metrics
 from wrist_fes.errors import ConfigError
 
 
@@ -84,3 +85,17 @@ def test_bad_arrays_are_refused():
         trajectory_metrics([1.0, 0.0], [1.0, 1.0], [1.0, 2.0])
     with pytest.raises(ConfigError, match='one entry per sample'):
         section_metrics([0.0, 1.0], [1.0, 1.0], [1.0, 2.0], [0], ['a'])
+
+
+def test_running_segments_cut_by_section_profile_and_pauses():
+    t = np.arange(12) * 0.1
+    running = [1, 1, 1, 1, 0, 0, 1, 1, 1, 1, 1, 0]
+    profile = [0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1]
+    section = [0, 0, 1, 1, 1, 1, 1, 1, 0, 0, -1, -1]
+    segments = running_segments(t, running, profile, section)
+    assert [(s.profile, s.section) for s in segments] == [(0, 0), (0, 1), (0, 1), (1, 0)]
+    assert segments[0].start_s == 0.0 and segments[0].end_s == pytest.approx(0.2)
+    assert segments[1].end_s == pytest.approx(0.4)  # the pause cuts it
+    assert segments[3].start_s == pytest.approx(0.8) and segments[3].end_s == pytest.approx(1.0)
+    with pytest.raises(ConfigError, match='equal length'):
+        running_segments([0.0], [1, 1], [0], [0])

@@ -10,6 +10,13 @@ rise time (10-90 %), settling time (5 % band, stays inside), % overshoot,
 steady-state RMSE over the last 5 s of each 10 s trial, and IAE: per trial,
 then mean +- sd per reference (wrist_fes.control.tracking). ``--json`` prints the
 same as one JSON object.
+
+When the bag holds a played profile (``reference_profile/progress`` and
+``reference_profile/profile``, the ``reference_profile`` node), the trajectory
+metrics follow (wrist_fes.control.trajectory): RMSE, max error, bias, lag and the
+RMSE without the lag, per section of each play (per repetition of a repeated
+task), on the filtered angle as recorded; the steps of a profile are not cut into
+step trials.
 """
 
 import argparse
@@ -17,13 +24,21 @@ import json
 from pathlib import Path
 import sys
 
+import numpy as np
+
 from wrist_fes.control.tracking import find_tracking_trials, format_summary, format_trials
 from wrist_fes.control.tracking import report_dict, summarize_by_reference
+from wrist_fes.control.trajectory import format_metrics, hold_reference, metrics_dict
+from wrist_fes.control.trajectory import running_segments, trajectory_metrics
+from wrist_fes.control.trajectory import TrajectoryMetrics
 from wrist_fes.errors import BagError
 from wrist_fes.storage import bag_reader
 
 REFERENCE_TOPIC = 'wrist/reference'
 ANGLE_TOPIC = 'wrist/angle'
+PROGRESS_TOPIC = 'reference_profile/progress'
+PROFILE_TOPIC = 'reference_profile/profile'
+RUNNING = 1.0  # the player's RUNNING code on the progress topic
 
 
 def _positive(text: str) -> float:
@@ -51,15 +66,71 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f'angle topic (deg), default {ANGLE_TOPIC}')
 
 
+def trajectory_rows(bags, ref, angle) -> list[TrajectoryMetrics]:
+    """
+    Return the trajectory metrics per section of every profile played in ``bags``.
+
+    Each play (a start after the profile was idle, done or stopped, or a new profile)
+    is numbered; a row's label is '<kind> <play>: <section>'. Empty without profiles.
+    """
+    present = bag_reader.bag_topics(bags)
+    if bag_reader.absolute(PROGRESS_TOPIC) not in present or \
+            bag_reader.absolute(PROFILE_TOPIC) not in present:
+        return []
+    infos: list[tuple[float, dict]] = []
+    progress: list[tuple[float, list]] = []
+    for topic, t_ns, msg in bag_reader.read_messages(bags, [PROGRESS_TOPIC, PROFILE_TOPIC]):
+        if topic == PROFILE_TOPIC:
+            infos.append((t_ns * 1e-9, json.loads(msg.data)))
+        else:
+            progress.append((t_ns * 1e-9, list(msg.data)))
+    plays: list[dict] = []
+    t, running, play, section = [], [], [], []
+    info_k, last_key, last_state = 0, None, None
+    for when, data in progress:
+        while info_k + 1 < len(infos) and infos[info_k + 1][0] <= when:
+            info_k += 1
+        if not infos or infos[info_k][0] > when:
+            continue
+        info = infos[info_k][1]
+        state = data[0]
+        if state == RUNNING and (last_state != RUNNING and last_state != 2.0
+                                 or info['key'] != last_key):
+            plays.append(info)
+        last_key, last_state = info['key'], state
+        if plays:
+            t.append(when)
+            running.append(state == RUNNING)
+            play.append(len(plays) - 1)
+            section.append(int(data[3]))
+    rows = []
+    for seg in running_segments(t, running, play, section):
+        inside = (angle.t_s >= seg.start_s) & (angle.t_s < seg.end_s)
+        if int(inside.sum()) < 10:
+            continue
+        at = angle.t_s[inside]
+        r = hold_reference(ref.t_s, ref.values, at)
+        keep = np.isfinite(r)
+        info = plays[seg.profile]
+        label = (f'{info["profile"]["kind"]} {seg.profile + 1}: '
+                 f'{info["sections"][seg.section]["label"]}')
+        rows.append(trajectory_metrics(at[keep], r[keep], angle.values[inside][keep], label))
+    return rows
+
+
 def run(args: argparse.Namespace) -> int:
     """Print the metrics; BagError (missing topics, no trials) becomes exit code 2."""
     series = bag_reader.read_series(args.bags, [args.reference_topic, args.angle_topic])
     ref, angle = series[args.reference_topic], series[args.angle_topic]
+    rows = trajectory_rows(args.bags, ref, angle)
     trials = find_tracking_trials(ref.t_s, ref.values, angle.t_s, angle.values,
                                   duration_s=args.duration)
+    if rows:  # steps inside a played profile are not step trials
+        trials = [t for t in trials if not any(r.start_s - 0.2 <= t.start_s
+                                               <= r.start_s + r.duration_s for r in rows)]
     if args.complete_only:
         trials = [t for t in trials if t.complete]
-    if not trials:
+    if not trials and not rows:
         raise BagError(f'no tracking trials in {", ".join(map(str, args.bags))}: '
                        f'{args.reference_topic} never steps to a non-zero value with '
                        f'{args.angle_topic} samples after it')
@@ -70,11 +141,17 @@ def run(args: argparse.Namespace) -> int:
         for entry, trial in zip(report['trials'], trials):
             entry['start_s'] = trial.start_s
             entry['complete'] = trial.complete
+        report['trajectories'] = metrics_dict(rows)
         print(json.dumps(report, indent=2, allow_nan=False))
     else:
-        t0 = trials[0].start_s
-        print(format_trials(metrics, [t.start_s - t0 for t in trials]))
-        print(format_summary(summaries))
+        if trials:
+            t0 = trials[0].start_s
+            print(format_trials(metrics, [t.start_s - t0 for t in trials]))
+            print(format_summary(summaries))
+        if rows:
+            print('Trajectories (per section of each played profile; on the recorded angle; '
+                  'start in s since the epoch):\n')
+            print(format_metrics(rows))
         short = sum(1 for t in trials if not t.complete)
         if short:
             print(f'{short} trial(s) were cut short by the next reference change '

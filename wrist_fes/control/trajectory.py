@@ -184,3 +184,47 @@ def metrics_dict(rows: Sequence[TrajectoryMetrics]) -> list[dict]:
         out.append({k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                     for k, v in asdict(m).items()})
     return out
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One stretch of a played profile: [start_s, end_s), which profile and which section."""
+
+    start_s: float
+    end_s: float
+    profile: int
+    section: int
+
+
+def running_segments(t_s: Any, running: Any, profile: Any, section: Any,
+                     period_s: float = 0.1) -> list[Segment]:
+    """
+    Cut the progress of a profile player into segments of one section each.
+
+    :param t_s: times of the progress messages (s), increasing.
+    :param running: per message, True while the profile runs (not paused or done).
+    :param profile: per message, which profile was loaded (an index, counted up each load
+        or start so that two plays of one profile stay apart).
+    :param section: per message, the section index (-1: none).
+    :param period_s: the progress period (s): a segment ends one period after its
+        last message.
+    :returns: the segments in time order (runs of equal (profile, section) while running).
+    """
+    t = np.asarray(t_s, dtype=float)
+    run = np.asarray(running, dtype=bool)
+    prof = np.asarray(profile)
+    sec = np.asarray(section)
+    if not (t.shape == run.shape == prof.shape == sec.shape) or t.ndim != 1:
+        raise ConfigError('t_s, running, profile and section must be 1-D of equal length')
+    out: list[Segment] = []
+    start = None
+    for k in range(t.size):
+        key = (int(prof[k]), int(sec[k]))
+        if start is not None and (not run[k] or key != current):
+            out.append(Segment(float(t[start]), float(t[k - 1]) + period_s, *current))
+            start = None
+        if run[k] and sec[k] >= 0 and start is None:
+            start, current = k, key
+    if start is not None:
+        out.append(Segment(float(t[start]), float(t[-1]) + period_s, *current))
+    return out

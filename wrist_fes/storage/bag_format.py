@@ -18,6 +18,8 @@ from rosbags.typesys import get_typestore, Stores
 
 FLOAT64 = 'std_msgs/msg/Float64'
 BOOL = 'std_msgs/msg/Bool'
+STRING = 'std_msgs/msg/String'
+FLOAT64_ARRAY = 'std_msgs/msg/Float64MultiArray'
 IMU = 'sensor_msgs/msg/Imu'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 BAG_VERSION = 8  # rosbag2 metadata v8: v9's QoS list does not parse on Humble

@@ -10,7 +10,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from wrist_fes.storage.bag_format import BOOL, FLOAT64, IMU, TYPESTORE
+from wrist_fes.storage.bag_format import BOOL, FLOAT64, FLOAT64_ARRAY, IMU, STRING, TYPESTORE
 
 
 def _time(t_ns: int) -> Any:
@@ -27,6 +27,20 @@ def float64(value: float) -> Any:
 def bool_msg(value: bool) -> Any:
     """Return a typestore std_msgs/Bool holding ``value``."""
     return TYPESTORE.types[BOOL](data=bool(value))
+
+
+def string(text: str) -> Any:
+    """Return a typestore std_msgs/String holding ``text``."""
+    return TYPESTORE.types[STRING](data=str(text))
+
+
+def labelled_array(labels: Sequence[str], values: Sequence[float]) -> Any:
+    """Return a typestore std_msgs/Float64MultiArray whose dim[0].label names the values."""
+    types = TYPESTORE.types
+    dim = types['std_msgs/msg/MultiArrayDimension'](label=','.join(labels), size=len(values),
+                                                     stride=len(values))
+    layout = types['std_msgs/msg/MultiArrayLayout'](dim=[dim], data_offset=0)
+    return types[FLOAT64_ARRAY](layout=layout, data=np.asarray(values, dtype=np.float64))
 
 
 def imu(stamp_ns: int, accel: Sequence[float], gyro: Sequence[float],
