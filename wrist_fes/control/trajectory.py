@@ -217,7 +217,8 @@ def running_segments(t_s: Any, running: Any, profile: Any, section: Any,
     if not (t.shape == run.shape == prof.shape == sec.shape) or t.ndim != 1:
         raise ConfigError('t_s, running, profile and section must be 1-D of equal length')
     out: list[Segment] = []
-    start = None
+    start: int | None = None
+    current = (0, -1)
     for k in range(t.size):
         key = (int(prof[k]), int(sec[k]))
         if start is not None and (not run[k] or key != current):

@@ -37,8 +37,8 @@ def string(text: str) -> Any:
 def labelled_array(labels: Sequence[str], values: Sequence[float]) -> Any:
     """Return a typestore std_msgs/Float64MultiArray whose dim[0].label names the values."""
     types = TYPESTORE.types
-    dim = types['std_msgs/msg/MultiArrayDimension'](label=','.join(labels), size=len(values),
-                                                     stride=len(values))
+    dim_type = types['std_msgs/msg/MultiArrayDimension']
+    dim = dim_type(label=','.join(labels), size=len(values), stride=len(values))
     layout = types['std_msgs/msg/MultiArrayLayout'](dim=[dim], data_offset=0)
     return types[FLOAT64_ARRAY](layout=layout, data=np.asarray(values, dtype=np.float64))
 
