@@ -6,8 +6,10 @@
 Starts the virtual device (or uses a real port), the bridge, the angle filter,
 the recorder and the identification node as separate processes; runs the
 identification session; fits and tunes; starts the controller with the new
-subject file; commands 30 and 50 deg on ``wrist/reference``; stops every
-process; writes the report. Any failure turns stimulation off first, names
+subject file; commands 30 and 50 deg on ``wrist/reference``; then plays a short
+trajectory (a sine after a minimum-jerk lead-in) and a repeated-task block
+(minimum-jerk 0 -> 40 -> 0 deg moves with rests) through the ``reference_profile``
+node; stops every process; writes the report. Any failure turns stimulation off first, names
 the process and the cause, and exits non-zero.
 """
 
@@ -26,8 +28,8 @@ from typing import List, Optional
 from wrist_fes.cli.graph import executable, Graph, GraphError, isolated_ros_env
 from wrist_fes.errors import WristFesError
 
-STOP_ORDER = ['wiener_pid', 'identification', 'angle_filter', 'recorder', 'stim_bridge',
-              'virtual_device']
+STOP_ORDER = ['reference_profile', 'wiener_pid', 'identification', 'angle_filter', 'recorder',
+              'stim_bridge', 'virtual_device']
 GRAPH_NODES = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder']
 
 
@@ -44,13 +46,35 @@ class Plan:
     track_s: float
     track_rest_s: float
     calibration_s: float
+    profiles: tuple = ()
+    fatigue: str = 'mild'
 
     def estimate_s(self) -> float:
         """Return a rough total duration (s) for the progress display."""
         ramp_s = 14.2
         ident = self.id_trials * ramp_s + (self.id_trials - 1) * self.id_rest_s + 15.0
         track = len(self.references) * self.track_trials * (self.track_s + self.track_rest_s)
-        return 25.0 + ident + 30.0 + track + 10.0
+        played = sum(p.duration_s + PROFILE_REST_S for _, p in self.profiles)
+        return 25.0 + ident + 30.0 + track + played + 10.0
+
+
+PROFILE_REST_S = 5.0  # rest (disarmed) after each profile, s
+
+
+def demo_profiles(quick: bool):
+    """
+    Return the profiles the demo plays after the steps: (name, profile) pairs.
+
+    A trajectory: minimum-jerk 0 -> 30 deg in 2 s, 1 s hold, a sine 30 +- 10 deg at
+    0.25 Hz (16 s, quick 8 s), back to 0 deg in 1.5 s; and a repeated task: minimum-jerk
+    0 -> 40 -> 0 deg in 3 s (0.5 s holds), 5 repetitions (quick 3) with 2 s rests.
+    """
+    from wrist_fes.control.profiles import MinimumJerk, Move, Repeat, Sequence, Sine
+    trajectory = Sequence((MinimumJerk(0.0, (Move(30.0, 2.0, 1.0),)),
+                           Sine(30.0, 10.0, 0.25, 8.0 if quick else 16.0),
+                           MinimumJerk(30.0, (Move(0.0, 1.5, 0.5),))))
+    task = MinimumJerk(0.0, (Move(40.0, 1.0, 0.5), Move(0.0, 1.0, 0.5)))
+    return (('trajectory', trajectory), ('repeated task', Repeat(task, 3 if quick else 5, 2.0)))
 
 
 def plan_from_args(args: argparse.Namespace) -> Plan:
@@ -60,7 +84,9 @@ def plan_from_args(args: argparse.Namespace) -> Plan:
                 id_trials=args.trials or (5 if quick else 10),
                 id_rest_s=args.rest if args.rest is not None else (4.0 if quick else 30.0),
                 references=(30.0, 50.0), track_trials=args.track_trials or (2 if quick else 5),
-                track_s=10.0, track_rest_s=3.0 if quick else 10.0, calibration_s=2.0)
+                track_s=10.0, track_rest_s=3.0 if quick else 10.0, calibration_s=2.0,
+                profiles=() if args.no_profiles else demo_profiles(quick),
+                fatigue=args.fatigue)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -75,6 +101,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--trials', type=int, help='identification trials (default 10)')
     parser.add_argument('--rest', type=float, help='rest between identification trials, s')
     parser.add_argument('--track-trials', type=int, help='tracking trials per reference')
+    parser.add_argument('--no-profiles', action='store_true',
+                        help='skip the trajectory and the repeated-task block after the steps')
+    parser.add_argument('--fatigue', choices=('mild', 'session'), default='mild',
+                        help="virtual person's fatigue preset (default mild; session: a "
+                             '10-minute session loses 30-50 %% of capacity)')
 
 
 class Progress:
@@ -148,6 +179,7 @@ class DemoSession:
         self.operator = None
         self.subject_yaml = out / f'{plan.subject}.yaml'
         self.tracking_window_us: List[int] = []
+        self.profile_windows: List[tuple] = []  # (name, device us at start, at end)
         self.tune_json: dict = {}
         self.failed: Optional[str] = None
 
@@ -158,6 +190,7 @@ class DemoSession:
         self.fit_and_tune()
         self.calibrate_angle()
         self.track()
+        self.play_profiles()
         self.stop_graph()
 
     def start_graph(self) -> None:
@@ -167,7 +200,8 @@ class DemoSession:
         if self.port is None:
             self.graph.start('virtual_device', [
                 'wrist-fes', 'virtual-device', '--subject', self.plan.subject,
-                '--seed', str(self.plan.seed), '--link', self.link,
+                '--seed', str(self.plan.seed), '--fatigue', self.plan.fatigue,
+                '--link', self.link,
                 '--events', str(self.events)])
             self.graph.wait_for('virtual_device', r'virtual device ready', 30)
         self.graph.start('stim_bridge', ['stim_bridge', '--ros-args', '-p',
@@ -279,9 +313,46 @@ class DemoSession:
             raise GraphError(f'stim_bridge did not disarm after trial {k}: {text}')
         self._hold(self.plan.track_rest_s, f'rest after tracking trial {k}/{total}')
 
-    def _hold(self, seconds: float, detail: str) -> None:
+    def play_profiles(self) -> None:
+        """Start reference_profile and play each profile of the plan, armed, to its end."""
+        import json
+        if not self.plan.profiles:
+            return
+        self.progress.enter('starting reference_profile')
+        self.graph.start('reference_profile', ['reference_profile', '--ros-args',
+                                               '--params-file', str(self.subject_yaml)])
+        self.graph.wait_for('reference_profile', r'reference_profile: angle_max', 30)
+        node = self.operator.node
+        for name, profile in self.plan.profiles:
+            ok, why = node.set_profile(json.dumps(profile.to_dict()))
+            if not ok:
+                raise GraphError(f'reference_profile refused the {name} profile: {why}')
+            ok, text = node.arm(True)
+            if not ok:
+                raise GraphError(f'stim_bridge refused to arm for the {name}: {text}')
+            node.profile_state = None
+            ok, text = node.profile('start')
+            if not ok:
+                raise GraphError(f'reference_profile/start refused the {name}: {text}')
+            started = _last_device_time_us(self.events)
+            deadline = time.monotonic() + profile.duration_s + 15.0
+            while node.profile_state != 3.0:  # DONE
+                if time.monotonic() > deadline:
+                    raise GraphError(f'the {name} profile did not finish within '
+                                     f'{profile.duration_s + 15.0:.0f} s (progress state '
+                                     f'{node.profile_state})')
+                self._hold(0.2, f'{name}: {node.profile_elapsed_s:.1f} of '
+                           f'{profile.duration_s:.1f} s', extra=['reference_profile'])
+            self._hold(0.5, f'{name}: done, back at 0 deg', extra=['reference_profile'])
+            self.profile_windows.append((name, started, _last_device_time_us(self.events)))
+            ok, text = node.arm(False)
+            if not ok:
+                raise GraphError(f'stim_bridge did not disarm after the {name}: {text}')
+            self._hold(PROFILE_REST_S, f'rest after the {name}', extra=['reference_profile'])
+
+    def _hold(self, seconds: float, detail: str, extra: Optional[List[str]] = None) -> None:
         deadline = time.monotonic() + seconds
-        watched = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder']
+        watched = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder'] + (extra or [])
         if self.port is None:
             watched.append('virtual_device')
         while time.monotonic() < deadline:
@@ -304,6 +375,7 @@ class DemoSession:
         if self.operator is not None:
             ok, text = self.operator.node.stop()
             print(f'stimulation stop: {text}', flush=True)
+        self.graph.stop('reference_profile')
         self.graph.stop('wiener_pid')
         self.graph.stop('identification')
         print(f'wrist-fes demo FAILED: {reason}', file=sys.stderr, flush=True)

@@ -139,6 +139,123 @@ def _tracking_figure(trials, path: Path) -> None:
     fig.savefig(path, dpi=100)
 
 
+def profiles_section(session, figures: Path) -> List[str]:
+    """Return the section of the played profiles: metrics per section, three figures."""
+    from wrist_fes.cli.metrics import trajectory_rows
+    from wrist_fes.control.trajectory import format_metrics, metrics_dict
+    if not session.plan.profiles:
+        return []
+    bag = session.out / 'bag'
+    series = read_series([bag], ['wrist/reference', 'wrist/angle'])
+    ref, angle = series['wrist/reference'], series['wrist/angle']
+    rows = trajectory_rows([bag], ref, angle)
+    (session.out / 'trajectory_report.json').write_text(json.dumps(metrics_dict(rows),
+                                                                   indent=1))
+    lines = ['## Trajectories and repetition', '',
+             'Played by `reference_profile` after the steps: '
+             + '; '.join(f'{name} ({p.duration_s:.1f} s)' for name, p in session.plan.profiles)
+             + '. Metrics per section, on the recorded (filtered) angle; lag: the delay that '
+             'best aligns the angle with the reference.', '', format_metrics(rows)]
+    plays = _profile_figure(rows, ref, angle, figures / 'profiles.png')
+    if plays:
+        lines += ['![reference and angle](figures/profiles.png)', '']
+    reps = [r for r in rows if 'repetition' in r.label]
+    if reps:
+        _repetition_figure(reps, figures / 'repetitions.png')
+        lines += ['![error per repetition](figures/repetitions.png)', '']
+    if _capacity_figure(session, bag, figures / 'capacity.png'):
+        lines += ['![capacity over time](figures/capacity.png)', '',
+                  "Capacity: the controller's estimate (1 = the muscle the model was "
+                  'identified on), and on the virtual device the simulated fitness (1 = '
+                  'fresh) from its event log.', '']
+    return lines
+
+
+def _profile_figure(rows, ref, angle, path: Path) -> int:
+    """Plot reference and angle over each play; return the number of plays plotted."""
+    plays: dict = {}
+    for row in rows:
+        name = row.label.split(':')[0]
+        start, end = plays.get(name, (row.start_s, row.start_s))
+        plays[name] = (min(start, row.start_s), max(end, row.start_s + row.duration_s))
+    if not plays:
+        return 0
+    fig = Figure(figsize=(10, 3.2 * len(plays)))
+    axes = fig.subplots(len(plays), 1, squeeze=False)
+    for ax, (name, (start, end)) in zip(axes[:, 0], plays.items()):
+        r = (ref.t_s >= start - 1.0) & (ref.t_s <= end + 1.0)
+        a = (angle.t_s >= start - 1.0) & (angle.t_s <= end + 1.0)
+        ax.step(ref.t_s[r] - start, ref.values[r], where='post', color='k', lw=1,
+                label='reference')
+        ax.plot(angle.t_s[a] - start, angle.values[a], lw=1, label='angle')
+        ax.set_title(name)
+        ax.set_ylabel('deg')
+        ax.legend(loc='upper right')
+    axes[-1, 0].set_xlabel('time from the start of the play (s)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    return len(plays)
+
+
+def _repetition_figure(reps, path: Path) -> None:
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
+    ax.bar(range(1, len(reps) + 1), [r.rmse_deg for r in reps])
+    ax.set_xlabel('repetition')
+    ax.set_ylabel('RMSE (deg)')
+    ax.set_title('tracking error per repetition')
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+
+
+def _device_offset_s(session, bag: Path) -> float | None:
+    """Return bag time minus device time (s), from the first play's start (None: unknown)."""
+    from wrist_fes.storage import bag_reader
+    windows = getattr(session, 'profile_windows', [])
+    if not windows or not windows[0][1]:
+        return None
+    for _, t_ns, msg in bag_reader.read_messages([bag], ['reference_profile/progress']):
+        if msg.data[0] == 1.0:  # the player's RUNNING
+            return t_ns * 1e-9 - windows[0][1] * 1e-6
+    return None
+
+
+def _capacity_figure(session, bag: Path, path: Path) -> bool:
+    """Plot the controller's capacity estimate and the simulated fitness; True if any."""
+    from wrist_fes.storage import bag_reader
+    estimate_t, estimate = [], []
+    topic = 'wiener_pid/fatigue'
+    if bag_reader.absolute(topic) in bag_reader.bag_topics([bag]):
+        for _, t_ns, msg in bag_reader.read_messages([bag], [topic]):
+            estimate_t.append(t_ns * 1e-9)
+            estimate.append(float(msg.data[0]))
+    offset = _device_offset_s(session, bag)
+    truth_t, truth = [], []
+    if session.events.exists() and offset is not None:
+        events = realtime.read_event_log(session.events)
+        for event in events.get('sample', [])[::50]:
+            if 'fitness' in event:
+                truth_t.append(event['t_us'] * 1e-6 + offset)
+                truth.append(float(event['fitness']))
+    if not estimate and not truth:
+        return False
+    origin = min((estimate_t or truth_t)[0], (truth_t or estimate_t)[0])
+    fig = Figure(figsize=(10, 3.5))
+    ax = fig.subplots()
+    if truth:
+        ax.plot(np.asarray(truth_t) - origin, truth, color='k', lw=1,
+                label='simulated fitness (virtual device)')
+    if estimate:
+        ax.plot(np.asarray(estimate_t) - origin, estimate, lw=1, label='capacity estimate')
+    ax.set_xlabel('time (s)')
+    ax.set_ylabel('capacity, fitness (-)')
+    ax.set_ylim(0.0, 1.3)
+    ax.legend(loc='lower left')
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    return True
+
+
 def realtime_section(session) -> List[str]:
     """Control period, latency (device clock) and CPU of each process."""
     lines = ['## Real-time figures', '']
@@ -190,7 +307,8 @@ def write_report(session) -> Path:
     if session.failed:
         lines += [f'**The run failed: {session.failed}**', '']
     sections = (lambda: identification_section(session, figures),
-                lambda: tracking_section(session, figures), lambda: realtime_section(session))
+                lambda: tracking_section(session, figures),
+                lambda: profiles_section(session, figures), lambda: realtime_section(session))
     for section in sections:
         try:
             lines += section()

@@ -12,6 +12,8 @@ import threading
 import time
 from typing import Optional, Tuple
 
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -19,7 +21,7 @@ from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
-from wrist_fes.nodes import conversions
+from wrist_fes.nodes import conversions, topics
 
 
 class Operator(Node):
@@ -27,6 +29,15 @@ class Operator(Node):
 
     def __init__(self, name: str = 'wrist_fes_operator') -> None:
         super().__init__(name)
+        self._profile_calls = {
+            'start': self.create_client(Trigger, topics.PROFILE_START.name),
+            'pause': self.create_client(Trigger, topics.PROFILE_PAUSE.name),
+            'stop': self.create_client(Trigger, topics.PROFILE_STOP.name)}
+        self._profile_params = self.create_client(SetParameters,
+                                                  'reference_profile/set_parameters')
+        self.profile_state: Optional[float] = None
+        self.profile_elapsed_s = 0.0
+        topics.subscription(self, topics.PROFILE_PROGRESS, self._on_progress)
         self._arm = self.create_client(SetBool, 'stim/arm')
         self._stop = self.create_client(Trigger, 'stim/stop')
         self._calibrate = self.create_client(Trigger, 'angle_filter/calibrate')
@@ -45,6 +56,30 @@ class Operator(Node):
 
     def _on_armed(self, msg: Bool) -> None:
         self.armed = bool(msg.data)
+
+    def _on_progress(self, msg) -> None:
+        if msg.data:
+            self.profile_state = float(msg.data[0])
+            self.profile_elapsed_s = float(msg.data[1]) if len(msg.data) > 1 else 0.0
+
+    def set_profile(self, text: str, timeout_s: float = 5.0) -> Tuple[bool, str]:
+        """Set the reference_profile node's ``profile`` (JSON); return (accepted, reason)."""
+        client = self._profile_params
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            return False, f'service {client.srv_name} not available'
+        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=text)
+        future = client.call_async(SetParameters.Request(
+            parameters=[Parameter(name='profile', value=value)]))
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout_s):
+            return False, f'service {client.srv_name} did not answer within {timeout_s} s'
+        result = future.result().results[0]
+        return bool(result.successful), str(result.reason)
+
+    def profile(self, action: str, timeout_s: float = 3.0) -> Tuple[bool, str]:
+        """Call reference_profile/start, /pause or /stop."""
+        return self._call(self._profile_calls[action], Trigger.Request(), timeout_s)
 
     def wait_for_bridge(self, timeout_s: float) -> bool:
         """Wait until stim/arm and stim/stop are served."""
