@@ -163,8 +163,8 @@ def run(args: argparse.Namespace) -> int:
     log = EventLog(handle)
     flags = _Flags()
     _install_signals(flags)
-    rig = VirtualRig(profile=with_fatigue(SUBJECTS[args.subject], args.fatigue),
-                     seed=args.seed)
+    rig = VirtualRig(args.subject, args.seed,
+                     profile=with_fatigue(SUBJECTS[args.subject], args.fatigue))
     device = VirtualStimulator(args.subject, args.seed, on_event=log,
                                start_us=args.clock_start_us, rig=rig)
     port = PtyPort(Path(args.link))
