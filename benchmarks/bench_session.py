@@ -55,14 +55,17 @@ import numpy as np
 from session_sim import DT, identify_person, Law, make_person, Person, Run, run_profile
 from session_sim import session_controller
 
+from wrist_fes.cli.tune import plants_for
 from wrist_fes.control.ilc import IlcConfig
 from wrist_fes.control.profiles import check_profile, MinimumJerk, Move, Profile, Repeat
 from wrist_fes.control.profiles import Sequence, Sine, Step
 from wrist_fes.control.session import SessionSettings
 from wrist_fes.control.trajectory import trajectory_metrics
-from wrist_fes.control.tuner import robust_variants, tune
+from wrist_fes.control.tuner import tune, TuneResult
 from wrist_fes.control.wiener_pid import WienerPid, WienerPidConfig
+from wrist_fes.errors import TuningError
 from wrist_fes.model.wiener import WienerModel
+from wrist_fes.storage.subject import Subject, validate
 
 # label, mode, feedforward, tune the dead-zone offset (the last three: wrist-fes tune auto)
 LAWS = (('plain PID', 'plain', False, False), ('wiener + ff', 'wiener', True, False),
@@ -111,15 +114,23 @@ def prepare(code: str, seed: int, evaluations: int) -> Prepared:
     ident_s = time.perf_counter() - started
     values = identified.values
     model = WienerModel.from_subject(values)
-    laws = {}
+    plants = plants_for(Subject(validate(values)), model)
+    laws, met = {}, {}
     for label, mode, feedforward, offset in LAWS:
         base = WienerPidConfig.from_subject(values, mode=mode, feedforward=feedforward)
-        result = tune(model, base.pw_max_us, (30.0, 50.0), mode=mode, feedforward=feedforward,
-                      angle_max_deg=base.angle_max_deg, variants=robust_variants(model),
-                      max_evaluations=evaluations, offset=offset)
-        laws[label] = Law(label, mode, feedforward, result.gains, result.offset_us,
-                          result.cost)
-    today = min((laws[k] for k in AUTO), key=lambda law: law.cost)
+        try:
+            result: TuneResult = tune(
+                model, base.pw_max_us, (30.0, 50.0), mode=mode, feedforward=feedforward,
+                angle_max_deg=base.angle_max_deg, max_evaluations=evaluations,
+                variants=plants.cost, offset=offset, nominal=plants.nominal,
+                uncertainty=plants.uncertainty)
+            met[label] = True
+        except TuningError as err:  # wrist-fes tune --fallback writes this design
+            result, met[label] = err.fallback, False
+        laws[label] = Law(label, result.mode, result.feedforward, result.gains,
+                          result.offset_us, result.cost)
+    kept = [k for k in AUTO if met[k]] or [k for k in AUTO if laws[k].mode == 'plain']
+    today = min((laws[k] for k in kept), key=lambda law: law.cost)
     tune_s = time.perf_counter() - started - ident_s
     _log(f'{code}: identified ({values["model.structure"]}) in {ident_s:.0f} s, tuned in '
          f'{tune_s:.0f} s; today = {today.label}; {identified.calibration}')

@@ -143,11 +143,19 @@ def test_an_unreachable_target_ramps_down_and_asks_to_disarm(model):
     assert controller.monitor.state == FatigueState.OK
 
 
-def test_hold_and_observe_keep_the_estimator_running(model):
-    controller = _controller(model)
-    step = controller.hold(30.0, 0.0, 'stimulator not armed')
+def test_hold_keeps_a_ramp_down_until_rearm_and_runs_the_estimator(model):
+    controller = _controller(model, fatigue=FatigueSettings(
+        saturation_s=1.0, rampdown_after_s=1.0, rampdown_s=0.5))
+    fading = lambda t: max(0.25, 1.0 - 0.08 * t)  # noqa: E731
+    rows = _play(controller, ToyPerson(model, capacity=fading), Step(40.0, 20.0))
+    assert rows[-1][3].disarm
+    step = controller.hold(40.0, 10.0, 'stimulator not armed')
     assert step.output_us == 0.0 and step.reason == 'stimulator not armed'
-    assert not controller.observe(0.0).informative
+    assert controller.monitor.state == FatigueState.DISARM  # a hold does not undo it
+    again = controller.step(30.0, 40.0, 10.0, DT)
+    assert again.disarm and again.control.output_us == 0.0
+    controller.rearm()
+    assert controller.step(30.02, 20.0, 10.0, DT).control.output_us > 0.0
 
 
 def test_bad_settings_are_refused():

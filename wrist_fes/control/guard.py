@@ -26,6 +26,7 @@ class Cause(enum.Enum):
     NO_REFERENCE = 'no reference yet'
     OSCILLATION = 'oscillation guard'
     CONTROLLER = 'controller output invalid'
+    FATIGUE = 'target unreachable: ramped down (fatigue)'
 
     @property
     def waiting(self) -> bool:

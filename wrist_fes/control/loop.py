@@ -37,12 +37,16 @@ import math
 from wrist_fes.control.guard import Cause, Guard, GuardStatus
 from wrist_fes.control.oscillation import Action, OscillationGuard, OscillationSettings
 from wrist_fes.control.pid import PidGains
+from wrist_fes.control.session import Preview, SessionController
 from wrist_fes.control.wiener_pid import ControlStep, WienerPid, WienerPidConfig
 from wrist_fes.hardware import CONTROL_PERIOD_S
 
 MIN_STEP_INTERVAL_S = 0.015  # step on the first angle at least this long after the last step
 GUARD_SILENCE_S = 0.03  # the timer acts when no step ran for this long
 MAX_DT_S = 0.1  # a longer gap since the last step restarts with the nominal period
+SESSION_FIELDS = ('capacity', 'needed', 'time_left_s', 'fatigue_state', 'ilc_correction_us',
+                  'preview_used', 'ceiling_us')
+FATIGUE_CODES = {'ok': 0.0, 'warn': 1.0, 'unreachable': 2.0, 'ramp_down': 3.0, 'disarm': 4.0}
 STATE_FIELDS = ('reference_deg', 'measurement_deg', 'x_ref', 'x_meas', 'error', 'p', 'i', 'd',
                 'feedforward_us', 'output_us', 'angle_age_s')
 
@@ -70,8 +74,9 @@ class Command:
 
     ``pulse_width_us`` is always finite and within [0, pw_max] us; ``state`` are
     the values of :data:`STATE_FIELDS` in order; ``notes`` are log lines (a change
-    of kind of reason, a gain reduction); ``disarm`` asks the bridge to disarm (a
-    fault, once per kind).
+    of kind of reason, a gain reduction, a fatigue warning); ``disarm`` asks the
+    bridge to disarm (a fault, once per kind); ``session`` are the values of
+    :data:`SESSION_FIELDS` after an active step of a session controller (() otherwise).
     """
 
     pulse_width_us: float
@@ -80,6 +85,7 @@ class Command:
     cause: Cause | None
     notes: tuple[Note, ...] = ()
     disarm: bool = False
+    session: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,11 +118,20 @@ class ControlLoop:
     :param guard: the input guard (feedback timeout, angle limit).
     :param oscillation: the oscillation guard's settings; None runs without it (only
         the benchmark's baseline does: the pipeline as it was before the guard).
+    :param session: a session controller around ``controller`` (profile feedforward,
+        capacity, fatigue policy, learning; :mod:`wrist_fes.control.session`), or None.
+        Its fatigue policy's ramp-down ends in a guard trip (a fault: 0 us, disarm).
     """
 
     def __init__(self, controller: WienerPid, guard: Guard,
-                 oscillation: OscillationSettings | None = OscillationSettings()) -> None:
+                 oscillation: OscillationSettings | None = OscillationSettings(),
+                 session: SessionController | None = None) -> None:
         """Start at 0 us, waiting for an angle, arming and a reference."""
+        if session is not None and session.pid is not controller:
+            raise ValueError("the session controller must wrap this loop's controller")
+        self.session = session
+        self.preview: Preview | None = None
+        self.last_session: tuple[float, ...] = ()
         self.controller = controller
         self.guard = guard
         self.oscillation = OscillationGuard(oscillation or OscillationSettings())
@@ -156,8 +171,15 @@ class ControlLoop:
         return ReferenceNotice(clamped, warning)
 
     def on_armed(self, armed: bool) -> None:
-        """Take the bridge's armed state."""
+        """Take the bridge's armed state (arming again restarts the fatigue policy)."""
+        if armed and not self.armed and self.session is not None:
+            self.session.rearm()
         self.armed = bool(armed)
+
+    def on_preview(self, preview: Preview | None) -> None:
+        """Take the newest preview of the playing profile (None: not usable)."""
+        if preview is not None:
+            self.preview = preview
 
     def on_angle(self, now_s: float, angle_deg: float) -> Command | None:
         """Take a measured angle (deg); return the step's command, or None if decimated."""
@@ -190,7 +212,27 @@ class ControlLoop:
         return math.nan if value is None else value
 
     def _hold(self, reason: str) -> ControlStep:
+        if self.session is not None:
+            return self.session.hold(self._nan(self.reference), self._nan(self.angle), reason)
         return self.controller.hold(self._nan(self.reference), self._nan(self.angle), reason)
+
+    def _session_step(self, now_s: float) -> tuple[ControlStep, tuple[Note, ...], bool]:
+        """Run the session controller; return (step, fatigue log lines, tripped)."""
+        assert self.session is not None
+        result = self.session.step(now_s, self._nan(self.reference), self._nan(self.angle),
+                                   self._dt(now_s), self.preview)
+        fatigue = result.fatigue
+        self.last_session = (fatigue.capacity, fatigue.needed, fatigue.time_left_s,
+                             FATIGUE_CODES[fatigue.state.value], result.ilc_correction_us,
+                             1.0 if result.preview_used else 0.0, fatigue.ceiling_us)
+        notes: tuple[Note, ...] = ()
+        if fatigue.message:
+            notes = (Note(Level.ERROR if fatigue.level == 'error' else Level.WARN,
+                          fatigue.message),)
+        if result.disarm:
+            self.guard.trip(Cause.FATIGUE, fatigue.message or 'ramp-down done')
+            return result.control, notes, True
+        return result.control, notes, False
 
     def _dt(self, now_s: float) -> float:
         if self._was_active and self._last_step_s is not None:
@@ -202,7 +244,15 @@ class ControlLoop:
     def _step(self, now_s: float) -> Command:
         status = self._check(now_s)
         notes: tuple[Note, ...] = ()
-        if status.active:
+        if status.active and self.session is not None:
+            step, notes, tripped = self._session_step(now_s)
+            if not tripped:
+                more, tripped = self._watch(now_s, step)
+                notes += more
+            if tripped:
+                status = self._check(now_s)
+                step = self._hold(status.reason)
+        elif status.active:
             step = self.controller.update(self._nan(self.reference), self._nan(self.angle),
                                           self._dt(now_s))
             notes, tripped = self._watch(now_s, step)
@@ -252,7 +302,8 @@ class ControlLoop:
         self.steps += 1
         self._last_output = output
         log, disarm = self._log_once(status)
-        return Command(output, state, status.reason, status.cause, notes + log, disarm)
+        session = self.last_session if (status.active and self.session is not None) else ()
+        return Command(output, state, status.reason, status.cause, notes + log, disarm, session)
 
     def _log_once(self, status: GuardStatus) -> tuple[tuple[Note, ...], bool]:
         """Return a log line (and whether to disarm) when the kind of reason changed."""
@@ -295,4 +346,16 @@ class ControlLoop:
             'last_oscillation_event': self.last_event or 'none',
             'last_fault': self.last_fault or 'none',
         }
+        if self.session is not None:
+            monitor = self.session.monitor
+            values.update({
+                'capacity': f'{self.session.capacity:.3f}',
+                'fatigue_state': monitor.state.value,
+                'time_left_s': (f'{self.last_session[2]:.0f}' if self.last_session
+                                and math.isfinite(self.last_session[2]) else 'none'),
+                'ilc': ('off' if self.session.ilc is None else
+                        f'task {self.session.ilc.task_key or "none"}'),
+            })
+            if monitor.state.value in ('warn', 'unreachable') and level is Level.INFO:
+                level, message = Level.WARN, f'control running; fatigue {monitor.state.value}'
         return Diagnostics(level, message, values)

@@ -26,8 +26,9 @@ a new task. It records, per sample, the error, the model's inverse slope at the
 reference (us per deg, scaled by c) and the command without its correction.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 import math
+from typing import Any, Mapping
 
 from wrist_fes.control.fatigue import CapacityEstimate, CapacityEstimator, CapacitySettings
 from wrist_fes.control.fatigue import FatigueMonitor, FatigueSettings, FatigueState
@@ -38,6 +39,7 @@ from wrist_fes.control.wiener_pid import ControlStep, WienerPid
 from wrist_fes.errors import ConfigError
 from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.model.wiener import WienerModel
+from wrist_fes.param_spec import check_all, ParamSpec
 
 FF_MODES = ('configured', 'model')
 MAX_SLOPE_US_PER_DEG = 20.0  # us/deg; the inverse slope near the threshold is capped
@@ -153,22 +155,30 @@ class SessionController:
         return self.estimator.capacity
 
     def reset(self) -> None:
-        """Reset after a disarm or a guard trip: PID, fatigue policy (the capacity is kept)."""
+        """Reset for a new start (a re-arm): PID, learning's repetition, fatigue policy."""
         self.pid.reset()
         self.monitor.reset()
         self._end_repetition()
         self._last_command = 0.0
 
-    def hold(self, reference_deg: float, measured_deg: float, reason: str) -> ControlStep:
-        """Return a 0 us step with ``reason``; the model sees 0 us (see :meth:`observe`)."""
-        self.reset()
-        return self.pid.hold(reference_deg, measured_deg, reason)
+    def rearm(self) -> None:
+        """Start the fatigue policy over: the stimulator armed again (after a ramp-down)."""
+        self.monitor.reset()
 
-    def observe(self, measured_deg: float) -> CapacityEstimate:
-        """Advance the capacity estimator one period at the last command (while holding)."""
-        estimate = self.estimator.update(self._last_command, measured_deg)
+    def hold(self, reference_deg: float, measured_deg: float, reason: str) -> ControlStep:
+        """
+        Return a 0 us step with ``reason`` (a guard holds the output at 0).
+
+        The PID resets and the repetition being learned ends; the fatigue policy keeps
+        its state (a ramp-down stays done until :meth:`rearm`), and the capacity
+        estimator advances one period at the last command (the model sees 0 us next).
+        """
+        self.pid.reset()
+        self._end_repetition()
+        if math.isfinite(measured_deg):
+            self.estimator.update(self._last_command, measured_deg)
         self._last_command = 0.0
-        return estimate
+        return self.pid.hold(reference_deg, measured_deg, reason)
 
     def _end_repetition(self) -> IlcUpdate | None:
         if self.ilc is None or self._repetition is None or not self.ilc.active:
@@ -256,3 +266,68 @@ class SessionController:
         self._last_command = control.output_us
         return SessionStep(control, status, estimate, used is not None, correction, update,
                            status.state == FatigueState.DISARM)
+
+
+def _default(cls: type, name: str) -> Any:
+    """Return the default of dataclass field ``name`` of ``cls`` (written once, there)."""
+    return next(f.default for f in fields(cls) if f.name == name)
+
+
+# The session controller's node parameters (wiener_pid; read-only): defaults are the
+# dataclasses' own.
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('session.enabled', 'bool', doc='the session controller around the PID: '
+              'feedforward along a profile preview, capacity estimate, fatigue policy',
+              default=True),
+    ParamSpec('session.ff_lead_s', 'float', 0.0, 1.0, 's', 'extra preview of the model-inverse '
+              'feedforward beyond the model delay', default=_default(SessionSettings,
+                                                                     'ff_lead_s')),
+    ParamSpec('session.adapt', 'bool', doc='use the capacity estimate in the inverse and the '
+              'feedforward', default=_default(SessionSettings, 'adapt')),
+    ParamSpec('ilc.enabled', 'bool', doc='iterative learning over the repetitions of a '
+              'repeated task', default=False),
+    ParamSpec('ilc.gain', 'float', 0.0, 1.5, '-', 'fraction of one model inversion learned '
+              'per repetition', default=_default(IlcConfig, 'gain'), low_open=True),
+    ParamSpec('ilc.lead_s', 'float', 0.0, 1.0, 's', 'the error this much later teaches a '
+              'sample', default=_default(IlcConfig, 'lead_s')),
+    ParamSpec('ilc.q_cutoff_hz', 'float', 0.1, 20.0, 'Hz', 'cutoff of the zero-phase '
+              'robustness filter', default=_default(IlcConfig, 'q_cutoff_hz')),
+    ParamSpec('ilc.max_step_us', 'float', 0.0, 350.0, 'us', 'learning-rate limit: largest '
+              'change per repetition and sample', default=_default(IlcConfig, 'max_step_us'),
+              low_open=True),
+    ParamSpec('fatigue.window_s', 'float', 1.0, 600.0, 's', 'forgetting time of the capacity '
+              'estimate', default=_default(CapacitySettings, 'window_s')),
+    ParamSpec('fatigue.warn_s', 'float', 0.0, 3600.0, 's', 'warn when the predicted time '
+              'left is below this', default=_default(FatigueSettings, 'warn_s')),
+    ParamSpec('fatigue.tolerance_deg', 'float', 0.1, 30.0, 'deg', 'the angle this far short '
+              'at pw_max counts as unreachable', default=_default(FatigueSettings,
+                                                                  'tolerance_deg')),
+    ParamSpec('fatigue.saturation_s', 'float', 0.1, 600.0, 's', 'that long at pw_max and '
+              'short: unreachable', default=_default(FatigueSettings, 'saturation_s')),
+    ParamSpec('fatigue.rampdown_after_s', 'float', 0.0, 3600.0, 's', 'unreachable this long: '
+              'ramp down and disarm', default=_default(FatigueSettings, 'rampdown_after_s')),
+    ParamSpec('fatigue.rampdown_s', 'float', 0.0, 60.0, 's', 'length of the ramp-down to 0 us',
+              default=_default(FatigueSettings, 'rampdown_s')),
+)
+
+
+def settings_from_values(values: Mapping[str, Any], pw_max_us: float) -> SessionSettings | None:
+    """
+    Return the session settings of parameter ``values`` (None if ``session.enabled`` is off).
+
+    :raises ConfigError: naming a value out of range.
+    """
+    v = check_all(PARAMETERS, values)
+    if not v['session.enabled']:
+        return None
+    ilc = IlcConfig(pw_max_us=pw_max_us, gain=v['ilc.gain'], lead_s=v['ilc.lead_s'],
+                    q_cutoff_hz=v['ilc.q_cutoff_hz'], max_step_us=v['ilc.max_step_us']) \
+        if v['ilc.enabled'] else None
+    return SessionSettings(
+        ff_lead_s=v['session.ff_lead_s'], adapt=v['session.adapt'], ilc=ilc,
+        capacity=CapacitySettings(window_s=v['fatigue.window_s']),
+        fatigue=FatigueSettings(warn_s=v['fatigue.warn_s'],
+                                tolerance_deg=v['fatigue.tolerance_deg'],
+                                saturation_s=v['fatigue.saturation_s'],
+                                rampdown_after_s=v['fatigue.rampdown_after_s'],
+                                rampdown_s=v['fatigue.rampdown_s']))

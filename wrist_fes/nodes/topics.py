@@ -117,8 +117,11 @@ PROFILE = Topic('reference_profile/profile', String, RELIABLE, 'JSON',
 CONTROLLER_STATE = Topic('wiener_pid/state', Float64MultiArray, RELIABLE, 'see node',
                          'wiener_pid')
 DIAGNOSTICS = Topic('diagnostics', DiagnosticArray, RELIABLE, '-', 'every node, 1 Hz')
+CONTROLLER_FATIGUE = Topic('wiener_pid/fatigue', Float64MultiArray, RELIABLE, 'see node',
+                           'wiener_pid (session controller), every active step')
 TOPICS = (IMU, APPLIED_PULSE_WIDTH, ARMED, PULSE_WIDTH, ANGLE, JOINT_STATES, REFERENCE,
-          CONTROLLER_STATE, DIAGNOSTICS, REFERENCE_PREVIEW, PROFILE_PROGRESS, PROFILE)
+          CONTROLLER_STATE, DIAGNOSTICS, REFERENCE_PREVIEW, PROFILE_PROGRESS, PROFILE,
+          CONTROLLER_FATIGUE)
 BY_NAME = {t.name: t for t in TOPICS}
 COMMANDS = (PULSE_WIDTH, REFERENCE)  # replaying these drives the stimulator
 

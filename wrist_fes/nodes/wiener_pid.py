@@ -24,6 +24,18 @@ clock, publishes the :class:`~wrist_fes.control.loop.Command` it returns, prints
 its log lines and asks ``stim/arm`` to disarm when it says so.
 ``stim/pulse_width`` is published from the angle callback and the timer only.
 
+Session controller (:mod:`wrist_fes.control.session`, ``session.enabled``, default on):
+along a played profile (``wrist/reference_preview`` from ``reference_profile``) the
+model-inverse feedforward, the capacity estimate in the inverse and the feedforward,
+the fatigue policy (a WARN with the time left before the target becomes unreachable;
+once unreachable, an ERROR and after ``fatigue.rampdown_after_s`` a ramp-down to 0 us
+and a disarm), and with ``ilc.enabled`` the learning over the repetitions of a repeated
+task. ``wiener_pid/fatigue`` (Float64MultiArray labelled
+:data:`~wrist_fes.control.loop.SESSION_FIELDS`) carries capacity, needed capacity,
+time left, fatigue state, learned correction, preview used and ceiling every active
+step; the diagnostics show capacity, fatigue state and time left. The ``session.*``,
+``ilc.*`` and ``fatigue.*`` parameters are read-only.
+
 Verified gains only: the subject file's ``control.verified`` must match its
 model, stimulation and control values (:mod:`wrist_fes.control.verification`:
 ``wrist-fes check``, the tuning check on the person, writes it); otherwise the
@@ -54,8 +66,9 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool
 
 from wrist_fes.control.guard import Guard
+from wrist_fes.control import session as session_control
 from wrist_fes.control.loop import Command, ControlLoop, Level, Note
-from wrist_fes.control.loop import STATE_FIELDS
+from wrist_fes.control.loop import SESSION_FIELDS, STATE_FIELDS
 from wrist_fes.control.oscillation import OscillationSettings
 from wrist_fes.control.pid import PidGains
 from wrist_fes.control.verification import verification_problem
@@ -71,7 +84,7 @@ from wrist_fes.storage.subject import SCHEMA, subject_from_parameters
 CHECK_MODE = ParamSpec('check_mode', 'bool', doc='run gains that are not verified on the '
                        'person yet, for wrist-fes check only (live gain changes allowed)',
                        default=False)
-PARAMETERS = (*SCHEMA, CHECK_MODE)
+PARAMETERS = (*SCHEMA, CHECK_MODE, *session_control.PARAMETERS)
 DIAGNOSTIC_LEVELS = {Level.INFO: 'OK', Level.WARN: 'WARN', Level.ERROR: 'ERROR'}
 
 
@@ -100,12 +113,19 @@ class WienerPidNode(Node):
         model = WienerModel.from_subject(subject)
         controller = WienerPid(WienerPidConfig.from_subject(subject), model)
         guard = Guard(subject['safety.feedback_timeout_s'], subject['safety.angle_max_deg'])
-        self._loop = ControlLoop(controller, guard, OscillationSettings.from_values(subject))
+        settings = session_control.settings_from_values(self._params.as_dict(),
+                                                        controller.config.pw_max_us)
+        session = (session_control.SessionController(controller, model, settings)
+                   if settings is not None else None)
+        self._loop = ControlLoop(controller, guard, OscillationSettings.from_values(subject),
+                                 session=session)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._pw_pub = topics.publisher(self, topics.PULSE_WIDTH)
         self._state_pub = topics.publisher(self, topics.CONTROLLER_STATE)
         self._diag_pub = topics.publisher(self, topics.DIAGNOSTICS)
+        self._fatigue_pub = topics.publisher(self, topics.CONTROLLER_FATIGUE)
         topics.subscription(self, topics.REFERENCE, self._on_reference)
+        topics.subscription(self, topics.REFERENCE_PREVIEW, self._on_preview)
         topics.subscription(self, topics.ANGLE, self._on_angle)
         topics.subscription(self, topics.ARMED, self._on_armed)
         self._arm_client = self.create_client(SetBool, topics.ARM.name)
@@ -121,7 +141,11 @@ class WienerPidNode(Node):
             f'{config.offset_us:g} us, pw_max '
             f'{subject["stimulation.pw_max_us"]:g} us, angle_max '
             f'{subject["safety.angle_max_deg"]:g} deg, feedback timeout '
-            f'{subject["safety.feedback_timeout_s"]:g} s; 0 us until armed and a reference')
+            f'{subject["safety.feedback_timeout_s"]:g} s; session controller '
+            + ('off' if settings is None else
+               f'on (ILC {"on" if settings.ilc else "off"}, feedforward lead '
+               f'{settings.ff_lead_s:g} s)')
+            + '; 0 us until armed and a reference')
         if self._check_mode:
             self.get_logger().warning(
                 'check mode: these gains are not verified on the person' +
@@ -160,6 +184,9 @@ class WienerPidNode(Node):
     def _on_armed(self, msg: Bool) -> None:
         self._loop.on_armed(bool(msg.data))
 
+    def _on_preview(self, msg) -> None:
+        self._loop.on_preview(conversions.preview_from_msg(msg, self._now()))
+
     def _on_angle(self, msg: Float64) -> None:
         self._publish(self._loop.on_angle(self._now(), float(msg.data)))
 
@@ -173,6 +200,9 @@ class WienerPidNode(Node):
             return
         self._pw_pub.publish(conversions.float64_msg(command.pulse_width_us))
         self._state_pub.publish(conversions.labelled_array_msg(STATE_FIELDS, command.state))
+        if command.session:
+            self._fatigue_pub.publish(conversions.labelled_array_msg(SESSION_FIELDS,
+                                                                     command.session))
         for note in command.notes:
             self._log(note)
         if command.disarm:
