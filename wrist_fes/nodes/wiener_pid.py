@@ -65,8 +65,8 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool
 
-from wrist_fes.control.guard import Guard
 from wrist_fes.control import session as session_control
+from wrist_fes.control.guard import Guard
 from wrist_fes.control.loop import Command, ControlLoop, Level, Note
 from wrist_fes.control.loop import SESSION_FIELDS, STATE_FIELDS
 from wrist_fes.control.oscillation import OscillationSettings
