@@ -16,6 +16,7 @@ from typing import Deque, List, Optional, Tuple
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 import rclpy
+from rclpy.client import Client
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -42,9 +43,9 @@ class Operator(Node):
         self.profile_state: Optional[float] = None
         self.profile_elapsed_s = 0.0
         topics.subscription(self, topics.PROFILE_PROGRESS, self._on_progress)
-        self._arm = self.create_client(SetBool, 'stim/arm')
-        self._stop = self.create_client(Trigger, 'stim/stop')
-        self._calibrate = self.create_client(Trigger, 'angle_filter/calibrate')
+        self._arm: Client = self.create_client(SetBool, 'stim/arm')
+        self._stop: Client = self.create_client(Trigger, 'stim/stop')
+        self._calibrate: Client = self.create_client(Trigger, 'angle_filter/calibrate')
         self._reference = self.create_publisher(Float64, 'wrist/reference', 10)
         self.angle_deg: Optional[float] = None
         self.angle_time: Optional[float] = None

@@ -59,6 +59,7 @@ from dataclasses import replace
 import sys
 from typing import Any
 
+from rclpy.client import Client
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -78,7 +79,7 @@ from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.model.wiener import WienerModel
 from wrist_fes.nodes import conversions, topics
 from wrist_fes.nodes.params import declare, NodeParams, on_set, ParamSpec
-from wrist_fes.nodes.runtime import run_node
+from wrist_fes.nodes.runtime import run_node, SAFETY_PATH_PRIORITY
 from wrist_fes.storage.subject import SCHEMA, subject_from_parameters
 
 CHECK_MODE = ParamSpec('check_mode', 'bool', doc='run gains that are not verified on the '
@@ -117,8 +118,8 @@ class WienerPidNode(Node):
                                                         controller.config.pw_max_us)
         session = (session_control.SessionController(controller, model, settings)
                    if settings is not None else None)
-        self._loop = ControlLoop(controller, guard, OscillationSettings.from_values(subject),
-                                 session=session)
+        oscillation = OscillationSettings.from_values(subject.values)
+        self._loop = ControlLoop(controller, guard, oscillation, session=session)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._pw_pub = topics.publisher(self, topics.PULSE_WIDTH)
         self._state_pub = topics.publisher(self, topics.CONTROLLER_STATE)
@@ -128,7 +129,7 @@ class WienerPidNode(Node):
         topics.subscription(self, topics.REFERENCE_PREVIEW, self._on_preview)
         topics.subscription(self, topics.ANGLE, self._on_angle)
         topics.subscription(self, topics.ARMED, self._on_armed)
-        self._arm_client = self.create_client(SetBool, topics.ARM.name)
+        self._arm_client: Client = self.create_client(SetBool, topics.ARM.name)
         self.create_timer(CONTROL_PERIOD_S, self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
         on_set(self, self._params, self._apply)
@@ -234,10 +235,10 @@ class WienerPidNode(Node):
         except Exception:  # noqa: B902 - the context may be gone already; nothing else to do
             pass
 
-    def destroy_node(self) -> bool:
+    def destroy_node(self) -> None:
         """Publish 0 us first, then destroy."""
         self.publish_zero()
-        return super().destroy_node()
+        super().destroy_node()
 
     def _publish_diagnostics(self) -> None:
         status = self._loop.diagnostics(self._now())
@@ -249,7 +250,8 @@ class WienerPidNode(Node):
 
 def main(args=None) -> int:
     """Run the wiener_pid node; return its exit code (2: refused at start, nothing sent)."""
-    return run_node(WienerPidNode, 'wiener_pid', args, safe_exit=WienerPidNode.publish_zero)
+    return run_node(WienerPidNode, 'wiener_pid', args, safe_exit=WienerPidNode.publish_zero,
+                    realtime_priority=SAFETY_PATH_PRIORITY)
 
 
 if __name__ == '__main__':
