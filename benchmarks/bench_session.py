@@ -47,6 +47,7 @@ import argparse
 import copy
 from dataclasses import dataclass
 import math
+from pathlib import Path
 import sys
 import time
 from typing import Dict, List, Optional, Tuple
@@ -294,6 +295,91 @@ def session_target(prep: Prepared) -> Tuple[List[Row], Dict[str, Run]]:
     return rows, runs
 
 
+# --------------------------------------------------------------------------- real time
+
+def law_values(values: dict, law: Law) -> dict:
+    """Return the subject values with ``law``'s gains, mode, feedforward and offset."""
+    return {**values, 'control.kp': law.gains.kp, 'control.ki': law.gains.ki,
+            'control.kd': law.gains.kd, 'control.n': law.gains.n, 'control.mode': law.mode,
+            'control.feedforward': law.feedforward, 'control.offset_us': law.offset_us}
+
+
+def realtime_controllers(prep: Prepared, ilc: bool,
+                         with_no_ilc: bool = False) -> List[Tuple[str, dict, List[str]]]:
+    """Return (label, subject values, wiener_pid arguments) for one real-time target."""
+    off = ['-p', 'session.enabled:=false']
+    on = ['-p', 'session.enabled:=true']
+    out = [('plain PID', law_values(prep.values, prep.laws['plain PID']), off),
+           (f'today ({prep.today.label})', law_values(prep.values, prep.today), off)]
+    if with_no_ilc:
+        out.append(('session, no ILC', law_values(prep.values, prep.today), on))
+    out.append(('session' + (' + ILC' if ilc else ''), law_values(prep.values, prep.today),
+                on + (['-p', 'ilc.enabled:=true'] if ilc else [])))
+    return out
+
+
+def realtime_targets(prep: Prepared, seed: int, out: Path) -> Dict[str, List[Row]]:
+    """Targets 1-3 with the nodes as processes, in real time (true angle, device log)."""
+    from session_graph import run_profile_realtime
+    offsets = prep.person.config.accel_offset_g
+    limit = prep.values['safety.angle_max_deg']
+    tables: Dict[str, List[Row]] = {'sine': [], 'ilc': [], 'hold': []}
+    sine = check_profile(SINE, limit)
+    section = next(s for s in sine.sections if 'sine' in s.label)
+    for k, (label, values, extra) in enumerate(realtime_controllers(prep, ilc=False)):
+        run = run_profile_realtime(out / f'{prep.code}_sine_{k}', prep.code, seed, values, SINE,
+                                   offsets, extra)
+        inside = (run.t_s >= section.start_s) & (run.t_s < section.end_s)
+        m = trajectory_metrics(run.t_s[inside], run.reference_deg[inside], run.angle_deg[inside])
+        ok = m.rmse_deg <= SINE_RMSE_DEG and m.lag_s <= SINE_LAG_S
+        tables['sine'].append(Row(prep.code, label, (
+            _f(m.rmse_deg), _f(m.lag_s * 1000.0, 0), _f(m.max_error_deg), _f(m.bias_deg),
+            _f(m.rmse_without_lag_deg), _f(run.alignment_error_s * 1000.0, 1)),
+            ok if label.startswith('session') else None))
+        _log(f'{prep.code}: real-time sine, {label}: RMSE {m.rmse_deg:.2f} deg')
+    repeated = check_profile(REPEATED, limit)
+    reps = [s for s in repeated.sections if s.repetition]
+    for k, (label, values, extra) in enumerate(realtime_controllers(prep, True, True)):
+        run = run_profile_realtime(out / f'{prep.code}_ilc_{k}', prep.code, seed, values,
+                                   REPEATED, offsets, extra)
+        rmse = []
+        for s in reps:
+            inside = (run.t_s >= s.start_s) & (run.t_s < s.end_s)
+            rmse.append(trajectory_metrics(run.t_s[inside], run.reference_deg[inside],
+                                           run.angle_deg[inside]).rmse_deg
+                        if np.count_nonzero(inside) > 10 else math.nan)
+        ratio = rmse[4] / rmse[0]
+        ok = ratio <= ILC_RATIO and rmse[4] <= ILC_RMSE_DEG
+        tables['ilc'].append(Row(prep.code, label, (_f(rmse[0]), _f(rmse[1]), _f(rmse[4]),
+                                                    _f(rmse[9]), _f(ratio)),
+                                 ok if 'ILC' in label and 'no' not in label else None))
+        _log(f'{prep.code}: real-time repetitions, {label}: rep 5 {rmse[4]:.2f} deg')
+    pw_max = prep.values['stimulation.pw_max_us']
+    for k, (label, values, extra) in enumerate(realtime_controllers(prep, ilc=False)):
+        run = run_profile_realtime(out / f'{prep.code}_hold_{k}', prep.code, seed, values,
+                                   HOLD, offsets, extra, max_s=210.0)
+        log = run.logs.get('wiener_pid', '')
+        warns = _log_times(log, 'fatigue: about')
+        unreachable = _log_times(log, 'unreachable: pulse width at pw_max')
+        w = (run.t_s >= 5.0) & (run.t_s < 120.0)
+        rmse = trajectory_metrics(run.t_s[w], run.reference_deg[w], run.angle_deg[w]).rmse_deg
+        stuck = np.count_nonzero((run.pw_us >= pw_max - 0.5)
+                                 & (run.reference_deg - run.angle_deg > 1.5)) * 0.01
+        loss = 1.0 - run.fitness[np.searchsorted(run.t_s, 120.0)] / run.fitness[
+            np.searchsorted(run.t_s, 0.0)]
+        tables['hold'].append(Row(prep.code, label, (
+            _f(loss), _f(rmse, 3), f'{len(warns)} lines' if warns else 'none',
+            f'{len(unreachable)} lines' if unreachable else 'none',
+            _f(run.disarmed_s, 1) if run.disarmed_s is not None else 'no', _f(stuck, 1)),
+            None))
+        _log(f'{prep.code}: real-time hold, {label}: RMSE {rmse:.3f} deg')
+    return tables
+
+
+def _log_times(text: str, needle: str) -> List[str]:
+    return [line for line in text.splitlines() if needle in line]
+
+
 # --------------------------------------------------------------------------- printing
 
 def print_table(title: str, note: str, headers: Tuple[str, ...], rows: List[Row]) -> None:
@@ -307,6 +393,31 @@ def print_table(title: str, note: str, headers: Tuple[str, ...], rows: List[Row]
     print()
 
 
+def print_realtime(tables: Dict[str, List[Row]], code: str, seconds: float) -> None:
+    """Print the real-time tables."""
+    print(f'## Real time: the nodes as processes ({code}; {seconds:.0f} s of runs)\n')
+    print('Each row is its own graph: the virtual device (session fatigue, a fresh person '
+          'of the same seed), stim_bridge, angle_filter (the offsets of the offline '
+          'calibration), wiener_pid (check mode; session.enabled and ilc.enabled as the '
+          'row says), reference_profile; true angle from the device log.\n')
+    if tables.get('sine'):
+        print_table('1. Sine (real time)', 'Over the 32 s of the sine; "align": the clock '
+                    'alignment error (ms).', ('RMSE (deg)', 'lag (ms)', 'max error (deg)',
+                                              'bias (deg)', 'RMSE without lag (deg)',
+                                              'align (ms)'), tables['sine'])
+    if tables.get('ilc'):
+        print_table('2. Repetitions (real time)', 'RMSE per repetition (deg).',
+                    ('rep 1', 'rep 2', 'rep 5', 'rep 10', 'rep 5 / rep 1'), tables['ilc'])
+    if tables.get('hold'):
+        print_table('3. Hold 35 deg (real time, stopped at 210 s)',
+                    "RMSE from 5 to 120 s; the fatigue lines are the controller's log "
+                    '(warnings, unreachable); "at pw_max, short": s at pw_max with the angle '
+                    '> 1.5 deg short.',
+                    ('capacity loss at 120 s', 'RMSE (deg)', 'fatigue warnings',
+                     'unreachable reports', 'disarmed (s)', 'at pw_max, short (s)'),
+                    tables['hold'])
+
+
 def main() -> int:
     """Run the benchmark; return 0 if every target is met by the session controller."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
@@ -314,6 +425,13 @@ def main() -> int:
     parser.add_argument('--subjects', default='S1,S2', help='comma-separated virtual subjects')
     parser.add_argument('--seed', type=int, default=0, help='seed of the persons')
     parser.add_argument('--evaluations', type=int, default=200, help='tuning budget per law')
+    parser.add_argument('--realtime', action='store_true',
+                        help='also run targets 1-3 with the nodes as processes in real time '
+                             '(the first subject only; about 17 minutes)')
+    parser.add_argument('--realtime-only', action='store_true',
+                        help='only the real-time runs (after the offline identification)')
+    parser.add_argument('--out', default='runs/bench_session',
+                        help='folder of the real-time runs (logs, event logs)')
     args = parser.parse_args()
     subjects = ['S1'] if args.quick else [s.strip() for s in args.subjects.split(',') if s]
     evaluations = 100 if args.quick else args.evaluations
@@ -323,6 +441,8 @@ def main() -> int:
     for code in subjects:
         prep = prepare(code, args.seed, evaluations)
         preps.append(prep)
+        if args.realtime_only:
+            continue
         tables['sine'] += sine_target(prep)
         _log(f'{code}: sine done')
         tables['ilc'] += repetition_target(prep)
@@ -368,7 +488,13 @@ def main() -> int:
                 ('fitness at the start of the tasks', 'fitness at the end', 'loss (truth)',
                  'tracking RMSE (deg)', 'capacity error median (%)', 'p95 (%)', 'max (%)',
                  'within 10 % (% of time)', 'p95 against mu alone (%)'), tables['session'])
-    verdicts = [r.met for rows in tables.values() for r in rows if r.met is not None]
+    realtime_started = time.perf_counter()
+    rt: Dict[str, List[Row]] = {}
+    if args.realtime or args.realtime_only:
+        rt = realtime_targets(preps[0], args.seed, Path(args.out))
+        print_realtime(rt, preps[0].code, time.perf_counter() - realtime_started)
+    verdicts = [r.met for rows in (*tables.values(), *rt.values()) for r in rows
+                if r.met is not None]
     print(f'(run time {time.perf_counter() - started:.0f} s; subjects {", ".join(subjects)}; '
           f'targets met {sum(verdicts)}/{len(verdicts)})')
     return 0 if all(verdicts) else 1

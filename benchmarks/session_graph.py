@@ -91,6 +91,8 @@ def run_profile_realtime(out: Path, subject: str, seed: int, values: dict, profi
     :param values: the subject values the controller runs with.
     :param accel_offset_g: the angle filter's accelerometer offsets (g).
     :param controller_args: extra ``-p name:=value`` for wiener_pid (e.g. session settings).
+        wiener_pid runs in ``check_mode`` (the benchmark's gains are not verified on the
+        person by ``wrist-fes check``; the benchmark judges them itself).
     :param max_s: stop the profile after this long (s; None: to its end).
     """
     out.mkdir(parents=True, exist_ok=True)
@@ -119,7 +121,8 @@ def run_profile_realtime(out: Path, subject: str, seed: int, values: dict, profi
         graph.start('angle_filter', ['angle_filter', '--ros-args', '-p',
                                      f'accel_offset_g:={offsets}'])
         graph.start('wiener_pid', ['wiener_pid', '--ros-args', '--params-file',
-                                   str(subject_yaml), *controller_args])
+                                   str(subject_yaml), '-p', 'check_mode:=true',
+                                   *controller_args])
         graph.start('reference_profile', ['reference_profile', '--ros-args', '--params-file',
                                           str(subject_yaml), '-p',
                                           f'profile_file:={profile_json}'])

@@ -33,7 +33,9 @@ Parameters: ``profile`` (string, live; refused while a profile runs or is paused
 is awkward to quote in ``-p``), ``profile_dir`` (folder of relative CSV paths),
 ``preview_s`` (s, 0.02 to 2),
 ``autostart`` (start once the profile is loaded). A bad value or profile at start
-exits with code 2 (:mod:`wrist_fes.nodes.runtime`). Shutdown publishes 0 deg.
+exits with code 2 (:mod:`wrist_fes.nodes.runtime`). Shutdown publishes 0 deg. The
+node asks for SCHED_FIFO priority 5 (``realtime_priority``), below the bridge, the
+filter and the controller (10): a late reference costs tracking, a late 0 us costs safety.
 """
 
 import json
@@ -57,6 +59,7 @@ from wrist_fes.storage.subject import SCHEMA_BY_NAME
 PROGRESS_FIELDS = ('state', 'elapsed_s', 'duration_s', 'section', 'repetition', 'repetitions',
                    'reference_deg')
 PROGRESS_EVERY = 5  # ticks: 10 Hz
+PROFILE_PRIORITY = 5  # SCHED_FIFO below the safety path (10): a late reference, not a late stop
 ANY_TEXT = r'(?s).*'  # the empty string allowed
 PARAMETERS = (
     SCHEMA_BY_NAME['safety.angle_max_deg'],
@@ -250,7 +253,8 @@ def _read(path: str) -> str:
 def main(args=None) -> int:
     """Run the reference_profile node; return its exit code (wrist_fes.nodes.runtime)."""
     return run_node(ReferenceProfileNode, 'reference_profile', args,
-                    safe_exit=ReferenceProfileNode.publish_zero)
+                    safe_exit=ReferenceProfileNode.publish_zero,
+                    realtime_priority=PROFILE_PRIORITY)
 
 
 if __name__ == '__main__':
