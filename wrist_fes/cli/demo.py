@@ -298,8 +298,9 @@ class DemoSession:
         """Start the controller and run the tracking trials."""
         plan = self.plan
         self.progress.enter('starting wiener_pid with the new subject file')
+        # ILC learns only along a repeated task's preview (the block after the steps)
         self.graph.start('wiener_pid', ['wiener_pid', '--ros-args', '--params-file',
-                                        str(self.subject_yaml)])
+                                        str(self.subject_yaml), '-p', 'ilc.enabled:=true'])
         node = self.operator.node
         deadline = time.monotonic() + 30
         while not node.node_on_topics('wiener_pid', 'stim/pulse_width', 'wrist/reference'):
