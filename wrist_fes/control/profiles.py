@@ -284,6 +284,8 @@ class Samples(Profile):
     source: str = ''
     kind = 'samples'
     duration_s: float = field(init=False)
+    _t: np.ndarray = field(init=False, repr=False, compare=False)
+    _y: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         """Check the table: >= 2 rows, finite, t from 0 strictly increasing, angles in range."""
@@ -333,6 +335,7 @@ class Sequence(Profile):
     parts: tuple[Profile, ...]
     kind = 'sequence'
     duration_s: float = field(init=False)
+    _starts: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         """Check there is at least one part and the total duration."""
@@ -509,7 +512,7 @@ def _samples(spec: Mapping[str, Any], base: Path) -> Samples:
         raise ProfileError(f'samples: t_s and angle_deg must hold numbers: {err}') from None
 
 
-def _simple(cls: type, required: Seq[str], optional: Seq[str] = ()) -> Callable:
+def _simple(cls: type[Profile], required: Seq[str], optional: Seq[str] = ()) -> Callable:
     def build(spec: Mapping[str, Any], base: Path) -> Profile:
         return cls(**_fields(spec, cls.kind, required, optional))
     return build
@@ -580,6 +583,7 @@ class CheckedProfile:
     clamped_s: float
     warning: str
     peak_deg: float
+    _sections: tuple[Section, ...] = field(init=False, repr=False)
 
     @property
     def duration_s(self) -> float:
@@ -608,11 +612,11 @@ class CheckedProfile:
     @property
     def sections(self) -> tuple[Section, ...]:
         """Return the profile's sections, computed once."""
-        return self._sections  # type: ignore[attr-defined, no-any-return]
+        return self._sections
 
     def section_index(self, t_s: float) -> int:
         """Return the index of the section holding ``t_s`` in :attr:`sections` (-1: none)."""
-        for k, section in enumerate(self._sections):  # type: ignore[attr-defined]
+        for k, section in enumerate(self._sections):
             if section.start_s <= t_s < section.end_s:
                 return k
         return -1

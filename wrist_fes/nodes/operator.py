@@ -34,12 +34,12 @@ class Operator(Node):
 
     def __init__(self, name: str = 'wrist_fes_operator') -> None:
         super().__init__(name)
-        self._profile_calls = {
+        self._profile_calls: dict[str, Client] = {
             'start': self.create_client(Trigger, topics.PROFILE_START.name),
             'pause': self.create_client(Trigger, topics.PROFILE_PAUSE.name),
             'stop': self.create_client(Trigger, topics.PROFILE_STOP.name)}
-        self._profile_params = self.create_client(SetParameters,
-                                                  'reference_profile/set_parameters')
+        self._profile_params: Client = self.create_client(SetParameters,
+                                                          'reference_profile/set_parameters')
         self.profile_state: Optional[float] = None
         self.profile_elapsed_s = 0.0
         topics.subscription(self, topics.PROFILE_PROGRESS, self._on_progress)
@@ -89,7 +89,10 @@ class Operator(Node):
         future.add_done_callback(lambda _: done.set())
         if not done.wait(timeout_s):
             return False, f'service {client.srv_name} did not answer within {timeout_s} s'
-        result = future.result().results[0]
+        answer = future.result()
+        if answer is None:
+            return False, f'service {client.srv_name} gave no answer'
+        result = answer.results[0]
         return bool(result.successful), str(result.reason)
 
     def profile(self, action: str, timeout_s: float = 3.0) -> Tuple[bool, str]:

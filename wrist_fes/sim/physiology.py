@@ -161,7 +161,12 @@ def with_fatigue(profile: SubjectProfile, preset: str) -> SubjectProfile:
     if preset not in FATIGUE:
         raise ConfigError(f'fatigue preset {preset!r} is unknown: allowed '
                           + ', '.join(FATIGUE))
-    return replace(profile, **FATIGUE[preset]) if FATIGUE[preset] else profile
+    values = FATIGUE[preset]
+    if not values:
+        return profile
+    return replace(profile, fitness_min=values['fitness_min'],
+                   fatigue_time_s=values['fatigue_time_s'],
+                   recovery_time_s=values['recovery_time_s'])
 
 
 def _softplus(x: float) -> float:
