@@ -25,9 +25,11 @@ from typing import Optional, Sequence
 from wrist_fes.errors import ConfigError, WristFesError
 from wrist_fes.scheduling import request_realtime
 from wrist_fes.sim.device_model import VirtualStimulator
-from wrist_fes.sim.family import NAMES
+from wrist_fes.sim.family import NAMES, virtual_subject
+from wrist_fes.sim.physiology import FATIGUE, with_fatigue
 from wrist_fes.sim.pty_device import DEFAULT_LINK, DelayLine, EventLog, LineNoise, PtyPort
 from wrist_fes.sim.pty_device import READY
+from wrist_fes.sim.rig import VirtualRig
 
 
 TICK_S = 0.01
@@ -40,6 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='virtual subject: S1, S2 or a family member F01 .. F20 '
                         '(default S1)')
     parser.add_argument('--seed', type=int, default=0, help='seed of the person and the IMU')
+    parser.add_argument('--fatigue', default='mild', choices=sorted(FATIGUE),
+                        help="fatigue preset: mild (the subject's own) or session (a "
+                             '10-minute session loses 30-50 %% of capacity)')
     parser.add_argument('--link', default=DEFAULT_LINK,
                         help=f'symlink to the pty slave (default {DEFAULT_LINK})')
     parser.add_argument('--events', default=None,
@@ -182,8 +187,10 @@ def run(args: argparse.Namespace) -> int:
     log = EventLog(handle)
     flags = _Flags()
     _install_signals(flags)
+    rig = VirtualRig(args.subject, args.seed,
+                     profile=with_fatigue(virtual_subject(args.subject).profile, args.fatigue))
     device = VirtualStimulator(args.subject, args.seed, on_event=log,
-                               start_us=args.clock_start_us)
+                               start_us=args.clock_start_us, rig=rig)
     port = PtyPort(Path(args.link))
     try:
         port.publish()
