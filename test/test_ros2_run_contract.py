@@ -19,7 +19,8 @@ import sys
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-NODES = ('stim_bridge', 'angle_filter', 'identification', 'wiener_pid', 'recorder')
+NODES = ('stim_bridge', 'angle_filter', 'identification', 'wiener_pid', 'recorder',
+         'reference_profile')
 COMMANDS = ('wrist-fes', 'virtual_device')
 
 
@@ -80,7 +81,8 @@ def test_commands_answer_help(install, ros_env, name):
 @pytest.mark.parametrize('name', NODES)
 def test_node_starts_and_exits_cleanly_on_sigint(install, procs, ros_env, name):
     args = [str(install / 'lib/wrist_fes' / name)]
-    if name in ('wiener_pid', 'stim_bridge', 'identification'):  # they need a subject file
+    # these need a subject file
+    if name in ('wiener_pid', 'stim_bridge', 'identification', 'reference_profile'):
         args += ['--ros-args', '--params-file',
                  str(install / 'share/wrist_fes/config/paper_S1.yaml')]
     proc = procs.start(name, args, env=_env(install, ros_env))

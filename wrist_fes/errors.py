@@ -71,3 +71,7 @@ class TuningError(WristFesError):
 
 class UnverifiedGainsError(ConfigError):
     """A subject file's gains were not verified on the person by the tuning check."""
+
+
+class ProfileError(ConfigError):
+    """A reference profile is malformed: refused before anything moves."""

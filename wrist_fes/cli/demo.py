@@ -10,8 +10,10 @@ identification session; fits and tunes; runs the tuning check on the person
 written into the subject file); starts the controller with the verified subject
 file; commands the references the tuner chose on ``wrist/reference``
 (the paper's 30 and 50 deg where the identified range covers them with margin,
-else 40 % and 60 % of the range: :mod:`wrist_fes.control.references`); stops every
-process; writes the report. Any failure turns stimulation off first, names
+else 40 % and 60 % of the range: :mod:`wrist_fes.control.references`); then plays
+a short trajectory (a sine after a minimum-jerk lead-in) and a repeated-task block
+(minimum-jerk 0 -> 40 -> 0 deg moves with rests) through the ``reference_profile``
+node; stops every process; writes the report. Any failure turns stimulation off first, names
 the process and the cause, and exits non-zero.
 """
 
@@ -32,8 +34,8 @@ from wrist_fes.errors import WristFesError
 from wrist_fes.link.backend import READY_PATTERN
 from wrist_fes.sim.family import NAMES
 
-STOP_ORDER = ['wiener_pid', 'identification', 'angle_filter', 'recorder', 'stim_bridge',
-              'virtual_device']
+STOP_ORDER = ['reference_profile', 'wiener_pid', 'identification', 'angle_filter', 'recorder',
+              'stim_bridge', 'virtual_device']
 GRAPH_NODES = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder']
 
 
@@ -52,6 +54,8 @@ class Plan:
     calibration_s: float
     excitation_trials: int = 2
     excitation_s: float = 6.0
+    profiles: tuple = ()
+    fatigue: str = 'mild'
 
     def estimate_s(self) -> float:
         """Return a rough total duration (s) for the progress display."""
@@ -59,8 +63,28 @@ class Plan:
         ident = self.id_trials * ramp_s + (self.id_trials - 1) * self.id_rest_s + 15.0
         ident += self.excitation_trials * (self.excitation_s + 2.0 + self.id_rest_s)
         track = len(self.references) * self.track_trials * (self.track_s + self.track_rest_s)
+        played = sum(p.duration_s + PROFILE_REST_S for _, p in self.profiles)
         check = 30.0  # one round of the tuning check; more if it detunes
-        return 25.0 + ident + 30.0 + check + track + 10.0
+        return 25.0 + ident + 30.0 + check + track + played + 10.0
+
+
+PROFILE_REST_S = 5.0  # rest (disarmed) after each profile, s
+
+
+def demo_profiles(quick: bool):
+    """
+    Return the profiles the demo plays after the steps: (name, profile) pairs.
+
+    A trajectory: minimum-jerk 0 -> 30 deg in 2 s, 1 s hold, a sine 30 +- 10 deg at
+    0.25 Hz (16 s, quick 8 s), back to 0 deg in 1.5 s; and a repeated task: minimum-jerk
+    0 -> 40 -> 0 deg in 3 s (0.5 s holds), 5 repetitions (quick 3) with 2 s rests.
+    """
+    from wrist_fes.control.profiles import MinimumJerk, Move, Repeat, Sequence, Sine
+    trajectory = Sequence((MinimumJerk(0.0, (Move(30.0, 2.0, 1.0),)),
+                           Sine(30.0, 10.0, 0.25, 8.0 if quick else 16.0),
+                           MinimumJerk(30.0, (Move(0.0, 1.5, 0.5),))))
+    task = MinimumJerk(0.0, (Move(40.0, 1.0, 0.5), Move(0.0, 1.0, 0.5)))
+    return (('trajectory', trajectory), ('repeated task', Repeat(task, 3 if quick else 5, 2.0)))
 
 
 def plan_from_args(args: argparse.Namespace) -> Plan:
@@ -70,7 +94,9 @@ def plan_from_args(args: argparse.Namespace) -> Plan:
                 id_trials=args.trials or (5 if quick else 10),
                 id_rest_s=args.rest if args.rest is not None else (4.0 if quick else 30.0),
                 references=(30.0, 50.0), track_trials=args.track_trials or (2 if quick else 5),
-                track_s=10.0, track_rest_s=3.0 if quick else 10.0, calibration_s=2.0)
+                track_s=10.0, track_rest_s=3.0 if quick else 10.0, calibration_s=2.0,
+                profiles=() if args.no_profiles else demo_profiles(quick),
+                fatigue=args.fatigue)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -96,6 +122,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--trials', type=int, help='identification trials (default 10)')
     parser.add_argument('--rest', type=float, help='rest between identification trials, s')
     parser.add_argument('--track-trials', type=int, help='tracking trials per reference')
+    parser.add_argument('--no-profiles', action='store_true',
+                        help='skip the trajectory and the repeated-task block after the steps')
+    parser.add_argument('--fatigue', choices=('mild', 'session'), default='mild',
+                        help="virtual person's fatigue preset (default mild; session: a "
+                             '10-minute session loses 30-50 %% of capacity)')
 
 
 class Progress:
@@ -180,6 +211,7 @@ class DemoSession:
         self.subject_yaml = out / f'{plan.subject}.yaml'
         self.stimulation = stimulation or self._virtual_stimulation()
         self.tracking_window_us: List[int] = []
+        self.profile_windows: List[tuple] = []  # (name, device us at start, at end)
         self.tune_json: dict = {}
         self.check: Any = None  # the TuningCheck once it ran
         self.references: tuple = plan.references
@@ -204,6 +236,7 @@ class DemoSession:
         self.calibrate_angle()
         self.check_on_person()
         self.track()
+        self.play_profiles()
         self.stop_graph()
 
     def start_graph(self) -> None:
@@ -213,7 +246,8 @@ class DemoSession:
         if self.port is None:
             self.graph.start('virtual_device', [
                 'wrist-fes', 'virtual-device', '--subject', self.plan.subject,
-                '--seed', str(self.plan.seed), '--link', self.link,
+                '--seed', str(self.plan.seed), '--fatigue', self.plan.fatigue,
+                '--link', self.link,
                 '--events', str(self.events), '--device', self.device]
                 + (['--imu-link', self.imu_link] if self.device == 'rehastim2' else []))
             self.graph.wait_for('virtual_device', r'virtual device ready', 30)
@@ -316,8 +350,9 @@ class DemoSession:
         """Start the controller and run the tracking trials."""
         plan = self.plan
         self.progress.enter('starting wiener_pid with the new subject file')
+        # ILC learns only along a repeated task's preview (the block after the steps)
         self.graph.start('wiener_pid', ['wiener_pid', '--ros-args', '--params-file',
-                                        str(self.subject_yaml)])
+                                        str(self.subject_yaml), '-p', 'ilc.enabled:=true'])
         node = self.operator.node
         deadline = time.monotonic() + 30
         while not node.node_on_topics('wiener_pid', 'stim/pulse_width', 'wrist/reference'):
@@ -353,9 +388,46 @@ class DemoSession:
             raise GraphError(f'stim_bridge did not disarm after trial {k}: {text}')
         self._hold(self.plan.track_rest_s, f'rest after tracking trial {k}/{total}')
 
-    def _hold(self, seconds: float, detail: str) -> None:
+    def play_profiles(self) -> None:
+        """Start reference_profile and play each profile of the plan, armed, to its end."""
+        import json
+        if not self.plan.profiles:
+            return
+        self.progress.enter('starting reference_profile')
+        self.graph.start('reference_profile', ['reference_profile', '--ros-args',
+                                               '--params-file', str(self.subject_yaml)])
+        self.graph.wait_for('reference_profile', r'reference_profile: angle_max', 30)
+        node = self.operator.node
+        for name, profile in self.plan.profiles:
+            ok, why = node.set_profile(json.dumps(profile.to_dict()))
+            if not ok:
+                raise GraphError(f'reference_profile refused the {name} profile: {why}')
+            ok, text = node.arm(True)
+            if not ok:
+                raise GraphError(f'stim_bridge refused to arm for the {name}: {text}')
+            node.profile_state = None
+            ok, text = node.profile('start')
+            if not ok:
+                raise GraphError(f'reference_profile/start refused the {name}: {text}')
+            started = _last_device_time_us(self.events)
+            deadline = time.monotonic() + profile.duration_s + 15.0
+            while node.profile_state != 3.0:  # DONE
+                if time.monotonic() > deadline:
+                    raise GraphError(f'the {name} profile did not finish within '
+                                     f'{profile.duration_s + 15.0:.0f} s (progress state '
+                                     f'{node.profile_state})')
+                self._hold(0.2, f'{name}: {node.profile_elapsed_s:.1f} of '
+                           f'{profile.duration_s:.1f} s', extra=['reference_profile'])
+            self._hold(0.5, f'{name}: done, back at 0 deg', extra=['reference_profile'])
+            self.profile_windows.append((name, started, _last_device_time_us(self.events)))
+            ok, text = node.arm(False)
+            if not ok:
+                raise GraphError(f'stim_bridge did not disarm after the {name}: {text}')
+            self._hold(PROFILE_REST_S, f'rest after the {name}', extra=['reference_profile'])
+
+    def _hold(self, seconds: float, detail: str, extra: Optional[List[str]] = None) -> None:
         deadline = time.monotonic() + seconds
-        watched = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder']
+        watched = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder'] + (extra or [])
         if self.port is None:
             watched.append('virtual_device')
         while time.monotonic() < deadline:
@@ -378,6 +450,7 @@ class DemoSession:
         if self.operator is not None:
             ok, text = self.operator.node.stop()
             print(f'stimulation stop: {text}', flush=True)
+        self.graph.stop('reference_profile')
         self.graph.stop('wiener_pid')
         self.graph.stop('identification')
         print(f'wrist-fes demo FAILED: {reason}', file=sys.stderr, flush=True)

@@ -32,10 +32,12 @@ from wrist_fes.errors import ConfigError, WristFesError
 from wrist_fes.protocol import sciencemode2 as sm2
 from wrist_fes.scheduling import request_realtime
 from wrist_fes.sim.device_model import VirtualStimulator
-from wrist_fes.sim.family import NAMES
+from wrist_fes.sim.family import NAMES, virtual_subject
+from wrist_fes.sim.physiology import FATIGUE, with_fatigue
 from wrist_fes.sim.pty_device import DEFAULT_LINK, DelayLine, EventLog, LineNoise, PtyPort
 from wrist_fes.sim.pty_device import READY
 from wrist_fes.sim.rehastim2_device import Rehastim2Device
+from wrist_fes.sim.rig import VirtualRig
 
 IMU_READY = 'virtual IMU ready: {link} -> {slave}'
 
@@ -50,6 +52,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='virtual subject: S1, S2 or a family member F01 .. F20 '
                         '(default S1)')
     parser.add_argument('--seed', type=int, default=0, help='seed of the person and the IMU')
+    parser.add_argument('--fatigue', default='mild', choices=sorted(FATIGUE),
+                        help="fatigue preset: mild (the subject's own) or session (a "
+                             '10-minute session loses 30-50 %% of capacity)')
     parser.add_argument('--link', default=DEFAULT_LINK,
                         help=f'symlink to the pty slave (default {DEFAULT_LINK})')
     parser.add_argument('--events', default=None,
@@ -221,16 +226,18 @@ def run(args: argparse.Namespace) -> int:
     device: VirtualStimulator | Rehastim2Device
     imu: tuple[PtyPort, LineNoise] | None = None
     noise = LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed)
+    rig = VirtualRig(args.subject, args.seed,
+                     profile=with_fatigue(virtual_subject(args.subject).profile, args.fatigue))
     if args.device == 'rehastim2':
         device = Rehastim2Device(args.subject, args.seed, on_event=log,
                                  start_us=args.clock_start_us, channel=args.channel,
-                                 send_init=not args.no_init)
+                                 send_init=not args.no_init, rig=rig)
         imu = (PtyPort(Path(args.imu_link or args.link + '_imu')),
                LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed + 1))
         noise = LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed, sm2.STOP)
     else:
         device = VirtualStimulator(args.subject, args.seed, on_event=log,
-                                   start_us=args.clock_start_us)
+                                   start_us=args.clock_start_us, rig=rig)
     port = PtyPort(Path(args.link))
     try:
         if imu is not None:
