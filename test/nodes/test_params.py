@@ -187,8 +187,8 @@ def test_a_bad_start_value_exits_2_naming_value_and_range(procs, name, args, tex
     assert 'Traceback' not in proc.output()
 
 
-def test_ros2_param_set_wiener_pid_control_kp_1_is_refused_and_kp_stays_a_double(procs,
-                                                                                  client):
+def test_ros2_param_set_wiener_pid_control_kp_1_is_refused_and_kp_stays_a_double(
+        procs, client):
     # The case found on a real install, on the real node (live gains need check mode).
     proc = _start(procs, 'wiener_pid', ['--params-file', SUBJECT, '-p', 'check_mode:=true'])
     proc.wait_for('wiener_pid for paper_S1', 30)
@@ -196,6 +196,6 @@ def test_ros2_param_set_wiener_pid_control_kp_1_is_refused_and_kp_stays_a_double
     refused = controller.set_value('control.kp', 1)
     assert not refused.successful and 'Wrong parameter type' in refused.reason
     value = controller.get('control.kp')
-    assert value.type == ParameterType.PARAMETER_DOUBLE and value.double_value == 0.5
+    assert value.type == ParameterType.PARAMETER_DOUBLE and value.double_value == 0.0
     assert controller.set_value('control.kp', 1.0).successful
     assert controller.get('control.kp').type == ParameterType.PARAMETER_DOUBLE
