@@ -6,9 +6,10 @@ The one process life cycle of every node: init, spin, signals, safe exit, exit c
 :func:`run_node` is each node's ``main``. It takes over SIGINT and SIGTERM itself
 (rclpy's own handler would shut the context down at once, so the node's last
 messages, above all the 0 us command, would go out on an invalid context: "publisher's
-context is invalid"). A signal ends the spin within one spin slice; the node's
-``safe_exit`` then runs with the context still valid (it commands 0 us before anything
-else, then closes links and files), and a second signal cannot interrupt it. Only
+context is invalid"). A signal ends the spin within one spin slice (0.1 s, plus the
+callback running at that moment); the node's ``safe_exit`` then runs with the context
+still valid (it commands 0 us before anything else, then closes links and files), and
+a second signal cannot interrupt it. Only
 then is the node destroyed and rclpy shut down.
 
 Exit codes, the same for every node (:class:`ExitCode`):
@@ -70,7 +71,6 @@ class _Run(Generic[N]):
 
     node: N | None = None
     stop: bool = False
-    spinning: bool = False
 
 
 def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None, *,
@@ -102,10 +102,11 @@ def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None,
         if (node is not None and on_signal is not None and not run.stop
                 and on_signal(node, signal.Signals(signum).name)):
             return
+        # Only mark the stop: the spin loop sees it within one slice (0.1 s). Raising
+        # KeyboardInterrupt here instead would unwind through the executor mid-dispatch,
+        # and rclpy's EventsExecutor then aborts the process when it is destroyed
+        # ("Destroying callback manager with callbacks remaining"): seen under load.
         run.stop = True
-        if run.spinning:  # leave a blocking callback at once; never the safe exit
-            run.spinning = False
-            raise KeyboardInterrupt
 
     previous = {s: signal.signal(s, handle) for s in STOP_SIGNALS}
     code = int(ExitCode.DONE)
@@ -123,13 +124,11 @@ def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None,
             node.get_logger().error(f'bad parameter: {err}; not started, no stimulation sent')
             return int(ExitCode.BAD_PARAMETER)
         if not run.stop:
-            run.spinning = True
             spin_until_shutdown(node, stop=lambda: run.stop or (
                 finished is not None and finished(node) is not None))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        run.spinning = False
         if run.node is not None:
             if safe_exit is not None:
                 safe_exit(run.node)
