@@ -14,6 +14,7 @@ NODES = [
     'identification = wrist_fes.nodes.identification:main',
     'wiener_pid = wrist_fes.nodes.wiener_pid:main',
     'recorder = wrist_fes.nodes.recorder:main',
+    'console = wrist_fes.nodes.console:main',
 ]
 COMMANDS = [
     'wrist-fes = wrist_fes.cli.main:main',
@@ -24,6 +25,8 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'benchmarks']),
+    # The operator console's page: plain HTML/JS/CSS, no build step, no CDN.
+    package_data={'wrist_fes.console': ['static/*']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),

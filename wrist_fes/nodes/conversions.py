@@ -120,3 +120,11 @@ def labelled_array_msg(labels: Iterable[str], values: Iterable[float]):
     msg.layout.dim = [MultiArrayDimension(label=','.join(labels), size=len(msg.data),
                                           stride=len(msg.data))]
     return msg
+
+
+def statuses_from_diagnostic_array(msg: DiagnosticArray, received_s: float) -> list:
+    """Return the console's NodeStatus of every status in a DiagnosticArray."""
+    from wrist_fes.console.session import NodeStatus
+    names = {v: k for k, v in DIAG_LEVELS.items()}
+    return [NodeStatus(name=s.name, level=names.get(s.level, 'ERROR'), message=s.message, values={kv.key: kv.value for kv in s.values},
+                       received=received_s) for s in msg.status]

@@ -1,0 +1,318 @@
+// Copyright 2026 The wrist_fes authors. SPDX-License-Identifier: Apache-2.0
+// The operator console page: one WebSocket to the console node, a canvas plot, and
+// STOP on the button, Space and Escape. No framework, no network beyond this console.
+'use strict';
+(function () {
+  const TOKEN = document.querySelector('meta[name="console-token"]').content;
+  const SESSION = sessionStorage.getItem('wrist_fes_session') ||
+      (crypto.getRandomValues(new Uint32Array(2)).join('-'));
+  sessionStorage.setItem('wrist_fes_session', SESSION);
+  const $ = (id) => document.getElementById(id);
+  const PW_MAX_AXIS_US = 350;
+  const series = {angle: [], reference: [], pw: []};
+  const stats = {updates: 0, draws: 0, latest_stamp: null, draw_log: [], stops: [],
+                 replies: [], connected: false};
+  window.consoleStats = stats;
+  let socket = null;
+  let nextId = 1;
+  let config = {window_s: 30, angle_max_deg: null};
+  let lastT = null;
+  let limit = null;
+  let armCode = null;
+  let drawPending = false;
+  let updateTimes = [];
+  const pending = new Map();
+
+  // ------------------------------------------------------------------ connection
+  function connect() {
+    const url = `ws://${location.host}/ws?token=${encodeURIComponent(TOKEN)}` +
+        `&session=${encodeURIComponent(SESSION)}`;
+    socket = new WebSocket(url);
+    socket.onopen = () => { stats.connected = true; setPill('connection', 'ok', 'connected'); };
+    socket.onclose = () => {
+      stats.connected = false;
+      setPill('connection', 'bad', 'DISCONNECTED: retrying');
+      setTimeout(connect, 500);
+    };
+    socket.onmessage = (event) => onMessage(JSON.parse(event.data));
+  }
+
+  function send(message, onReply) {
+    message.id = nextId++;
+    if (onReply) pending.set(message.id, onReply);
+    if (socket && socket.readyState === WebSocket.OPEN) {
+      socket.send(JSON.stringify(message));
+      return true;
+    }
+    // No WebSocket: the same message over HTTP, so STOP still gets through.
+    fetch(`/api/${message.type}?token=${encodeURIComponent(TOKEN)}`, {
+      method: 'POST', headers: {'Content-Type': 'application/json',
+                                'X-Console-Session': SESSION},
+      body: JSON.stringify(message)})
+      .then((r) => r.json()).then(onReplyMessage)
+      .catch((err) => note(`request failed: ${err}`));
+    return false;
+  }
+
+  function onMessage(msg) {
+    if (msg.type === 'hello') { config = msg.config; applyLimit(config.angle_max_deg); }
+    else if (msg.type === 'update') onUpdate(msg);
+    else if (msg.type === 'reply') onReplyMessage(msg);
+  }
+
+  function onReplyMessage(msg) {
+    stats.replies.push({id: msg.id, ok: msg.ok, message: msg.message});
+    const handler = pending.get(msg.id);
+    pending.delete(msg.id);
+    if (handler) handler(msg);
+  }
+
+  // ------------------------------------------------------------------ STOP
+  function stop(source) {
+    stats.stops.push({source: source, t_wall_ms: performance.timeOrigin + performance.now()});
+    send({type: 'stop'}, (r) => note(`STOP: ${r.message}`, !r.ok));
+    $('confirm').hidden = true;
+    armCode = null;
+  }
+  $('stop').addEventListener('click', () => stop('button'));
+  document.addEventListener('keydown', (event) => {
+    if (event.key === ' ' || event.key === 'Spacebar' || event.key === 'Escape') {
+      event.preventDefault();
+      event.stopPropagation();
+      if (!event.repeat) stop(event.key === 'Escape' ? 'Escape' : 'Space');
+    }
+  }, true);
+
+  // ------------------------------------------------------------------ arm / disarm
+  $('arm').addEventListener('click', () => {
+    send({type: 'arm_request'}, (r) => {
+      armCode = r.code;
+      $('confirm_text').textContent = r.message;
+      $('confirm').hidden = false;
+    });
+  });
+  $('confirm_yes').addEventListener('click', () => {
+    const code = armCode;
+    armCode = null;
+    $('confirm').hidden = true;
+    send({type: 'arm_confirm', code: code}, (r) => note(`arm: ${r.message}`, !r.ok));
+  });
+  $('confirm_no').addEventListener('click', () => { armCode = null; $('confirm').hidden = true; });
+  $('disarm').addEventListener('click', () =>
+    send({type: 'disarm'}, (r) => note(`disarm: ${r.message}`, !r.ok)));
+
+  // ------------------------------------------------------------------ reference
+  function sendReference(value) {
+    const shown = $('ref_msg');
+    const number = Number(value);
+    if (value === '' || !Number.isFinite(number) || limit === null ||
+        number < 0 || number > limit) {
+      shown.className = 'msg bad';
+      shown.textContent = limit === null
+        ? 'not sent: the subject limit is not known yet'
+        : `not sent: ${value} is outside 0 to ${limit} deg (safety.angle_max_deg)`;
+      return;
+    }
+    send({type: 'reference', value: number}, (r) => {
+      shown.className = r.ok ? 'msg ok' : 'msg bad';
+      shown.textContent = r.message;
+    });
+  }
+  $('ref_slider').addEventListener('input', () => { $('ref_value').value = $('ref_slider').value; });
+  $('ref_slider').addEventListener('change', () => sendReference($('ref_slider').value));
+  $('ref_send').addEventListener('click', () => sendReference($('ref_value').value));
+  $('ref_value').addEventListener('keydown', (event) => {
+    if (event.key === 'Enter') sendReference($('ref_value').value);
+  });
+
+  function applyLimit(value) {
+    if (value === limit) return;
+    limit = value;
+    const max = value === null ? 0 : value;
+    for (const id of ['ref_slider', 'ref_value']) $(id).max = String(max);
+    for (const id of ['ref_slider', 'ref_value', 'ref_send']) $(id).disabled = value === null;
+  }
+
+  function showPresets(presets) {
+    const box = $('presets');
+    const key = presets.join(',');
+    if (box.dataset.key === key) return;
+    box.dataset.key = key;
+    box.replaceChildren(...presets.map((p) => {
+      const b = document.createElement('button');
+      b.textContent = `${p}°`;
+      b.addEventListener('click', () => { $('ref_value').value = p; $('ref_slider').value = p;
+                                          sendReference(String(p)); });
+      return b;
+    }));
+  }
+
+  // ------------------------------------------------------------------ identification
+  $('ident_start').addEventListener('click', () => send({type: 'identification_start'}, (r) => {
+    $('ident_msg').className = r.ok ? 'msg ok' : 'msg bad';
+    $('ident_msg').textContent = r.message;
+  }));
+
+  function showIdentification(view) {
+    if (!view) { $('ident_phase').textContent = 'no identification node'; return; }
+    $('ident_phase').textContent = `${view.phase || '-'} (${view.message})`;
+    $('ident_trial').textContent = view.trials ? `${view.trial} of ${view.trials}` : '-';
+    $('ident_left').textContent = view.session_left_s !== undefined
+      ? `${fmtTime(Number(view.session_left_s))} (phase ${Number(view.phase_left_s).toFixed(1)} s)`
+      : '-';
+    $('ident_result').textContent = view.result || view.result_yaml || '-';
+    const box = $('ident_figures');
+    const key = (view.figures || []).join(',');
+    if (box.dataset.key !== key) {
+      box.dataset.key = key;
+      box.replaceChildren(...(view.figures || []).map((name) => {
+        const img = document.createElement('img');
+        img.alt = name;
+        img.src = `/figure/${encodeURIComponent(name)}?token=${encodeURIComponent(TOKEN)}`;
+        return img;
+      }));
+    }
+  }
+
+  function fmtTime(s) {
+    if (!Number.isFinite(s)) return '-';
+    const m = Math.floor(s / 60);
+    return `${m}:${String(Math.round(s - 60 * m)).padStart(2, '0')}`;
+  }
+
+  // ------------------------------------------------------------------ state
+  function setPill(id, kind, text) { $(id).className = `pill ${kind}`; $(id).textContent = text; }
+
+  function note(text, bad) {
+    const li = document.createElement('li');
+    li.textContent = `${new Date().toLocaleTimeString()} ${text}`;
+    if (bad) li.className = 'bad';
+    $('events').prepend(li);
+    while ($('events').children.length > 40) $('events').lastChild.remove();
+  }
+
+  function showState(msg) {
+    const s = msg.summary;
+    const kinds = {armed: 'armed', disarmed: 'ok', fault: 'bad', unknown: 'unknown'};
+    setPill('state', kinds[s.state] || 'unknown', s.state.toUpperCase());
+    setPill('link', s.link === 'up' ? 'ok' : s.link === 'down' ? 'bad' : 'unknown',
+            `link ${s.link}`);
+    $('cause').textContent = s.cause || '';
+    $('imu_rate').textContent = s.imu_rate_hz === null ? '-' : `${s.imu_rate_hz.toFixed(1)} Hz`;
+    const owner = msg.owner_present;
+    $('owner').textContent = owner.armed_by_page ? 'yes' : 'no';
+    $('policy').textContent = owner.policy ? `on (${owner.timeout_s} s)` : 'OFF';
+    const body = $('nodes').tBodies[0];
+    body.replaceChildren(...msg.nodes.map((n) => {
+      const tr = document.createElement('tr');
+      for (const [text, cls] of [[n.name, ''], [n.level, `lvl ${n.level}`], [n.message, '']]) {
+        const td = document.createElement('td');
+        td.textContent = text;
+        if (cls) td.className = cls;
+        tr.appendChild(td);
+      }
+      return tr;
+    }));
+    const subject = $('subject').tBodies[0];
+    subject.replaceChildren(...Object.entries(msg.subject).map(([k, v]) => {
+      const tr = document.createElement('tr');
+      const th = document.createElement('th');
+      const td = document.createElement('td');
+      th.textContent = k;
+      td.textContent = Array.isArray(v) ? v.map((x) => Number(x).toPrecision(5)).join(', ')
+                                        : String(v);
+      tr.append(th, td);
+      return tr;
+    }));
+    const rec = msg.recording;
+    $('recording').textContent = rec.on
+      ? `ON: ${rec.path || ''} (${rec.messages || 0} messages)` : `off: ${rec.message}`;
+    applyLimit(msg.angle_max_deg);
+    showPresets(msg.presets || []);
+    showIdentification(msg.identification);
+  }
+
+  function onUpdate(msg) {
+    stats.updates += 1;
+    const now = performance.now();
+    updateTimes.push(now);
+    while (updateTimes.length && now - updateTimes[0] > 2000) updateTimes.shift();
+    lastT = msg.t;
+    for (const name of Object.keys(series)) {
+      const points = msg.series[name] || [];
+      for (const p of points) series[name].push(p);
+      const keepFrom = msg.t - config.window_s - 2;
+      let cut = 0;
+      while (cut < series[name].length && series[name][cut][0] < keepFrom) cut += 1;
+      if (cut) series[name].splice(0, cut);
+    }
+    if (msg.angle_stamp !== null) stats.latest_stamp = msg.angle_stamp;
+    showState(msg);
+    if (!drawPending) { drawPending = true; requestAnimationFrame(draw); }
+  }
+
+  // ------------------------------------------------------------------ plot
+  function draw() {
+    drawPending = false;
+    const canvas = $('plot');
+    const ratio = window.devicePixelRatio || 1;
+    const w = canvas.clientWidth;
+    const h = canvas.clientHeight;
+    if (canvas.width !== Math.round(w * ratio)) {
+      canvas.width = Math.round(w * ratio);
+      canvas.height = Math.round(h * ratio);
+    }
+    const g = canvas.getContext('2d');
+    g.setTransform(ratio, 0, 0, ratio, 0, 0);
+    g.clearRect(0, 0, w, h);
+    const left = 46, right = 52, top = 10, bottom = 26;
+    const pw = w - left - right, ph = h - top - bottom;
+    const span = config.window_s;
+    const degMax = Math.max(10, Math.ceil(((limit || 60) + 5) / 10) * 10);
+    const degMin = -10;
+    const x = (t) => left + pw * (1 - (lastT - t) / span);
+    const yDeg = (v) => top + ph * (1 - (v - degMin) / (degMax - degMin));
+    const yUs = (v) => top + ph * (1 - v / PW_MAX_AXIS_US);
+    g.strokeStyle = '#e5e7eb'; g.fillStyle = '#4b5563'; g.font = '11px system-ui';
+    g.lineWidth = 1;
+    for (let d = degMin; d <= degMax; d += 10) {
+      g.beginPath(); g.moveTo(left, yDeg(d)); g.lineTo(left + pw, yDeg(d)); g.stroke();
+      g.fillText(`${d}°`, 6, yDeg(d) + 4);
+    }
+    for (let u = 0; u <= PW_MAX_AXIS_US; u += 50) g.fillText(`${u}`, left + pw + 6, yUs(u) + 4);
+    for (let s = 0; s <= span; s += 5) g.fillText(s ? `-${s} s` : 'now', x(lastT - s) - 12, h - 8);
+    if (lastT === null) return;
+    if (limit !== null) {
+      g.save(); g.setLineDash([6, 4]); g.strokeStyle = '#b91c1c'; g.lineWidth = 1.5;
+      g.beginPath(); g.moveTo(left, yDeg(limit)); g.lineTo(left + pw, yDeg(limit)); g.stroke();
+      g.fillStyle = '#b91c1c'; g.fillText(`limit ${limit}°`, left + 4, yDeg(limit) - 4);
+      g.restore();
+    }
+    g.save(); g.beginPath(); g.rect(left, top, pw, ph); g.clip();
+    line(g, series.pw, x, yUs, '#dc2626', 1.2, false);
+    line(g, series.reference, x, yDeg, '#111', 2, true);
+    line(g, series.angle, x, yDeg, '#2563eb', 2, false);
+    g.restore();
+    stats.draws += 1;
+    if (stats.latest_stamp !== null) {
+      stats.draw_log.push([stats.latest_stamp, performance.timeOrigin + performance.now()]);
+      if (stats.draw_log.length > 5000) stats.draw_log.splice(0, 1000);
+    }
+    $('rate').textContent = `${(updateTimes.length / 2).toFixed(0)} updates/s`;
+  }
+
+  function line(g, points, x, y, color, width, steps) {
+    if (!points.length) return;
+    g.strokeStyle = color; g.lineWidth = width; g.beginPath();
+    points.forEach((p, i) => {
+      if (i === 0) g.moveTo(x(p[0]), y(p[1]));
+      else {
+        if (steps) g.lineTo(x(p[0]), y(points[i - 1][1]));
+        g.lineTo(x(p[0]), y(p[1]));
+      }
+    });
+    g.stroke();
+  }
+
+  connect();
+})();
