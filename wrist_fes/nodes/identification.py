@@ -48,10 +48,12 @@ from std_srvs.srv import SetBool, Trigger
 from wrist_fes.core import bagio
 from wrist_fes.core.errors import BagError, ConfigError, WristFesError
 from wrist_fes.core.ramp import ramp_profile
+from wrist_fes.nodes import conversions
 
 RISE_THRESHOLD_DEG = 2.0  # the angle must rise this much above baseline (electrode on)
 ARMED_GRACE_S = 0.5  # a stim/armed false this soon after arming may predate it
 PROGRESS_PERIOD_S = 2.0
+DIAGNOSTICS_PERIOD_S = 1.0
 WAIT_LOG_PERIOD_S = 5.0
 EXIT_DONE, EXIT_ABORTED, EXIT_CONFIG, EXIT_FIT = 0, 1, 2, 3
 RECORDED = (('stim/pulse_width', bagio.FLOAT64), ('stim/applied_pulse_width', bagio.FLOAT64),
@@ -165,7 +167,11 @@ class Identification(Node):
         self.trial_angles: List[float] = []
         self.flagged: List[int] = []
         self.kept: List[int] = []
+        self.result_yaml = ''
+        self.fit_summary = ''
+        self.figures_dir = ''
         self.pub = self.create_publisher(Float64, 'stim/pulse_width', 10)
+        self._diag_pub = self.create_publisher(conversions.DiagnosticArray, 'diagnostics', 10)
         self.arm_client = self.create_client(SetBool, 'stim/arm')
         self.stop_client = self.create_client(Trigger, 'stim/stop')
         sensor = qos_profile_sensor_data
@@ -178,6 +184,7 @@ class Identification(Node):
         self.create_service(Trigger, 'identification/start', self._on_start)
         self.create_service(Trigger, 'identification/stop', self._on_stop)
         self.create_timer(self.tick_s, self._tick)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
         self.get_logger().info(
             f'identification: {p["trials"]} trials of 0 -> {p["peak_us"]:g} -> 0 us in '
             f'{p["step_us"]:g} us steps at {p["rate_hz"]:g} Hz ({self.ramp_s:.1f} s each), '
@@ -510,6 +517,30 @@ class Identification(Node):
                                f'{left:.1f} s left in phase, session {_minutes(session_left)} '
                                'left')
 
+    def publish_diagnostics(self) -> None:
+        """Publish the session's progress and result (``identification: session``)."""
+        now = max(time.monotonic(), self.phase_t)
+        if self.abort_reason is not None and self.started:
+            level, message = 'ERROR', f'aborted: {self.abort_reason}'
+        elif self.phase == Phase.DONE:
+            level, message = 'OK', 'done' + (f': {self.fit_summary}' if self.fit_summary else '')
+        elif self.phase in (Phase.WAITING, Phase.IDLE):
+            level, message = 'OK', self.phase.value
+        else:
+            level, message = 'OK', f'trial {self.trial}/{self.p["trials"]} {self.phase.value}'
+        running = self.phase not in (Phase.WAITING, Phase.IDLE, Phase.DONE, Phase.ABORTING)
+        values = {
+            'phase': self.phase.value, 'trial': self.trial, 'trials': self.p['trials'],
+            'phase_left_s': f'{self._phase_left(now):.1f}' if running else '0.0',
+            'session_left_s': f'{self.session_left(now):.1f}' if running else '0.0',
+            'kept': len(self.kept), 'flagged': len(self.flagged),
+            'session_dir': str(self.session_dir), 'result_yaml': self.result_yaml,
+            'figures': self.figures_dir, 'result': self.fit_summary,
+        }
+        self._diag_pub.publish(conversions.diagnostic_array_msg(
+            self.get_clock().now().to_msg(),
+            [('identification: session', 'stim/pulse_width', level, message, values)]))
+
     # ------------------------------------------------------------------ ending
 
     def _abort(self, reason: str) -> None:
@@ -621,11 +652,14 @@ class Identification(Node):
             return EXIT_FIT
         self.get_logger().info(f'subject parameter file written: {yaml_path}; figures in '
                                f'{figures} ({report})')
+        self.result_yaml, self.figures_dir, self.fit_summary = str(yaml_path), str(figures), \
+            str(report)
         return EXIT_DONE
 
     def _finish(self, code: int) -> None:
         self._release_publisher()
         self.phase = Phase.DONE
+        self.publish_diagnostics()
         if self.p['exit_when_done'] or self.abort_reason is not None or code != EXIT_DONE:
             if not self.done.done():
                 self.done.set_result(code)

@@ -31,6 +31,7 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray
 
 from wrist_fes.core import bagio
 from wrist_fes.core.errors import BagError, ConfigError
+from wrist_fes.nodes import conversions
 from wrist_fes.nodes.spinning import spin_until_shutdown
 
 # topic -> (message class, sensor stream: best-effort subscription)
@@ -138,6 +139,9 @@ class Recorder(Node):
         if split_s:
             self.create_timer(split_s, self._split)
         self.path = path
+        self._names = names
+        self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
+        self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(f'recording {len(names)} topics to {path}: {", ".join(names)}')
         commands = [n for n in names if n.lstrip('/') in COMMAND_TOPICS]
         if commands:
@@ -151,6 +155,14 @@ class Recorder(Node):
         """Write one serialized message with its receive time."""
         self.writer.write(topic, self.get_clock().now().nanoseconds, raw)
         self.count += 1
+
+    def _publish_diagnostics(self) -> None:
+        """Publish where the bag goes and how much it holds (``recorder: bag``)."""
+        values = {'path': str(self.path.resolve()), 'messages': self.count,
+                  'files_closed': self.writer.parts_closed, 'topics': len(self._names)}
+        self._diag_pub.publish(conversions.diagnostic_array_msg(
+            self.get_clock().now().to_msg(),
+            [('recorder: bag', 'recorder', 'OK', f'recording to {values["path"]}', values)]))
 
     def _split(self) -> None:
         part = self.writer.close_part()
