@@ -1,0 +1,240 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The operator console in a real browser, against the real graph on the virtual device.
+
+Headless Chromium (Debian's package, installed by ``.ci/env``) driven by Selenium;
+every reaction is judged from the virtual device's event log on the device clock
+(see ``console_rig``). Set ``WRIST_FES_UPDATE_SCREENSHOTS=1`` to copy the
+screenshots these tests take into ``docs/console/`` (shown in docs/console.md).
+"""
+
+import http.server
+import json
+import os
+from pathlib import Path
+import shutil
+import socket
+import threading
+import time
+import urllib.error
+import urllib.request
+
+import pytest
+
+from console_rig import (arm_from_page, Browser, chromium_missing, ConsoleGraph,
+                         open_console, type_reference)
+from test_safety_graph import wait_until
+
+pytestmark = [pytest.mark.ros, pytest.mark.skipif(chromium_missing() is not None,
+                                                  reason=chromium_missing() or '')]
+REPO = Path(__file__).resolve().parents[1]
+SHOTS = REPO / 'docs' / 'console'
+STOP_BOUND_US = 150_000  # issue: 0 us at the device within 150 ms of the key press
+PAGE_LOST_BOUND_US = 1_000_000 + 150_000  # 1 s allowed absence, then the same 150 ms
+REFERENCE_DEG = 30.0
+
+
+def _shot(browser: Browser, tmp_path: Path, name: str) -> None:
+    path = tmp_path / f'{name}.png'
+    browser.driver.save_screenshot(str(path))
+    if os.environ.get('WRIST_FES_UPDATE_SCREENSHOTS') == '1':
+        SHOTS.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(path, SHOTS / f'{name}.png')
+
+
+@pytest.fixture
+def console_graph(procs, tmp_path):
+    """Yield a ConsoleGraph; its operator node is closed afterwards."""
+    graph = ConsoleGraph(procs, tmp_path)
+    try:
+        yield graph
+    finally:
+        graph.close()
+
+
+@pytest.fixture
+def browser():
+    """Yield a headless Chromium; it is ended afterwards."""
+    made = Browser()
+    try:
+        yield made
+    finally:
+        made.quit()
+
+
+def _stimulate_from_page(browser: Browser, graph: ConsoleGraph, timeout: float = 90.0) -> int:
+    """
+    Arm from the page, type the reference, wait for steady stimulation; return the arm time.
+
+    A loaded machine can stall the loop until a guard or the device watchdog trips
+    (which is correct); then this arms and types again, as an operator would.
+    """
+    deadline = time.monotonic() + timeout
+    attempts = 0
+    while time.monotonic() < deadline:
+        attempts += 1
+        count = len(graph.log.commands('ARM'))
+        text = arm_from_page(browser)
+        assert 'up to' in text and 'STOP' in text, f'the confirm step does not say what: {text!r}'
+        wait_until(lambda: len(graph.log.commands('ARM')) > count, 10, 'an ARM from the page')
+        arm_us = int(graph.log.commands('ARM')[-1]['t_us'])
+        type_reference(browser, f'{REFERENCE_DEG:g}')
+        attempt_end = min(deadline, time.monotonic() + 20.0)
+        while time.monotonic() < attempt_end and graph.log.armed():
+            if graph.stimulating(arm_us) and abs(graph.true_angle_deg() - REFERENCE_DEG) < 5.0:
+                return arm_us
+            time.sleep(0.05)
+        browser.element('disarm').click()
+        time.sleep(0.5)  # an operator's pace, not a tight loop of arm requests
+    raise AssertionError(f'no steady stimulation near {REFERENCE_DEG} deg within {timeout} s '
+                         f'({attempts} attempts)')
+
+
+def test_page_loads_plots_at_20_hz_and_shows_the_state(console_graph, browser, tmp_path):
+    graph = console_graph
+    open_console(browser, graph)
+    first = browser.stats()
+    start = time.monotonic()
+    wait_until(lambda: time.monotonic() - start > 3.0, 5, '3 s of page updates')
+    last = browser.stats()
+    elapsed = time.monotonic() - start
+    update_hz = (last['updates'] - first['updates']) / elapsed
+    draw_hz = (last['draws'] - first['draws']) / elapsed
+    assert update_hz >= 20.0, f'{update_hz:.1f} updates/s (needed >= 20)'
+    assert draw_hz >= 20.0, f'{draw_hz:.1f} draws/s (needed >= 20)'
+    wait_until(lambda: browser.text('link') == 'link up', 10, 'link up on the page')
+    assert browser.text('state') == 'DISARMED'
+    assert browser.text('imu_rate').endswith('Hz')
+    limit = browser.driver.execute_script('return document.getElementById("ref_value").max')
+    assert float(limit) == pytest.approx(graph.angle_max_deg)
+    nodes = browser.text('nodes')
+    assert 'stim_bridge' in nodes and 'angle_filter' in nodes and 'wiener_pid' in nodes
+    assert 'subject.id' in browser.text('subject')
+    assert browser.severe_logs() == []
+    _shot(browser, tmp_path, 'console_idle')
+
+
+def test_typed_reference_moves_the_wrist_and_space_stops_within_150_ms(
+        console_graph, browser, tmp_path):
+    from selenium.webdriver.common.keys import Keys
+    graph = console_graph
+    open_console(browser, graph)
+    _stimulate_from_page(browser, graph)
+    wait_until(lambda: browser.text('state') == 'ARMED', 5, 'ARMED on the page')
+    _shot(browser, tmp_path, 'console_tracking')
+    # A bad value is refused with the reason and never sent.
+    seen = []
+    graph.node.create_subscription(type(graph.node._reference.msg_type()), 'wrist/reference',
+                                   lambda m: seen.append(m.data), 10)
+    type_reference(browser, '99')
+    wait_until(lambda: 'not sent' in browser.text('ref_msg'), 5, 'the refusal on the page')
+    assert 'safety.angle_max_deg' in browser.text('ref_msg')
+    pressed = browser.press(Keys.SPACE)
+    graph.log.update()
+    reaction = graph.reaction_us(graph.clock.earliest(pressed))
+    assert reaction <= STOP_BOUND_US, f'0 us {reaction / 1000:.1f} ms after the key press'
+    assert all(v <= graph.angle_max_deg for v in seen), f'a reference above the limit: {seen}'
+    wait_until(lambda: 'ESTOP' in browser.text('cause') or browser.text('state') == 'FAULT',
+               5, 'the stop shown on the page')
+    _shot(browser, tmp_path, 'console_stopped')
+
+
+def test_closing_the_page_while_stimulating_stops_it(console_graph, browser, tmp_path):
+    graph = console_graph
+    open_console(browser, graph)
+    _stimulate_from_page(browser, graph)
+    closed = time.monotonic()
+    browser.driver.close()  # the only window: the page and its WebSocket go away
+    reaction = graph.reaction_us(graph.clock.earliest(closed))
+    assert reaction <= PAGE_LOST_BOUND_US, f'0 us {reaction / 1000:.0f} ms after the close'
+    assert reaction >= 900_000, f'stopped {reaction / 1000:.0f} ms after the close: the ' \
+                                'policy allows 1 s of absence (a reload must not stop)'
+    graph.console.wait_for('lost its connection', 5)
+
+
+def _http(url: str, headers: dict, method: str = 'GET', body: bytes = b'') -> int:
+    request = urllib.request.Request(url, data=body or None, headers=headers, method=method)
+    try:
+        with urllib.request.urlopen(request, timeout=5) as response:
+            return response.status
+    except urllib.error.HTTPError as err:
+        return err.code
+
+
+def _websocket_status(port: int, target: str, origin: str | None) -> int:
+    lines = [f'GET {target} HTTP/1.1', f'Host: 127.0.0.1:{port}', 'Upgrade: websocket',
+             'Connection: Upgrade', 'Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==',
+             'Sec-WebSocket-Version: 13']
+    if origin is not None:
+        lines.append(f'Origin: {origin}')
+    with socket.create_connection(('127.0.0.1', port), timeout=5) as sock:
+        sock.sendall(('\r\n'.join(lines) + '\r\n\r\n').encode())
+        return int(sock.recv(1024).split(b' ')[1])
+
+
+class _ForeignPage(http.server.BaseHTTPRequestHandler):
+    """Another web page (another port = another origin) that tries to arm the stimulator."""
+
+    script = ''
+
+    def do_GET(self) -> None:  # noqa: N802 - the base class's name
+        body = f'<html><body><script>{self.script}</script></body></html>'.encode()
+        self.send_response(200)
+        self.send_header('Content-Type', 'text/html')
+        self.send_header('Content-Length', str(len(body)))
+        self.end_headers()
+        self.wfile.write(body)
+
+    def log_message(self, format, *args) -> None:  # noqa: A002 - the base's name
+        pass
+
+
+def test_requests_without_token_or_from_a_foreign_origin_are_refused(
+        console_graph, browser, tmp_path):
+    graph = console_graph
+    own = f'http://127.0.0.1:{graph.port}'
+    token = f'token={graph.token}'
+    assert _http(f'{graph.base}/', {}) == 401
+    assert _http(f'{graph.base}/api/state', {}) == 401
+    assert _http(f'{graph.base}/?token=wrong-token-000000000', {}) == 403
+    assert _http(f'{graph.base}/?{token}', {}) == 200
+    assert _http(f'{graph.base}/?{token}', {'Origin': 'http://evil.example'}) == 403
+    assert _http(f'{graph.base}/api/stop', {}, 'POST', b'{}') == 401
+    assert _http(f'{graph.base}/api/arm_request?{token}', {'Origin': 'http://evil.example'},
+                 'POST', b'{}') == 403
+    assert _http(f'{graph.base}/?{token}', {'Host': 'rebound.example:80'}) == 403
+    assert _websocket_status(graph.port, f'/ws?{token}', own) == 101
+    assert _websocket_status(graph.port, f'/ws?{token}', 'http://127.0.0.1:1') == 403
+    assert _websocket_status(graph.port, f'/ws?{token}', None) == 403
+    assert _websocket_status(graph.port, '/ws', own) == 401
+    # In the browser: the page without the token, then a foreign page that knows the token.
+    browser.driver.get(f'{graph.base}/')
+    assert 'no token' in browser.driver.find_element('tag name', 'body').text
+    _ForeignPage.script = f"""
+      window.result = {{ws: 'pending', post: 'pending'}};
+      const ws = new WebSocket('ws://127.0.0.1:{graph.port}/ws?{token}');
+      ws.onopen = () => {{ window.result.ws = 'open';
+                          ws.send(JSON.stringify({{type: 'arm_request', id: 1}})); }};
+      ws.onerror = () => {{ window.result.ws = 'refused'; }};
+      fetch('http://127.0.0.1:{graph.port}/api/arm_request?{token}',
+            {{method: 'POST', body: '{{}}', mode: 'no-cors'}})
+        .then(() => {{ window.result.post = 'sent'; }})
+        .catch(() => {{ window.result.post = 'failed'; }});
+    """
+    foreign = http.server.ThreadingHTTPServer(('127.0.0.1', 0), _ForeignPage)
+    threading.Thread(target=foreign.serve_forever, daemon=True).start()
+    try:
+        browser.driver.get(f'http://127.0.0.1:{foreign.server_address[1]}/')
+        wait_until(lambda: 'pending' not in json.dumps(
+            browser.driver.execute_script('return window.result')), 10, 'the foreign page')
+        result = browser.driver.execute_script('return window.result')
+    finally:
+        foreign.shutdown()
+        foreign.server_close()
+    assert result['ws'] == 'refused', result
+    text = graph.console.output()
+    assert 'refused GET /ws: 403 foreign Origin' in text
+    assert 'refused POST /api/arm_request: 403 foreign Origin' in text
+    assert not graph.log.armed() and not [
+        e for e in graph.log.commands('ARM') if e['value'] == 1], 'something armed the device'
