@@ -98,7 +98,7 @@ class Browser:
         driver = psutil.Process(self.service.process.pid)
         return [p.pid for p in driver.children(recursive=True)]
 
-    def quit(self) -> None:
+    def close(self) -> None:
         """End the browser and its driver; remove the profile."""
         try:
             self.driver.quit()

@@ -25,7 +25,7 @@ def _imports(path: Path):
             yield node.module
 
 
-@pytest.mark.parametrize('layer', ['core', 'link'])
+@pytest.mark.parametrize('layer', ['core', 'link', 'console'])
 def test_importing_layer_does_not_import_rclpy(layer):
     names = [f'wrist_fes.{layer}.{p.stem}' for p in _modules(layer)]
     assert names, f'no modules found in wrist_fes/{layer}'
@@ -43,6 +43,7 @@ def test_importing_layer_does_not_import_rclpy(layer):
 @pytest.mark.parametrize('layer,forbidden', [
     ('core', ('wrist_fes.link', 'wrist_fes.nodes', 'wrist_fes.cli', 'serial')),
     ('link', ('wrist_fes.nodes', 'wrist_fes.cli')),
+    ('console', ('wrist_fes.link', 'wrist_fes.nodes', 'wrist_fes.cli', 'serial')),
 ])
 def test_imports_point_one_way(layer, forbidden):
     offenders = [f'{p.name} imports {name}' for p in _modules(layer) for name in _imports(p)

@@ -20,10 +20,9 @@ import time
 import urllib.error
 import urllib.request
 
-import pytest
-
 from console_rig import (arm_from_page, Browser, chromium_missing, ConsoleGraph,
                          open_console, type_reference)
+import pytest
 from test_safety_graph import wait_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.skipif(chromium_missing() is not None,
@@ -60,7 +59,7 @@ def browser():
     try:
         yield made
     finally:
-        made.quit()
+        made.close()
 
 
 def _stimulate_from_page(browser: Browser, graph: ConsoleGraph, timeout: float = 90.0) -> int:

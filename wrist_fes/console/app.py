@@ -39,7 +39,7 @@ class Backend(Protocol):
         """Call stim/arm; return (success, message)."""
 
     def reference(self, angle_deg: float) -> None:
-        """Publish wrist/reference (deg)."""
+        """Publish the angle to hold, in deg, on the wrist/reference topic."""
 
     def start_identification(self) -> tuple[bool, str]:
         """Call identification/start; return (success, message)."""
@@ -120,17 +120,17 @@ class ConsoleApp:
     # ------------------------------------------------------------------ connections
 
     def opened(self, session: str, now: float) -> None:
-        """A page connection of ``session`` opened."""
+        """Record that a page connection of ``session`` opened."""
         with self._lock:
             self.watch.opened(session, now)
 
     def contact(self, session: str, now: float) -> None:
-        """A sign of life (message or pong) from ``session``."""
+        """Record a sign of life (message or pong) from ``session``."""
         with self._lock:
             self.watch.contact(session, now)
 
     def closed(self, session: str, now: float) -> None:
-        """A page connection of ``session`` closed."""
+        """Record that a page connection of ``session`` closed."""
         with self._lock:
             self.watch.closed(session, now)
 
@@ -173,9 +173,10 @@ class ConsoleApp:
         pw = subject.get('stimulation.pw_max_us', '?')
         amp = subject.get('stimulation.amplitude_ma', '?')
         who = subject.get('subject.id', 'unknown subject')
+        bound = f'{limit:g}' if limit is not None else '?'
         return (f'Arm the stimulator for {who}: the controller may then deliver up to {pw} us '
-                f'at {amp} mA to follow wrist/reference (0 to {limit if limit is not None else "?"}'
-                ' deg). STOP (Space, Escape) ends it at any time.')
+                f'at {amp} mA to follow wrist/reference (0 to {bound} deg). STOP (Space, '
+                'Escape) ends it at any time.')
 
     def _arm_request(self, session: str, message: dict, now: float) -> Reply:
         with self._lock:

@@ -24,6 +24,7 @@ import importlib.resources
 import json
 import socket
 import socketserver
+import sys
 import threading
 import time
 from typing import Callable
@@ -39,6 +40,7 @@ ASSET_TYPES = {'.html': 'text/html; charset=utf-8', '.js': 'text/javascript; cha
                '.css': 'text/css; charset=utf-8', '.png': 'image/png',
                '.svg': 'image/svg+xml'}
 MAX_BODY_BYTES = 16 * 1024
+HTTP_REFUSED = ('arm_request', 'arm_confirm')  # only a watched page may arm
 
 
 def asset_names() -> list[str]:
@@ -194,6 +196,12 @@ class _Server(socketserver.ThreadingMixIn, http.server.HTTPServer):
     daemon_threads = True
     allow_reuse_address = True
 
+    def handle_error(self, request, client_address) -> None:
+        """Ignore a client that went away (reset, broken pipe, timeout); print others."""
+        if isinstance(sys.exc_info()[1], (ConnectionError, TimeoutError)):
+            return
+        super().handle_error(request, client_address)
+
 
 class _Handler(http.server.BaseHTTPRequestHandler):
     """One HTTP connection (and, after an upgrade, one WebSocket)."""
@@ -280,6 +288,11 @@ class _Handler(http.server.BaseHTTPRequestHandler):
             self._send(400, b'body must be a JSON object\n')
             return
         message['type'] = path[len('/api/'):]
+        if message['type'] in HTTP_REFUSED:
+            self._json(409, {'type': 'reply', 'id': None, 'ok': False, 'message': (
+                "arming needs the page: the console watches the arming page's WebSocket "
+                'and stops stimulation when it is gone')})
+            return
         session = self.headers.get('X-Console-Session', 'http')
         reply = self.console.app.handle(session, message, self.console.clock())
         self._json(200 if reply.ok else 409, reply.to_json(None))

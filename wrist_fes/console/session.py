@@ -130,20 +130,20 @@ class ArmWatch:
         self._sessions: dict[str, _Presence] = {}
 
     def opened(self, session: str, now: float) -> None:
-        """A connection of ``session`` opened."""
+        """Record that a connection of ``session`` opened."""
         presence = self._sessions.setdefault(session, _Presence())
         presence.open_connections += 1
         presence.last_contact = now
         presence.lost_at = None
 
     def contact(self, session: str, now: float) -> None:
-        """A message or pong arrived from ``session``."""
+        """Record a message or pong from ``session``."""
         presence = self._sessions.get(session)
         if presence is not None:
             presence.last_contact = max(presence.last_contact, now)
 
     def closed(self, session: str, now: float) -> None:
-        """A connection of ``session`` closed."""
+        """Record that a connection of ``session`` closed."""
         presence = self._sessions.get(session)
         if presence is None:
             return
@@ -152,7 +152,7 @@ class ArmWatch:
             presence.lost_at = now
 
     def armed_by(self, session: str, now: float) -> None:
-        """The stimulator was armed on a request of ``session``."""
+        """Record that the stimulator was armed on a request of ``session``."""
         self.owner = session
         self._armed_at = now
 

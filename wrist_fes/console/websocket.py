@@ -43,7 +43,7 @@ class Message:
 
     @property
     def text(self) -> str:
-        """Return the data as UTF-8 text (a text message is valid UTF-8)."""
+        """Return the data decoded as UTF-8 (a text message is valid UTF-8)."""
         return self.data.decode('utf-8')
 
 

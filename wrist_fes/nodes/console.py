@@ -225,7 +225,7 @@ class ConsoleNode(Node):
         return bool(result.success), str(result.message)
 
     def stop(self) -> tuple[bool, str]:
-        """Call stim/stop (latches until stim/arm)."""
+        """Call the stim/stop service (the stop latches until stim/arm)."""
         ok, text = self._call(self._stop_client, Trigger.Request(), self.p['service_timeout_s'])
         self.get_logger().warning(f'STOP from the console: {text}')
         return ok, text
@@ -238,7 +238,7 @@ class ConsoleNode(Node):
         return ok, text
 
     def reference(self, angle_deg: float) -> None:
-        """Publish wrist/reference (deg); the app checked it against the limit."""
+        """Publish the angle to hold, in deg, on wrist/reference: the app checked it."""
         self._reference_pub.publish(conversions.float64_msg(angle_deg))
 
     def start_identification(self) -> tuple[bool, str]:

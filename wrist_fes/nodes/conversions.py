@@ -126,5 +126,6 @@ def statuses_from_diagnostic_array(msg: DiagnosticArray, received_s: float) -> l
     """Return the console's NodeStatus of every status in a DiagnosticArray."""
     from wrist_fes.console.session import NodeStatus
     names = {v: k for k, v in DIAG_LEVELS.items()}
-    return [NodeStatus(name=s.name, level=names.get(s.level, 'ERROR'), message=s.message, values={kv.key: kv.value for kv in s.values},
+    return [NodeStatus(name=s.name, level=names.get(s.level, 'ERROR'), message=s.message,
+                       values={kv.key: kv.value for kv in s.values},
                        received=received_s) for s in msg.status]
