@@ -26,7 +26,7 @@ def test_launch_names_only_package_executables():
     tree = ast.parse(LAUNCH.read_text())
     calls = list(_node_calls(tree))
     names = {ast.literal_eval(c['executable']) for c in calls}
-    assert names == {'stim_bridge', 'angle_filter', 'wiener_pid'}
+    assert names == {'stim_bridge', 'angle_filter', 'wiener_pid', 'console'}
     assert names <= _package_executables()
     assert all(ast.literal_eval(c['package']) == 'wrist_fes' for c in calls)
 
@@ -46,6 +46,21 @@ def test_the_subject_file_has_no_default():
                 and getattr(n.func, 'id', '') == 'DeclareLaunchArgument'}
     assert 'subject' in declared and 'default_value' not in declared['subject']
     assert 'default_value' in declared['port']
+
+
+def test_the_console_starts_only_with_its_argument():
+    tree = ast.parse(LAUNCH.read_text())
+    declared = {ast.literal_eval(n.args[0]): {k.arg: k.value for k in n.keywords}
+                for n in ast.walk(tree) if isinstance(n, ast.Call)
+                and getattr(n.func, 'id', '') == 'DeclareLaunchArgument'}
+    assert ast.literal_eval(declared['console']['default_value']) == 'false'
+    assert ast.literal_eval(declared['console_port']['default_value']) == '8765'
+    console = [c for c in _node_calls(tree) if ast.literal_eval(c['executable']) == 'console']
+    assert len(console) == 1
+    condition = console[0]['condition']
+    assert condition.func.id == 'IfCondition' and condition.args[0].id == 'console'
+    others = [c for c in _node_calls(tree) if ast.literal_eval(c['executable']) != 'console']
+    assert all('condition' not in c for c in others)
 
 
 def test_launch_defaults_to_localhost_discovery():

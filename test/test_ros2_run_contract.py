@@ -20,7 +20,7 @@ import time
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-NODES = ('stim_bridge', 'angle_filter', 'identification', 'wiener_pid', 'recorder')
+NODES = ('stim_bridge', 'angle_filter', 'identification', 'wiener_pid', 'recorder', 'console')
 COMMANDS = ('wrist-fes', 'virtual_device')
 
 
@@ -50,6 +50,45 @@ def test_ament_index_and_share_files(install):
         source = sorted(p.name for p in (REPO / folder).iterdir() if p.is_file())
         installed = sorted(p.name for p in (install / 'share/wrist_fes' / folder).iterdir())
         assert source and installed == source, f'{folder}: {installed} != {source}'
+
+
+def test_the_console_page_is_installed_with_the_package(install):
+    site = next(install.glob('lib/python3*/site-packages'))
+    static = next(site.glob('**/wrist_fes/console/static'))
+    source = sorted(p.name for p in (REPO / 'wrist_fes/console/static').iterdir())
+    assert sorted(p.name for p in static.iterdir()) == source
+    assert {'index.html', 'console.js', 'console.css'} <= set(source)
+
+
+@pytest.mark.ros
+def test_the_installed_console_serves_its_page(install, ros_env, tmp_path):
+    import re
+    import urllib.request
+    log = tmp_path / 'console.log'
+    with open(log, 'wb') as out:
+        proc = subprocess.Popen([str(install / 'lib/wrist_fes/console'), '--ros-args', '-p',
+                                 'port:=0'], stdout=out, stderr=subprocess.STDOUT,
+                                env=_env(install, ros_env), cwd=tmp_path,
+                                start_new_session=True)
+    try:
+        deadline = time.monotonic() + 30
+        match = None
+        while match is None and time.monotonic() < deadline and proc.poll() is None:
+            match = re.search(r'console: open (http://127\.0\.0\.1:\d+)/\?token=([\w-]+)',
+                              log.read_text(errors='replace'))
+            time.sleep(0.05)
+        assert match, f'no URL:\n{log.read_text()}'
+        base, token = match.groups()
+        for path in ('/', '/static/console.js', '/static/console.css'):
+            with urllib.request.urlopen(f'{base}{path}?token={token}', timeout=5) as response:
+                assert response.status == 200 and len(response.read()) > 500, path
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
 
 
 def test_every_node_is_an_executable_where_ros2_run_looks(install):
@@ -86,6 +125,8 @@ def test_node_starts_and_exits_cleanly_on_sigint(install, ros_env, tmp_path, nam
         if name == 'wiener_pid':  # it refuses to start without a subject file
             args += ['--ros-args', '--params-file',
                      str(install / 'share/wrist_fes/config/paper_S1.yaml')]
+        if name == 'console':  # any free port: another run may hold the default
+            args += ['--ros-args', '-p', 'port:=0']
         proc = subprocess.Popen(args, stdout=out,
                                 stderr=subprocess.STDOUT, env=_env(install, ros_env),
                                 cwd=tmp_path, start_new_session=True)

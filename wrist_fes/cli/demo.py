@@ -26,8 +26,9 @@ from typing import List, Optional
 from wrist_fes.cli.graph import executable, Graph, GraphError, isolated_ros_env
 from wrist_fes.core.errors import WristFesError
 
-STOP_ORDER = ['wiener_pid', 'identification', 'angle_filter', 'recorder', 'stim_bridge',
-              'virtual_device']
+STOP_ORDER = ['wiener_pid', 'identification', 'console', 'angle_filter', 'recorder',
+              'stim_bridge', 'virtual_device']
+CONSOLE_STOP = 'STOP from the console'  # the console logs this on every stim/stop it calls
 GRAPH_NODES = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder']
 
 
@@ -75,6 +76,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--trials', type=int, help='identification trials (default 10)')
     parser.add_argument('--rest', type=float, help='rest between identification trials, s')
     parser.add_argument('--track-trials', type=int, help='tracking trials per reference')
+    parser.add_argument('--console', action='store_true',
+                        help='also start the operator console (a web page on 127.0.0.1); its '
+                             'URL is printed; STOP on the page ends the demo')
+    parser.add_argument('--console-port', type=int, default=8765,
+                        help='TCP port of the console (default 8765; 0: any free port)')
 
 
 class Progress:
@@ -119,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
         os.environ[key] = env[key]  # this process's operator node joins the same graph
     graph = Graph(env, out / 'logs')
     print(f'wrist-fes demo: subject {plan.subject}, report in {out}', flush=True)
-    session = DemoSession(plan, out, graph, progress, port=args.port)
+    session = DemoSession(plan, out, graph, progress, port=args.port,
+                          console_port=args.console_port if args.console else None)
     try:
         session.execute()
     except (GraphError, WristFesError) as err:
@@ -137,8 +144,10 @@ class DemoSession:
     """The steps of one run, with the state they share."""
 
     def __init__(self, plan: Plan, out: Path, graph: Graph, progress: Progress,
-                 port: Optional[str]) -> None:
+                 port: Optional[str], console_port: Optional[int] = None) -> None:
         self.plan = plan
+        self.console_port = console_port
+        self.console_url: Optional[str] = None
         self.out = out
         self.graph = graph
         self.progress = progress
@@ -175,6 +184,8 @@ class DemoSession:
         self.graph.wait_for('stim_bridge', r'configure: ok', 30)
         self.graph.start('angle_filter', ['angle_filter', '--ros-args', '-p',
                                           f'calibration_s:={self.plan.calibration_s}'])
+        if self.console_port is not None:
+            self.start_console()
         self.graph.start('recorder', ['recorder', '--ros-args', '-p',
                                       f'output:={self.out / "bag"}'])
         self.operator = OperatorThread('wrist_fes_demo')
@@ -184,6 +195,22 @@ class DemoSession:
             self.graph.check_alive()
             raise GraphError('angle_filter: no wrist/angle within 40 s:\n'
                              + self.graph.members['angle_filter'].tail())
+
+    def start_console(self) -> None:
+        """Start the operator console and print the URL to open (with its token)."""
+        self.graph.start('console', ['console', '--ros-args', '-p',
+                                     f'port:={self.console_port}'])
+        match = self.graph.wait_for('console', r'console: open (http://\S+)', 30)
+        self.console_url = match.group(1)
+        print(f'operator console: open {self.console_url}  (STOP: Space or Escape on the '
+              'page; STOP ends the demo)', flush=True)
+
+    def check_console_stop(self) -> None:
+        """Raise GraphError if STOP was pressed on the console: the demo never re-arms."""
+        member = self.graph.members.get('console')
+        if member is not None and CONSOLE_STOP in member.output():
+            raise GraphError('STOP was pressed on the operator console: stimulation is off '
+                             'and the demo ends here')
 
     def identify(self) -> None:
         """Run the identification session to its end."""
@@ -197,11 +224,13 @@ class DemoSession:
             '-p', f'seed:={plan.seed}'])
         member = self.graph.members['identification']
         while member.popen.poll() is None:
+            self.check_console_stop()
             self.graph.check_alive(['stim_bridge', 'angle_filter', 'recorder']
                                    + (['virtual_device'] if self.port is None else []))
             lines = [ln for ln in member.output().splitlines() if 'trial' in ln.lower()]
             self.progress.show(lines[-1].split(']')[-1].strip() if lines else '')
             time.sleep(0.5)
+        self.check_console_stop()
         if member.popen.returncode != 0:
             raise GraphError(f'identification exited with code {member.popen.returncode}:\n'
                              f'{member.tail()}')
@@ -267,6 +296,7 @@ class DemoSession:
 
     def _tracking_trial(self, reference: float, k: int, total: int) -> None:
         node = self.operator.node
+        self.check_console_stop()
         ok, text = node.arm(True)
         if not ok:
             raise GraphError(f'stim_bridge refused to arm for tracking trial {k}: {text}')
@@ -284,7 +314,10 @@ class DemoSession:
         watched = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder']
         if self.port is None:
             watched.append('virtual_device')
+        if 'console' in self.graph.members:
+            watched.append('console')
         while time.monotonic() < deadline:
+            self.check_console_stop()
             self.graph.check_alive(watched)
             self.progress.show(detail)
             time.sleep(0.05)
