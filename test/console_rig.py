@@ -109,7 +109,8 @@ class Browser:
 class ConsoleGraph:
     """The graph on the virtual device with the console node, and a test operator."""
 
-    def __init__(self, procs, tmp_path: Path, console_args: Tuple[str, ...] = ()) -> None:
+    def __init__(self, procs, tmp_path: Path, console_args: Tuple[str, ...] = (),
+                 controller: bool = True) -> None:
         self.procs = procs
         self.link = tmp_path / 'tty'
         self.subject = write_subject(tmp_path / 'subject.yaml', S1)
@@ -124,7 +125,8 @@ class ConsoleGraph:
                                              f'port:={self.link}'])
         self.filter = procs.start('filter', ['angle_filter', *params,
                                              '-p', 'calibration_s:=0.5'])
-        self.controller = procs.start('wiener_pid', ['wiener_pid', *params])
+        self.controller = procs.start('wiener_pid', ['wiener_pid', *params]) \
+            if controller else None
         self.console = procs.start('console', ['console', *params, '-p', 'port:=0',
                                                *console_args])
         match = self.console.wait_for(URL_PATTERN, 30)
@@ -135,7 +137,8 @@ class ConsoleGraph:
         self.node = self.op.node
         assert self.node.wait_for_bridge(30), 'stim/arm and stim/stop never appeared'
         assert self.node.wait_for_angle(30), 'no wrist/angle'
-        self.controller.wait_for('wiener_pid for', 30)
+        if self.controller is not None:
+            self.controller.wait_for('wiener_pid for', 30)
         for _ in range(3):
             self.calibrate_clock()
 

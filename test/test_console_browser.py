@@ -237,3 +237,37 @@ def test_requests_without_token_or_from_a_foreign_origin_are_refused(
     assert 'refused POST /api/arm_request: 403 foreign Origin' in text
     assert not graph.log.armed() and not [
         e for e in graph.log.commands('ARM') if e['value'] == 1], 'something armed the device'
+
+
+def test_identification_started_from_the_page_shows_progress_result_and_figure(
+        procs, browser, tmp_path):
+    graph = ConsoleGraph(procs, tmp_path, controller=False)
+    try:
+        ident = procs.start('identification', [
+            'identification', '--ros-args', '-p', 'autostart:=false', '-p', 'trials:=2',
+            '-p', 'rest_s:=1.0', '-p', 'peak_us:=250.0', '-p', 'step_us:=5.0',
+            '-p', 'baseline_s:=0.5', '-p', 'min_free_mb:=1', '-p', 'subject_id:=K9',
+            '-p', f'output_dir:={tmp_path / "identification"}', '-p', 'exit_when_done:=false'])
+        ident.wait_for('call identification/start to begin', 30)
+        open_console(browser, graph)
+        wait_until(lambda: 'waiting for identification/start' in browser.text('ident_phase'),
+                   10, 'the waiting session on the page')
+        browser.element('ident_start').click()
+        wait_until(lambda: 'session started' in browser.text('ident_msg'), 10, 'the start reply')
+        wait_until(lambda: browser.text('ident_trial') == '2 of 2', 30, 'trial 2 of 2')
+        _shot(browser, tmp_path, 'console_identification')
+        wait_until(lambda: '% best fit' in browser.text('ident_result'), 90, 'the fit result')
+        wait_until(lambda: browser.driver.execute_script(
+            'return [...document.querySelectorAll("#ident_figures img")]'
+            '.filter(i => i.complete && i.naturalWidth > 100).length') >= 1, 20,
+            'a figure of the fit drawn on the page')
+        assert 'no identification' not in browser.text('ident_msg')
+        browser.driver.execute_script(
+            'document.getElementById("ident_figures").scrollIntoView()')
+        _shot(browser, tmp_path, 'console_identification_done')
+        # A second start is refused with the node's reason, shown on the page.
+        browser.driver.execute_script('window.scrollTo(0, 0)')
+        browser.element('ident_start').click()
+        wait_until(lambda: 'no new session' in browser.text('ident_msg'), 10, 'the refusal')
+    finally:
+        graph.close()

@@ -116,6 +116,7 @@
     send({type: 'reference', value: number}, (r) => {
       shown.className = r.ok ? 'msg ok' : 'msg bad';
       shown.textContent = r.message;
+      if (r.ok) { $('ref_slider').value = number; $('ref_value').value = number; }
     });
   }
   $('ref_slider').addEventListener('input', () => { $('ref_value').value = $('ref_slider').value; });
@@ -166,10 +167,15 @@
     if (box.dataset.key !== key) {
       box.dataset.key = key;
       box.replaceChildren(...(view.figures || []).map((name) => {
+        const link = document.createElement('a');
         const img = document.createElement('img');
+        link.href = `/figure/${encodeURIComponent(name)}?token=${encodeURIComponent(TOKEN)}`;
+        link.target = '_blank';
         img.alt = name;
-        img.src = `/figure/${encodeURIComponent(name)}?token=${encodeURIComponent(TOKEN)}`;
-        return img;
+        img.title = name;
+        img.src = link.href;
+        link.appendChild(img);
+        return link;
       }));
     }
   }
@@ -227,6 +233,16 @@
     const rec = msg.recording;
     $('recording').textContent = rec.on
       ? `ON: ${rec.path || ''} (${rec.messages || 0} messages)` : `off: ${rec.message}`;
+    const events = $('console_events');
+    const key = (msg.log || []).join('\n');
+    if (events.dataset.key !== key) {
+      events.dataset.key = key;
+      events.replaceChildren(...(msg.log || []).slice().reverse().map((line) => {
+        const li = document.createElement('li');
+        li.textContent = line;
+        return li;
+      }));
+    }
     applyLimit(msg.angle_max_deg);
     showPresets(msg.presets || []);
     showIdentification(msg.identification);
@@ -295,7 +311,9 @@
     g.restore();
     stats.draws += 1;
     if (stats.latest_stamp !== null) {
-      stats.draw_log.push([stats.latest_stamp, performance.timeOrigin + performance.now()]);
+      // Date.now() is the host's wall clock, the clock the IMU stamps are anchored to.
+      const newest = series.angle.length ? series.angle[series.angle.length - 1][0] : null;
+      stats.draw_log.push([stats.latest_stamp, Date.now(), newest]);
       if (stats.draw_log.length > 5000) stats.draw_log.splice(0, 1000);
     }
     $('rate').textContent = `${(updateTimes.length / 2).toFixed(0)} updates/s`;
