@@ -129,6 +129,8 @@ def test_typed_reference_moves_the_wrist_and_space_stops_within_150_ms(
     type_reference(browser, '99')
     wait_until(lambda: 'not sent' in browser.text('ref_msg'), 5, 'the refusal on the page')
     assert 'safety.angle_max_deg' in browser.text('ref_msg')
+    if not graph.stimulating():  # a stall under load may have tripped a guard meanwhile
+        _stimulate_from_page(browser, graph)
     pressed = browser.press(Keys.SPACE)
     graph.log.update()
     reaction = graph.reaction_us(graph.clock.earliest(pressed))

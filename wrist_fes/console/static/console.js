@@ -156,7 +156,9 @@
 
   function showIdentification(view) {
     if (!view) { $('ident_phase').textContent = 'no identification node'; return; }
-    $('ident_phase').textContent = `${view.phase || '-'} (${view.message})`;
+    const phase = view.phase || '-';
+    $('ident_phase').textContent = view.message && !view.message.startsWith(phase)
+      ? `${phase}: ${view.message}` : (view.message || phase);
     $('ident_trial').textContent = view.trials ? `${view.trial} of ${view.trials}` : '-';
     $('ident_left').textContent = view.session_left_s !== undefined
       ? `${fmtTime(Number(view.session_left_s))} (phase ${Number(view.phase_left_s).toFixed(1)} s)`
@@ -178,6 +180,11 @@
         return link;
       }));
     }
+  }
+
+  function fmt(value) {
+    if (typeof value !== 'number' || Number.isInteger(value)) return String(value);
+    return String(Number(value.toPrecision(5)));
   }
 
   function fmtTime(s) {
@@ -225,8 +232,7 @@
       const th = document.createElement('th');
       const td = document.createElement('td');
       th.textContent = k;
-      td.textContent = Array.isArray(v) ? v.map((x) => Number(x).toPrecision(5)).join(', ')
-                                        : String(v);
+      td.textContent = Array.isArray(v) ? v.map(fmt).join(', ') : fmt(v);
       tr.append(th, td);
       return tr;
     }));
@@ -301,7 +307,7 @@
     if (limit !== null) {
       g.save(); g.setLineDash([6, 4]); g.strokeStyle = '#b91c1c'; g.lineWidth = 1.5;
       g.beginPath(); g.moveTo(left, yDeg(limit)); g.lineTo(left + pw, yDeg(limit)); g.stroke();
-      g.fillStyle = '#b91c1c'; g.fillText(`limit ${limit}°`, left + 4, yDeg(limit) - 4);
+      g.fillStyle = '#b91c1c'; g.fillText(`limit ${fmt(limit)}°`, left + 4, yDeg(limit) - 4);
       g.restore();
     }
     g.save(); g.beginPath(); g.rect(left, top, pw, ph); g.clip();
