@@ -1,7 +1,7 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
 """
-Angle accuracy, cost per sample and node delay of the complementary filter (issue 4).
+Angle accuracy, cost per sample and node delay of the complementary filter.
 
 Samples and truth come from ``VirtualRig(subject='S1', seed=s)``. Two runs per seed,
 each starting with ``CAL_S`` seconds at rest (the calibration window):
@@ -11,7 +11,7 @@ each starting with ``CAL_S`` seconds at rest (the calibration window):
 * tracking: a PI on the TRUE angle (the filter is not in the loop) through 10 s at
   30 deg, 3 s rest, 10 s at 50 deg, 3 s rest.
 
-In-situ offsets (issue 4): a third run per seed is a whole session on one rig: rest,
+In-situ offsets: a third run per seed is a whole session on one rig: rest,
 ``n`` identification ramps with ``SESSION_REST_S`` rests, rest, then the tracking profile.
 Right before tracking (at rest) the filter is recalibrated as the node's calibrate
 service does (:func:`calibrate_at_rest`): bias + tare only, or also the accelerometer
@@ -42,13 +42,13 @@ from ahrs.filters import Complementary, Madgwick
 import imufusion
 import numpy as np
 
-from wrist_fes.core.complementary import (
-    accel_offsets_from_flips, apply_calibration, ArcAccumulator, BiasCalibrator,
-    calibrate_at_rest, FilterConfig, FilterState, update)
-from wrist_fes.core.imu import ImuReading, STANDARD_GRAVITY
-from wrist_fes.core.mpu6050 import Mpu6050Model
-from wrist_fes.core.ramp import ramp_profile
-from wrist_fes.core.rig import VirtualRig
+from wrist_fes.estimation.complementary import FilterConfig, FilterState, update
+from wrist_fes.estimation.imu import ImuReading, STANDARD_GRAVITY
+from wrist_fes.estimation.offsets import accel_offsets_from_flips, ArcAccumulator
+from wrist_fes.estimation.rest import apply_calibration, BiasCalibrator, calibrate_at_rest
+from wrist_fes.identification.ramp import ramp_profile
+from wrist_fes.sim.mpu6050 import Mpu6050Model
+from wrist_fes.sim.rig import VirtualRig
 
 CAL_S = 2.0
 DT = 0.01
@@ -235,7 +235,7 @@ def session_rows(seeds: Sequence[int], n_ramps: int) -> List[Tuple[str, List[flo
 
 def run_ours(rec: Recording, alpha: float, calibrate: bool, offsets: bool = False,
              tolerance_g: float = 0.15) -> np.ndarray:
-    """Run wrist_fes.core.complementary as the node does; NaN where not valid."""
+    """Run wrist_fes.estimation.complementary as the node does; NaN where not valid."""
     config = FilterConfig(alpha=alpha, accel_norm_tolerance_g=tolerance_g,
                           accel_offset_g=rec.offsets_g if offsets else (0.0, 0.0, 0.0))
     calibrator = BiasCalibrator(config, CAL_S)

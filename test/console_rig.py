@@ -16,16 +16,18 @@ import math
 from pathlib import Path
 import re
 import shutil
+import sys
 import tempfile
 import time
 from typing import Optional, Tuple
 
 import numpy as np
 
-from test_safety_graph import DeviceClock, EventTail, S1, wait_until
-from wrist_fes.core import realtime
-from wrist_fes.core.subject import write_subject
-from wrist_fes.nodes.operator import OperatorThread
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # importlib mode: this folder
+from test_safety_graph import DeviceClock, EventTail, S1, wait_until  # noqa: E402, F401, I100
+from wrist_fes.sim import realtime  # noqa: E402
+from wrist_fes.storage.subject import write_subject  # noqa: E402
+from wrist_fes.nodes.operator import OperatorThread  # noqa: E402
 
 CHROMIUM = Path('/usr/bin/chromium')
 CHROMEDRIVER = Path('/usr/bin/chromedriver')

@@ -15,15 +15,17 @@ import os
 from pathlib import Path
 import shutil
 import socket
+import sys
 import threading
 import time
 import urllib.error
 import urllib.request
 
-from console_rig import (arm_from_page, Browser, chromium_missing, ConsoleGraph,
-                         open_console, type_reference)
 import pytest
-from test_safety_graph import wait_until
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the shared rig (importlib mode)
+from console_rig import (arm_from_page, Browser, chromium_missing,  # noqa: E402, I100
+                         ConsoleGraph, open_console, type_reference, wait_until)
 
 pytestmark = [pytest.mark.ros, pytest.mark.skipif(chromium_missing() is not None,
                                                   reason=chromium_missing() or '')]
@@ -259,13 +261,16 @@ def test_identification_started_from_the_page_shows_progress_result_and_figure(
         wait_until(lambda: browser.text('ident_trial') == '2 of 2', 30, 'trial 2 of 2')
         _shot(browser, tmp_path, 'console_identification')
         wait_until(lambda: '% best fit' in browser.text('ident_result'), 90, 'the fit result')
-        wait_until(lambda: browser.driver.execute_script(
-            'return [...document.querySelectorAll("#ident_figures img")]'
-            '.filter(i => i.complete && i.naturalWidth > 100).length') >= 1, 20,
-            'a figure of the fit drawn on the page')
-        assert 'no identification' not in browser.text('ident_msg')
-        browser.driver.execute_script(
-            'document.getElementById("ident_figures").scrollIntoView()')
+        wait_until(lambda: browser.element('fit_box').is_displayed()
+                   and '(kept)' in browser.text('fit_table'), 20, 'the fit figure and table')
+        assert 'K9' in browser.text('fit_title')
+        painted = browser.driver.execute_script(
+            'const c = document.getElementById("fit_plot");'
+            'const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;'
+            'let n = 0; for (let i = 0; i < d.length; i += 4)'
+            ' if (d[i] === 124 && d[i + 1] === 58 && d[i + 2] === 237) n++; return n;')
+        assert painted > 100, f'the static curve was not drawn ({painted} curve pixels)'
+        browser.driver.execute_script('document.getElementById("fit_box").scrollIntoView()')
         _shot(browser, tmp_path, 'console_identification_done')
         # A second start is refused with the node's reason, shown on the page.
         browser.driver.execute_script('window.scrollTo(0, 0)')

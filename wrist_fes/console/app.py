@@ -17,10 +17,10 @@ never publishes ``stim/pulse_width``: there is no message for it.
 
 from dataclasses import dataclass
 import math
-from pathlib import Path
 import threading
-from typing import Protocol
+from typing import Callable, Protocol
 
+from wrist_fes.console.fit_view import fit_view
 from wrist_fes.console.session import (ArmConfirm, ArmWatch, check_reference, link_summary,
                                        NodeStatus, preset_steps, SampleLog, StatusBoard,
                                        WINDOW_S)
@@ -69,8 +69,11 @@ class ConsoleApp:
     """
 
     def __init__(self, backend: Backend, stop_on_disconnect: bool = True,
-                 disconnect_timeout_s: float = 1.0) -> None:
+                 disconnect_timeout_s: float = 1.0,
+                 draw_fit: Callable[[str, str], dict] = fit_view) -> None:
         self.backend = backend
+        self._draw_fit = draw_fit
+        self._fit: tuple[tuple[str, str], dict] | None = None
         self._lock = threading.Lock()
         self.series = {name: SampleLog(WINDOW_S) for name in SERIES}
         self.board = StatusBoard()
@@ -263,7 +266,11 @@ class ConsoleApp:
         view = dict(status.values)
         view.update({'level': status.level, 'message': status.message,
                      'age_s': round(now - status.received, 1)})
-        view['figures'] = [Path(p).name for p in self.figure_paths()]
+        key = (view.get('result_yaml', ''), view.get('fit_report', ''))
+        if key[0]:
+            if self._fit is None or self._fit[0] != key:
+                self._fit = (key, self._draw_fit(*key))  # once per finished fit
+            view['fit'] = self._fit[1]
         return view
 
     def _recording_view(self, now: float) -> dict:
@@ -272,12 +279,3 @@ class ConsoleApp:
             return {'on': False, 'message': 'no recorder on the graph (or no status for '
                                             f'{self.board.stale_s:g} s)'}
         return {'on': status.level == 'OK', 'message': status.message, **status.values}
-
-    def figure_paths(self) -> list[Path]:
-        """Return the PNG figures of the finished identification (its ``figures`` folder)."""
-        status = self.board.get('identification')
-        folder = status.values.get('figures', '') if status is not None else ''
-        if not folder:
-            return []
-        path = Path(folder)
-        return sorted(path.glob('*.png')) if path.is_dir() else []

@@ -11,7 +11,6 @@ Routes (every one needs the token, see :mod:`wrist_fes.console.access`):
 ========================  ====================================================
 ``GET /``                 the page (assets referenced with the token)
 ``GET /static/<file>``    the page's JavaScript and CSS, shipped in the package
-``GET /figure/<file>``    a PNG of the finished identification
 ``GET /api/state``        one update as JSON (for scripts and tests)
 ``POST /api/<type>``      one page message as JSON (stop, reference, ...)
 ``GET /ws``               the page's WebSocket (JSON messages both ways)
@@ -37,8 +36,7 @@ from wrist_fes.console.app import ConsoleApp
 PING_PERIOD_S = 0.2
 SEND_TIMEOUT_S = 1.0  # a page that does not read for this long is dropped, s
 ASSET_TYPES = {'.html': 'text/html; charset=utf-8', '.js': 'text/javascript; charset=utf-8',
-               '.css': 'text/css; charset=utf-8', '.png': 'image/png',
-               '.svg': 'image/svg+xml'}
+               '.css': 'text/css; charset=utf-8'}
 MAX_BODY_BYTES = 16 * 1024
 HTTP_REFUSED = ('arm_request', 'arm_confirm')  # only a watched page may arm
 
@@ -249,7 +247,7 @@ class _Handler(http.server.BaseHTTPRequestHandler):
         return False
 
     def do_GET(self) -> None:  # noqa: N802 - the base class's name
-        """Serve the page, an asset, a figure, the state or the WebSocket."""
+        """Serve the page, an asset, the state or the WebSocket."""
         path = urlsplit(self.path).path
         if not self._allowed(websocket=path == '/ws'):
             return
@@ -257,8 +255,6 @@ class _Handler(http.server.BaseHTTPRequestHandler):
             self._page()
         elif path.startswith('/static/'):
             self._asset(unquote(path[len('/static/'):]))
-        elif path.startswith('/figure/'):
-            self._figure(unquote(path[len('/figure/'):]))
         elif path == '/api/state':
             console = self.console
             self._json(200, console.app.update({}, console.clock(), console.wall()))
@@ -308,13 +304,6 @@ class _Handler(http.server.BaseHTTPRequestHandler):
             return
         suffix = name[name.rfind('.'):]
         self._send(200, read_asset(name), ASSET_TYPES.get(suffix, 'application/octet-stream'))
-
-    def _figure(self, name: str) -> None:
-        found = [p for p in self.console.app.figure_paths() if p.name == name]
-        if not found:
-            self._send(404, b'no such figure\n')
-            return
-        self._send(200, found[0].read_bytes(), ASSET_TYPES['.png'])
 
     # ------------------------------------------------------------------ WebSocket
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import hashlib
 import struct
 
-from wrist_fes.core.errors import WristFesError
+from wrist_fes.errors import WristFesError
 
 GUID = '258EAFA5-E914-47DA-95CA-C5AB0DC85B11'
 OP_CONTINUATION, OP_TEXT, OP_BINARY, OP_CLOSE, OP_PING, OP_PONG = 0x0, 0x1, 0x2, 0x8, 0x9, 0xA

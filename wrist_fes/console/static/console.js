@@ -164,22 +164,57 @@
       ? `${fmtTime(Number(view.session_left_s))} (phase ${Number(view.phase_left_s).toFixed(1)} s)`
       : '-';
     $('ident_result').textContent = view.result || view.result_yaml || '-';
-    const box = $('ident_figures');
-    const key = (view.figures || []).join(',');
-    if (box.dataset.key !== key) {
-      box.dataset.key = key;
-      box.replaceChildren(...(view.figures || []).map((name) => {
-        const link = document.createElement('a');
-        const img = document.createElement('img');
-        link.href = `/figure/${encodeURIComponent(name)}?token=${encodeURIComponent(TOKEN)}`;
-        link.target = '_blank';
-        img.alt = name;
-        img.title = name;
-        img.src = link.href;
-        link.appendChild(img);
-        return link;
-      }));
+    showFit(view.fit, view.result_yaml);
+  }
+
+  let fitKey = null;
+  function showFit(fit, path) {
+    const box = $('fit_box');
+    if (!fit) { box.hidden = true; return; }
+    const key = `${path}|${JSON.stringify(fit.kept)}|${fit.curve ? fit.curve.length : 0}`;
+    if (key === fitKey) return;
+    fitKey = key;
+    box.hidden = false;
+    if (fit.error) { $('fit_title').textContent = fit.error; return; }
+    $('fit_title').textContent = `${fit.subject_id}: ${fit.structure}, static curve ` +
+        '(steady-state angle for a constant pulse width)';
+    $('fit_table').tBodies[0].replaceChildren(...(fit.structures || []).map((r) => {
+      const tr = document.createElement('tr');
+      const kept = fit.kept && fit.kept.structure === r.name;
+      const cells = [r.name + (kept ? ' (kept)' : ''),
+                     r.held_out_percent === null ? '-' : `${fmt(r.held_out_percent)} %`,
+                     r.usable ? 'controller-usable' : 'comparison only'];
+      for (const text of cells) {
+        const td = document.createElement('td');
+        td.textContent = text;
+        tr.appendChild(td);
+      }
+      return tr;
+    }));
+    requestAnimationFrame(() => drawFit(fit.curve || []));
+  }
+
+  function drawFit(curve) {
+    const canvas = $('fit_plot');
+    const ratio = window.devicePixelRatio || 1;
+    const w = canvas.clientWidth, h = canvas.clientHeight;
+    canvas.width = Math.round(w * ratio);
+    canvas.height = Math.round(h * ratio);
+    const g = canvas.getContext('2d');
+    g.setTransform(ratio, 0, 0, ratio, 0, 0);
+    g.clearRect(0, 0, w, h);
+    const left = 40, right = 10, top = 8, bottom = 30;
+    const yMax = Math.max(10, Math.ceil(Math.max(...curve.map((p) => p[1]), 0) / 10) * 10);
+    const x = (u) => left + (w - left - right) * u / PW_MAX_AXIS_US;
+    const y = (a) => top + (h - top - bottom) * (1 - a / yMax);
+    g.strokeStyle = '#e5e7eb'; g.fillStyle = '#4b5563'; g.font = '11px system-ui';
+    for (let a = 0; a <= yMax; a += 10) {
+      g.beginPath(); g.moveTo(left, y(a)); g.lineTo(w - right, y(a)); g.stroke();
+      g.fillText(`${a}°`, 6, y(a) + 4);
     }
+    for (let u = 0; u <= PW_MAX_AXIS_US; u += 50) g.fillText(`${u}`, x(u) - 8, h - 16);
+    g.fillText('pulse width (us)', w / 2 - 40, h - 3);
+    line(g, curve, x, y, '#7c3aed', 2, false);
   }
 
   function fmt(value) {

@@ -1,0 +1,218 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""The host-side stimulator session against the device model, in-process and sleep-free."""
+
+import pytest
+
+from wrist_fes.errors import ConfigError
+from wrist_fes.link.stimulator import DeviceClock, StimConfig, Stimulator
+from wrist_fes.protocol.v1 import Fault, State, StreamDecoder
+from wrist_fes.sim.device_model import VirtualStimulator
+
+
+class LoopLink:
+    """A SerialLink stand-in wired straight to a VirtualStimulator."""
+
+    def __init__(self, device, on_packet, on_state):
+        self.device = device
+        self.port = 'loop'
+        self.connected = False
+        self._on_packet = on_packet
+        self._on_state = on_state
+        self._decoder = StreamDecoder()
+        self._seq = 0
+
+    def start(self):
+        self.connected = True
+
+    def stop(self):
+        self.connected = False
+
+    def send(self, message):
+        from wrist_fes.protocol.v1 import encode_frame
+        if not self.connected:
+            return None
+        seq = self._seq
+        self._seq = (seq + 1) % 256
+        self.device.receive(encode_frame(message, seq))
+        self.pump(self.device.t_us)
+        return seq
+
+    def pump(self, t_us):
+        for packet in self._decoder.feed(self.device.advance_to(t_us)):
+            self._on_packet(packet)
+
+
+class Clock:
+
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def _session(**config):
+    device = VirtualStimulator('S1', seed=1)
+    samples, events, clock = [], [], Clock()
+    links = []
+
+    def factory(on_packet, on_state):
+        links.append(LoopLink(device, on_packet, on_state))
+        return links[0]
+    stim = Stimulator(factory, StimConfig(**config), samples.append,
+                      lambda level, text: events.append((level, text)), clock=clock,
+                      wall_clock=lambda: 1000.0)
+    stim.start()
+    stim.configure()
+    return stim, links[0], device, samples, events, clock
+
+
+def _run(link, clock, device, seconds, step_us=10_000):
+    end = device.t_us + int(seconds * 1e6)
+    while device.t_us < end:
+        link.pump(device.t_us + step_us)
+        clock.t = device.t_us * 1e-6
+
+
+def test_arm_waits_for_ack_and_commands_reach_the_device():
+    stim, link, device, samples, _, clock = _session()
+    _run(link, clock, device, 0.1)
+    assert stim.arm(True) == (True, 'arm: ok')
+    for _ in range(10):
+        stim.set_pulse_width(150.0)
+        _run(link, clock, device, 0.02)
+    assert device.delivered_pw_us == 150
+    assert stim.armed and samples[-1].armed
+
+
+def test_configure_while_armed_is_refused_by_the_device():
+    stim, link, device, _, _, clock = _session()
+    _run(link, clock, device, 0.05)
+    stim.arm(True)
+    ok, text = stim._command_with_ack(stim.config.configure_message(), 'configure')
+    assert not ok and 'WRONG_STATE' in text
+
+
+def test_command_timeout_drops_to_zero_and_disarms():
+    stim, link, device, _, events, clock = _session(command_timeout_s=0.1, watchdog_ms=500)
+    _run(link, clock, device, 0.05)
+    stim.arm(True)
+    stim.set_pulse_width(200.0)
+    _run(link, clock, device, 0.05)
+    assert stim.check_command_timeout() is None
+    _run(link, clock, device, 0.06)
+    reason = stim.check_command_timeout()
+    assert reason and 'no pulse-width command' in reason
+    _run(link, clock, device, 0.03)
+    assert device.delivered_pw_us == 0 and device.state == State.DISARMED
+    assert device.fault == Fault.NONE
+
+
+def test_stop_latches_estop_and_arm_clears_it():
+    stim, link, device, _, events, clock = _session()
+    _run(link, clock, device, 0.05)
+    stim.arm(True)
+    stim.set_pulse_width(100.0)
+    assert stim.stop()[0]
+    assert device.fault == Fault.ESTOP and device.delivered_pw_us == 0
+    assert any('ESTOP' in text for _, text in events)
+    assert stim.arm(True)[0] and device.fault == Fault.NONE
+
+
+def test_safe_off_sends_zero_then_disarm():
+    stim, link, device, _, _, clock = _session()
+    _run(link, clock, device, 0.05)
+    stim.arm(True)
+    stim.set_pulse_width(120.0)
+    _run(link, clock, device, 0.04)
+    stim.safe_off('test')
+    _run(link, clock, device, 0.02)
+    assert device.delivered_pw_us == 0 and device.state == State.DISARMED
+
+
+def test_device_clock_unwraps_u32_and_stays_monotonic():
+    clock = DeviceClock()
+    _, s0 = clock.stamp(2**32 - 5000, 50.0)
+    total, s1 = clock.stamp(5000, 99.0)
+    assert total == 2**32 + 5000
+    assert s1 == pytest.approx(s0 + 0.01)
+    clock.reset()
+    _, s2 = clock.stamp(10, 10.0)
+    assert s2 >= s1
+
+
+def test_config_out_of_range_names_the_field():
+    with pytest.raises(ConfigError, match='watchdog_ms'):
+        StimConfig(watchdog_ms=5)
+    with pytest.raises(ConfigError, match='out of range'):
+        StimConfig(pw_limit_us=600)
+
+
+class DroppingLink(LoopLink):
+    """A LoopLink that loses the device's answers to the first ``drop`` CONFIGURE frames."""
+
+    def __init__(self, device, on_packet, on_state, drop):
+        super().__init__(device, on_packet, on_state)
+        self.drop = drop
+
+    def send(self, message):
+        from wrist_fes.protocol.v1 import Configure
+        if isinstance(message, Configure) and self.drop > 0:
+            self.drop -= 1
+            seq = self._seq
+            self._seq = (seq + 1) % 256
+            return seq  # written, but the frame (and so its ACK) is lost on the line
+        return super().send(message)
+
+
+def _dropping_session(drop, attempts=3):
+    device = VirtualStimulator('S1', seed=1)
+    events, clock = [], Clock()
+    links = []
+
+    def factory(on_packet, on_state):
+        links.append(DroppingLink(device, on_packet, on_state, drop))
+        return links[0]
+    stim = Stimulator(factory, StimConfig(ack_timeout_s=0.001), lambda s: None,
+                      lambda level, text: events.append((level, text)), clock=clock,
+                      wall_clock=lambda: 1000.0)
+    stim.start()
+    return stim, stim.configure(attempts), events
+
+
+def test_arm_is_refused_until_configure_is_acknowledged():
+    device = VirtualStimulator('S1', seed=1)
+    stim = Stimulator(lambda on_packet, on_state: LoopLink(device, on_packet, on_state),
+                      StimConfig(), lambda s: None, lambda level, text: None,
+                      clock=Clock(), wall_clock=lambda: 1000.0)
+    stim.start()
+    ok, text = stim.arm(True)
+    assert not ok and 'has not acknowledged CONFIGURE' in text
+    assert stim.arm(False)[0]  # disarming is always allowed
+    assert stim.configure() and stim.configured
+    assert stim.arm(True) == (True, 'arm: ok')
+
+
+def test_a_lost_configure_ack_is_retried():
+    stim, ok, events = _dropping_session(drop=1)
+    assert ok and stim.configured
+    assert ('WARN', 'configure: no ACK from the device within 0.001 s (attempt 1 of 3)') in events
+    assert events[-1] == ('INFO', 'configure: ok')
+
+
+def test_configure_gives_up_after_its_attempts_and_arming_stays_refused():
+    stim, ok, events = _dropping_session(drop=5, attempts=3)
+    assert not ok and not stim.configured
+    assert events[-1][0] == 'ERROR' and 'configure failed 3 times' in events[-1][1]
+    assert not stim.arm(True)[0]
+
+
+def test_a_reconnect_needs_a_new_configure():
+    stim, link, device, _, _, clock = _session()
+    assert stim.configured
+    stim._handle_link_state(False, 'port vanished')  # the link object itself stays open
+    assert not stim.configured
+    ok, text = stim.arm(True)
+    assert not ok and 'has not acknowledged CONFIGURE' in text
+    assert stim.configure() and stim.arm(True)[0]
