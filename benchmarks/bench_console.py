@@ -40,16 +40,15 @@ import time
 
 import numpy as np
 import psutil
-from rclpy.qos import qos_profile_sensor_data
-from sensor_msgs.msg import JointState
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / 'test'))
 
-from conftest import Procs  # noqa: E402 - the test harness lives in test/
+from conftest import Procs  # noqa: E402, I100 - the test harness lives in test/
 from console_rig import (arm_from_page, Browser, chromium_missing, ConsoleGraph,  # noqa: E402
-                         open_console, type_reference)
-from test_safety_graph import wait_until  # noqa: E402
+                         open_console, type_reference, wait_until)
+from rclpy.qos import qos_profile_sensor_data  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
 from wrist_fes.cli.graph import isolated_ros_env  # noqa: E402
 
 REFERENCE_DEG = 30.0
@@ -185,7 +184,7 @@ def measure_stop(presses: int, tmp: Path) -> dict:
     os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
                                            'ROS_LOCALHOST_ONLY')})
     graph = browser = None
-    reactions, uncertainty = [], []
+    reactions, uncertainty, stages = [], [], []
     try:
         graph = ConsoleGraph(procs, tmp)
         browser = Browser()
@@ -193,11 +192,21 @@ def measure_stop(presses: int, tmp: Path) -> dict:
         for k in range(presses):
             stimulate(browser, graph)
             key = Keys.SPACE if k % 2 == 0 else Keys.ESCAPE
+            stops_before = len(graph.log.commands('STOP'))
             pressed = browser.press(key)
-            reactions.append(graph.reaction_us(graph.clock.earliest(pressed)) / 1000.0)
+            pressed_us = graph.clock.earliest(pressed)
+            reactions.append(graph.reaction_us(pressed_us) / 1000.0)
             uncertainty.append(graph.clock.uncertainty_us / 1000.0)
+            wall_minus_mono = time.time() - time.monotonic()
+            keydown_us = _device_us(graph.clock, browser.stats()['stops'][-1]['t_wall_ms']
+                                    / 1000.0 - wall_minus_mono)
+            stop_us = int(graph.log.commands('STOP')[stops_before]['t_us'])
+            stages.append(((keydown_us - pressed_us) / 1000.0, (stop_us - keydown_us) / 1000.0,
+                           pressed_us / 1000.0 + reactions[-1] - stop_us / 1000.0))
             graph.calibrate_clock()
-            print(f'  press {k + 1}/{presses}: {reactions[-1]:.1f} ms', flush=True)
+            print(f'  press {k + 1}/{presses}: {reactions[-1]:.1f} ms (key dispatch '
+                  f'{stages[-1][0]:.1f}, page -> STOP at the device {stages[-1][1]:.1f}, '
+                  f'STOP -> 0 us pulse {stages[-1][2]:.1f})', flush=True)
     finally:
         if browser is not None:
             browser.close()
@@ -205,9 +214,12 @@ def measure_stop(presses: int, tmp: Path) -> dict:
             graph.close()
         procs.close()
     values = np.asarray(reactions)
+    parts = np.asarray(stages)
     return {'n': len(values), 'p50': float(np.percentile(values, 50)),
             'p99': float(np.percentile(values, 99)), 'max': float(values.max()),
-            'min': float(values.min()), 'clock_ms': float(np.median(uncertainty))}
+            'min': float(values.min()), 'clock_ms': float(np.median(uncertainty)),
+            'stages_p50': np.percentile(parts, 50, axis=0).tolist(),
+            'stages_max': parts.max(axis=0).tolist()}
 
 
 def main() -> int:
@@ -258,6 +270,12 @@ def main() -> int:
     print('|---|---|---|---|---|')
     print(f'| {stop["p50"]:.1f} | {stop["p99"]:.1f} | {stop["max"]:.1f} | {stop["min"]:.1f} '
           f'| {stop["clock_ms"]:.2f} |')
+    print('\n| stage | p50 (ms) | max (ms) |\n|---|---|---|')
+    for name, p50, worst in zip(('WebDriver key dispatch -> keydown in the page',
+                                 'keydown -> STOP command at the device',
+                                 'STOP at the device -> first 0 us pulse'),
+                                stop['stages_p50'], stop['stages_max']):
+        print(f'| {name} | {p50:.1f} | {worst:.1f} |')
     print(f'\nran {time.monotonic() - start:.0f} s; load average {load0:.2f} at start, '
           f'{os.getloadavg()[0]:.2f} at the end')
     return 0

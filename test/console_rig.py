@@ -25,9 +25,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # importlib mode: this folder
 from test_safety_graph import DeviceClock, EventTail, S1, wait_until  # noqa: E402, F401, I100
+from wrist_fes.nodes.operator import OperatorThread  # noqa: E402
 from wrist_fes.sim import realtime  # noqa: E402
 from wrist_fes.storage.subject import write_subject  # noqa: E402
-from wrist_fes.nodes.operator import OperatorThread  # noqa: E402
 
 CHROMIUM = Path('/usr/bin/chromium')
 CHROMEDRIVER = Path('/usr/bin/chromedriver')

@@ -27,6 +27,7 @@ def test_console_options():
 
 
 class _Member:
+
     def __init__(self, text: str) -> None:
         self.text = text
 
@@ -35,6 +36,7 @@ class _Member:
 
 
 class _Graph:
+
     def __init__(self, console_log: str | None) -> None:
         self.members = {} if console_log is None else {'console': _Member(console_log)}
 

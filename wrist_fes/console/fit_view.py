@@ -55,9 +55,8 @@ def _report_rows(path: Path) -> dict:
         kept = report['kept']
         rows = [{'name': name, 'held_out_percent': r.get('held_out_mean_percent'),
                  'usable': bool(r.get('controller_usable'))} for name, r in structures.items()]
-        return {'structures': rows, 'kept': {'structure': kept['structure'],
-                                            'mean_percent': kept.get('mean_percent'),
-                                            'held_out_percent': kept.get(
-                                                'held_out_mean_percent')}}
+        summary = {'structure': kept['structure'], 'mean_percent': kept.get('mean_percent'),
+                   'held_out_percent': kept.get('held_out_mean_percent')}
+        return {'structures': rows, 'kept': summary}
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
         return {'report_error': f'fit report {path} unreadable: {err}'}

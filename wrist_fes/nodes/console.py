@@ -38,9 +38,9 @@ from wrist_fes.console.access import new_token
 from wrist_fes.console.app import ConsoleApp
 from wrist_fes.console.server import ConsoleServer
 from wrist_fes.errors import ConfigError
-from wrist_fes.storage.subject import check_value, SCHEMA, SCHEMA_BY_NAME
 from wrist_fes.nodes import conversions
 from wrist_fes.nodes.spinning import spin_until_shutdown
+from wrist_fes.storage.subject import check_value, SCHEMA, SCHEMA_BY_NAME
 
 # name, default, description (allowed range), check
 PARAMETERS = (

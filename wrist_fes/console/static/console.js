@@ -69,7 +69,7 @@
 
   // ------------------------------------------------------------------ STOP
   function stop(source) {
-    stats.stops.push({source: source, t_wall_ms: performance.timeOrigin + performance.now()});
+    stats.stops.push({source: source, t_wall_ms: Date.now()});  // the host's wall clock
     send({type: 'stop'}, (r) => note(`STOP: ${r.message}`, !r.ok));
     $('confirm').hidden = true;
     armCode = null;
