@@ -153,7 +153,7 @@ class ConsoleApp:
 
     def handle(self, session: str, message: dict, now: float) -> Reply:
         """Act on one page message; return the reply."""
-        kind = message.get('type')
+        kind = str(message.get('type'))
         handler = {
             'stop': self._stop, 'arm_request': self._arm_request,
             'arm_confirm': self._arm_confirm, 'disarm': self._disarm,

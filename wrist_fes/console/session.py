@@ -270,11 +270,12 @@ def link_summary(board: StatusBoard, armed: bool | None, now: float,
     From the bridge's ``stim_bridge: link`` status, ``stim/armed`` and the angle
     filter's ``imu_rate_hz``.
     """
-    bridge = board.get('stim_bridge')
+    found = board.get('stim_bridge')
     filt = board.get('angle_filter')
-    fresh = bridge is not None and now - bridge.received <= stale_s
-    link = 'unknown' if not fresh else bridge.values.get('link', 'unknown')
-    fault = bridge.values.get('fault', 'NONE') if fresh else 'NONE'
+    fresh = found is not None and now - found.received <= stale_s
+    bridge = found if found is not None and fresh else NodeStatus('stim_bridge', 'STALE', '')
+    link = bridge.values.get('link', 'unknown')
+    fault = bridge.values.get('fault', 'NONE')
     if fault not in ('NONE', '', 'unknown'):
         state = 'fault'
     elif armed is None:

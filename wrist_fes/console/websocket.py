@@ -118,7 +118,7 @@ class FrameDecoder:
         :raises WebSocketError: on an unmasked, reserved-bit, oversized or out-of-order frame.
         """
         self._buffer += data
-        messages = []
+        messages: list[Message] = []
         while True:
             frame = self._next_frame()
             if frame is None:

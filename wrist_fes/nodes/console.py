@@ -22,15 +22,18 @@ import math
 import sys
 import threading
 import time
+from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import GetParameters
 import rclpy
+from rclpy.client import Client
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.task import Future
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
@@ -78,12 +81,12 @@ class ConsoleNode(Node):
         self._controller_subject: dict = {}
         self.app = ConsoleApp(self, p['stop_on_disconnect'], p['disconnect_timeout_s'])
         self._update_subject()
-        self._stop_client = self.create_client(Trigger, 'stim/stop')
-        self._arm_client = self.create_client(SetBool, 'stim/arm')
-        self._ident_client = self.create_client(Trigger, 'identification/start')
-        self._params_client = self.create_client(
+        self._stop_client: Client = self.create_client(Trigger, 'stim/stop')
+        self._arm_client: Client = self.create_client(SetBool, 'stim/arm')
+        self._ident_client: Client = self.create_client(Trigger, 'identification/start')
+        self._params_client: Client = self.create_client(
             GetParameters, f'/{p["controller_node"]}/get_parameters')
-        self._params_pending = None
+        self._params_pending: Future | None = None
         self._reference_pub = self.create_publisher(Float64, 'wrist/reference', 10)
         self._last_reference: float | None = None
         sensor = qos_profile_sensor_data
@@ -111,9 +114,9 @@ class ConsoleNode(Node):
 
         :raises ConfigError: naming the parameter and its allowed range.
         """
-        values = {}
+        values: dict = {}
         for name, default, text, check in PARAMETERS:
-            value = self.declare_parameter(name, default, ParameterDescriptor(
+            value: Any = self.declare_parameter(name, default, ParameterDescriptor(
                 description=text, read_only=True)).value
             if isinstance(default, float) and isinstance(value, int) \
                     and not isinstance(value, bool):
@@ -136,9 +139,9 @@ class ConsoleNode(Node):
 
     def _update_subject(self) -> None:
         merged = {**self._own_subject, **self._controller_subject}
-        limits = [v.get('safety.angle_max_deg') for v in (self._own_subject,
-                                                          self._controller_subject)]
-        limits = [float(v) for v in limits if isinstance(v, (int, float)) and math.isfinite(v)]
+        found = [v.get('safety.angle_max_deg') for v in (self._own_subject,
+                                                         self._controller_subject)]
+        limits = [float(v) for v in found if isinstance(v, (int, float)) and math.isfinite(v)]
         shown = {k: merged[k] for k in SUBJECT_KEYS if k in merged}
         shown['source'] = ('controller ' + self.p['controller_node']
                            if self._controller_subject else
