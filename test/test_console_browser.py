@@ -114,6 +114,17 @@ def test_page_loads_plots_at_20_hz_and_shows_the_state(console_graph, browser, t
     assert 'subject.id' in browser.text('subject')
     assert browser.severe_logs() == []
     _shot(browser, tmp_path, 'console_idle')
+    # Recording on and off from the page: the console's own recorder writes a bag.
+    browser.element('record').click()
+    wait_until(lambda: browser.text('recording').startswith('ON:'), 20, 'recording ON')
+    assert str(tmp_path / 'runs' / 'console_') in browser.text('recording')
+    assert browser.text('record') == 'Stop recording'
+    browser.element('record').click()
+    wait_until(lambda: 'recording stopped (exit 0)' in browser.text('record_msg'), 20,
+               'the recorder stopped')
+    bags = sorted((tmp_path / 'runs').glob('console_*'))
+    assert len(bags) == 1 and (bags[0] / 'metadata.yaml').is_file(), bags
+    wait_until(lambda: browser.text('record') == 'Start recording', 5, 'the button back')
 
 
 def test_typed_reference_moves_the_wrist_and_space_stops_within_150_ms(

@@ -29,6 +29,10 @@ class FakeBackend:
         self.calls.append(('identification',))
         return True, 'session started'
 
+    def record(self, on):
+        self.calls.append(('record', on))
+        return True, 'recording to /bags/x' if on else 'recording stopped'
+
 
 @pytest.fixture
 def app():
@@ -133,5 +137,16 @@ def test_recording_shown_on_and_off(app):
     app.set_status(NodeStatus('recorder: bag', 'OK', 'recording to /x', {'path': '/x',
                                                                          'messages': '5'}, 1.0))
     assert app.update({}, 2.0, 0.0)['recording'] == {'on': True, 'message': 'recording to /x',
-                                                     'path': '/x', 'messages': '5'}
+                                                     'path': '/x', 'messages': '5',
+                                                     'console_recording': None}
     assert app.update({}, 10.0, 0.0)['recording']['on'] is False, 'a stale recorder is off'
+
+
+def test_recording_on_and_off_through_the_backend(app):
+    assert app.handle('page', {'type': 'record', 'on': True}, 0.0).ok
+    assert app.handle('page', {'type': 'record', 'on': False}, 1.0).ok
+    refused = app.handle('page', {'type': 'record', 'on': 'yes'}, 2.0)
+    assert not refused.ok and 'not true or false' in refused.message
+    assert app.backend.calls == [('record', True), ('record', False)]
+    app.set_own_recording('/bags/x')
+    assert app.update({}, 3.0, 0.0)['recording']['console_recording'] == '/bags/x'

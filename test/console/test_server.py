@@ -40,6 +40,9 @@ class SlowBackend:
     def start_identification(self):
         return False, 'no identification node'
 
+    def record(self, on):
+        return False, 'not recording'
+
 
 @pytest.fixture
 def server():

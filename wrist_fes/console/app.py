@@ -11,7 +11,7 @@ it is thread safe (one lock, never held while the backend works).
 
 Page -> console messages (JSON objects, ``type`` first): ``stop``,
 ``arm_request``, ``arm_confirm`` {code}, ``disarm``, ``reference`` {value},
-``identification_start``. Each gets a ``reply`` {id, ok, message}. The console
+``identification_start``, ``record`` {on}. Each gets a ``reply`` {id, ok, message}. The console
 never publishes ``stim/pulse_width``: there is no message for it.
 """
 
@@ -43,6 +43,9 @@ class Backend(Protocol):
 
     def start_identification(self) -> tuple[bool, str]:
         """Call identification/start; return (success, message)."""
+
+    def record(self, on: bool) -> tuple[bool, str]:
+        """Start or stop the console's own recorder; return (success, message)."""
 
 
 @dataclass(frozen=True)
@@ -85,6 +88,7 @@ class ConsoleApp:
         self.angle_stamp = math.nan
         self.log: list[str] = []
         self.stops_by_policy = 0
+        self.own_recording: str | None = None
 
     # ------------------------------------------------------------------ graph -> state
 
@@ -114,6 +118,11 @@ class ConsoleApp:
         with self._lock:
             self.subject = dict(subject)
             self.angle_max_deg = angle_max_deg
+
+    def set_own_recording(self, path: str | None) -> None:
+        """Record where the console's own recorder writes (None: not recording)."""
+        with self._lock:
+            self.own_recording = path
 
     def note(self, text: str) -> None:
         """Add a line to the page's event list (newest last, 50 kept)."""
@@ -158,6 +167,7 @@ class ConsoleApp:
             'stop': self._stop, 'arm_request': self._arm_request,
             'arm_confirm': self._arm_confirm, 'disarm': self._disarm,
             'reference': self._reference, 'identification_start': self._identification,
+            'record': self._record,
         }.get(kind)
         if handler is None:
             return Reply(False, f'unknown message type {kind!r}')
@@ -217,6 +227,14 @@ class ConsoleApp:
         self.note(f'identification/start: {text}')
         return Reply(ok, text)
 
+    def _record(self, session: str, message: dict, now: float) -> Reply:
+        on = message.get('on')
+        if not isinstance(on, bool):
+            return Reply(False, f'record: on={on!r} is not true or false')
+        ok, text = self.backend.record(on)
+        self.note(f'record {"on" if on else "off"}: {text}')
+        return Reply(ok, text)
+
     # ------------------------------------------------------------------ console -> page
 
     def config(self) -> dict:
@@ -274,8 +292,9 @@ class ConsoleApp:
         return view
 
     def _recording_view(self, now: float) -> dict:
+        own = {'console_recording': self.own_recording}
         status = self.board.get('recorder')
         if status is None or now - status.received > self.board.stale_s:
             return {'on': False, 'message': 'no recorder on the graph (or no status for '
-                                            f'{self.board.stale_s:g} s)'}
-        return {'on': status.level == 'OK', 'message': status.message, **status.values}
+                                            f'{self.board.stale_s:g} s)', **own}
+        return {'on': status.level == 'OK', 'message': status.message, **status.values, **own}

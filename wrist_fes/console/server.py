@@ -12,7 +12,7 @@ Routes (every one needs the token, see :mod:`wrist_fes.console.access`):
 ``GET /``                 the page (assets referenced with the token)
 ``GET /static/<file>``    the page's JavaScript and CSS, shipped in the package
 ``GET /api/state``        one update as JSON (for scripts and tests)
-``POST /api/<type>``      one page message as JSON (stop, reference, ...)
+``POST /api/<type>``      one page message as JSON (stop, reference, record, ...)
 ``GET /ws``               the page's WebSocket (JSON messages both ways)
 ========================  ====================================================
 """

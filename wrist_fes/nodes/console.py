@@ -8,7 +8,8 @@ token per start and logs the URL to open. Subscribes ``joint_states`` (the
 angle and its IMU stamp), ``stim/applied_pulse_width``, ``wrist/reference``,
 ``stim/armed`` and ``diagnostics``; calls ``stim/stop``, ``stim/arm`` and
 ``identification/start``; publishes ``wrist/reference`` (deg, checked against
-the subject's ``safety.angle_max_deg``). It never publishes
+the subject's ``safety.angle_max_deg``); starts and stops its own ``recorder``
+process into ``record_dir``. It never publishes
 ``stim/pulse_width``. The subject in use is read from the controller's
 parameters (``controller_node``, 2 s period) and from this node's own subject
 parameters if a subject file is given; the lower angle limit of the two wins.
@@ -19,6 +20,7 @@ If the page that armed the stimulator loses its connection for more than
 """
 
 import math
+from pathlib import Path
 import sys
 import threading
 import time
@@ -39,6 +41,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from wrist_fes.console.access import new_token
 from wrist_fes.console.app import ConsoleApp
+from wrist_fes.console.recording import recorder_executable, Recording
 from wrist_fes.console.server import ConsoleServer
 from wrist_fes.errors import ConfigError
 from wrist_fes.nodes import conversions
@@ -60,6 +63,8 @@ PARAMETERS = (
      lambda v: bool(v)),
     ('service_timeout_s', 3.0, 'wait this long for a service answer, s (0.5 to 30)',
      lambda v: 0.5 <= v <= 30.0),
+    ('record_dir', 'runs', 'folder of the bags recorded from the page (a non-empty path)',
+     lambda v: bool(v.strip())),
 )
 SUBJECT_KEYS = ('subject.id', 'model.structure', 'model.sigmoid_a_deg', 'model.sigmoid_b',
                 'model.sigmoid_x0', 'model.linear_b', 'model.linear_f',
@@ -80,6 +85,8 @@ class ConsoleNode(Node):
         self._own_subject = self._declare_subject()
         self._controller_subject: dict = {}
         self.app = ConsoleApp(self, p['stop_on_disconnect'], p['disconnect_timeout_s'])
+        self.recording = Recording(Path(p['record_dir']).expanduser(),
+                                   executable=recorder_executable())
         self._update_subject()
         self._stop_client: Client = self.create_client(Trigger, 'stim/stop')
         self._arm_client: Client = self.create_client(SetBool, 'stim/arm')
@@ -98,6 +105,7 @@ class ConsoleNode(Node):
                                  self._on_diagnostics, 10)
         self.create_timer(SUBJECT_PERIOD_S, self._ask_controller)
         self.create_timer(REFERENCE_HOLD_PERIOD_S, self._hold_reference)
+        self.create_timer(1.0, self._show_recording)
         self.server = ConsoleServer(self.app, new_token(), p['host'], p['port'],
                                     self._log, p['rate_hz'])
         self.server.start()
@@ -252,13 +260,26 @@ class ConsoleNode(Node):
                            'autostart:=false` (no controller may run at the same time)')
         return self._call(self._ident_client, Trigger.Request(), self.p['service_timeout_s'])
 
+    def record(self, on: bool) -> tuple[bool, str]:
+        """Start or stop this console's recorder (a ``recorder`` process)."""
+        ok, text = self.recording.start() if on else self.recording.stop()
+        self._show_recording()
+        self.get_logger().info(f'record {on} from the console: {text}')
+        return ok, text
+
+    def _show_recording(self) -> None:
+        running = self.recording.running
+        self.app.set_own_recording(str(self.recording.path) if running else None)
+
     def shutdown(self) -> None:
-        """Stop stimulation first if this console's page armed it, then close the server."""
+        """Stop stimulation first if this console's page armed it; close server, recorder."""
         if self.app.watch.owner is not None and self.app.armed:
             if self._stop_client.service_is_ready():
                 future = self._stop_client.call_async(Trigger.Request())
                 rclpy.spin_until_future_complete(self, future, timeout_sec=1.0)
         self.server.close()
+        if self.recording.running:
+            self.recording.stop()
 
 
 def main(args=None) -> int:

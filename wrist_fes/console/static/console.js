@@ -148,6 +148,13 @@
     }));
   }
 
+  // ------------------------------------------------------------------ recording
+  let recordingOwn = null;
+  $('record').addEventListener('click', () => send({type: 'record', on: !recordingOwn}, (r) => {
+    $('record_msg').className = r.ok ? 'msg ok' : 'msg bad';
+    $('record_msg').textContent = r.message;
+  }));
+
   // ------------------------------------------------------------------ identification
   $('ident_start').addEventListener('click', () => send({type: 'identification_start'}, (r) => {
     $('ident_msg').className = r.ok ? 'msg ok' : 'msg bad';
@@ -274,6 +281,8 @@
     const rec = msg.recording;
     $('recording').textContent = rec.on
       ? `ON: ${rec.path || ''} (${rec.messages || 0} messages)` : `off: ${rec.message}`;
+    recordingOwn = rec.console_recording || null;
+    $('record').textContent = recordingOwn ? 'Stop recording' : 'Start recording';
     const events = $('console_events');
     const key = (msg.log || []).join('\n');
     if (events.dataset.key !== key) {
