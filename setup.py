@@ -25,8 +25,6 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'benchmarks']),
-    # The operator console's page: plain HTML/JS/CSS, no build step, no CDN.
-    package_data={'wrist_fes.console': ['static/*']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -40,7 +38,8 @@ setup(
     ],
     # The NARX baseline of the identification; without it only the Wiener structures fit.
     extras_require={'narx': ['sysidentpy']},
-    package_data={'wrist_fes': ['py.typed']},
+    # py.typed; the operator console's page: plain HTML/JS/CSS, no build step, no CDN.
+    package_data={'wrist_fes': ['py.typed'], 'wrist_fes.console': ['static/*']},
     zip_safe=True,
     maintainer='wrist_fes maintainers',
     maintainer_email='wrist_fes@example.org',
