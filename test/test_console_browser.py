@@ -112,6 +112,10 @@ def test_page_loads_plots_at_20_hz_and_shows_the_state(console_graph, browser, t
     nodes = browser.text('nodes')
     assert 'stim_bridge' in nodes and 'angle_filter' in nodes and 'wiener_pid' in nodes
     assert 'subject.id' in browser.text('subject')
+    writers = [i.node_name for i in graph.node.get_publishers_info_by_topic('stim/pulse_width')]
+    assert writers == ['wiener_pid'], f'stim/pulse_width publishers: {writers}'
+    references = {i.node_name for i in graph.node.get_publishers_info_by_topic('wrist/reference')}
+    assert 'console' in references
     assert browser.severe_logs() == []
     _shot(browser, tmp_path, 'console_idle')
     # Recording on and off from the page: the console's own recorder writes a bag.
