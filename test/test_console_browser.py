@@ -138,6 +138,9 @@ def test_typed_reference_moves_the_wrist_and_space_stops_within_150_ms(
     open_console(browser, graph)
     _stimulate_from_page(browser, graph)
     wait_until(lambda: browser.text('state') == 'ARMED', 5, 'ARMED on the page')
+    held = time.monotonic()
+    wait_until(lambda: time.monotonic() - held > 4.0 or not graph.stimulating(), 6,
+               'a few seconds of the hold on the plot')
     _shot(browser, tmp_path, 'console_tracking')
     # A bad value is refused with the reason and never sent.
     seen = []
