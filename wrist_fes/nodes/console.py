@@ -19,24 +19,19 @@ If the page that armed the stimulator loses its connection for more than
 ``stim/stop`` if its page had armed the stimulator.
 """
 
+from dataclasses import replace
 import math
 from pathlib import Path
 import sys
 import threading
 import time
-from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import GetParameters
 import rclpy
 from rclpy.client import Client
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
-from rclpy.qos import qos_profile_sensor_data
 from rclpy.task import Future
-from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
 from wrist_fes.console.access import new_token
@@ -44,28 +39,33 @@ from wrist_fes.console.app import ConsoleApp
 from wrist_fes.console.recording import recorder_executable, Recording
 from wrist_fes.console.server import ConsoleServer
 from wrist_fes.errors import ConfigError
-from wrist_fes.nodes import conversions
-from wrist_fes.nodes.spinning import spin_until_shutdown
+from wrist_fes.nodes import conversions, topics
+from wrist_fes.nodes.params import declare, ParamSpec
+from wrist_fes.nodes.runtime import run_node
 from wrist_fes.storage.subject import check_value, SCHEMA, SCHEMA_BY_NAME
 
-# name, default, description (allowed range), check
-PARAMETERS = (
-    ('host', '127.0.0.1', 'address to listen on (keep 127.0.0.1 unless you know why)',
-     lambda v: bool(v)),
-    ('port', 8765, 'TCP port of the page (0: any free port; 0 to 65535)',
-     lambda v: 0 <= v <= 65535),
-    ('rate_hz', 25.0, 'page updates per second, Hz (5 to 60)', lambda v: 5.0 <= v <= 60.0),
-    ('stop_on_disconnect', True, 'stop stimulation when the arming page is gone',
-     lambda v: True),
-    ('disconnect_timeout_s', 1.0, 'allowed absence of the arming page, s (0.2 to 10)',
-     lambda v: 0.2 <= v <= 10.0),
-    ('controller_node', 'wiener_pid', 'node whose parameters name the subject in use',
-     lambda v: bool(v)),
-    ('service_timeout_s', 3.0, 'wait this long for a service answer, s (0.5 to 30)',
-     lambda v: 0.5 <= v <= 30.0),
-    ('record_dir', 'runs', 'folder of the bags recorded from the page (a non-empty path)',
-     lambda v: bool(v.strip())),
+OWN_PARAMETERS = (
+    ParamSpec('host', 'str', doc='address to listen on (keep 127.0.0.1 unless you know why)',
+              default='127.0.0.1'),
+    ParamSpec('port', 'int', 0, 65535, '', 'TCP port of the page (0: any free port)',
+              default=8765),
+    ParamSpec('rate_hz', 'float', 5.0, 60.0, 'Hz', 'page updates per second', default=25.0),
+    ParamSpec('stop_on_disconnect', 'bool',
+              doc='stop stimulation when the page that armed it is gone', default=True),
+    ParamSpec('disconnect_timeout_s', 'float', 0.2, 10.0, 's',
+              'allowed absence of the arming page', default=1.0),
+    ParamSpec('controller_node', 'str', doc='node whose parameters name the subject in use',
+              default='wiener_pid'),
+    ParamSpec('service_timeout_s', 'float', 0.5, 30.0, 's',
+              'wait this long for a service answer', default=3.0),
+    ParamSpec('record_dir', 'str', doc='folder of the bags recorded from the page',
+              default='runs'),
 )
+# The subject file's keys, all optional here and without defaults: a key is shown only if
+# a subject file (--params-file) gave it.
+SUBJECT_PARAMETERS = tuple(replace(key, required=False, default=None, live=False)
+                           for key in SCHEMA)
+PARAMETERS = OWN_PARAMETERS + SUBJECT_PARAMETERS
 SUBJECT_KEYS = ('subject.id', 'model.structure', 'model.sigmoid_a_deg', 'model.sigmoid_b',
                 'model.sigmoid_x0', 'model.linear_b', 'model.linear_f',
                 'stimulation.pw_max_us', 'stimulation.amplitude_ma',
@@ -80,29 +80,30 @@ class ConsoleNode(Node):
 
     def __init__(self) -> None:
         super().__init__('console')
-        p = self._declare_parameters()
-        self.p = p
-        self._own_subject = self._declare_subject()
+        params = declare(self, PARAMETERS)
+        self.p = {spec.name: params[spec.name] for spec in OWN_PARAMETERS}
+        p = self.p
+        self._own_subject = {spec.name: params[spec.name] for spec in SUBJECT_PARAMETERS
+                             if params[spec.name] is not None}
         self._controller_subject: dict = {}
         self.app = ConsoleApp(self, p['stop_on_disconnect'], p['disconnect_timeout_s'])
         self.recording = Recording(Path(p['record_dir']).expanduser(),
                                    executable=recorder_executable())
         self._update_subject()
-        self._stop_client: Client = self.create_client(Trigger, 'stim/stop')
-        self._arm_client: Client = self.create_client(SetBool, 'stim/arm')
-        self._ident_client: Client = self.create_client(Trigger, 'identification/start')
+        self._stop_client: Client = self.create_client(topics.STOP.srv_type, topics.STOP.name)
+        self._arm_client: Client = self.create_client(topics.ARM.srv_type, topics.ARM.name)
+        self._ident_client: Client = self.create_client(topics.IDENTIFICATION_START.srv_type,
+                                                        topics.IDENTIFICATION_START.name)
         self._params_client: Client = self.create_client(
             GetParameters, f'/{p["controller_node"]}/get_parameters')
         self._params_pending: Future | None = None
-        self._reference_pub = self.create_publisher(Float64, 'wrist/reference', 10)
+        self._reference_pub = topics.publisher(self, topics.REFERENCE)
         self._last_reference: float | None = None
-        sensor = qos_profile_sensor_data
-        self.create_subscription(conversions.JointState, 'joint_states', self._on_joint, sensor)
-        self.create_subscription(Float64, 'stim/applied_pulse_width', self._on_pw, sensor)
-        self.create_subscription(Float64, 'wrist/reference', self._on_reference, 10)
-        self.create_subscription(Bool, 'stim/armed', self._on_armed, 10)
-        self.create_subscription(conversions.DiagnosticArray, 'diagnostics',
-                                 self._on_diagnostics, 10)
+        topics.subscription(self, topics.JOINT_STATES, self._on_joint)
+        topics.subscription(self, topics.APPLIED_PULSE_WIDTH, self._on_pw)
+        topics.subscription(self, topics.REFERENCE, self._on_reference)
+        topics.subscription(self, topics.ARMED, self._on_armed)
+        topics.subscription(self, topics.DIAGNOSTICS, self._on_diagnostics)
         self.create_timer(SUBJECT_PERIOD_S, self._ask_controller)
         self.create_timer(REFERENCE_HOLD_PERIOD_S, self._hold_reference)
         self.create_timer(1.0, self._show_recording)
@@ -114,36 +115,7 @@ class ConsoleNode(Node):
             f'stop on lost page: {"on" if p["stop_on_disconnect"] else "OFF"}, '
             f'{p["disconnect_timeout_s"]:g} s)')
 
-    # ------------------------------------------------------------------ parameters
-
-    def _declare_parameters(self) -> dict:
-        """
-        Declare and check the console's parameters.
-
-        :raises ConfigError: naming the parameter and its allowed range.
-        """
-        values: dict = {}
-        for name, default, text, check in PARAMETERS:
-            value: Any = self.declare_parameter(name, default, ParameterDescriptor(
-                description=text, read_only=True)).value
-            if isinstance(default, float) and isinstance(value, int) \
-                    and not isinstance(value, bool):
-                value = float(value)
-            if type(value) is not type(default) or not check(value):
-                raise ConfigError(f'parameter {name}={value!r} is out of range: {text}')
-            values[name] = value
-        return values
-
-    def _declare_subject(self) -> dict:
-        """Declare the subject keys (optional: a --params-file subject fills them)."""
-        values = {}
-        for key in SCHEMA:
-            value = self.declare_parameter(key.name, None, ParameterDescriptor(
-                description=f'{key.doc} ({key.unit}); shown on the page',
-                dynamic_typing=True, read_only=True)).value
-            if value is not None:
-                values[key.name] = check_value(key, value, 'console parameters')
-        return values
+    # ------------------------------------------------------------------ subject
 
     def _update_subject(self) -> None:
         merged = {**self._own_subject, **self._controller_subject}
@@ -193,12 +165,12 @@ class ConsoleNode(Node):
             self.app.add_sample('angle', time.time(), angle)
             self.app.set_angle_stamp(conversions.seconds_from_stamp(msg.header.stamp))
 
-    def _on_pw(self, msg: Float64) -> None:
+    def _on_pw(self, msg) -> None:
         value = conversions.finite_or_none(msg)
         if value is not None:
             self.app.add_sample('pw', time.time(), value)
 
-    def _on_reference(self, msg: Float64) -> None:
+    def _on_reference(self, msg) -> None:
         value = conversions.finite_or_none(msg)
         self._last_reference = value
         if value is not None:
@@ -208,7 +180,7 @@ class ConsoleNode(Node):
         if self._last_reference is not None:
             self.app.add_sample('reference', time.time(), self._last_reference)
 
-    def _on_armed(self, msg: Bool) -> None:
+    def _on_armed(self, msg) -> None:
         self.app.set_armed(bool(msg.data), time.monotonic())
 
     def _on_diagnostics(self, msg) -> None:
@@ -283,24 +255,8 @@ class ConsoleNode(Node):
 
 
 def main(args=None) -> int:
-    """Run the console node; return 2 on a bad parameter."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = ConsoleNode()
-        spin_until_shutdown(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, ParameterException, OSError) as err:
-        print(f'console: error: {err}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.shutdown()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run the console node; return its exit code (wrist_fes.nodes.runtime)."""
+    return run_node(ConsoleNode, 'console', args, safe_exit=ConsoleNode.shutdown)
 
 
 if __name__ == '__main__':

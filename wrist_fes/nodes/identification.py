@@ -48,7 +48,7 @@ from std_srvs.srv import SetBool, Trigger
 from wrist_fes.errors import BagError, ConfigError, WristFesError
 from wrist_fes.identification.pipeline import fit_bags
 from wrist_fes.identification.ramp import ramp_profile
-from wrist_fes.nodes import conversions
+from wrist_fes.nodes import conversions, topics
 from wrist_fes.storage import bag_format, bag_messages, bag_reader, bag_writer, files
 
 RISE_THRESHOLD_DEG = 2.0  # the angle must rise this much above baseline (electrode on)
@@ -173,7 +173,7 @@ class Identification(Node):
         self.fit_summary = ''
         self.fit_report_file = ''
         self.pub = self.create_publisher(Float64, 'stim/pulse_width', 10)
-        self._diag_pub = self.create_publisher(conversions.DiagnosticArray, 'diagnostics', 10)
+        self._diag_pub = topics.publisher(self, topics.DIAGNOSTICS)
         self.arm_client = self.create_client(SetBool, 'stim/arm')
         self.stop_client = self.create_client(Trigger, 'stim/stop')
         sensor = qos_profile_sensor_data
