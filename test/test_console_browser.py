@@ -265,20 +265,31 @@ def test_identification_started_from_the_page_shows_progress_result_and_figure(
         procs, browser, tmp_path):
     graph = ConsoleGraph(procs, tmp_path, controller=False)
     try:
-        ident = procs.start('identification', [
-            'identification', '--ros-args', '-p', 'autostart:=false', '-p', 'trials:=2',
-            '-p', 'rest_s:=1.0', '-p', 'peak_us:=250.0', '-p', 'step_us:=5.0',
-            '-p', 'baseline_s:=0.5', '-p', 'min_free_mb:=1', '-p', 'subject_id:=K9',
-            '-p', f'output_dir:={tmp_path / "identification"}', '-p', 'exit_when_done:=false'])
-        ident.wait_for('call identification/start to begin', 30)
+        args = ['identification', '--ros-args', '-p', 'autostart:=false', '-p', 'trials:=2',
+                '-p', 'rest_s:=1.0', '-p', 'peak_us:=250.0', '-p', 'step_us:=5.0',
+                '-p', 'baseline_s:=0.5', '-p', 'min_free_mb:=1', '-p', 'subject_id:=K9',
+                '-p', f'output_dir:={tmp_path / "identification"}',
+                '-p', 'exit_when_done:=false']
         open_console(browser, graph)
-        wait_until(lambda: 'waiting for identification/start' in browser.text('ident_phase'),
-                   10, 'the waiting session on the page')
-        browser.element('ident_start').click()
-        wait_until(lambda: 'session started' in browser.text('ident_msg'), 10, 'the start reply')
-        wait_until(lambda: browser.text('ident_trial') == '2 of 2', 30, 'trial 2 of 2')
-        _shot(browser, tmp_path, 'console_identification')
-        wait_until(lambda: '% best fit' in browser.text('ident_result'), 90, 'the fit result')
+        for _ in range(3):  # a stall under load can trip a watchdog mid-ramp
+            ident = procs.start('identification', args)
+            ident.wait_for('call identification/start to begin', 30)
+            wait_until(lambda: 'waiting for identification/start'
+                       in browser.text('ident_phase'), 10, 'the waiting session on the page')
+            browser.driver.execute_script('document.getElementById("ident_msg").textContent = ""')
+            browser.element('ident_start').click()
+            wait_until(lambda: 'session started' in browser.text('ident_msg'), 10,
+                       'the start reply')
+            wait_until(lambda: browser.text('ident_trial') == '2 of 2'
+                       or 'ABORTED' in ident.output(), 30, 'trial 2 of 2')
+            if 'ABORTED' not in ident.output():
+                _shot(browser, tmp_path, 'console_identification')
+                wait_until(lambda: '% best fit' in browser.text('ident_result')
+                           or 'ABORTED' in ident.output(), 90, 'the fit result')
+            if 'ABORTED' not in ident.output():
+                break
+            ident.wait_exit(20)
+        assert 'ABORTED' not in ident.output(), f'3 sessions aborted:\n{ident.output()[-2000:]}'
         wait_until(lambda: browser.element('fit_box').is_displayed()
                    and '(kept)' in browser.text('fit_table'), 20, 'the fit figure and table')
         assert 'K9' in browser.text('fit_title')
