@@ -42,14 +42,14 @@ import numpy as np
 import psutil
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / 'test'))
+sys.path.insert(0, str(REPO / 'test'))  # the harness shared with the tests
 
-from conftest import Procs  # noqa: E402, I100 - the test harness lives in test/
-from console_rig import (arm_from_page, Browser, chromium_missing, ConsoleGraph,  # noqa: E402
-                         open_console, type_reference, wait_until)
+from harness.browser import Browser, chromium_missing  # noqa: E402, I100
+from harness.console import (arm_from_page, ConsoleRig, open_console,  # noqa: E402
+                             type_reference)
+from harness.waiting import wait_until  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
-from wrist_fes.cli.graph import isolated_ros_env  # noqa: E402
 
 REFERENCE_DEG = 30.0
 SAMPLE_GRID_US = 10_000  # the device samples every 10 ms from t = 10 ms (protocol v1)
@@ -66,23 +66,19 @@ def _cpu_s(pids) -> float:
     return total
 
 
-def _fresh_env() -> dict:
-    """Return an isolated ROS environment with a new domain id per run."""
-    saved = os.environ.pop('ROS_DOMAIN_ID', None)
-    try:
-        return isolated_ros_env()
-    finally:
-        if saved is not None:
-            os.environ['ROS_DOMAIN_ID'] = saved
-
-
-def stimulate(browser: Browser, graph: ConsoleGraph, timeout: float = 60.0) -> None:
+def stimulate(browser: Browser, graph: ConsoleRig, timeout: float = 60.0) -> None:
     """Arm from the page and type the reference until the wrist is near it, stimulated."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         count = len(graph.log.commands('ARM'))
+        replies = len(browser.stats().get('replies', []))
         arm_from_page(browser)
-        wait_until(lambda: len(graph.log.commands('ARM')) > count, 10, 'an ARM')
+        wait_until(lambda: len(graph.log.commands('ARM')) > count or any(
+            not r['ok'] for r in browser.stats().get('replies', [])[replies:]), 10,
+            'an ARM or its refusal')
+        if len(graph.log.commands('ARM')) <= count:
+            time.sleep(0.5)
+            continue
         arm_us = int(graph.log.commands('ARM')[-1]['t_us'])
         type_reference(browser, f'{REFERENCE_DEG:g}')
         end = min(deadline, time.monotonic() + 15.0)
@@ -118,13 +114,9 @@ def stamp_offset_us(pairs: list, clock) -> float:
 
 def measure_page(rate_hz: float, window_s: float, tmp: Path) -> dict:
     """Run the graph with the console at ``rate_hz``; measure the page while tracking."""
-    env = _fresh_env()
-    procs = Procs(env, tmp)
-    os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
-                                           'ROS_LOCALHOST_ONLY')})
     graph = browser = None
     try:
-        graph = ConsoleGraph(procs, tmp, console_args=('-p', f'rate_hz:={rate_hz}'))
+        graph = ConsoleRig.isolated(tmp / 'rig', console_args=('-p', f'rate_hz:={rate_hz}'))
         browser = Browser()
         open_console(browser, graph)
         stimulate(browser, graph)
@@ -143,7 +135,7 @@ def measure_page(rate_hz: float, window_s: float, tmp: Path) -> dict:
         cpu1 = (_cpu_s([console_pid]), _cpu_s(browser_pids))
         last = browser.stats()
         still_armed = graph.log.armed()
-        graph.calibrate_clock()
+        graph.call_arm(False)
         wall_minus_mono = time.time() - time.monotonic()
         rows = [r for r in last['draw_log'][-len(last['draw_log']) + len(first['draw_log']):]
                 if None not in r] if len(last['draw_log']) > len(first['draw_log']) else []
@@ -172,21 +164,16 @@ def measure_page(rate_hz: float, window_s: float, tmp: Path) -> dict:
         if browser is not None:
             browser.close()
         if graph is not None:
-            graph.close()
-        procs.close()
+            graph.stop()
 
 
 def measure_stop(presses: int, tmp: Path) -> dict:
     """Press Space/Escape ``presses`` times while stimulating; return the reactions (ms)."""
     from selenium.webdriver.common.keys import Keys
-    env = _fresh_env()
-    procs = Procs(env, tmp)
-    os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
-                                           'ROS_LOCALHOST_ONLY')})
     graph = browser = None
     reactions, uncertainty, stages = [], [], []
     try:
-        graph = ConsoleGraph(procs, tmp)
+        graph = ConsoleRig.isolated(tmp / 'rig')
         browser = Browser()
         open_console(browser, graph)
         for k in range(presses):
@@ -203,7 +190,7 @@ def measure_stop(presses: int, tmp: Path) -> dict:
             stop_us = int(graph.log.commands('STOP')[stops_before]['t_us'])
             stages.append(((keydown_us - pressed_us) / 1000.0, (stop_us - keydown_us) / 1000.0,
                            pressed_us / 1000.0 + reactions[-1] - stop_us / 1000.0))
-            graph.calibrate_clock()
+            graph.call_arm(False)
             print(f'  press {k + 1}/{presses}: {reactions[-1]:.1f} ms (key dispatch '
                   f'{stages[-1][0]:.1f}, page -> STOP at the device {stages[-1][1]:.1f}, '
                   f'STOP -> 0 us pulse {stages[-1][2]:.1f})', flush=True)
@@ -211,8 +198,7 @@ def measure_stop(presses: int, tmp: Path) -> dict:
         if browser is not None:
             browser.close()
         if graph is not None:
-            graph.close()
-        procs.close()
+            graph.stop()
     values = np.asarray(reactions)
     parts = np.asarray(stages)
     return {'n': len(values), 'p50': float(np.percentile(values, 50)),

@@ -5,7 +5,7 @@ The operator console in a real browser, against the real graph on the virtual de
 
 Headless Chromium (Debian's package, installed by ``.ci/env``) driven by Selenium;
 every reaction is judged from the virtual device's event log on the device clock
-(see ``console_rig``). Set ``WRIST_FES_UPDATE_SCREENSHOTS=1`` to copy the
+(see ``harness.console``). Set ``WRIST_FES_UPDATE_SCREENSHOTS=1`` to copy the
 screenshots these tests take into ``docs/console/`` (shown in docs/console.md).
 """
 
@@ -15,17 +15,16 @@ import os
 from pathlib import Path
 import shutil
 import socket
-import sys
 import threading
 import time
 import urllib.error
 import urllib.request
 
+from harness.browser import Browser, chromium_missing
+from harness.console import arm_from_page, ConsoleRig, open_console, type_reference
+from harness.waiting import wait_until
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the shared rig (importlib mode)
-from console_rig import (arm_from_page, Browser, chromium_missing,  # noqa: E402, I100
-                         ConsoleGraph, open_console, type_reference, wait_until)
+from std_msgs.msg import Float64
 
 pytestmark = [pytest.mark.ros, pytest.mark.skipif(chromium_missing() is not None,
                                                   reason=chromium_missing() or '')]
@@ -46,8 +45,8 @@ def _shot(browser: Browser, tmp_path: Path, name: str) -> None:
 
 @pytest.fixture
 def console_graph(procs, tmp_path):
-    """Yield a ConsoleGraph; its operator node is closed afterwards."""
-    graph = ConsoleGraph(procs, tmp_path)
+    """Yield a ConsoleRig; its operator node is closed afterwards."""
+    graph = ConsoleRig(procs, tmp_path)
     try:
         yield graph
     finally:
@@ -64,7 +63,7 @@ def browser():
         made.close()
 
 
-def _stimulate_from_page(browser: Browser, graph: ConsoleGraph, timeout: float = 90.0) -> int:
+def _stimulate_from_page(browser: Browser, graph: ConsoleRig, timeout: float = 90.0) -> int:
     """
     Arm from the page, type the reference, wait for steady stimulation; return the arm time.
 
@@ -76,9 +75,17 @@ def _stimulate_from_page(browser: Browser, graph: ConsoleGraph, timeout: float =
     while time.monotonic() < deadline:
         attempts += 1
         count = len(graph.log.commands('ARM'))
+        replies = len(browser.stats().get('replies', []))
         text = arm_from_page(browser)
         assert 'up to' in text and 'STOP' in text, f'the confirm step does not say what: {text!r}'
-        wait_until(lambda: len(graph.log.commands('ARM')) > count, 10, 'an ARM from the page')
+
+        def refused() -> list:
+            return [r for r in browser.stats().get('replies', [])[replies:] if not r['ok']]
+        wait_until(lambda: len(graph.log.commands('ARM')) > count or refused(), 10,
+                   'an ARM from the page or the reason it was refused')
+        if len(graph.log.commands('ARM')) <= count:  # e.g. the bridge was reconfiguring
+            time.sleep(0.5)  # an operator's pace
+            continue
         arm_us = int(graph.log.commands('ARM')[-1]['t_us'])
         type_reference(browser, f'{REFERENCE_DEG:g}')
         attempt_end = min(deadline, time.monotonic() + 20.0)
@@ -144,8 +151,8 @@ def test_typed_reference_moves_the_wrist_and_space_stops_within_150_ms(
     _shot(browser, tmp_path, 'console_tracking')
     # A bad value is refused with the reason and never sent.
     seen = []
-    graph.node.create_subscription(type(graph.node._reference.msg_type()), 'wrist/reference',
-                                   lambda m: seen.append(m.data), 10)
+    graph.node.create_subscription(Float64, 'wrist/reference', lambda m: seen.append(m.data),
+                                   10)
     type_reference(browser, '99')
     wait_until(lambda: 'not sent' in browser.text('ref_msg'), 5, 'the refusal on the page')
     assert 'safety.angle_max_deg' in browser.text('ref_msg')
@@ -169,9 +176,10 @@ def test_closing_the_page_while_stimulating_stops_it(console_graph, browser, tmp
     browser.driver.close()  # the only window: the page and its WebSocket go away
     reaction = graph.reaction_us(graph.clock.earliest(closed))
     assert reaction <= PAGE_LOST_BOUND_US, f'0 us {reaction / 1000:.0f} ms after the close'
-    assert reaction >= 900_000, f'stopped {reaction / 1000:.0f} ms after the close: the ' \
-                                'policy allows 1 s of absence (a reload must not stop)'
-    graph.console.wait_for('lost its connection', 5)
+    # The absence counts from the page's last sign of life (a pong), which may come a little
+    # before the close; the console must have waited out more than the allowed 1 s of it.
+    gone = graph.console.wait_for(r'lost its connection for ([\d.]+) s \(limit 1 s\)', 5)
+    assert float(gone.group(1)) > 1.0, gone.group(0)
 
 
 def _http(url: str, headers: dict, method: str = 'GET', body: bytes = b'') -> int:
@@ -263,7 +271,7 @@ def test_requests_without_token_or_from_a_foreign_origin_are_refused(
 
 def test_identification_started_from_the_page_shows_progress_result_and_figure(
         procs, browser, tmp_path):
-    graph = ConsoleGraph(procs, tmp_path, controller=False)
+    graph = ConsoleRig(procs, tmp_path, controller=False)
     try:
         args = ['identification', '--ros-args', '-p', 'autostart:=false', '-p', 'trials:=2',
                 '-p', 'rest_s:=1.0', '-p', 'peak_us:=250.0', '-p', 'step_us:=5.0',

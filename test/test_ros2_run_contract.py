@@ -15,7 +15,6 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -61,34 +60,17 @@ def test_the_console_page_is_installed_with_the_package(install):
 
 
 @pytest.mark.ros
-def test_the_installed_console_serves_its_page(install, ros_env, tmp_path):
-    import re
+def test_the_installed_console_serves_its_page(install, procs, ros_env):
     import urllib.request
-    log = tmp_path / 'console.log'
-    with open(log, 'wb') as out:
-        proc = subprocess.Popen([str(install / 'lib/wrist_fes/console'), '--ros-args', '-p',
-                                 'port:=0'], stdout=out, stderr=subprocess.STDOUT,
-                                env=_env(install, ros_env), cwd=tmp_path,
-                                start_new_session=True)
-    try:
-        deadline = time.monotonic() + 30
-        match = None
-        while match is None and time.monotonic() < deadline and proc.poll() is None:
-            match = re.search(r'console: open (http://127\.0\.0\.1:\d+)/\?token=([\w-]+)',
-                              log.read_text(errors='replace'))
-            time.sleep(0.05)
-        assert match, f'no URL:\n{log.read_text()}'
-        base, token = match.groups()
-        for path in ('/', '/static/console.js', '/static/console.css'):
-            with urllib.request.urlopen(f'{base}{path}?token={token}', timeout=5) as response:
-                assert response.status == 200 and len(response.read()) > 500, path
-    finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    proc = procs.start('console', [str(install / 'lib/wrist_fes/console'), '--ros-args', '-p',
+                                   'port:=0'], env=_env(install, ros_env))
+    base, token = proc.wait_for(r'console: open (http://127\.0\.0\.1:\d+)/\?token=([\w-]+)',
+                                timeout=30).groups()
+    for path in ('/', '/static/console.js', '/static/console.css'):
+        with urllib.request.urlopen(f'{base}{path}?token={token}', timeout=5) as response:
+            assert response.status == 200 and len(response.read()) > 500, path
+    proc.interrupt()
+    assert proc.wait_exit(timeout=15) == 0, proc.output()[-2000:]
 
 
 def test_every_node_is_an_executable_where_ros2_run_looks(install):
@@ -118,31 +100,26 @@ def test_commands_answer_help(install, ros_env, name):
 
 @pytest.mark.ros
 @pytest.mark.parametrize('name', NODES)
-def test_node_starts_and_exits_cleanly_on_sigint(install, ros_env, tmp_path, name):
-    log = tmp_path / f'{name}.log'
-    with open(log, 'wb') as out:
-        args = [str(install / 'lib/wrist_fes' / name)]
-        if name == 'wiener_pid':  # it refuses to start without a subject file
-            args += ['--ros-args', '--params-file',
-                     str(install / 'share/wrist_fes/config/paper_S1.yaml')]
-        if name == 'console':  # any free port: another run may hold the default
-            args += ['--ros-args', '-p', 'port:=0']
-        proc = subprocess.Popen(args, stdout=out,
-                                stderr=subprocess.STDOUT, env=_env(install, ros_env),
-                                cwd=tmp_path, start_new_session=True)
-    try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and proc.poll() is None:
-            if '[' in log.read_text(errors='replace'):  # the node's first log line
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, f'{name} exited early:\n{log.read_text()}'
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=15)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    output = log.read_text(errors='replace')
+def test_node_starts_and_exits_cleanly_on_sigint(install, procs, ros_env, name):
+    args = [str(install / 'lib/wrist_fes' / name)]
+    if name == 'wiener_pid':  # it refuses to start without a subject file
+        args += ['--ros-args', '--params-file',
+                 str(install / 'share/wrist_fes/config/paper_S1.yaml')]
+    if name == 'console':  # any free port: another run may hold the default
+        args += ['--ros-args', '-p', 'port:=0']
+    proc = procs.start(name, args, env=_env(install, ros_env))
+    proc.wait_for(r'\[', timeout=30)  # the node's first log line
+    assert proc.popen.poll() is None, f'{name} exited early:\n{proc.output()}'
+    proc.interrupt()
+    proc.wait_exit(timeout=15)
+    output = proc.output()
     assert 'Traceback' not in output, output
-    assert proc.returncode in (0, -signal.SIGINT, 130), f'{name} -> {proc.returncode}\n{output}'
+    assert proc.popen.returncode in (0, -signal.SIGINT, 130), \
+        f'{name} -> {proc.popen.returncode}\n{output}'
+
+
+def test_the_test_harness_is_not_installed(install):
+    site = next(install.glob('lib/python3*/site-packages'))
+    installed = sorted(p.name for p in site.iterdir())
+    assert 'wrist_fes' in installed
+    assert not {'harness', 'test', 'benchmarks'} & set(installed), installed

@@ -3,9 +3,10 @@
 """
 The console's HTTP and WebSocket server, on the standard library only.
 
-One thread per connection (``socketserver.ThreadingTCPServer``) and one
-broadcaster thread that sends every open page an update at ``rate_hz``, a
-WebSocket ping every ``PING_PERIOD_S`` and runs the lost-connection policy.
+One thread per connection (``socketserver.ThreadingTCPServer``), a broadcaster
+thread that sends every open page an update at ``rate_hz`` and a WebSocket ping
+every ``PING_PERIOD_S``, and a watch thread that applies the lost-page policy
+every ``WATCH_PERIOD_S``.
 Routes (every one needs the token, see :mod:`wrist_fes.console.access`):
 
 ========================  ====================================================
@@ -34,6 +35,7 @@ from wrist_fes.console.access import AccessPolicy, Verdict
 from wrist_fes.console.app import ConsoleApp
 
 PING_PERIOD_S = 0.2
+WATCH_PERIOD_S = 0.02  # the lost-page policy is checked this often, s
 SEND_TIMEOUT_S = 1.0  # a page that does not read for this long is dropped, s
 ASSET_TYPES = {'.html': 'text/html; charset=utf-8', '.js': 'text/javascript; charset=utf-8',
                '.css': 'text/css; charset=utf-8'}
@@ -109,7 +111,9 @@ class ConsoleServer:
                                           kwargs={'poll_interval': 0.1}, daemon=True,
                                           name='console-http'),
                          threading.Thread(target=self._broadcast, daemon=True,
-                                          name='console-broadcast')]
+                                          name='console-broadcast'),
+                         threading.Thread(target=self._watch, daemon=True,
+                                          name='console-watch')]
 
     @property
     def url(self) -> str:
@@ -171,13 +175,16 @@ class ConsoleServer:
                 if not page.send(frame) or (ping and not page.send(
                         ws.encode_frame(ws.OP_PING, b'console'))):
                     self._drop(page)
-            reason = self.app.tick(self.clock())
-            if reason is not None:
-                self.log('WARN', f'stimulation stopped: {reason}')
             next_t += period
             self._stop.wait(max(0.0, next_t - self.clock()))
             if self.clock() - next_t > 1.0:
                 next_t = self.clock()
+
+    def _watch(self) -> None:
+        while not self._stop.wait(WATCH_PERIOD_S):
+            reason = self.app.tick(self.clock())
+            if reason is not None:
+                self.log('WARN', f'stimulation stopped: {reason}')
 
     def _drop(self, page: PageConnection) -> None:
         try:
