@@ -5,7 +5,7 @@ Benchmark of the operator console in headless Chromium, with the graph tracking.
 
 The real graph on the virtual device (device, stim_bridge, angle_filter, wiener_pid,
 console, each a process) and the page in the distribution's Chromium, driven by
-Selenium (``test/console_rig.py``). The page is armed from its confirm step and
+Selenium (``test/harness/console.py``). The page is armed from its confirm step and
 commands 30 deg, so the wrist is tracking while measured.
 
 1. Per page update rate (the console's ``rate_hz``, one run each, side by side):
