@@ -8,11 +8,13 @@ this node, spun in a background thread of their own process. It never
 publishes ``stim/pulse_width``.
 """
 
+from collections import deque
 import threading
 import time
-from typing import Optional, Tuple
+from typing import Deque, List, Optional, Tuple
 
 import rclpy
+from rclpy.client import Client
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -22,18 +24,22 @@ from std_srvs.srv import SetBool, Trigger
 from wrist_fes.nodes import conversions
 
 
+ANGLE_BUFFER = 6000  # the last 60 s of wrist/angle at 100 Hz
+
+
 class Operator(Node):
     """Service clients for the bridge, the reference publisher and angle monitor."""
 
     def __init__(self, name: str = 'wrist_fes_operator') -> None:
         super().__init__(name)
-        self._arm = self.create_client(SetBool, 'stim/arm')
-        self._stop = self.create_client(Trigger, 'stim/stop')
-        self._calibrate = self.create_client(Trigger, 'angle_filter/calibrate')
+        self._arm: Client = self.create_client(SetBool, 'stim/arm')
+        self._stop: Client = self.create_client(Trigger, 'stim/stop')
+        self._calibrate: Client = self.create_client(Trigger, 'angle_filter/calibrate')
         self._reference = self.create_publisher(Float64, 'wrist/reference', 10)
         self.angle_deg: Optional[float] = None
         self.angle_time: Optional[float] = None
         self.angle_count = 0
+        self.samples: Deque[Tuple[float, float]] = deque(maxlen=ANGLE_BUFFER)
         self.armed: Optional[bool] = None
         self.create_subscription(Float64, 'wrist/angle', self._on_angle, qos_profile_sensor_data)
         self.create_subscription(Bool, 'stim/armed', self._on_armed, 10)
@@ -42,6 +48,15 @@ class Operator(Node):
         self.angle_deg = msg.data
         self.angle_time = time.monotonic()
         self.angle_count += 1
+        self.samples.append((self.angle_time, float(msg.data)))
+
+    def angles_since(self, t_monotonic: float) -> List[Tuple[float, float]]:
+        """Return the (monotonic time s, angle deg) samples received after ``t_monotonic``."""
+        return [(t, a) for t, a in list(self.samples) if t > t_monotonic]
+
+    def writers(self) -> int:
+        """Return how many publishers ``stim/pulse_width`` has now."""
+        return self.count_publishers('stim/pulse_width')
 
     def _on_armed(self, msg: Bool) -> None:
         self.armed = bool(msg.data)
