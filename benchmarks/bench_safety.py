@@ -55,7 +55,8 @@ REFERENCES = (30.0, 45.0, 20.0, 40.0, 25.0, 50.0)
 NODES = ('virtual_device', 'stim_bridge', 'angle_filter', 'wiener_pid')
 IDENTIFICATION = ['-p', 'trials:=3', '-p', 'rest_s:=0.5', '-p', 'peak_us:=250.0',
                   '-p', 'step_us:=5.0', '-p', 'baseline_s:=0.5', '-p', 'min_free_mb:=1',
-                  '-p', 'fit:=false', '-p', 'feedback_timeout_s:=1.0', '-p', 'subject_id:=B1']
+                  '-p', 'fit:=false', '-p', 'feedback_timeout_s:=1.0', '-p', 'subject_id:=B1',
+                  '-p', 'stimulation.amplitude_ma:=25.0', '-p', 'stimulation.frequency_hz:=50.0']
 BenchError = NotReady  # a repetition could not be set up (not a safety result)
 OPERATOR = 'bench_safety_operator'
 

@@ -277,7 +277,7 @@ def test_identification_started_from_the_page_shows_progress_result_and_figure(
                 '-p', 'rest_s:=1.0', '-p', 'peak_us:=250.0', '-p', 'step_us:=5.0',
                 '-p', 'baseline_s:=0.5', '-p', 'min_free_mb:=1', '-p', 'subject_id:=K9',
                 '-p', f'output_dir:={tmp_path / "identification"}',
-                '-p', 'exit_when_done:=false']
+                '-p', 'exit_when_done:=false', '-p', 'excitation_trials:=0']
         open_console(browser, graph)
         for _ in range(3):  # a stall under load can trip a watchdog mid-ramp
             ident = procs.start('identification', args)

@@ -1,6 +1,6 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
-"""``wrist-fes demo --console``: the options, and a STOP on the console ends the demo."""
+"""``wrist-fes demo``: the plan and its options; a STOP on the console ends the demo."""
 
 import argparse
 from pathlib import Path
@@ -11,17 +11,32 @@ from wrist_fes.cli import demo
 from wrist_fes.cli.graph import GraphError
 
 
-def _args(*argv):
+def _parse(argv):
     parser = argparse.ArgumentParser()
     demo.add_arguments(parser)
-    return parser.parse_args(list(argv))
+    return parser.parse_args(argv)
+
+
+def test_any_family_member_can_be_the_virtual_subject():
+    plan = demo.plan_from_args(_parse(['--subject', 'F07', '--quick']))
+    assert plan.subject == 'F07' and plan.id_trials == 5
+    assert plan.excitation_trials == 2 and plan.excitation_s == 6.0
+    no_excitation = demo.Plan(**{**plan.__dict__, 'excitation_trials': 0})
+    assert plan.estimate_s() - no_excitation.estimate_s() == pytest.approx(
+        2 * (6.0 + 2.0 + plan.id_rest_s))
+
+
+def test_an_unknown_subject_is_refused(capsys):
+    with pytest.raises(SystemExit):
+        _parse(['--subject', 'F99'])
+    assert "invalid choice: 'F99'" in capsys.readouterr().err
 
 
 def test_console_options():
-    assert _args().console is False
-    args = _args('--console', '--console-port', '0')
+    assert _parse([]).console is False
+    args = _parse(['--console', '--console-port', '0'])
     assert args.console and args.console_port == 0
-    assert _args('--console').console_port == 8765
+    assert _parse(['--console']).console_port == 8765
     assert demo.STOP_ORDER.index('console') < demo.STOP_ORDER.index('stim_bridge'), \
         'the console may still call stim/stop while it stops'
 
@@ -42,7 +57,7 @@ class _Graph:
 
 
 def _session(console_log):
-    plan = demo.plan_from_args(_args('--quick'))
+    plan = demo.plan_from_args(_parse(['--quick']))
     return demo.DemoSession(plan, Path('.'), _Graph(console_log), demo.Progress(1.0), None,
                             console_port=0)
 

@@ -29,7 +29,8 @@ from wrist_fes.control.verification import verified
 from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.nodes.operator import OperatorThread
 from wrist_fes.sim import realtime
-from wrist_fes.storage.subject import paper_subject, write_subject
+from wrist_fes.storage.subject import paper_subject, STIMULATION, write_stimulation
+from wrist_fes.storage.subject import write_subject
 
 # The paper's S1 model with gains that hold the virtual person steadily: both the placeholder
 # gains of paper_subject() and those of `wrist-fes tune` on the paper model make it oscillate
@@ -68,7 +69,8 @@ class GraphRig:
         this process must already be on its ROS domain.
     :param workdir: where the link, the subject file and the event log go.
     :param values: subject values for the nodes' ``--params-file`` (None: no subject
-        file; the bridge then runs on its own defaults and no controller can run).
+        file; the bridge then gets a stimulation-only file, the paper's 25 mA and 50 Hz
+        with the 350 us ceiling, and no controller can run).
     :param device: which stimulator the virtual device plays and the bridge drives
         (a :class:`harness.devices.Device` or the name of one in ``DEVICES``).
     """
@@ -86,6 +88,9 @@ class GraphRig:
         # verified: the rigs test the safety paths, not the gains (docs/safety.md)
         self.subject = None if values is None else write_subject(workdir / 'subject.yaml',
                                                                  verified(values))
+        self.stimulation = self.subject or write_stimulation(
+            workdir / 'stimulation.yaml', {**{k: paper_subject('S1')[k] for k in STIMULATION},
+                                           'stimulation.pw_max_us': 350.0})
         self.log = EventTail(workdir / 'events.jsonl', device.pw_commands, device.normalise)
         self.clock = DeviceClock()
         self.attempts = 0
@@ -172,8 +177,8 @@ class GraphRig:
     def start(self, name: str, wait: bool = True, extra: tuple[str, ...] = ()) -> Member:
         """(Re)start a node process with the subject file; wait until it is ready."""
         subject = [] if self.subject is None else ['--params-file', str(self.subject)]
-        args = {'stim_bridge': [*subject, *self.device_kind.bridge_ros_args(self.link),
-                                *self.bridge_args],
+        args = {'stim_bridge': ['--params-file', str(self.stimulation),
+                                *self.device_kind.bridge_ros_args(self.link), *self.bridge_args],
                 'angle_filter': [*subject, '-p', 'calibration_s:=0.5'],
                 'wiener_pid': subject}.get(name, [])
         member = self.graph.start(name, [name, '--ros-args', *args, *extra])

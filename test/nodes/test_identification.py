@@ -15,6 +15,8 @@ from typing import List, Tuple
 from harness.waiting import wait_until
 import numpy as np
 import pytest
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import DescribeParameters
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -23,13 +25,14 @@ from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
 from wrist_fes.identification.ramp import ramp_profile
-from wrist_fes.nodes.identification import angle_rose
 from wrist_fes.storage import bag_format, bag_reader
 
 PEAK_US = 30.0
 FAST = ['-p', 'rest_s:=0.5', '-p', f'peak_us:={PEAK_US}', '-p', 'step_us:=1.0',
         '-p', 'baseline_s:=0.3', '-p', 'min_free_mb:=1', '-p', 'fit:=false',
-        '-p', 'wait_timeout_s:=30.0', '-p', 'feedback_timeout_s:=2.0']  # 2 s: a loaded CI
+        '-p', 'wait_timeout_s:=30.0', '-p', 'feedback_timeout_s:=2.0',  # 2 s: a loaded CI
+        '-p', 'stimulation.amplitude_ma:=25.0', '-p', 'stimulation.frequency_hz:=50.0',
+        '-p', 'excitation_trials:=0']
 
 
 class FakeBridge(Node):
@@ -155,15 +158,6 @@ def _windows(arm_requests):
     starts = [t for t, on in arm_requests if on]
     ends = [t for t, on in arm_requests if not on]
     return list(zip(starts, ends))
-
-
-def test_angle_rose_needs_more_than_two_degrees_above_the_baseline_median():
-    baseline = [5.0, 5.2, 40.0]  # one outlier: the median (5.2) is the rest angle
-    assert angle_rose(baseline, [5.0, 7.3])
-    assert not angle_rose(baseline, [5.0, 7.2])
-    assert not angle_rose(baseline, [])
-    assert angle_rose([], [3.0, 5.5]), 'without a baseline the first angle is the rest'
-    assert not angle_rose([], [3.0, 4.9])
 
 
 @pytest.mark.ros
@@ -296,18 +290,29 @@ def test_publisher_is_released_when_the_session_ends(procs, bridge_factory, tmp_
 
 
 @pytest.mark.ros
-def test_fit_at_the_end_writes_the_subject_file(procs, bridge_factory, tmp_path):
-    bridge_factory()
+def test_excitation_after_the_ramps_then_the_fit_writes_the_subject_file(
+        procs, bridge_factory, tmp_path):
+    bridge = bridge_factory()
     node = procs.start('identification', ['identification', '--ros-args', *FAST,
                                           '-p', 'trials:=2', '-p', 'fit:=true',
+                                          '-p', 'excitation_trials:=1', '-p', 'excitation_s:=2.0',
                                           '-p', f'output_dir:={tmp_path}/out',
                                           '-p', 'subject_id:=T2'])
-    assert node.wait_exit(timeout=60) == 0, node.output()[-3000:]
-    session = _session_bag(tmp_path).parent
+    assert node.wait_exit(timeout=90) == 0, node.output()[-3000:]
+    bag = _session_bag(tmp_path)
+    assert [p.label for p in bag_reader.bag_parts([bag])] == ['trial 1', 'trial 2',
+                                                              'excitation 1']
+    commands, arm_requests = bridge.snapshot()
+    assert [on for _, on in arm_requests] == [True, False] * 3
+    steps = _armed_ramp(commands, _windows(arm_requests))[2]
+    assert steps.size >= 90 and 2 <= len(set(steps)) <= 3, 'steps among the levels'
+    assert 0.0 < steps.min() and steps.max() < PEAK_US
+    session = bag.parent
     subject_file = session / 'T2.yaml'
     assert subject_file.is_file()
     assert f'subject parameter file written: {subject_file}' in node.output()
-    assert 'T2' in subject_file.read_text()
+    text = subject_file.read_text()
+    assert 'T2' in text and 'delay_s:' in text and 'damping_ratio:' in text
 
 
 @pytest.mark.ros
@@ -321,3 +326,37 @@ def test_bridge_disarming_by_itself_mid_ramp_aborts_the_session(procs, bridge_fa
     commands, arm_requests = bridge.snapshot()
     assert [on for _, on in arm_requests] == [True, False], 'no second trial, one disarm'
     assert commands[-1][1] == 0.0
+
+
+@pytest.mark.ros
+def test_parameters_show_their_ranges_and_a_bad_start_value_exits_2(
+        procs, bridge_factory, tmp_path):
+    bridge = bridge_factory()
+    node = procs.start('identification', ['identification', '--ros-args', *FAST,
+                                          '-p', 'autostart:=false',
+                                          '-p', f'output_dir:={tmp_path}/out'])
+    node.wait_for('call identification/start', timeout=30)
+    client = bridge.create_client(DescribeParameters, 'identification/describe_parameters')
+    assert client.wait_for_service(timeout_sec=10)
+    answer = client.call_async(DescribeParameters.Request(
+        names=['excitation_trials', 'excitation_high', 'peak_us']))
+    wait_until(answer.done, 10, 'the describe_parameters answer')
+    trials, high, peak = answer.result().descriptors
+    assert trials.type == ParameterType.PARAMETER_INTEGER and trials.read_only
+    assert (trials.integer_range[0].from_value, trials.integer_range[0].to_value) == (0, 10)
+    assert 'allowed (0, 1]' in high.description
+    assert (peak.floating_point_range[0].from_value, peak.floating_point_range[0].to_value) \
+        == (0.0, 350.0) and 'allowed (0, 350] us' in peak.description
+    node.interrupt()
+    assert node.wait_exit(timeout=20) == 0
+    for args, text in ((['-p', 'trials:=0'], 'trials=0 is out of range: allowed 1 to 100'),
+                       (['-p', 'peak_us:=20.0', '-p', 'step_us:=40.0'],
+                        'step_us=40.0 is out of range: allowed above 0 up to peak_us=20.0'),
+                       (['-p', 'excitation_low:=0.7', '-p', 'excitation_high:=0.5'],
+                        'excitation_low=0.7 and excitation_high=0.5 are out of range')):
+        bad = procs.start('identification', ['identification', '--ros-args', *FAST, *args,
+                                             '-p', f'output_dir:={tmp_path}/out'])
+        assert bad.wait_exit(timeout=30) == 2, bad.output()[-2000:]
+        assert 'bad parameter: ' in bad.output() and text in bad.output()
+        assert 'Traceback' not in bad.output()
+    assert not any(on for _, on in bridge.snapshot()[1]), 'never armed'
