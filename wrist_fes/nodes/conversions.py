@@ -167,3 +167,12 @@ def preview_from_msg(msg, received_s: float):
     key = f'{int(task):012x}' if task > 0.0 else ''
     return Preview(tuple(data[5:]), received_s, period, key, int(repetition), int(index),
                    int(samples))
+
+
+def statuses_from_diagnostic_array(msg: DiagnosticArray, received_s: float) -> list:
+    """Return the console's NodeStatus of every status in a DiagnosticArray."""
+    from wrist_fes.console.session import NodeStatus
+    names = {v: k for k, v in DIAG_LEVELS.items()}
+    return [NodeStatus(name=s.name, level=names.get(s.level, 'ERROR'), message=s.message,
+                       values={kv.key: kv.value for kv in s.values},
+                       received=received_s) for s in msg.status]

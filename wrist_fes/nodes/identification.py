@@ -47,7 +47,7 @@ from std_srvs.srv import SetBool, Trigger
 from wrist_fes.errors import BagError, WristFesError
 from wrist_fes.identification import session as ids
 from wrist_fes.identification.pipeline import fit_bags, SESSION_STIMULATION
-from wrist_fes.nodes import topics
+from wrist_fes.nodes import conversions, topics
 from wrist_fes.nodes.params import declare, ParamSpec
 from wrist_fes.nodes.runtime import ExitCode, run_node, SAFETY_PATH_PRIORITY
 from wrist_fes.scheduling import request_normal
@@ -57,6 +57,7 @@ from wrist_fes.storage.subject import SCHEMA_BY_NAME
 RECORDED = tuple((t.name, t.type_name) for t in (
     topics.PULSE_WIDTH, topics.APPLIED_PULSE_WIDTH, topics.ANGLE, topics.IMU, topics.ARMED))
 _D = ids.SessionConfig()  # the session's defaults: each written once, there
+DIAGNOSTICS_PERIOD_S = 1.0  # the session status on diagnostics, s
 PARAMETERS = (
     ParamSpec('trials', 'int', 1, 100, '', 'number of ramp trials', default=_D.trials),
     ParamSpec('rest_s', 'float', 0.0, 600.0, 's', 'rest between trials', default=_D.rest_s),
@@ -147,6 +148,9 @@ class Identification(Node):
         self.create_service(topics.IDENTIFICATION_STOP.srv_type,
                             topics.IDENTIFICATION_STOP.name, self._on_stop)
         self.create_timer(self.session.tick_s, self._tick)
+        self._diag_pub = topics.publisher(self, topics.DIAGNOSTICS)
+        self.result_yaml = self.fit_report_file = self.fit_summary = ''
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
         excite = (f'; then {p["excitation_trials"]} excitation trial(s) of '
                   f'{p["excitation_s"]:g} s' if p['excitation_trials'] else '')
         self.get_logger().info(
@@ -323,9 +327,38 @@ class Identification(Node):
             return
         self.get_logger().info(f'subject parameter file written: {yaml_path}; fit report '
                                f'{outcome.fit_report_file} ({outcome.report})')
+        self.result_yaml, self.fit_summary = str(yaml_path), str(outcome.report)
+        self.fit_report_file = str(outcome.fit_report_file or '')
         self._apply(self.session.fit_done(time.monotonic(), True))
+        self.publish_diagnostics()
+
+    def publish_diagnostics(self) -> None:
+        """Publish the session's progress and result (``identification: session``)."""
+        progress = self.session.progress(time.monotonic())
+        reason = self.session.abort_reason
+        if reason is not None and self.session.started:
+            level, message = 'ERROR', f'aborted: {reason}'
+        elif progress.phase == ids.Phase.DONE.value:
+            level, message = 'OK', 'done' + (f': {self.fit_summary}' if self.fit_summary else '')
+        elif progress.trial_label:
+            level, message = 'OK', f'{progress.trial_label} {progress.phase}'
+        else:
+            level, message = 'OK', progress.phase
+        values = {
+            'phase': progress.phase, 'trial': progress.trial, 'trials': progress.trials,
+            'trial_label': progress.trial_label,
+            'phase_left_s': f'{progress.phase_left_s:.1f}',
+            'session_left_s': f'{progress.session_left_s:.1f}',
+            'kept': progress.kept, 'flagged': progress.flagged,
+            'session_dir': str(self.session_dir), 'result_yaml': self.result_yaml,
+            'fit_report': self.fit_report_file, 'result': self.fit_summary,
+        }
+        self._diag_pub.publish(conversions.diagnostic_array_msg(
+            self.get_clock().now().to_msg(),
+            [('identification: session', topics.PULSE_WIDTH.name, level, message, values)]))
 
     def _do_finish(self, action: ids.Finish) -> None:
+        self.publish_diagnostics()  # the end state reaches the console before the exit
         if action.leave and self.exit_code is None:
             self.exit_code = EXIT_CODES[action.code]
 

@@ -23,7 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile
 
 from wrist_fes.errors import ConfigError
-from wrist_fes.nodes import topics
+from wrist_fes.nodes import conversions, topics
 from wrist_fes.nodes.params import declare, ParamSpec
 from wrist_fes.nodes.runtime import run_node
 from wrist_fes.storage import bag_writer, files
@@ -127,6 +127,9 @@ class Recorder(Node):
         if split_s:
             self.create_timer(split_s, self._split)
         self.path = path
+        self._names = names
+        self._diag_pub = topics.publisher(self, topics.DIAGNOSTICS)
+        self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(f'recording {len(names)} topics to {path}: {", ".join(names)}')
         commands = [n for n in names if n.lstrip('/') in COMMAND_TOPICS]
         if commands:
@@ -140,6 +143,14 @@ class Recorder(Node):
         """Write one serialized message with its receive time."""
         self.writer.write(topic, self.get_clock().now().nanoseconds, raw)
         self.count += 1
+
+    def _publish_diagnostics(self) -> None:
+        """Publish where the bag goes and how much it holds (``recorder: bag``)."""
+        values = {'path': str(self.path.resolve()), 'messages': self.count,
+                  'files_closed': self.writer.parts_closed, 'topics': len(self._names)}
+        self._diag_pub.publish(conversions.diagnostic_array_msg(
+            self.get_clock().now().to_msg(),
+            [('recorder: bag', 'recorder', 'OK', f'recording to {values["path"]}', values)]))
 
     def _split(self) -> None:
         part = self.writer.close_part()

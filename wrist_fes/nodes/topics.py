@@ -106,7 +106,7 @@ ANGLE = Topic('wrist/angle', Float64, SENSOR, 'deg, flexion +',
 JOINT_STATES = Topic('joint_states', JointState, SENSOR, 'rad, rad/s',
                      "angle_filter (stamped with the IMU sample's stamp)")
 REFERENCE = Topic('wrist/reference', Float64, RELIABLE, 'deg',
-                  'operator/demo or reference_profile -> wiener_pid')
+                  'operator/demo, console or reference_profile -> wiener_pid')
 REFERENCE_PREVIEW = Topic('wrist/reference_preview', Float64MultiArray, RELIABLE, 'deg',
                           'reference_profile -> wiener_pid (the profile ahead, with each '
                           'reference)')
@@ -116,7 +116,7 @@ PROFILE = Topic('reference_profile/profile', String, RELIABLE, 'JSON',
                 'reference_profile, on load and at 1 Hz')
 CONTROLLER_STATE = Topic('wiener_pid/state', Float64MultiArray, RELIABLE, 'see node',
                          'wiener_pid')
-DIAGNOSTICS = Topic('diagnostics', DiagnosticArray, RELIABLE, '-', 'every node, 1 Hz')
+DIAGNOSTICS = Topic('diagnostics', DiagnosticArray, RELIABLE, '-', 'every node, 1 Hz -> console')
 CONTROLLER_FATIGUE = Topic('wiener_pid/fatigue', Float64MultiArray, RELIABLE, 'see node',
                            'wiener_pid (session controller), every active step')
 TOPICS = (IMU, APPLIED_PULSE_WIDTH, ARMED, PULSE_WIDTH, ANGLE, JOINT_STATES, REFERENCE,
