@@ -128,12 +128,12 @@ def test_page_loads_plots_at_20_hz_and_shows_the_state(console_graph, browser, t
     # Recording on and off from the page: the console's own recorder writes a bag.
     browser.element('record').click()
     wait_until(lambda: browser.text('recording').startswith('ON:'), 20, 'recording ON')
-    assert str(tmp_path / 'runs' / 'console_') in browser.text('recording')
+    assert str(graph.runs / 'console_') in browser.text('recording')
     assert browser.text('record') == 'Stop recording'
     browser.element('record').click()
     wait_until(lambda: 'recording stopped (exit 0)' in browser.text('record_msg'), 20,
                'the recorder stopped')
-    bags = sorted((tmp_path / 'runs').glob('console_*'))
+    bags = sorted(graph.runs.glob('console_*'))
     assert len(bags) == 1 and (bags[0] / 'metadata.yaml').is_file(), bags
     wait_until(lambda: browser.text('record') == 'Start recording', 5, 'the button back')
 
@@ -273,7 +273,8 @@ def test_identification_started_from_the_page_shows_progress_result_and_figure(
         procs, browser, tmp_path):
     graph = ConsoleRig(procs, tmp_path, controller=False)
     try:
-        args = ['identification', '--ros-args', '-p', 'autostart:=false', '-p', 'trials:=2',
+        args = ['identification', '--ros-args', '--params-file', str(graph.subject),
+                '-p', 'autostart:=false', '-p', 'trials:=2',
                 '-p', 'rest_s:=1.0', '-p', 'peak_us:=250.0', '-p', 'step_us:=5.0',
                 '-p', 'baseline_s:=0.5', '-p', 'min_free_mb:=1', '-p', 'subject_id:=K9',
                 '-p', f'output_dir:={tmp_path / "identification"}',

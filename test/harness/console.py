@@ -35,8 +35,9 @@ class ConsoleRig(GraphRig):
         super().__init__(graph, workdir, values, **options)
         try:
             subject = [] if self.subject is None else ['--params-file', str(self.subject)]
+            self.runs = workdir / 'runs'  # bags recorded from the page
             self.graph.start('console', ['console', '--ros-args', *subject, '-p', 'port:=0',
-                                         *console_args])
+                                         '-p', f'record_dir:={self.runs}', *console_args])
             match = self.graph.wait_for('console', URL_PATTERN, 30)
         except BaseException:
             self.close()

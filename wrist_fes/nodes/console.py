@@ -42,6 +42,7 @@ from wrist_fes.errors import ConfigError
 from wrist_fes.nodes import conversions, topics
 from wrist_fes.nodes.params import declare, ParamSpec
 from wrist_fes.nodes.runtime import run_node
+from wrist_fes.storage import files
 from wrist_fes.storage.subject import check_value, SCHEMA, SCHEMA_BY_NAME
 
 OWN_PARAMETERS = (
@@ -58,8 +59,9 @@ OWN_PARAMETERS = (
               default='wiener_pid'),
     ParamSpec('service_timeout_s', 'float', 0.5, 30.0, 's',
               'wait this long for a service answer', default=3.0),
-    ParamSpec('record_dir', 'str', doc='folder of the bags recorded from the page',
-              default='runs'),
+    ParamSpec('record_dir', 'str', doc="folder of the bags recorded from the page ('': "
+              'the data folder, $WRIST_FES_RUNS, else $ROS_HOME/wrist_fes/runs, else '
+              '~/.ros/wrist_fes/runs)', default='', pattern=r'.*'),
 )
 # The subject file's keys, all optional here and without defaults: a key is shown only if
 # a subject file (--params-file) gave it.
@@ -87,8 +89,8 @@ class ConsoleNode(Node):
                              if params[spec.name] is not None}
         self._controller_subject: dict = {}
         self.app = ConsoleApp(self, p['stop_on_disconnect'], p['disconnect_timeout_s'])
-        self.recording = Recording(Path(p['record_dir']).expanduser(),
-                                   executable=recorder_executable())
+        record_dir = Path(p['record_dir']).expanduser() if p['record_dir'] else files.runs_dir()
+        self.recording = Recording(record_dir, executable=recorder_executable())
         self._update_subject()
         self._stop_client: Client = self.create_client(topics.STOP.srv_type, topics.STOP.name)
         self._arm_client: Client = self.create_client(topics.ARM.srv_type, topics.ARM.name)
