@@ -5,8 +5,7 @@ Control benchmark: the tuned Wiener-inverse PID on the paper's models and on the
 
 Part 1, the paper's own models (Table 2 of docs/paper.md exactly, no noise): the
 gains are tuned on each model (wrist_fes.control.tuner, nominal: the model alone,
-unconstrained,
-as the paper did) and the 10 s steps to 30 and 50 deg are measured on the same
+unconstrained, as the paper did) and the 10 s steps to 30 and 50 deg are measured on the same
 model, beside the paper's Table 5 and the time-optimal bound (full stimulation
 until the 5 % band; no controller can settle sooner). The controller is
 saturated at the hard 350 us (the bound's limit) and, in a second row, at the
@@ -50,7 +49,7 @@ from typing import List, Tuple
 from bench_identification import record_session  # the same simulated session
 import numpy as np
 
-from wrist_fes.cli.tune import plants_for
+from wrist_fes.cli.tune import plants_for, SETPOINT_WEIGHT
 from wrist_fes.control.plants import NOMINAL, PlantVariant
 from wrist_fes.control.tracking import ReferenceSummary, SS_NOTE, summarize_by_reference
 from wrist_fes.control.tracking import TrackingMetrics, trial_metrics
@@ -233,10 +232,12 @@ def part2(args: argparse.Namespace) -> List[Part2Row]:
                          angle_max_deg=base.angle_max_deg, variants=plants.cost,
                          max_evaluations=args.evaluations, offset=offset,
                          nominal=plants.nominal, uncertainty=plants.uncertainty,
-                         constraints=DEFAULT_CONSTRAINTS if args.margins else None)
+                         constraints=DEFAULT_CONSTRAINTS if args.margins else None,
+                         setpoint_weight=SETPOINT_WEIGHT if args.margins else 1.0)
             config = WienerPidConfig(gains=tuned.gains, pw_max_us=base.pw_max_us,
                                      angle_max_deg=base.angle_max_deg, feedforward=feedforward,
-                                     mode=mode, offset_us=tuned.offset_us)
+                                     mode=mode, offset_us=tuned.offset_us,
+                                     setpoint_weight=tuned.setpoint_weight)
             metrics = track(code, args.seed + 1, config, model, args.trials, args.rest)
             rows.append(Part2Row(code, label, report.kept, fit, tuned,
                                  tuple(summarize_by_reference(metrics))))

@@ -18,8 +18,9 @@ damped limb), faster than real time through the same code paths as the graph:
    ``wrist-fes tune --mode auto`` tuned unconstrained on the muscle-like
    surrogates, the lowest cost kept, no check, no oscillation guard;
 4. **new**: the same laws under the constraints (``wrist-fes tune``'s plants:
-   the surrogates plus the prior corners, or the identified dynamics), the
-   conservative fallback if none meets them, then the tuning check on the person
+   the surrogates plus the prior corners, or the identified dynamics; its
+   setpoint weight 0), the conservative fallback if none meets them, then the
+   tuning check on the person
    (``sim/closed_loop.run_check``: 2 steps to 40 % of the span per round, detune
    x0.6, at most 3 rounds), then tracking with the verified gains and the
    oscillation guard;
@@ -35,7 +36,8 @@ damped limb), faster than real time through the same code paths as the graph:
 Printed: one row per member and pipeline (worst trial at each reference), then
 the summary against the targets (milestone: overshoot <= 5 %, settling <= 1.5 s,
 RMSE <= 0.5 deg, 0 oscillating members; goal: 2 %, 1.0 s, 0.3 deg) with the worst
-member and the median, and a figure of the distributions (``--figure``).
+member and the median (members whose check verified nothing are not tracked:
+they count as outside every target and are listed), and a figure of the distributions (``--figure``).
 Not in this benchmark: transport delay and jitter of the real-time graph (the
 main job, ``wrist-fes demo``, runs the new pipeline as processes in real time).
 
@@ -52,7 +54,7 @@ import time
 
 import numpy as np
 
-from wrist_fes.cli.tune import candidates, plants_for
+from wrist_fes.cli.tune import candidates, plants_for, SETPOINT_WEIGHT
 from wrist_fes.control.check import check_reference_deg, CheckSettings, judge_step
 from wrist_fes.control.plants import robust_variants
 from wrist_fes.control.tuner import DEFAULT_CONSTRAINTS, tune, TuneResult
@@ -134,7 +136,8 @@ def tune_pipeline(values: dict, model: WienerModel, refs: tuple, evaluations: in
                                 angle_max_deg=base.angle_max_deg, max_evaluations=evaluations,
                                 variants=cost, offset=offset, nominal=nominal,
                                 uncertainty=uncertainty,
-                                constraints=DEFAULT_CONSTRAINTS if constrained else None))
+                                constraints=DEFAULT_CONSTRAINTS if constrained else None,
+                                setpoint_weight=SETPOINT_WEIGHT if constrained else 1.0))
         except TuningError as err:
             fallbacks.append(err.fallback)
     if results:
@@ -147,7 +150,8 @@ def with_design(values: dict, result: TuneResult) -> dict:
     g = result.gains
     return validate({**values, 'control.mode': result.mode,
                      'control.feedforward': result.feedforward,
-                     'control.offset_us': result.offset_us, 'control.kp': g.kp,
+                     'control.offset_us': result.offset_us,
+                     'control.setpoint_weight': result.setpoint_weight, 'control.kp': g.kp,
                      'control.ki': g.ki, 'control.kd': g.kd, 'control.n': g.n})
 
 
@@ -218,6 +222,9 @@ def run_member(name: str, args: argparse.Namespace) -> list[Row]:
         design = with_design(values, tuned)
         law = (f'{tuned.mode}' + (' + ff' if tuned.feedforward else '')
                + (f' + offset {tuned.offset_us:.0f}' if tuned.offset_us > 0 else ''))
+        if tuned.check is not None:
+            b = tuned.check.binding
+            law += f'; binding {b.name} {b.value:.3g} {b.unit} ({b.where})'
         person = VirtualPerson('S1' if name in HANDMADE else name, args.seed + 1,
                                profile_of(name))
         check_text = ''
@@ -233,7 +240,8 @@ def run_member(name: str, args: argparse.Namespace) -> list[Row]:
                 continue
             g = check.verified.gains
             design = validate({**design, 'control.kp': g.kp, 'control.ki': g.ki,
-                               'control.kd': g.kd})
+                               'control.kd': g.kd,
+                               'control.offset_us': check.verified.offset_us})
         trials = track(person, design, model, refs, args.trials, args.rest, pipeline == 'new')
         rows.append(Row(name, pipeline, refs, law, tuned.status, tuple(trials),
                         time.perf_counter() - t0, check_text))
@@ -275,10 +283,11 @@ def print_summary(rows: list[Row]) -> dict:
                         ('rmse_deg', 'RMSE last 5 s (deg)')):
         for pipeline in ('baseline', 'new'):
             sel = [r for r in rows if r.pipeline == pipeline]
-            worst = [(r.worst(name) if r.trials else math.inf, r.member) for r in sel]
+            worst = [(r.worst(name), r.member) for r in sel if r.trials]
+            if not worst:
+                continue
             value, who = max(worst)
-            finite = [v for v, _ in worst]
-            median = statistics.median(finite)
+            median = statistics.median(v for v, _ in worst)
             ms = sum(v <= MILESTONE[name] for v, _ in worst)
             goal = sum(v <= GOAL[name] for v, _ in worst)
             counts[(name, pipeline)] = ms
@@ -345,7 +354,7 @@ def main() -> int:
         print(f'figure: {args.figure}\n')
     print(f'(run time {time.perf_counter() - started:.0f} s)')
     new = [r for r in rows if r.pipeline == 'new']
-    met = all(counts[(n, 'new')] == len(new) for n in MILESTONE) and \
+    met = all(counts.get((n, 'new'), 0) == len(new) for n in MILESTONE) and \
         not any(r.oscillating or not r.trials for r in new)
     return 0 if met else 1
 

@@ -133,6 +133,8 @@ def test_default_plants_report_the_constraints_and_the_binding_one(subject_file,
                      '--json']) == 0
     report = json.loads(capsys.readouterr().out)
     assert report['nominal']['label'] == 'muscle'
+    assert report['setpoint_weight'] == 0.0  # no proportional kick (bench_robust)
+    assert load_subject(subject_file)['control.setpoint_weight'] == 0.0
     assert {v['label'] for v in report['uncertainty']} >= {'prior slow', 'prior fast'}
     check = report['check']
     assert check['ok'] and report['status'] in ('met', 'detuned')

@@ -2,6 +2,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """The Wiener-inverse PID (paper Fig. 3)."""
 
+from dataclasses import replace
 import math
 
 from hypothesis import given, settings, strategies as st
@@ -302,3 +303,25 @@ def test_output_is_always_within_zero_and_pw_max(steps, kp, ki, kd, slew, feedfo
     for reference, angle in steps:
         out = controller.update(reference, angle, DT).output_us
         assert math.isfinite(out) and 0.0 <= out <= 277.0
+
+
+def test_setpoint_weight_zero_puts_p_on_the_measurement_only():
+    kick = _controller(feedforward=False).update(30.0, 5.0, DT)
+    calm = _controller(feedforward=False, setpoint_weight=0.0).update(30.0, 5.0, DT)
+    assert kick.p > 0.0 and calm.p < 0.0  # P = kp (0 x_ref - x_meas): no kick on the step
+    assert calm.output_us < kick.output_us
+
+
+def test_changing_the_setpoint_weight_live_is_bumpless():
+    changed, twin = _controller(feedforward=False), _controller(feedforward=False)
+    for c in (changed, twin):
+        _loop(c, 30.0, 50)
+    changed.reconfigure(replace(changed.config, setpoint_weight=0.0))
+    # the same next input gives the same command as without the change
+    assert changed.update(30.0, 25.0, DT).output_us == pytest.approx(
+        twin.update(30.0, 25.0, DT).output_us, abs=1e-6)
+
+
+def test_config_rejects_a_bad_setpoint_weight():
+    with pytest.raises(ConfigError, match='setpoint_weight'):
+        WienerPidConfig(gains=GAINS, pw_max_us=277.0, angle_max_deg=70.0, setpoint_weight=1.5)

@@ -10,9 +10,10 @@ check_mode:=true``), makes the check steps (arm, step to a fraction of the
 span, hold, back to 0 deg, disarm, rest), judges each on the measured
 ``wrist/angle`` (:mod:`wrist_fes.control.check`: overshoot, oscillation,
 settling, the run-time oscillation guard) and stops ``wiener_pid``. A failed
-round repeats with every gain x0.6, at most 3 rounds. When a round passes, the
-file gets the verified gains, ``control.verified`` (the fingerprint that lets
-``wiener_pid`` run them) and the check's figures under ``check:``; when none
+round repeats with every gain and the dead-zone offset x0.6, at most 3 rounds.
+When a round passes, the file gets the verified gains, ``control.verified`` (the
+fingerprint that lets ``wiener_pid`` run them) and the check's figures under
+``check:``; when none
 passes, only the ``check:`` report (``result: failed``) is written, and the
 command exits with code 4. The main job (``wrist-fes demo``) runs the same
 check after tuning.
@@ -95,7 +96,8 @@ def write_check(path: Path, check: TuningCheck) -> None:
     """
     passed = check.verified
     if passed is not None:
-        rewrite_control(path, passed.gains)  # resets control.verified, drops check:
+        # resets control.verified and drops the old check: report
+        rewrite_control(path, passed.gains, offset_us=passed.offset_us)
     yaml = _yaml()
     tree = yaml.load(path.read_text(encoding='utf-8'))
     params = next(iter(tree.values()))['ros__parameters']
@@ -168,13 +170,15 @@ def run_on_graph(graph: Graph, operator: Any, path: Path, settings: CheckSetting
         raise GraphError('another writer is on stim/pulse_width (a running wiener_pid or '
                          'identification?): stop it before the tuning check')
     reference = reference_for(path, settings)
-    check = TuningCheck(gains_of(load_subject(path)), settings)
+    subject = load_subject(path)
+    check = TuningCheck(gains_of(subject), settings,
+                        tuned_offset_us=subject['control.offset_us'])
     logs.mkdir(parents=True, exist_ok=True)
     while not check.done:
         k = len(check.rounds) + 1
         round_file = logs / f'{path.stem}.check{k}.yaml'
         shutil.copyfile(path, round_file)
-        rewrite_control(round_file, check.gains)
+        rewrite_control(round_file, check.gains, offset_us=check.offset_us)
         name = f'wiener_pid_check{k}'
         graph.start(name, ['wiener_pid', '--ros-args', '--params-file', str(round_file),
                            '-p', 'check_mode:=true'])
@@ -189,8 +193,8 @@ def run_on_graph(graph: Graph, operator: Any, path: Path, settings: CheckSetting
                 time.sleep(0.1)
             _hold(graph, SETTLE_S, [name])
             show(f'tuning check round {k}: gains x{check.factor:.3g} (kp {check.gains.kp:.4g}, '
-                 f'ki {check.gains.ki:.4g}, kd {check.gains.kd:.4g}), {settings.steps} steps '
-                 f'to {reference:.1f} deg')
+                 f'ki {check.gains.ki:.4g}, kd {check.gains.kd:.4g}, offset '
+                 f'{check.offset_us:g} us), {settings.steps} steps to {reference:.1f} deg')
             steps = []
             for j in range(settings.steps):
                 result = _step(graph, operator, name, reference, settings, [name])

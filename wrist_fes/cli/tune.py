@@ -65,6 +65,7 @@ from wrist_fes.storage.subject import load_subject, Subject
 
 GAIN_KEYS = ('kp', 'ki', 'kd', 'n')
 EXIT_NO_DESIGN = 3
+SETPOINT_WEIGHT = 0.0  # bench_robust: with 1, the P kick failed the check on 2 of 4 people
 
 
 def _floats(text: str) -> List[float]:
@@ -98,6 +99,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-offset', action='store_true',
                         help='keep control.offset_us at 0 (default: the laws without '
                         'feedforward tune it)')
+    parser.add_argument('--setpoint-weight', type=float, default=SETPOINT_WEIGHT,
+                        help='beta of P = kp (beta r - m), 0 to 1 (default 0: no '
+                        'proportional kick on a step; --nominal: 1, the paper)')
     parser.add_argument('--fallback', action='store_true',
                         help='when no law meets the constraints, write the conservative '
                         'integral-only design (default: exit 3, write nothing)')
@@ -139,7 +143,8 @@ def _yaml_float(yaml: YAML, value: float) -> Any:
 
 def rewrite_control(path: Path, gains: PidGains, mode: Optional[str] = None,
                     feedforward: Optional[bool] = None,
-                    offset_us: Optional[float] = None) -> None:
+                    offset_us: Optional[float] = None,
+                    setpoint_weight: Optional[float] = None) -> None:
     """
     Replace control.kp/ki/kd/n (and mode, feedforward, offset_us if given) in ``path``.
 
@@ -172,6 +177,9 @@ def rewrite_control(path: Path, gains: PidGains, mode: Optional[str] = None,
     if offset_us is not None:
         control['offset_us'] = _yaml_float(yaml, offset_us)
         expected['control.offset_us'] = float(offset_us)
+    if setpoint_weight is not None:
+        control['setpoint_weight'] = _yaml_float(yaml, setpoint_weight)
+        expected['control.setpoint_weight'] = float(setpoint_weight)
     out = io.StringIO()
     yaml.dump(tree, out)
     handle, tmp_name = tempfile.mkstemp(prefix=f'.{path.name}.', dir=str(path.parent))
@@ -261,7 +269,8 @@ def _text_report(path: Path, results: Sequence[TuneResult], chosen: TuneResult,
     lines.append('')
     if written:
         lines.append(f'wrote control.kp/ki/kd/n, mode={chosen.mode}, feedforward='
-                     f'{str(chosen.feedforward).lower()}, offset_us={chosen.offset_us:g} to '
+                     f'{str(chosen.feedforward).lower()}, offset_us={chosen.offset_us:g}, '
+                     f'setpoint_weight={chosen.setpoint_weight:g} to '
                      f'{path} (comments and other keys kept); control.verified=none: run '
                      'wrist-fes check on the person before closed-loop use')
     else:
@@ -284,7 +293,8 @@ def _finite(value: float) -> Optional[float]:
 
 def _result_dict(result: TuneResult) -> Dict[str, Any]:
     return {'mode': result.mode, 'feedforward': result.feedforward,
-            'offset_us': result.offset_us, 'gains': asdict(rounded(result.gains)),
+            'offset_us': result.offset_us, 'setpoint_weight': result.setpoint_weight,
+            'gains': asdict(rounded(result.gains)),
             'cost': result.cost, 'status': result.status, 'detune': result.detune,
             'check': _check_dict(result.check),
             'evaluations': result.evaluations, 'elapsed_s': result.elapsed_s}
@@ -333,7 +343,8 @@ def run(args: argparse.Namespace) -> int:
                                 slew_us_per_s=file_config.slew_us_per_s,
                                 max_evaluations=args.evaluations, variants=plants.cost,
                                 offset=offset, nominal=plants.nominal,
-                                uncertainty=plants.uncertainty))
+                                uncertainty=plants.uncertainty,
+                                setpoint_weight=1.0 if args.nominal else args.setpoint_weight))
         except TuningError as err:
             errors.append(f'{_law(mode, feedforward)}: {err}')
             if isinstance(err.fallback, TuneResult):
@@ -362,10 +373,11 @@ def run(args: argparse.Namespace) -> int:
     write = not args.dry_run
     if write:
         rewrite_control(args.subject, after, chosen.mode, chosen.feedforward,
-                        chosen.offset_us)
+                        chosen.offset_us, chosen.setpoint_weight)
     if args.json:
         report = {'subject': str(args.subject), 'mode': chosen.mode,
                   'feedforward': chosen.feedforward, 'offset_us': chosen.offset_us,
+                  'setpoint_weight': chosen.setpoint_weight,
                   'written': write, 'status': chosen.status,
                   'nominal': asdict(plants.nominal),
                   'plants': [asdict(v) for v in plants.cost],

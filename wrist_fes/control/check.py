@@ -16,8 +16,10 @@ main job) makes :attr:`CheckSettings.steps` steps from rest to
 * **unsettled**: the angle is not inside the 5 % band at the end of the step;
 * **guard**: the controller's run-time oscillation guard acted during the step.
 
-Any of these fails the round: every PID gain is multiplied by
-:attr:`CheckSettings.detune_factor` and the round repeats, at most
+Any of these fails the round: every PID gain and the dead-zone offset are
+multiplied by :attr:`CheckSettings.detune_factor` (an offset close to a threshold
+that moved lower drives the wrist up by itself; lower gains alone would correct
+it later, not sooner) and the round repeats, at most
 :attr:`CheckSettings.max_rounds` rounds (:class:`TuningCheck`); a round that
 failed only for not settling ends the check (lower gains would settle later). Settling slower
 than :attr:`CheckSettings.settling_s` is reported ('slow') but does not fail a
@@ -168,11 +170,12 @@ def judge_step(t_s: Sequence[float], angle_deg: Sequence[float], reference_deg: 
 
 @dataclass(frozen=True)
 class CheckRound:
-    """The gains of one round and how each step went."""
+    """The gains and dead-zone offset (us) of one round and how each step went."""
 
     gains: PidGains
     factor: float
     steps: tuple[StepResult, ...]
+    offset_us: float = 0.0
 
     @property
     def passed(self) -> bool:
@@ -187,11 +190,13 @@ class TuningCheck:
 
     :param tuned: the gains the tuner chose.
     :param settings: steps and bounds.
+    :param tuned_offset_us: the dead-zone offset the tuner chose (us); detuned alike.
     """
 
     tuned: PidGains
     settings: CheckSettings = CheckSettings()
     rounds: list[CheckRound] = field(default_factory=list)
+    tuned_offset_us: float = 0.0
 
     @property
     def factor(self) -> float:
@@ -203,6 +208,11 @@ class TuningCheck:
         """Return the gains to run the next round with."""
         f, g = self.factor, self.tuned
         return PidGains(g.kp * f, g.ki * f, g.kd * f, g.n)
+
+    @property
+    def offset_us(self) -> float:
+        """Return the dead-zone offset (us) to run the next round with."""
+        return round(self.tuned_offset_us * self.factor, 1)
 
     @property
     def done(self) -> bool:
@@ -232,7 +242,7 @@ class TuningCheck:
             raise ConfigError('the tuning check is done: no more rounds')
         if not steps:
             raise ConfigError('a check round needs at least one step')
-        result = CheckRound(self.gains, self.factor, tuple(steps))
+        result = CheckRound(self.gains, self.factor, tuple(steps), self.offset_us)
         self.rounds.append(result)
         return result
 
@@ -257,6 +267,7 @@ class TuningCheck:
         out: dict[str, Any] = {'result': 'verified' if self.verified else 'failed',
                                'rounds': len(self.rounds),
                                'gain_factor': float(final.factor) if final else 1.0,
+                               'offset_us': float(final.offset_us) if final else 0.0,
                                'summary': self.summary()}
         if final is not None:
             out.update({

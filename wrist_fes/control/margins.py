@@ -106,7 +106,7 @@ def operating_point(model: WienerModel, variant: PlantVariant, reference_deg: fl
     """
     Return the constant pulse width u* (us) whose steady angle on the variant is the reference.
 
-    Every structure's steady angle is gain_scale x the model's static curve.
+    Every structure's steady angle is gain_scale x the model's static curve at u + shift.
 
     :raises ConfigError: if the variant cannot reach the reference below 350 us.
     """
@@ -116,7 +116,7 @@ def operating_point(model: WienerModel, variant: PlantVariant, reference_deg: fl
         reach = variant.gain_scale * ceiling
         raise ConfigError(f'reference {reference_deg:g} deg is out of reach of plant '
                           f'"{variant.describe()}": allowed below {reach:.4g} deg')
-    return float(model.static_inverse(target))
+    return max(0.0, float(model.static_inverse(target)) - variant.pw_shift_us)
 
 
 def _run(plant: FastPlant, commands: list[float], measure) -> np.ndarray:

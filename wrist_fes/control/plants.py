@@ -38,6 +38,7 @@ from wrist_fes.model.wiener import INPUT_SCALE_US, WienerModel
 
 STRUCTURES = ('model', 'static_first', 'dynamics')
 EMD_SAMPLES = 3  # electromechanical delay of stimulated muscle, ~60 ms at 50 Hz
+THRESHOLD_SHIFT_US = 10.0  # ~2.5 sd of the per-burst threshold variation of a muscle
 # The prior range of people (the virtual family spans it): delay 40-100 ms, limb natural
 # frequency 5-10 rad/s, damping ratio 0.5-1.0. Without identified dynamics the gains must
 # hold on its slow, under-damped, late corner too.
@@ -59,6 +60,9 @@ class PlantVariant:
     :param time_scale: scales the linear block's time constants (0.5: twice as fast).
     :param natural_frequency_rad_s: limb second-order stage (rad/s; 0: none).
     :param damping_ratio: its damping ratio (-), > 0.
+    :param pw_shift_us: the person's recruitment curve sits this much lower (us): a
+        command u > 0 acts as u + shift (a lower threshold than identified: warm-up,
+        per-burst variation); 0 us stays no stimulation.
     :param label: a short name for reports.
     """
 
@@ -69,6 +73,7 @@ class PlantVariant:
     time_scale: float = 1.0
     natural_frequency_rad_s: float = 0.0
     damping_ratio: float = 1.0
+    pw_shift_us: float = 0.0
     label: str = ''
 
     def __post_init__(self) -> None:
@@ -87,6 +92,9 @@ class PlantVariant:
             if not (math.isfinite(value) and (value >= 0.0 if low_ok else value > 0.0)):
                 raise ConfigError(f'{name}={value!r} is out of range: allowed '
                                   f'{">=" if low_ok else ">"} 0')
+        if not (math.isfinite(self.pw_shift_us) and -100.0 <= self.pw_shift_us <= 100.0):
+            raise ConfigError(f'pw_shift_us={self.pw_shift_us!r} is out of range: allowed '
+                              '-100 to 100 us')
 
     def describe(self) -> str:
         """Return a one-line description (label, delay, lags, limb, gain)."""
@@ -98,6 +106,8 @@ class PlantVariant:
                          f'damping {self.damping_ratio:g}')
         if self.gain_scale != 1.0:
             parts.append(f'gain x{self.gain_scale:g}')
+        if self.pw_shift_us:
+            parts.append(f'threshold {-self.pw_shift_us:+g} us')
         return ', '.join(parts)
 
 
@@ -116,13 +126,16 @@ def robust_variants(model: WienerModel) -> tuple[PlantVariant, ...]:
     lags (activation, then limb mechanics), after an electromechanical delay of 3
     samples (60 ms); the same with twice the delay (fatigue lengthens it; a
     real-time graph adds transport) and 15 % less gain (fatigue), and with twice
-    the delay and 15 % more gain (a static curve identified too low).
+    the delay, 15 % more gain and the recruitment curve 10 us lower (a static curve
+    identified too low, a threshold that dropped: a dead-zone offset close to the
+    identified threshold then drives the wrist by itself).
     """
     tau_s = model.linear.time_constant_samples * model.sample_time_s
     muscle = PlantVariant('static_first', EMD_SAMPLES, 1.0, 0.5 * tau_s, 0.5, label='muscle')
     slow = replace(muscle, extra_delay_samples=2 * EMD_SAMPLES)
     return (muscle, replace(slow, gain_scale=0.85, label='late, weak'),
-            replace(slow, gain_scale=1.15, label='late, strong'))
+            replace(slow, gain_scale=1.15, pw_shift_us=THRESHOLD_SHIFT_US,
+                    label='late, strong'))
 
 
 def prior_variants(model: WienerModel) -> tuple[PlantVariant, ...]:
@@ -241,6 +254,7 @@ class FastPlant:
         self._x = [rest] * len(self._f)
         self._v = [rest] * (self._lag + len(self._b) - 1)
         self._pending = [0.0] * variant.extra_delay_samples
+        self._shift = variant.pw_shift_us
         self._lag_pole = (math.exp(-model.sample_time_s / variant.extra_lag_s)
                           if variant.extra_lag_s > 0.0 else 0.0)
         self._limb = None
@@ -283,6 +297,8 @@ class FastPlant:
         if self._pending:
             self._pending.append(u_us)
             u_us = self._pending.pop(0)
+        if self._shift and u_us > 0.0:
+            u_us = max(0.0, u_us + self._shift)
         v = self._input(u_us)
         if self._hammerstein:
             v = self._angle(self._dc * v)

@@ -206,6 +206,7 @@ class TuneResult:
     check: DesignCheck | None = None
     status: str = 'met'
     detune: float = 1.0
+    setpoint_weight: float = 1.0
 
 
 def time_optimal_settling_s(model: WienerModel, reference_deg: float,
@@ -522,7 +523,8 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
          weights: CostWeights = CostWeights(), offset: bool = False,
          constraints: Constraints | None = DEFAULT_CONSTRAINTS,
          nominal: PlantVariant = PlantVariant(label='model'),
-         uncertainty: Sequence[PlantVariant] | None = None) -> TuneResult:
+         uncertainty: Sequence[PlantVariant] | None = None,
+         setpoint_weight: float = 1.0) -> TuneResult:
     """
     Choose (Kp, Ki, Kd, N) for steps to ``references`` under the constraints (module docstring).
 
@@ -547,6 +549,8 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
         paper's tuning, as before the margins existed).
     :param nominal: the nominal plant (overshoot, predicted metrics).
     :param uncertainty: the plants the margins must hold on; default ``variants``.
+    :param setpoint_weight: beta of the law (P = kp (beta r - m)); the margins do not
+        depend on it, the step response does.
     :returns: the design (status 'met' or 'detuned') with its metrics predicted on
         the nominal plant over 10 s steps and its :class:`DesignCheck`.
     :raises ConfigError: for a bad mode, references outside the model's reach or budget,
@@ -570,7 +574,8 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
                           'covers the dead zone')
     angle_max = min(90.0, model.sigmoid.a_deg) if angle_max_deg is None else angle_max_deg
     base = WienerPidConfig(gains=PidGains(1.0), pw_max_us=pw_max_us, angle_max_deg=angle_max,
-                           feedforward=ff, slew_us_per_s=slew_us_per_s, mode=mode)
+                           feedforward=ff, slew_us_per_s=slew_us_per_s, mode=mode,
+                           setpoint_weight=setpoint_weight)
     checker = None if constraints is None else Checker(
         model, base, references, nominal, variants if uncertainty is None else uncertainty,
         constraints)
@@ -596,7 +601,8 @@ def tune(model: WienerModel, pw_max_us: float, references: Sequence[float] = (30
                           metrics=tuple(run.metrics() for run in nominal_runs),
                           evaluations=problem.evaluations,
                           elapsed_s=time.perf_counter() - started, offset_us=config.offset_us,
-                          check=check, status=status, detune=factor)
+                          check=check, status=status, detune=factor,
+                          setpoint_weight=config.setpoint_weight)
     if checker is None:
         return result_of(config, 'met', None)
     check = checker.check(config)

@@ -76,6 +76,11 @@ class WienerPidConfig:
         back-calculation drives the integral far negative while P alone saturates,
         and the recovery is slow (test_wiener_pid measures both).
     :param tracking_time_s: back-calculation time constant (s); None: the gains' default.
+    :param setpoint_weight: beta of P = kp (beta x_ref - x_meas), 0 to 1; 1 (default) is
+        the paper's P on the error; 0 puts P on the measurement only, so a reference
+        step moves the output through the integral (and the feedforward or offset)
+        alone, without the proportional kick that the sigmoid inverse makes large at
+        rest.
     """
 
     gains: PidGains
@@ -88,6 +93,7 @@ class WienerPidConfig:
     anti_windup: str = 'conditional'
     tracking_time_s: Optional[float] = None
     offset_us: float = 0.0
+    setpoint_weight: float = 1.0
 
     def __post_init__(self) -> None:
         """Check ranges; every message names the field and its allowed range."""
@@ -123,6 +129,11 @@ class WienerPidConfig:
         if self.anti_windup not in ANTI_WINDUP:
             raise ConfigError(f'anti_windup={self.anti_windup!r} is unknown: allowed '
                               + ', '.join(ANTI_WINDUP))
+        beta = self.setpoint_weight
+        if isinstance(beta, bool) or not isinstance(beta, (int, float)) \
+                or not (math.isfinite(beta) and 0.0 <= beta <= 1.0):
+            raise ConfigError(f'setpoint_weight={beta!r} is out of range: allowed 0 to 1')
+        object.__setattr__(self, 'setpoint_weight', float(beta))
 
     @classmethod
     def from_subject(cls, subject: Union[Subject, Mapping[str, Any]],
@@ -141,7 +152,8 @@ class WienerPidConfig:
                      feedforward=bool(values.get('control.feedforward', True)),
                      slew_us_per_s=values.get('control.slew_us_per_s', 0.0),
                      mode=values.get('control.mode', 'wiener'),
-                     offset_us=values.get('control.offset_us', 0.0))
+                     offset_us=values.get('control.offset_us', 0.0),
+                     setpoint_weight=values.get('control.setpoint_weight', 1.0))
         return replace(config, **overrides) if overrides else config
 
 
@@ -254,7 +266,8 @@ class WienerPid:
 
     def _make_pid(self, config: WienerPidConfig) -> Pid:
         limits = (self._map.forward(0.0), self._map.forward(config.pw_max_us))
-        return Pid(config.gains, limits, config.anti_windup, config.tracking_time_s)
+        return Pid(config.gains, limits, config.anti_windup, config.tracking_time_s,
+                   config.setpoint_weight)
 
     def _check_model(self, config: WienerPidConfig) -> None:
         if self._model is None and (config.mode == 'wiener' or config.feedforward):
@@ -298,6 +311,8 @@ class WienerPid:
             self.reset()
             return
         self._pid.set_gains(config.gains)
+        if config.setpoint_weight != old.setpoint_weight:
+            self._pid.set_setpoint_weight(config.setpoint_weight)
         if self._stepped and (old.feedforward, old.offset_us) != (config.feedforward,
                                                                   config.offset_us):
             new_ff = self._map.forward(self._feedforward(self._last_reference))

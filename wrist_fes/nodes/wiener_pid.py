@@ -145,7 +145,8 @@ class WienerPidNode(Node):
                            values.number('control.kd'), values.number('control.n')),
             feedforward=values.flag('control.feedforward'),
             slew_us_per_s=values.number('control.slew_us_per_s'),
-            offset_us=values.number('control.offset_us')))
+            offset_us=values.number('control.offset_us'),
+            setpoint_weight=values.number('control.setpoint_weight')))
 
     # ------------------------------------------------------------------ inputs
 

@@ -167,9 +167,10 @@ def run_check(person: VirtualPerson, values: dict, model: WienerModel, reference
     restarted per round); each step is judged on the measured angle.
     """
     check = TuningCheck(PidGains(values['control.kp'], values['control.ki'],
-                                 values['control.kd'], values['control.n']), settings)
+                                 values['control.kd'], values['control.n']), settings,
+                        tuned_offset_us=values['control.offset_us'])
     while not check.done:
-        loop = make_loop(values, model, check.gains)
+        loop = make_loop({**values, 'control.offset_us': check.offset_us}, model, check.gains)
         steps = []
         for _ in range(settings.steps):
             events = loop.oscillation.events

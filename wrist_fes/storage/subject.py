@@ -27,7 +27,8 @@ STRUCTURES = ('wiener1', 'wiener1_delay', 'wiener2_delay', 'hammerstein_wiener')
 
 Key = ParamSpec  # a subject-file key is a parameter spec (wrist_fes.param_spec)
 LIVE = ('control.kp', 'control.ki', 'control.kd', 'control.n', 'control.feedforward',
-        'control.slew_us_per_s', 'control.offset_us')  # changeable while wiener_pid runs
+        'control.slew_us_per_s', 'control.offset_us',
+        'control.setpoint_weight')  # changeable while wiener_pid runs
 
 SCHEMA: Tuple[Key, ...] = (
     Key('subject.id', 'str', doc='subject code (no names)'),
@@ -68,6 +69,10 @@ SCHEMA: Tuple[Key, ...] = (
         'dead-zone offset: pulse width added under the PID while the reference is above 0 '
         'deg (recruitment threshold compensation; needs feedforward false, below pw_max)',
         required=False, default=0.0),
+    Key('control.setpoint_weight', 'float', 0.0, 1.0, '-',
+        'beta of P = kp (beta reference - measurement): 1 P on the error (the paper), 0 P on '
+        'the measurement only (no proportional kick on a reference step)', required=False,
+        default=1.0),
     Key('control.verified', 'str', doc='fingerprint of the subject, model, stimulation and '
         'control values whose gains wrist-fes check verified on the person (none: never; '
         'wiener_pid refuses closed-loop control unless it matches)', required=False,
