@@ -37,7 +37,8 @@ Printed: one row per member and pipeline (worst trial at each reference), then
 the summary against the targets (milestone: overshoot <= 5 %, settling <= 1.5 s,
 RMSE <= 0.5 deg, 0 oscillating members; goal: 2 %, 1.0 s, 0.3 deg) with the worst
 member and the median (members whose check verified nothing are not tracked:
-they count as outside every target and are listed), and a figure of the distributions (``--figure``).
+they count as outside every target and are listed), and a figure of the
+distributions (``--figure``).
 Not in this benchmark: transport delay and jitter of the real-time graph (the
 main job, ``wrist-fes demo``, runs the new pipeline as processes in real time).
 
