@@ -4,8 +4,8 @@
 Hard limits over the YAML path (issue 7): whatever a subject file says, never above 350 us.
 
 A subject file's ``stimulation.pw_max_us`` is either refused at load with a
-ConfigError naming the key, or accepted at or below 350 us; the bridge's limit,
-``min(pw_limit_us, stimulation.pw_max_us)``, then bounds every command. The
+ConfigError naming the key, or accepted at or below 350 us; it is the bridge's one
+pulse-width limit (sent to the device with CONFIGURE) and bounds every command. The
 process tests start the real stim_bridge with such files against the virtual device.
 """
 
@@ -15,6 +15,8 @@ import sys
 import time
 from typing import Any
 
+from harness.events import DeviceClock, EventTail
+from harness.waiting import wait_until
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
@@ -111,21 +113,21 @@ def test_a_missing_pw_max_is_refused_naming_the_key_and_range(tmp_path):
 
 
 @settings(max_examples=1000, deadline=None)
-@given(pw_limit=st.floats(allow_nan=True, allow_infinity=True),
-       pw_max=st.floats(min_value=1.0, max_value=350.0),
+@given(pw_max=st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                        st.floats(min_value=1.0, max_value=350.0)),
        command=st.one_of(st.floats(allow_nan=True, allow_infinity=True),
                          st.integers(-10**6, 10**6)))
-def test_bridge_limit_from_pw_limit_and_subject_pw_max_bounds_every_command(
-        pw_limit, pw_max, command):
-    # The bridge's StimConfig gets min(pw_limit_us, stimulation.pw_max_us) (stim_bridge.py).
+def test_bridge_limit_from_the_subject_pw_max_bounds_every_command(pw_max, command):
+    # The bridge's StimConfig gets the validated stimulation.pw_max_us (stim_bridge.py).
     try:
-        config = StimConfig(pw_limit_us=min(pw_limit, pw_max))
+        limit = SCHEMA_BY_NAME[KEY].check(pw_max, 'stim_bridge parameters')
     except ConfigError as err:
-        assert 'out of range' in str(err)
+        assert 'out of range' in str(err) or 'finite' in str(err)
         return
+    config = StimConfig(pw_limit_us=limit)
     assert config.pw_limit_us <= min(pw_max, PW_HARD_LIMIT_US)
     sent = sanitize_pulse_width(command, config.pw_limit_us).pw_us
-    assert 0 <= sent <= min(pw_max, pw_limit, PW_HARD_LIMIT_US)
+    assert 0 <= sent <= min(pw_max, PW_HARD_LIMIT_US)
     assert config.configure_message().pw_limit_us <= pw_max
 
 
@@ -148,18 +150,22 @@ def _bridge_against_device(procs, tmp_path, subject_text: str, bridge_args=()):
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize('pw_limit,pw_max,expected', [(300.0, 200.0, 200), (150.0, 200.0, 150)])
+@pytest.mark.parametrize('override,pw_max,expected', [(None, 200.0, 200), (150.0, 200.0, 150)])
 def test_bridge_with_a_subject_file_never_delivers_above_its_limit(
-        procs, tmp_path, pw_limit, pw_max, expected):
+        procs, tmp_path, override, pw_max, expected):
+    # -p after --params-file wins (ROS): an operator may lower the file's ceiling.
+    args = [] if override is None else ['-p', f'{KEY}:={override}']
     bridge, events = _bridge_against_device(
-        procs, tmp_path, _subject_text(_dump(pw_max)), ['-p', f'pw_limit_us:={pw_limit}'])
+        procs, tmp_path, _subject_text(_dump(pw_max)), args)
     bridge.wait_for(f'limit {expected:g} us', 30)
     bridge.wait_for('configure: ok', 30)
     op = OperatorThread('safety_yaml_operator')
     try:
         pub = op.node.create_publisher(Float64, 'stim/pulse_width', 10)
         assert op.node.wait_for_bridge(30)
+        before = time.monotonic()
         ok, text = op.node.arm(True)
+        after = time.monotonic()
         assert ok, text
         for value in ADVERSARIAL * 3:  # 100 Hz: faster than the 50 Hz pulses
             pub.publish(Float64(data=value))
@@ -167,7 +173,12 @@ def test_bridge_with_a_subject_file_never_delivers_above_its_limit(
         op.node.arm(False)
     finally:
         op.close()
-    time.sleep(0.15)  # the device flushes its event log every 50 ms
+    # The ARM round trip bounds the device clock: wait until the log has reached this moment.
+    tail, clock = EventTail(events), DeviceClock()
+    wait_until(lambda: any(e['value'] == 1 for e in tail.commands('ARM')), 10,
+               'the ARM in the device log')
+    clock.add(next(e['t_us'] for e in tail.commands('ARM') if e['value'] == 1), before, after)
+    tail.wait_past(clock.latest(time.monotonic()))
     log = realtime.read_event_log(events)
     _, pw = realtime.delivered_pulses(log)
     received = [e['value'] for e in log['command'] if e['msg'] == 'SET_PULSE_WIDTH']
@@ -181,10 +192,8 @@ def test_bridge_with_a_subject_file_never_delivers_above_its_limit(
 @pytest.mark.parametrize('literal', ['600.0', '-5.0', "'fast'"])
 def test_bridge_refuses_a_subject_file_with_a_bad_pw_max(procs, tmp_path, literal):
     bridge, _ = _bridge_against_device(procs, tmp_path, _subject_text(literal))
-    deadline = time.monotonic() + 30.0
-    while bridge.popen.poll() is None and 'configure: ok' not in bridge.output():
-        assert time.monotonic() < deadline, 'stim_bridge neither started nor refused'
-        time.sleep(0.05)
+    wait_until(lambda: bridge.popen.poll() is not None or 'configure: ok' in bridge.output(),
+               30, 'stim_bridge to start or refuse')
     assert bridge.popen.poll() not in (None, 0), \
         f'stim_bridge started with pw_max_us: {literal}:\n{bridge.output()[-600:]}'
     assert KEY in bridge.output()

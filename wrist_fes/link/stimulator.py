@@ -5,7 +5,8 @@ Host-side session with one stimulator over a :class:`SerialLink` (no rclpy).
 
 It configures the device on every (re)connect and leaves it disarmed (retrying a
 lost or refused CONFIGURE ACK, and refusing to arm until one came), turns
-SAMPLE frames into SI readings with jitter-free stamps from the device clock,
+SAMPLE frames into SI readings stamped from the device clock
+(:mod:`wrist_fes.link.device_clock`: jitter-free, never after their reception),
 sanitises every pulse-width command, waits for ACKs, and drops the output
 to 0 us and disarms when no fresh command comes for ``command_timeout_s``.
 """
@@ -17,6 +18,7 @@ from typing import Callable, Optional, Tuple
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.estimation.imu import ImuReading, ImuScale
+from wrist_fes.link.device_clock import DeviceClock
 from wrist_fes.link.serial_link import SerialLink
 from wrist_fes.protocol.command_guard import check_limit, CommandTimeout, sanitize_pulse_width
 from wrist_fes.protocol.command_guard import SanitizedCommand
@@ -58,6 +60,34 @@ class StimConfig:
 
 
 @dataclass(frozen=True)
+class DeviceSettings:
+    """What the device reports it runs with (its STATUS after the CONFIGURE ACK)."""
+
+    amplitude_ma: float
+    frequency_hz: int
+    pw_limit_us: int
+    watchdog_ms: int
+
+    @classmethod
+    def from_status(cls, status: Status) -> 'DeviceSettings':
+        """Return the settings a STATUS reports (amplitude from uA to mA)."""
+        return cls(amplitude_ma=status.amplitude_ua / 1000.0, frequency_hz=status.frequency_hz,
+                   pw_limit_us=status.pw_limit_us, watchdog_ms=status.watchdog_ms)
+
+    @classmethod
+    def from_configure(cls, message: Configure) -> 'DeviceSettings':
+        """Return the settings a CONFIGURE message asks for."""
+        return cls(amplitude_ma=message.amplitude_ua / 1000.0,
+                   frequency_hz=message.frequency_hz, pw_limit_us=message.pw_limit_us,
+                   watchdog_ms=message.watchdog_ms)
+
+    def text(self) -> str:
+        """Describe the settings with their units."""
+        return (f'{self.amplitude_ma:g} mA, {self.frequency_hz} Hz, pulse-width limit '
+                f'{self.pw_limit_us} us, watchdog {self.watchdog_ms} ms')
+
+
+@dataclass(frozen=True)
 class StampedSample:
     """One IMU sample in SI with its host stamp (s) and the delivered pulse width (us)."""
 
@@ -65,36 +95,6 @@ class StampedSample:
     device_t_us: int
     pw_us: int
     armed: bool
-
-
-class DeviceClock:
-    """Unwrap the u32 microsecond device clock and map it onto host time."""
-
-    def __init__(self) -> None:
-        self._last_raw: Optional[int] = None
-        self._total = 0
-        self._base_host_s: Optional[float] = None
-        self._base_dev_us = 0
-        self._last_stamp = 0.0
-
-    def reset(self) -> None:
-        """Start a new mapping (after a reconnect); stamps stay monotonic."""
-        self._last_raw = None
-        self._base_host_s = None
-
-    def stamp(self, t_us: int, host_now_s: float) -> Tuple[int, float]:
-        """Return (unwrapped device us, host stamp s) for a raw device time."""
-        if self._last_raw is None:
-            self._total = t_us
-        else:
-            self._total += (t_us - self._last_raw) % (1 << 32)
-        self._last_raw = t_us
-        if self._base_host_s is None:
-            self._base_host_s = max(host_now_s, self._last_stamp)
-            self._base_dev_us = self._total
-        stamp = self._base_host_s + (self._total - self._base_dev_us) * 1e-6
-        self._last_stamp = max(stamp, self._last_stamp)
-        return self._total, self._last_stamp
 
 
 class Stimulator:
@@ -124,6 +124,9 @@ class Stimulator:
         self._acks: dict = {}  # acked seq -> (result, receive time s)
         self._ack_cv = threading.Condition()
         self.status: Optional[Status] = None
+        self._statuses = 0  # STATUS frames received
+        self._statuses_at_ack = 0  # ... when the last ACK came (the device sends ACK, STATUS)
+        self.acknowledged: Optional[DeviceSettings] = None  # since the last CONFIGURE ACK
         self.device_state = State.DISARMED
         self.samples = 0
         self.configured = False  # CONFIGURE acknowledged since the last connect
@@ -221,6 +224,7 @@ class Stimulator:
         elif isinstance(message, Ack):
             with self._ack_cv:
                 self._acks[message.acked_seq] = (message.result, self._clock())
+                self._statuses_at_ack = self._statuses
                 self._ack_cv.notify_all()
 
     def _handle_sample(self, sample: Sample) -> None:
@@ -237,7 +241,10 @@ class Stimulator:
 
     def _handle_status(self, status: Status) -> None:
         previous = self.status
-        self.status = status
+        with self._ack_cv:
+            self.status = status
+            self._statuses += 1
+            self._ack_cv.notify_all()
         self.device_state = State(status.state) if status.state in (0, 1) else State.DISARMED
         if previous is None or previous.fault != status.fault:
             if status.fault != Fault.NONE:
@@ -251,6 +258,7 @@ class Stimulator:
 
     def _handle_link_state(self, connected: bool, reason: str) -> None:
         self.configured = False
+        self.acknowledged = None
         if connected:
             self._device_clock.reset()
             self._on_event('INFO', f'link up: {reason}; configuring, staying disarmed')
@@ -259,6 +267,28 @@ class Stimulator:
             self.device_state = State.DISARMED
             self._timeout.clear()
             self._on_event('INFO' if self._closing else 'ERROR', f'link down: {reason}')
+
+    def _check_reported(self, sent: DeviceSettings) -> Tuple[bool, str]:
+        """
+        Wait for the STATUS that follows the CONFIGURE ACK; compare it with what was sent.
+
+        :returns: (True, 'configure: ok; the device acknowledged ...') if the device
+            reports exactly the settings sent, else (False, why).
+        """
+        with self._ack_cv:
+            baseline = self._statuses_at_ack
+            got = self._ack_cv.wait_for(lambda: self._statuses > baseline,
+                                        timeout=self.config.ack_timeout_s)
+            status = self.status
+        if not got or status is None:
+            return False, (f'configure: acknowledged, but no STATUS within '
+                           f'{self.config.ack_timeout_s} s to confirm the settings')
+        reported = DeviceSettings.from_status(status)
+        if reported != sent:
+            return False, (f'configure: the device reports {reported.text()}, not the '
+                           f'{sent.text()} sent: arming stays refused')
+        self.acknowledged = reported
+        return True, f'configure: ok; the device acknowledged {reported.text()}'
 
     def configure(self, attempts: int = CONFIGURE_ATTEMPTS) -> bool:
         """
@@ -277,7 +307,10 @@ class Stimulator:
             ok, text = self._command_with_ack(Arm(False), 'disarm after connect')
             if not ok:
                 self._on_event('WARN', text)
-            ok, text = self._command_with_ack(self.config.configure_message(), 'configure')
+            message = self.config.configure_message()
+            ok, text = self._command_with_ack(message, 'configure')
+            if ok:
+                ok, text = self._check_reported(DeviceSettings.from_configure(message))
             if ok:
                 self.configured = True
                 self._on_event('INFO', text)

@@ -14,6 +14,8 @@ import time
 from typing import Deque, List, Optional, Tuple
 
 import rclpy
+from rclpy.client import Client
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -31,9 +33,9 @@ class Operator(Node):
 
     def __init__(self, name: str = 'wrist_fes_operator') -> None:
         super().__init__(name)
-        self._arm = self.create_client(SetBool, 'stim/arm')
-        self._stop = self.create_client(Trigger, 'stim/stop')
-        self._calibrate = self.create_client(Trigger, 'angle_filter/calibrate')
+        self._arm: Client = self.create_client(SetBool, 'stim/arm')
+        self._stop: Client = self.create_client(Trigger, 'stim/stop')
+        self._calibrate: Client = self.create_client(Trigger, 'angle_filter/calibrate')
         self._reference = self.create_publisher(Float64, 'wrist/reference', 10)
         self.angle_deg: Optional[float] = None
         self.angle_time: Optional[float] = None
@@ -102,9 +104,21 @@ class Operator(Node):
         return (any(info.node_name == name for info in pubs)
                 and any(info.node_name == name for info in subs))
 
-    def reference(self, angle_deg: float) -> None:
-        """Publish the angle to hold (deg) on wrist/reference."""
+    def reference(self, angle_deg: float, timeout_s: float = 2.0) -> bool:
+        """
+        Publish the angle to hold (deg) on wrist/reference, once, so that it arrives.
+
+        Waits (at most ``timeout_s``) until a controller's subscription is matched, then
+        until the message is acknowledged (the topic is reliable and volatile: a message
+        published before the match, or dropped with its publisher, would be lost, and
+        nothing replays it). Returns True once acknowledged.
+        """
+        deadline = time.monotonic() + timeout_s
+        while self._reference.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
         self._reference.publish(conversions.float64_msg(angle_deg))
+        left = max(deadline - time.monotonic(), 0.1)
+        return bool(self._reference.wait_for_all_acked(Duration(seconds=left)))
 
 
 class OperatorThread:
