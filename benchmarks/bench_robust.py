@@ -3,20 +3,26 @@
 """
 Robustness benchmark: the pipeline on people unlike the calibrated ones, offline.
 
-For every member (S1, S2, the virtual family when the package has one, and two
-people made here from S1's physiology: ``late_soft`` with 85 ms of
-electromechanical delay, steep recruitment and an under-damped limb, the person
-of the robustness issue; ``late_stiff`` with 100 ms, a low threshold and a
-damped limb), faster than real time through the same code paths as the graph:
+For every member (S1, S2 and the 20 members of the virtual family,
+:mod:`wrist_fes.sim.family`; ``--members`` also takes two people made here from
+S1's and S2's physiology: ``late_soft`` with 85 ms of electromechanical delay,
+steep recruitment and an under-damped limb, the person of the robustness issue,
+and ``late_stiff`` with 100 ms and a low threshold), faster than real time
+through the same code paths as the graph:
 
-1. a ramp identification session (10 ramps 0 -> 350 -> 0 us, 30 s rest; the
-   complementary filter in the loop, calibrated at rest; ``--quick``: 5 ramps,
-   10 s rest), fitted as the node fits it (``wrist_fes.identification.fit``);
-2. the references: 30 / 50 deg where the identified reach (the model's static
-   curve at pw_max, above rest) is at least 50 / 0.85 deg, else 40 / 60 % of it;
+1. the identification session the node runs (10 ramps 0 -> 350 -> 0 us with 30 s
+   rest, then the excitation block; the complementary filter in the loop,
+   calibrated at rest; ``--quick``: 5 ramps, 10 s rest), offline
+   (:func:`wrist_fes.sim.offline_session.record_session`), fitted as the node
+   fits it (:func:`wrist_fes.identification.pipeline.fit_bags`: the ramp model
+   and the step dynamics); hand-made members: the ramps only;
+2. the references the main job uses
+   (:func:`wrist_fes.control.references.references_for`: 30 / 50 deg where the
+   person reaches them with margin, else 40 / 60 % of the range);
 3. **baseline**, the pipeline before the margins: the three laws of
    ``wrist-fes tune --mode auto`` tuned unconstrained on the muscle-like
-   surrogates, the lowest cost kept, no check, no oscillation guard;
+   surrogates of the ramp model (the identified dynamics unused), the lowest cost
+   kept, no check, no oscillation guard;
 4. **new**: the same laws under the constraints (``wrist-fes tune``'s plants:
    the surrogates plus the prior corners, or the identified dynamics; its
    setpoint weight 0), the conservative fallback if none meets them, then the
@@ -49,8 +55,10 @@ Run: ``.venv/bin/python benchmarks/bench_robust.py [--quick] [--members S1,late_
 import argparse
 from dataclasses import dataclass, replace
 import math
+from pathlib import Path
 import statistics
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -61,14 +69,19 @@ from wrist_fes.control.plants import robust_variants
 from wrist_fes.control.tuner import DEFAULT_CONSTRAINTS, tune, TuneResult
 from wrist_fes.control.wiener_pid import WienerPidConfig
 from wrist_fes.errors import TuningError
+from wrist_fes.control.references import references_for
 from wrist_fes.identification.export import subject_values
 from wrist_fes.identification.fit import identify
+from wrist_fes.identification.pipeline import fit_bags
 from wrist_fes.identification.ramp import ramp_profile
+from wrist_fes.identification.session import SessionConfig
 from wrist_fes.identification.trials import find_trials
 from wrist_fes.model.wiener import WienerModel
 from wrist_fes.sim.closed_loop import make_loop, run_check, run_step, VirtualPerson
+from wrist_fes.sim.family import family
+from wrist_fes.sim.offline_session import record_session
 from wrist_fes.sim.physiology import SubjectProfile, SUBJECTS
-from wrist_fes.storage.subject import Subject, validate
+from wrist_fes.storage.subject import load_subject, Subject, validate
 
 TRIAL_S = 10.0
 MILESTONE = {'overshoot_pct': 5.0, 'settling_s': 1.5, 'rmse_deg': 0.5}
@@ -84,12 +97,8 @@ HANDMADE = {
 
 
 def family_names() -> list[str]:
-    """Return the virtual family's member names, if the package has a family."""
-    try:
-        from wrist_fes.sim import family  # type: ignore[attr-defined]
-    except ImportError:
-        return []
-    return [m.name for m in family.family()]
+    """Return the virtual family's member names (F01 ...)."""
+    return [m.name for m in family()]
 
 
 def profile_of(name: str) -> SubjectProfile | None:
@@ -97,9 +106,23 @@ def profile_of(name: str) -> SubjectProfile | None:
     return HANDMADE.get(name)
 
 
-def identify_member(name: str, seed: int, ramps: int, rest_s: float) -> dict:
-    """Simulate a ramp session on the member and return the fitted subject values."""
-    person = VirtualPerson('S1' if name in HANDMADE else name, seed, profile_of(name))
+def identify_member(name: str, seed: int, ramps: int, rest_s: float, tmp: Path) -> dict:
+    """
+    Identify a member as the node does; return the fitted subject values.
+
+    Package members (S1, S2, F01 ...): the node's session offline
+    (:func:`wrist_fes.sim.offline_session.record_session`: the ramps, then the
+    excitation block) fitted by :func:`wrist_fes.identification.pipeline.fit_bags`
+    (the ramp model and, from the block, the step dynamics). Hand-made members: the
+    ramps alone, fitted with :func:`wrist_fes.identification.fit.identify` (no dynamics).
+    """
+    if name not in HANDMADE:
+        config = SessionConfig(trials=ramps, rest_s=rest_s, excitation_trials=2,
+                               excitation_s=6.0, seed=seed)
+        recording = record_session(name, seed, config, tmp / name / 'bag')
+        fit_bags([recording.bag], tmp / name / f'{name}.yaml', seed, name)
+        return dict(load_subject(tmp / name / f'{name}.yaml').values)
+    person = VirtualPerson('S1', seed, profile_of(name))
     pw_t, pw_v, ang_t, ang_v = [], [], [], []
     for _ in range(ramps):
         for pw in [0.0] * int(round(rest_s * 50)) + [float(p) for p in ramp_profile()]:
@@ -112,12 +135,9 @@ def identify_member(name: str, seed: int, ramps: int, rest_s: float) -> dict:
     return validate(subject_values(report, f'virtual_{name}'))
 
 
-def references_for(model: WienerModel, pw_max_us: float) -> tuple[float, float]:
-    """Return 30/50 deg when the reach allows 50 deg with margin, else 40/60 % of it."""
-    reach = float(model.static_curve(pw_max_us)) - model.rest_angle_deg
-    if 50.0 <= 0.85 * reach:
-        return 30.0, 50.0
-    return round(0.4 * reach, 1), round(0.6 * reach, 1)
+def references_of(model: WienerModel, pw_max_us: float) -> tuple[float, ...]:
+    """Return the step references the main job uses (:func:`references_for`)."""
+    return references_for(model, pw_max_us).references_deg
 
 
 def tune_pipeline(values: dict, model: WienerModel, refs: tuple, evaluations: int,
@@ -210,12 +230,12 @@ class Row:
         return any(t.oscillating for t in self.trials)
 
 
-def run_member(name: str, args: argparse.Namespace) -> list[Row]:
+def run_member(name: str, args: argparse.Namespace, tmp: Path) -> list[Row]:
     """Identify, tune (baseline and new), check, and track one member."""
     started = time.perf_counter()
-    values = identify_member(name, args.seed, args.ramps, args.ident_rest)
+    values = identify_member(name, args.seed, args.ramps, args.ident_rest, tmp)
     model = WienerModel.from_subject(values)
-    refs = references_for(model, values['stimulation.pw_max_us'])
+    refs = references_of(model, values['stimulation.pw_max_us'])
     rows = []
     for pipeline in ('baseline', 'new'):
         t0 = time.perf_counter()
@@ -340,12 +360,12 @@ def main() -> int:
     args.trials = 2 if args.quick else 5
     args.rest = 5.0 if args.quick else 10.0
     args.evaluations = 60 if args.quick else 120
-    members = (args.members.split(',') if args.members
-               else ['S1', 'S2', *HANDMADE, *family_names()])
+    members = args.members.split(',') if args.members else ['S1', 'S2', *family_names()]
     started = time.perf_counter()
     rows: list[Row] = []
-    for name in members:
-        rows += run_member(name, args)
+    with tempfile.TemporaryDirectory(prefix='bench_robust_') as tmp:
+        for name in members:
+            rows += run_member(name, args, Path(tmp))
     print(f'## Robustness benchmark (offline, seed {args.seed}'
           f'{", quick" if args.quick else ""}; {len(members)} members)\n')
     print_rows(rows)
