@@ -66,10 +66,10 @@ import numpy as np
 from wrist_fes.cli.tune import candidates, plants_for, SETPOINT_WEIGHT
 from wrist_fes.control.check import check_reference_deg, CheckSettings, judge_step
 from wrist_fes.control.plants import robust_variants
+from wrist_fes.control.references import references_for
 from wrist_fes.control.tuner import DEFAULT_CONSTRAINTS, tune, TuneResult
 from wrist_fes.control.wiener_pid import WienerPidConfig
 from wrist_fes.errors import TuningError
-from wrist_fes.control.references import references_for
 from wrist_fes.identification.export import subject_values
 from wrist_fes.identification.fit import identify
 from wrist_fes.identification.pipeline import fit_bags
