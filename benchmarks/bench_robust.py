@@ -3,23 +3,30 @@
 """
 Robustness benchmark: the pipeline on people unlike the calibrated ones, offline.
 
-For every member (S1, S2, the virtual family when the package has one, and two
-people made here from S1's physiology: ``late_soft`` with 85 ms of
-electromechanical delay, steep recruitment and an under-damped limb, the person
-of the robustness issue; ``late_stiff`` with 100 ms, a low threshold and a
-damped limb), faster than real time through the same code paths as the graph:
+For every member (S1, S2 and the 20 members of the virtual family,
+:mod:`wrist_fes.sim.family`; ``--members`` also takes two people made here from
+S1's and S2's physiology: ``late_soft`` with 85 ms of electromechanical delay,
+steep recruitment and an under-damped limb, the person of the robustness issue,
+and ``late_stiff`` with 100 ms and a low threshold), faster than real time
+through the same code paths as the graph:
 
-1. a ramp identification session (10 ramps 0 -> 350 -> 0 us, 30 s rest; the
-   complementary filter in the loop, calibrated at rest; ``--quick``: 5 ramps,
-   10 s rest), fitted as the node fits it (``wrist_fes.identification.fit``);
-2. the references: 30 / 50 deg where the identified reach (the model's static
-   curve at pw_max, above rest) is at least 50 / 0.85 deg, else 40 / 60 % of it;
+1. the identification session the node runs (10 ramps 0 -> 350 -> 0 us with 30 s
+   rest, then the excitation block; the complementary filter in the loop,
+   calibrated at rest; ``--quick``: 5 ramps, 10 s rest), offline
+   (:func:`wrist_fes.sim.offline_session.record_session`), fitted as the node
+   fits it (:func:`wrist_fes.identification.pipeline.fit_bags`: the ramp model
+   and the step dynamics); hand-made members: the ramps only;
+2. the references the main job uses
+   (:func:`wrist_fes.control.references.references_for`: 30 / 50 deg where the
+   person reaches them with margin, else 40 / 60 % of the range);
 3. **baseline**, the pipeline before the margins: the three laws of
    ``wrist-fes tune --mode auto`` tuned unconstrained on the muscle-like
-   surrogates, the lowest cost kept, no check, no oscillation guard;
+   surrogates of the ramp model (the identified dynamics unused), the lowest cost
+   kept, no check, no oscillation guard;
 4. **new**: the same laws under the constraints (``wrist-fes tune``'s plants:
-   the surrogates plus the prior corners, or the identified dynamics), the
-   conservative fallback if none meets them, then the tuning check on the person
+   the surrogates plus the prior corners, or the identified dynamics; its
+   setpoint weight 0), the conservative fallback if none meets them, then the
+   tuning check on the person
    (``sim/closed_loop.run_check``: 2 steps to 40 % of the span per round, detune
    x0.6, at most 3 rounds), then tracking with the verified gains and the
    oscillation guard;
@@ -35,7 +42,9 @@ damped limb), faster than real time through the same code paths as the graph:
 Printed: one row per member and pipeline (worst trial at each reference), then
 the summary against the targets (milestone: overshoot <= 5 %, settling <= 1.5 s,
 RMSE <= 0.5 deg, 0 oscillating members; goal: 2 %, 1.0 s, 0.3 deg) with the worst
-member and the median, and a figure of the distributions (``--figure``).
+member and the median (members whose check verified nothing are not tracked:
+they count as outside every target and are listed), and a figure of the
+distributions (``--figure``).
 Not in this benchmark: transport delay and jitter of the real-time graph (the
 main job, ``wrist-fes demo``, runs the new pipeline as processes in real time).
 
@@ -46,26 +55,33 @@ Run: ``.venv/bin/python benchmarks/bench_robust.py [--quick] [--members S1,late_
 import argparse
 from dataclasses import dataclass, replace
 import math
+from pathlib import Path
 import statistics
 import sys
+import tempfile
 import time
 
 import numpy as np
 
-from wrist_fes.cli.tune import candidates, plants_for
+from wrist_fes.cli.tune import candidates, plants_for, SETPOINT_WEIGHT
 from wrist_fes.control.check import check_reference_deg, CheckSettings, judge_step
 from wrist_fes.control.plants import robust_variants
+from wrist_fes.control.references import references_for
 from wrist_fes.control.tuner import DEFAULT_CONSTRAINTS, tune, TuneResult
 from wrist_fes.control.wiener_pid import WienerPidConfig
 from wrist_fes.errors import TuningError
 from wrist_fes.identification.export import subject_values
 from wrist_fes.identification.fit import identify
+from wrist_fes.identification.pipeline import fit_bags
 from wrist_fes.identification.ramp import ramp_profile
+from wrist_fes.identification.session import SessionConfig
 from wrist_fes.identification.trials import find_trials
 from wrist_fes.model.wiener import WienerModel
 from wrist_fes.sim.closed_loop import make_loop, run_check, run_step, VirtualPerson
+from wrist_fes.sim.family import family
+from wrist_fes.sim.offline_session import record_session
 from wrist_fes.sim.physiology import SubjectProfile, SUBJECTS
-from wrist_fes.storage.subject import Subject, validate
+from wrist_fes.storage.subject import load_subject, Subject, validate
 
 TRIAL_S = 10.0
 MILESTONE = {'overshoot_pct': 5.0, 'settling_s': 1.5, 'rmse_deg': 0.5}
@@ -81,12 +97,8 @@ HANDMADE = {
 
 
 def family_names() -> list[str]:
-    """Return the virtual family's member names, if the package has a family."""
-    try:
-        from wrist_fes.sim import family  # type: ignore[attr-defined]
-    except ImportError:
-        return []
-    return [m.name for m in family.family()]
+    """Return the virtual family's member names (F01 ...)."""
+    return [m.name for m in family()]
 
 
 def profile_of(name: str) -> SubjectProfile | None:
@@ -94,9 +106,23 @@ def profile_of(name: str) -> SubjectProfile | None:
     return HANDMADE.get(name)
 
 
-def identify_member(name: str, seed: int, ramps: int, rest_s: float) -> dict:
-    """Simulate a ramp session on the member and return the fitted subject values."""
-    person = VirtualPerson('S1' if name in HANDMADE else name, seed, profile_of(name))
+def identify_member(name: str, seed: int, ramps: int, rest_s: float, tmp: Path) -> dict:
+    """
+    Identify a member as the node does; return the fitted subject values.
+
+    Package members (S1, S2, F01 ...): the node's session offline
+    (:func:`wrist_fes.sim.offline_session.record_session`: the ramps, then the
+    excitation block) fitted by :func:`wrist_fes.identification.pipeline.fit_bags`
+    (the ramp model and, from the block, the step dynamics). Hand-made members: the
+    ramps alone, fitted with :func:`wrist_fes.identification.fit.identify` (no dynamics).
+    """
+    if name not in HANDMADE:
+        config = SessionConfig(trials=ramps, rest_s=rest_s, excitation_trials=2,
+                               excitation_s=6.0, seed=seed)
+        recording = record_session(name, seed, config, tmp / name / 'bag')
+        fit_bags([recording.bag], tmp / name / f'{name}.yaml', seed, name)
+        return dict(load_subject(tmp / name / f'{name}.yaml').values)
+    person = VirtualPerson('S1', seed, profile_of(name))
     pw_t, pw_v, ang_t, ang_v = [], [], [], []
     for _ in range(ramps):
         for pw in [0.0] * int(round(rest_s * 50)) + [float(p) for p in ramp_profile()]:
@@ -109,12 +135,9 @@ def identify_member(name: str, seed: int, ramps: int, rest_s: float) -> dict:
     return validate(subject_values(report, f'virtual_{name}'))
 
 
-def references_for(model: WienerModel, pw_max_us: float) -> tuple[float, float]:
-    """Return 30/50 deg when the reach allows 50 deg with margin, else 40/60 % of it."""
-    reach = float(model.static_curve(pw_max_us)) - model.rest_angle_deg
-    if 50.0 <= 0.85 * reach:
-        return 30.0, 50.0
-    return round(0.4 * reach, 1), round(0.6 * reach, 1)
+def references_of(model: WienerModel, pw_max_us: float) -> tuple[float, ...]:
+    """Return the step references the main job uses (:func:`references_for`)."""
+    return references_for(model, pw_max_us).references_deg
 
 
 def tune_pipeline(values: dict, model: WienerModel, refs: tuple, evaluations: int,
@@ -134,7 +157,8 @@ def tune_pipeline(values: dict, model: WienerModel, refs: tuple, evaluations: in
                                 angle_max_deg=base.angle_max_deg, max_evaluations=evaluations,
                                 variants=cost, offset=offset, nominal=nominal,
                                 uncertainty=uncertainty,
-                                constraints=DEFAULT_CONSTRAINTS if constrained else None))
+                                constraints=DEFAULT_CONSTRAINTS if constrained else None,
+                                setpoint_weight=SETPOINT_WEIGHT if constrained else 1.0))
         except TuningError as err:
             fallbacks.append(err.fallback)
     if results:
@@ -147,7 +171,8 @@ def with_design(values: dict, result: TuneResult) -> dict:
     g = result.gains
     return validate({**values, 'control.mode': result.mode,
                      'control.feedforward': result.feedforward,
-                     'control.offset_us': result.offset_us, 'control.kp': g.kp,
+                     'control.offset_us': result.offset_us,
+                     'control.setpoint_weight': result.setpoint_weight, 'control.kp': g.kp,
                      'control.ki': g.ki, 'control.kd': g.kd, 'control.n': g.n})
 
 
@@ -205,12 +230,12 @@ class Row:
         return any(t.oscillating for t in self.trials)
 
 
-def run_member(name: str, args: argparse.Namespace) -> list[Row]:
+def run_member(name: str, args: argparse.Namespace, tmp: Path) -> list[Row]:
     """Identify, tune (baseline and new), check, and track one member."""
     started = time.perf_counter()
-    values = identify_member(name, args.seed, args.ramps, args.ident_rest)
+    values = identify_member(name, args.seed, args.ramps, args.ident_rest, tmp)
     model = WienerModel.from_subject(values)
-    refs = references_for(model, values['stimulation.pw_max_us'])
+    refs = references_of(model, values['stimulation.pw_max_us'])
     rows = []
     for pipeline in ('baseline', 'new'):
         t0 = time.perf_counter()
@@ -218,6 +243,9 @@ def run_member(name: str, args: argparse.Namespace) -> list[Row]:
         design = with_design(values, tuned)
         law = (f'{tuned.mode}' + (' + ff' if tuned.feedforward else '')
                + (f' + offset {tuned.offset_us:.0f}' if tuned.offset_us > 0 else ''))
+        if tuned.check is not None:
+            b = tuned.check.binding
+            law += f'; binding {b.name} {b.value:.3g} {b.unit} ({b.where})'
         person = VirtualPerson('S1' if name in HANDMADE else name, args.seed + 1,
                                profile_of(name))
         check_text = ''
@@ -233,7 +261,8 @@ def run_member(name: str, args: argparse.Namespace) -> list[Row]:
                 continue
             g = check.verified.gains
             design = validate({**design, 'control.kp': g.kp, 'control.ki': g.ki,
-                               'control.kd': g.kd})
+                               'control.kd': g.kd,
+                               'control.offset_us': check.verified.offset_us})
         trials = track(person, design, model, refs, args.trials, args.rest, pipeline == 'new')
         rows.append(Row(name, pipeline, refs, law, tuned.status, tuple(trials),
                         time.perf_counter() - t0, check_text))
@@ -275,10 +304,11 @@ def print_summary(rows: list[Row]) -> dict:
                         ('rmse_deg', 'RMSE last 5 s (deg)')):
         for pipeline in ('baseline', 'new'):
             sel = [r for r in rows if r.pipeline == pipeline]
-            worst = [(r.worst(name) if r.trials else math.inf, r.member) for r in sel]
+            worst = [(r.worst(name), r.member) for r in sel if r.trials]
+            if not worst:
+                continue
             value, who = max(worst)
-            finite = [v for v, _ in worst]
-            median = statistics.median(finite)
+            median = statistics.median(v for v, _ in worst)
             ms = sum(v <= MILESTONE[name] for v, _ in worst)
             goal = sum(v <= GOAL[name] for v, _ in worst)
             counts[(name, pipeline)] = ms
@@ -330,12 +360,12 @@ def main() -> int:
     args.trials = 2 if args.quick else 5
     args.rest = 5.0 if args.quick else 10.0
     args.evaluations = 60 if args.quick else 120
-    members = (args.members.split(',') if args.members
-               else ['S1', 'S2', *HANDMADE, *family_names()])
+    members = args.members.split(',') if args.members else ['S1', 'S2', *family_names()]
     started = time.perf_counter()
     rows: list[Row] = []
-    for name in members:
-        rows += run_member(name, args)
+    with tempfile.TemporaryDirectory(prefix='bench_robust_') as tmp:
+        for name in members:
+            rows += run_member(name, args, Path(tmp))
     print(f'## Robustness benchmark (offline, seed {args.seed}'
           f'{", quick" if args.quick else ""}; {len(members)} members)\n')
     print_rows(rows)
@@ -345,7 +375,7 @@ def main() -> int:
         print(f'figure: {args.figure}\n')
     print(f'(run time {time.perf_counter() - started:.0f} s)')
     new = [r for r in rows if r.pipeline == 'new']
-    met = all(counts[(n, 'new')] == len(new) for n in MILESTONE) and \
+    met = all(counts.get((n, 'new'), 0) == len(new) for n in MILESTONE) and \
         not any(r.oscillating or not r.trials for r in new)
     return 0 if met else 1
 
