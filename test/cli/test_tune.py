@@ -133,6 +133,8 @@ def test_default_plants_report_the_constraints_and_the_binding_one(subject_file,
                      '--json']) == 0
     report = json.loads(capsys.readouterr().out)
     assert report['nominal']['label'] == 'muscle'
+    assert report['setpoint_weight'] == 0.0  # no proportional kick (bench_robust)
+    assert load_subject(subject_file)['control.setpoint_weight'] == 0.0
     assert {v['label'] for v in report['uncertainty']} >= {'prior slow', 'prior fast'}
     check = report['check']
     assert check['ok'] and report['status'] in ('met', 'detuned')
@@ -193,3 +195,19 @@ def test_a_new_tuning_resets_the_verification(subject_file):
     rewrite_gains(subject_file, PidGains(kp=1.0))
     subject = load_subject(subject_file)
     assert subject['control.verified'] == 'none' and subject.check == {}
+
+
+def test_default_references_follow_the_identified_range(tmp_path, capsys):
+    values = {**paper_subject('S1'), 'model.sigmoid_a_deg': 45.0, 'safety.angle_max_deg': 50.0}
+    path = write_subject(tmp_path / 'low.yaml', values)
+    assert cli.main(['tune', str(path), *FAST, '--mode', 'plain', '--dry-run', '--json']) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report['references_source'] == 'range'
+    assert report['references'] == [pytest.approx(0.4 * 44.7, abs=0.3),
+                                    pytest.approx(0.6 * 44.7, abs=0.3)]
+    assert '40 % and 60 % of the identified range' in report['references_text']
+    assert [m['reference_deg'] for m in report['after']['predicted']] == report['references']
+    assert cli.main(['tune', str(path), *FAST, '--mode', 'plain', '--dry-run', '--json',
+                     '--references', '10,20']) == 0
+    given = json.loads(capsys.readouterr().out)
+    assert given['references'] == [10.0, 20.0] and given['references_source'] == 'argument'

@@ -8,8 +8,12 @@ the recorder and the identification node as separate processes; runs the
 identification session; fits and tunes; runs the tuning check on the person
 (``wrist-fes check``: small steps, detuned until within bounds, the verified gains
 written into the subject file); starts the controller with the verified subject
-file; commands 30 and 50 deg on ``wrist/reference``; stops every
-process; writes the report. Any failure turns stimulation off first, names
+file; commands the references the tuner chose on ``wrist/reference``
+(the paper's 30 and 50 deg where the identified range covers them with margin,
+else 40 % and 60 % of the range: :mod:`wrist_fes.control.references`); then plays
+a short trajectory (a sine after a minimum-jerk lead-in) and a repeated-task block
+(minimum-jerk 0 -> 40 -> 0 deg moves with rests) through the ``reference_profile``
+node; stops every process; writes the report. Any failure turns stimulation off first, names
 the process and the cause, and exits non-zero.
 """
 
@@ -27,9 +31,11 @@ from typing import Any, List, Optional
 
 from wrist_fes.cli.graph import executable, Graph, GraphError, isolated_ros_env
 from wrist_fes.errors import WristFesError
+from wrist_fes.sim.family import NAMES
 
-STOP_ORDER = ['wiener_pid', 'identification', 'angle_filter', 'recorder', 'stim_bridge',
-              'virtual_device']
+STOP_ORDER = ['reference_profile', 'wiener_pid', 'identification', 'console', 'angle_filter',
+              'recorder', 'stim_bridge', 'virtual_device']
+CONSOLE_STOP = 'STOP from the console'  # the console logs this on every stim/stop it calls
 GRAPH_NODES = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder']
 
 
@@ -41,19 +47,44 @@ class Plan:
     seed: int
     id_trials: int
     id_rest_s: float
-    references: tuple
+    references: tuple  # until the tuner has chosen (see DemoSession.references)
     track_trials: int
     track_s: float
     track_rest_s: float
     calibration_s: float
+    excitation_trials: int = 2
+    excitation_s: float = 6.0
+    profiles: tuple = ()
+    fatigue: str = 'mild'
 
     def estimate_s(self) -> float:
         """Return a rough total duration (s) for the progress display."""
         ramp_s = 14.2
         ident = self.id_trials * ramp_s + (self.id_trials - 1) * self.id_rest_s + 15.0
+        ident += self.excitation_trials * (self.excitation_s + 2.0 + self.id_rest_s)
         track = len(self.references) * self.track_trials * (self.track_s + self.track_rest_s)
+        played = sum(p.duration_s + PROFILE_REST_S for _, p in self.profiles)
         check = 30.0  # one round of the tuning check; more if it detunes
-        return 25.0 + ident + 30.0 + check + track + 10.0
+        return 25.0 + ident + 30.0 + check + track + played + 10.0
+
+
+PROFILE_REST_S = 5.0  # rest (disarmed) after each profile, s
+
+
+def demo_profiles(quick: bool):
+    """
+    Return the profiles the demo plays after the steps: (name, profile) pairs.
+
+    A trajectory: minimum-jerk 0 -> 30 deg in 2 s, 1 s hold, a sine 30 +- 10 deg at
+    0.25 Hz (16 s, quick 8 s), back to 0 deg in 1.5 s; and a repeated task: minimum-jerk
+    0 -> 40 -> 0 deg in 3 s (0.5 s holds), 5 repetitions (quick 3) with 2 s rests.
+    """
+    from wrist_fes.control.profiles import MinimumJerk, Move, Repeat, Sequence, Sine
+    trajectory = Sequence((MinimumJerk(0.0, (Move(30.0, 2.0, 1.0),)),
+                           Sine(30.0, 10.0, 0.25, 8.0 if quick else 16.0),
+                           MinimumJerk(30.0, (Move(0.0, 1.5, 0.5),))))
+    task = MinimumJerk(0.0, (Move(40.0, 1.0, 0.5), Move(0.0, 1.0, 0.5)))
+    return (('trajectory', trajectory), ('repeated task', Repeat(task, 3 if quick else 5, 2.0)))
 
 
 def plan_from_args(args: argparse.Namespace) -> Plan:
@@ -63,13 +94,16 @@ def plan_from_args(args: argparse.Namespace) -> Plan:
                 id_trials=args.trials or (5 if quick else 10),
                 id_rest_s=args.rest if args.rest is not None else (4.0 if quick else 30.0),
                 references=(30.0, 50.0), track_trials=args.track_trials or (2 if quick else 5),
-                track_s=10.0, track_rest_s=3.0 if quick else 10.0, calibration_s=2.0)
+                track_s=10.0, track_rest_s=3.0 if quick else 10.0, calibration_s=2.0,
+                profiles=() if args.no_profiles else demo_profiles(quick),
+                fatigue=args.fatigue)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the demo's options."""
-    parser.add_argument('--subject', choices=('S1', 'S2'), default='S1',
-                        help='virtual subject (default S1)')
+    parser.add_argument('--subject', choices=NAMES, default='S1', metavar='NAME',
+                        help='virtual subject: S1, S2 (calibrated to the paper) or a family '
+                        'member F01 .. F20 (docs/virtual_device.md; default S1)')
     parser.add_argument('--port', help='a real stimulator port instead of the virtual device')
     parser.add_argument('--stimulation', type=Path,
                         help="the person's stimulation file (stimulation.amplitude_ma, "
@@ -83,6 +117,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--trials', type=int, help='identification trials (default 10)')
     parser.add_argument('--rest', type=float, help='rest between identification trials, s')
     parser.add_argument('--track-trials', type=int, help='tracking trials per reference')
+    parser.add_argument('--no-profiles', action='store_true',
+                        help='skip the trajectory and the repeated-task block after the steps')
+    parser.add_argument('--fatigue', choices=('mild', 'session'), default='mild',
+                        help="virtual person's fatigue preset (default mild; session: a "
+                             '10-minute session loses 30-50 %% of capacity)')
+    parser.add_argument('--console', action='store_true',
+                        help='also start the operator console (a web page on 127.0.0.1); its '
+                             'URL is printed; STOP on the page ends the demo')
+    parser.add_argument('--console-port', type=int, default=8765,
+                        help='TCP port of the console (default 8765; 0: any free port)')
 
 
 class Progress:
@@ -133,7 +177,8 @@ def run(args: argparse.Namespace) -> int:
     graph = Graph(env, out / 'logs')
     print(f'wrist-fes demo: subject {plan.subject}, report in {out}', flush=True)
     session = DemoSession(plan, out, graph, progress, port=args.port,
-                          stimulation=args.stimulation)
+                          stimulation=args.stimulation,
+                          console_port=args.console_port if args.console else None)
     try:
         session.execute()
     except (GraphError, WristFesError) as err:
@@ -151,8 +196,11 @@ class DemoSession:
     """The steps of one run, with the state they share."""
 
     def __init__(self, plan: Plan, out: Path, graph: Graph, progress: Progress,
-                 port: Optional[str], stimulation: Optional[Path] = None) -> None:
+                 port: Optional[str], stimulation: Optional[Path] = None,
+                 console_port: Optional[int] = None) -> None:
         self.plan = plan
+        self.console_port = console_port
+        self.console_url: Optional[str] = None
         self.out = out
         self.graph = graph
         self.progress = progress
@@ -163,8 +211,11 @@ class DemoSession:
         self.subject_yaml = out / f'{plan.subject}.yaml'
         self.stimulation = stimulation or self._virtual_stimulation()
         self.tracking_window_us: List[int] = []
+        self.profile_windows: List[tuple] = []  # (name, device us at start, at end)
         self.tune_json: dict = {}
         self.check: Any = None  # the TuningCheck once it ran
+        self.references: tuple = plan.references
+        self.references_text = 'not chosen yet (the run stopped before tuning)'
         self.failed: Optional[str] = None
 
     def _virtual_stimulation(self) -> Path:
@@ -185,6 +236,7 @@ class DemoSession:
         self.calibrate_angle()
         self.check_on_person()
         self.track()
+        self.play_profiles()
         self.stop_graph()
 
     def start_graph(self) -> None:
@@ -194,7 +246,8 @@ class DemoSession:
         if self.port is None:
             self.graph.start('virtual_device', [
                 'wrist-fes', 'virtual-device', '--subject', self.plan.subject,
-                '--seed', str(self.plan.seed), '--link', self.link,
+                '--seed', str(self.plan.seed), '--fatigue', self.plan.fatigue,
+                '--link', self.link,
                 '--events', str(self.events)])
             self.graph.wait_for('virtual_device', r'virtual device ready', 30)
         self.graph.start('stim_bridge', ['stim_bridge', '--ros-args', '--params-file',
@@ -202,6 +255,8 @@ class DemoSession:
         self.graph.wait_for('stim_bridge', r'configure: ok', 30)
         self.graph.start('angle_filter', ['angle_filter', '--ros-args', '-p',
                                           f'calibration_s:={self.plan.calibration_s}'])
+        if self.console_port is not None:
+            self.start_console()
         self.graph.start('recorder', ['recorder', '--ros-args', '-p',
                                       f'output:={self.out / "bag"}'])
         self.operator = OperatorThread('wrist_fes_demo')
@@ -211,6 +266,22 @@ class DemoSession:
             self.graph.check_alive()
             raise GraphError('angle_filter: no wrist/angle within 40 s:\n'
                              + self.graph.members['angle_filter'].tail())
+
+    def start_console(self) -> None:
+        """Start the operator console and print the URL to open (with its token)."""
+        self.graph.start('console', ['console', '--ros-args', '-p',
+                                     f'port:={self.console_port}'])
+        match = self.graph.wait_for('console', r'console: open (http://\S+)', 30)
+        self.console_url = match.group(1)
+        print(f'operator console: open {self.console_url}  (STOP: Space or Escape on the '
+              'page; STOP ends the demo)', flush=True)
+
+    def check_console_stop(self) -> None:
+        """Raise GraphError if STOP was pressed on the console: the demo never re-arms."""
+        member = self.graph.members.get('console')
+        if member is not None and CONSOLE_STOP in member.output():
+            raise GraphError('STOP was pressed on the operator console: stimulation is off '
+                             'and the demo ends here')
 
     def identify(self) -> None:
         """Run the identification session to its end."""
@@ -222,14 +293,18 @@ class DemoSession:
             '-p', f'trials:={plan.id_trials}',
             '-p', f'rest_s:={plan.id_rest_s}', '-p', f'output_dir:={self.out / "identification"}',
             '-p', f'subject_id:={plan.subject}', '-p', 'exit_when_done:=true',
-            '-p', f'seed:={plan.seed}'])
+            '-p', f'seed:={plan.seed}', '-p', f'excitation_trials:={plan.excitation_trials}',
+            '-p', f'excitation_s:={plan.excitation_s}'])
         member = self.graph.members['identification']
         while member.popen.poll() is None:
+            self.check_console_stop()
             self.graph.check_alive(['stim_bridge', 'angle_filter', 'recorder']
                                    + (['virtual_device'] if self.port is None else []))
-            lines = [ln for ln in member.output().splitlines() if 'trial' in ln.lower()]
+            lines = [ln for ln in member.output().splitlines()
+                     if 'trial' in ln.lower() or 'excitation' in ln.lower()]
             self.progress.show(lines[-1].split(']')[-1].strip() if lines else '')
             time.sleep(0.5)
+        self.check_console_stop()
         if member.popen.returncode != 0:
             raise GraphError(f'identification exited with code {member.popen.returncode}:\n'
                              f'{member.tail()}')
@@ -250,6 +325,10 @@ class DemoSession:
             raise GraphError(f'wrist-fes tune failed ({result.returncode}):\n'
                              f'{result.stderr[-2000:]}')
         self.tune_json = _last_json(result.stdout)
+        if self.tune_json.get('references'):
+            self.references = tuple(float(r) for r in self.tune_json['references'])
+            self.references_text = str(self.tune_json.get('references_text', ''))
+        print(f'references: {self.references_text}', flush=True)
 
     def calibrate_angle(self) -> None:
         """
@@ -287,8 +366,9 @@ class DemoSession:
         """Start the controller and run the tracking trials."""
         plan = self.plan
         self.progress.enter('starting wiener_pid with the new subject file')
+        # ILC learns only along a repeated task's preview (the block after the steps)
         self.graph.start('wiener_pid', ['wiener_pid', '--ros-args', '--params-file',
-                                        str(self.subject_yaml)])
+                                        str(self.subject_yaml), '-p', 'ilc.enabled:=true'])
         node = self.operator.node
         deadline = time.monotonic() + 30
         while not node.node_on_topics('wiener_pid', 'stim/pulse_width', 'wrist/reference'):
@@ -302,9 +382,9 @@ class DemoSession:
         # let the graph settle so the first trial does not start in it.
         self._hold(3.0, 'letting the graph settle with the controller running')
         self.tracking_window_us.append(_last_device_time_us(self.events))
-        total = len(plan.references) * plan.track_trials
+        total = len(self.references) * plan.track_trials
         k = 0
-        for reference in plan.references:
+        for reference in self.references:
             for _ in range(plan.track_trials):
                 k += 1
                 self._tracking_trial(reference, k, total)
@@ -312,6 +392,7 @@ class DemoSession:
 
     def _tracking_trial(self, reference: float, k: int, total: int) -> None:
         node = self.operator.node
+        self.check_console_stop()
         ok, text = node.arm(True)
         if not ok:
             raise GraphError(f'stim_bridge refused to arm for tracking trial {k}: {text}')
@@ -324,12 +405,52 @@ class DemoSession:
             raise GraphError(f'stim_bridge did not disarm after trial {k}: {text}')
         self._hold(self.plan.track_rest_s, f'rest after tracking trial {k}/{total}')
 
-    def _hold(self, seconds: float, detail: str) -> None:
+    def play_profiles(self) -> None:
+        """Start reference_profile and play each profile of the plan, armed, to its end."""
+        import json
+        if not self.plan.profiles:
+            return
+        self.progress.enter('starting reference_profile')
+        self.graph.start('reference_profile', ['reference_profile', '--ros-args',
+                                               '--params-file', str(self.subject_yaml)])
+        self.graph.wait_for('reference_profile', r'reference_profile: angle_max', 30)
+        node = self.operator.node
+        for name, profile in self.plan.profiles:
+            ok, why = node.set_profile(json.dumps(profile.to_dict()))
+            if not ok:
+                raise GraphError(f'reference_profile refused the {name} profile: {why}')
+            ok, text = node.arm(True)
+            if not ok:
+                raise GraphError(f'stim_bridge refused to arm for the {name}: {text}')
+            node.profile_state = None
+            ok, text = node.profile('start')
+            if not ok:
+                raise GraphError(f'reference_profile/start refused the {name}: {text}')
+            started = _last_device_time_us(self.events)
+            deadline = time.monotonic() + profile.duration_s + 15.0
+            while node.profile_state != 3.0:  # DONE
+                if time.monotonic() > deadline:
+                    raise GraphError(f'the {name} profile did not finish within '
+                                     f'{profile.duration_s + 15.0:.0f} s (progress state '
+                                     f'{node.profile_state})')
+                self._hold(0.2, f'{name}: {node.profile_elapsed_s:.1f} of '
+                           f'{profile.duration_s:.1f} s', extra=['reference_profile'])
+            self._hold(0.5, f'{name}: done, back at 0 deg', extra=['reference_profile'])
+            self.profile_windows.append((name, started, _last_device_time_us(self.events)))
+            ok, text = node.arm(False)
+            if not ok:
+                raise GraphError(f'stim_bridge did not disarm after the {name}: {text}')
+            self._hold(PROFILE_REST_S, f'rest after the {name}', extra=['reference_profile'])
+
+    def _hold(self, seconds: float, detail: str, extra: Optional[List[str]] = None) -> None:
         deadline = time.monotonic() + seconds
-        watched = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder']
+        watched = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder'] + (extra or [])
         if self.port is None:
             watched.append('virtual_device')
+        if 'console' in self.graph.members:
+            watched.append('console')
         while time.monotonic() < deadline:
+            self.check_console_stop()
             self.graph.check_alive(watched)
             self.progress.show(detail)
             time.sleep(0.05)
@@ -349,6 +470,7 @@ class DemoSession:
         if self.operator is not None:
             ok, text = self.operator.node.stop()
             print(f'stimulation stop: {text}', flush=True)
+        self.graph.stop('reference_profile')
         self.graph.stop('wiener_pid')
         self.graph.stop('identification')
         print(f'wrist-fes demo FAILED: {reason}', file=sys.stderr, flush=True)

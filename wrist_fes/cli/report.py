@@ -64,9 +64,10 @@ def identification_section(session, figures: Path) -> List[str]:
              'the sensor, the filter and the recording chain.', '',
              '| characteristic | ours (mean +- sd) | paper |', '|---|---|---|']
     mean_sd = data['characteristics']['mean_sd']
+    table1 = paper.TABLE1.get(code, {})
     for key, label in TABLE1_FIELDS:
         mean, sd = mean_sd.get(key, (math.nan, math.nan))
-        lines.append(f'| {label} | {_f(mean)} +- {_f(sd)} | {paper.TABLE1[code][key]} |')
+        lines.append(f'| {label} | {_f(mean)} +- {_f(sd)} | {table1.get(key, "-")} |')
     lines += ['', '% best fit (Eq. 3) on the validation trials of three seeded 8/2 splits '
               '(mean +- sd per iteration):', '',
               '| structure | iteration 1 | iteration 2 | iteration 3 | fit time (s) |',
@@ -76,13 +77,57 @@ def identification_section(session, figures: Path) -> List[str]:
                  for it in result['iterations']]
         mark = ' (kept)' if name == data['kept']['structure'] else ''
         lines.append(f'| {name}{mark} | ' + ' | '.join(cells) + f' | {_f(result["fit_time_s"])} |')
-    lines.append('| paper (first-order Wiener) | ' + ' | '.join(
-        f'{m} +- {s}' for m, s in paper.TABLE3[code]) + ' | - |')
+    if code in paper.TABLE3:
+        lines.append('| paper (first-order Wiener) | ' + ' | '.join(
+            f'{m} +- {s}' for m, s in paper.TABLE3[code]) + ' | - |')
     kept = data['kept']
+    paper_fit = f' (paper: {paper.KEPT_FIT[code]} %)' if code in paper.KEPT_FIT else ''
     lines += ['', f'Kept: {kept["structure"]}, iteration {kept["iteration"]}, '
-              f'{_f(kept["mean_percent"])} % (paper: {paper.KEPT_FIT[code]} %).', '']
+              f'{_f(kept["mean_percent"])} %{paper_fit}.', '']
+    lines += dynamics_section(data.get('dynamics') or {}, code, session.port is None)
     for png in sorted(figures.glob('*.png')):
         lines += [f'![{png.stem}](figures/{png.name})', '']
+    return lines
+
+
+def dynamics_section(dynamics: dict, code: str, virtual: bool) -> List[str]:
+    """Tabulate the excitation block's dynamics fit (and the virtual subject's truth)."""
+    lines = ['### Step dynamics (excitation block)', '']
+    if 'delay_s' not in dynamics:
+        return lines + [f'No dynamics fit: {dynamics.get("skipped", "no excitation block")}.',
+                        '']
+    truth: dict = {}
+    if virtual:
+        from wrist_fes.sim.family import virtual_subject
+        member = virtual_subject(code)
+        p, design = member.profile, member.design
+        truth = {'delay_s': p.emd_s, 'activation_tau_s': p.tau_rise_s,
+                 'deactivation_tau_s': p.tau_fall_s}
+        if design is not None:
+            truth.update(natural_frequency_rad_s=design.natural_frequency_rad_s,
+                         damping_ratio=design.damping_ratio)
+    rows = (('delay_s', 'delay (ms)', 1000.0),
+            ('activation_tau_s', 'activation rise (ms)', 1000.0),
+            ('deactivation_tau_s', 'activation fall (ms)', 1000.0),
+            ('natural_frequency_rad_s', 'limb natural frequency (rad/s)', 1.0),
+            ('damping_ratio', 'limb damping ratio', 1.0), ('gain', 'static gain vs ramps', 1.0))
+    lines += ['| figure | identified | ' + ('virtual subject (simulator) |' if virtual else '|'),
+              '|---|---|' + ('---|' if virtual else '')]
+    for key, label, scale in rows:
+        cell = _f(scale * dynamics[key], 1 if scale > 1 else 2)
+        true = (f' {_f(scale * truth[key], 1 if scale > 1 else 2)} |' if key in truth
+                else ' - |') if virtual else ''
+        lines.append(f'| {label} | {cell} |{true}')
+    held = dynamics.get('held_out_percent') or []
+    lines += ['', f'{len(dynamics.get("trials", []))} excitation trial(s) on '
+              f'`{dynamics.get("pw_topic", "?")}`; % best fit (Eq. 3): in-sample '
+              + ', '.join(_f(v) for v in dynamics.get('fit_percent', []))
+              + (f'; held out {", ".join(_f(v) for v in held)}' if held else '')
+              + f'; RMS residual {_f(dynamics.get("rms_deg"))} deg.', '']
+    if virtual:
+        lines += ["The simulator's delay is its electromechanical delay; the identified one is "
+                  'from the command to the filtered angle. The limb figures of the simulator '
+                  'are its design values at half the maximum flexion (family members only).', '']
     return lines
 
 
@@ -108,7 +153,7 @@ def tracking_section(session, figures: Path) -> List[str]:
     for s in summaries:
         ours = [f'{_f(s.mean[k])} +- {_f(s.sd[k])}' for k, _, _ in T4_FIELDS]
         lines.append(f'| {s.reference_deg:g} deg | ours (n={s.n}) | ' + ' | '.join(ours) + ' |')
-        row = paper.TABLE4[code].get(float(s.reference_deg))
+        row = paper.TABLE4.get(code, {}).get(float(s.reference_deg))
         if row:
             lines.append(f'| {s.reference_deg:g} deg | paper Table 4 | '
                          + ' | '.join(str(row[p]) for _, p, _ in T4_FIELDS) + ' |')
@@ -137,6 +182,123 @@ def _tracking_figure(trials, path: Path) -> None:
         axes[0][col].legend(loc='lower right')
     fig.tight_layout()
     fig.savefig(path, dpi=100)
+
+
+def profiles_section(session, figures: Path) -> List[str]:
+    """Return the section of the played profiles: metrics per section, three figures."""
+    from wrist_fes.cli.metrics import trajectory_rows
+    from wrist_fes.control.trajectory import format_metrics, metrics_dict
+    if not session.plan.profiles:
+        return []
+    bag = session.out / 'bag'
+    series = read_series([bag], ['wrist/reference', 'wrist/angle'])
+    ref, angle = series['wrist/reference'], series['wrist/angle']
+    rows = trajectory_rows([bag], ref, angle)
+    (session.out / 'trajectory_report.json').write_text(json.dumps(metrics_dict(rows),
+                                                                   indent=1))
+    lines = ['## Trajectories and repetition', '',
+             'Played by `reference_profile` after the steps: '
+             + '; '.join(f'{name} ({p.duration_s:.1f} s)' for name, p in session.plan.profiles)
+             + '. Metrics per section, on the recorded (filtered) angle; lag: the delay that '
+             'best aligns the angle with the reference.', '', format_metrics(rows)]
+    plays = _profile_figure(rows, ref, angle, figures / 'profiles.png')
+    if plays:
+        lines += ['![reference and angle](figures/profiles.png)', '']
+    reps = [r for r in rows if 'repetition' in r.label]
+    if reps:
+        _repetition_figure(reps, figures / 'repetitions.png')
+        lines += ['![error per repetition](figures/repetitions.png)', '']
+    if _capacity_figure(session, bag, figures / 'capacity.png'):
+        lines += ['![capacity over time](figures/capacity.png)', '',
+                  "Capacity: the controller's estimate (1 = the muscle the model was "
+                  'identified on), and on the virtual device the simulated fitness (1 = '
+                  'fresh) from its event log.', '']
+    return lines
+
+
+def _profile_figure(rows, ref, angle, path: Path) -> int:
+    """Plot reference and angle over each play; return the number of plays plotted."""
+    plays: dict = {}
+    for row in rows:
+        name = row.label.split(':')[0]
+        start, end = plays.get(name, (row.start_s, row.start_s))
+        plays[name] = (min(start, row.start_s), max(end, row.start_s + row.duration_s))
+    if not plays:
+        return 0
+    fig = Figure(figsize=(10, 3.2 * len(plays)))
+    axes = fig.subplots(len(plays), 1, squeeze=False)
+    for ax, (name, (start, end)) in zip(axes[:, 0], plays.items()):
+        r = (ref.t_s >= start - 1.0) & (ref.t_s <= end + 1.0)
+        a = (angle.t_s >= start - 1.0) & (angle.t_s <= end + 1.0)
+        ax.step(ref.t_s[r] - start, ref.values[r], where='post', color='k', lw=1,
+                label='reference')
+        ax.plot(angle.t_s[a] - start, angle.values[a], lw=1, label='angle')
+        ax.set_title(name)
+        ax.set_ylabel('deg')
+        ax.legend(loc='upper right')
+    axes[-1, 0].set_xlabel('time from the start of the play (s)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    return len(plays)
+
+
+def _repetition_figure(reps, path: Path) -> None:
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
+    ax.bar(range(1, len(reps) + 1), [r.rmse_deg for r in reps])
+    ax.set_xlabel('repetition')
+    ax.set_ylabel('RMSE (deg)')
+    ax.set_title('tracking error per repetition')
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+
+
+def _device_offset_s(session, bag: Path) -> float | None:
+    """Return bag time minus device time (s), from the first play's start (None: unknown)."""
+    from wrist_fes.storage import bag_reader
+    windows = getattr(session, 'profile_windows', [])
+    if not windows or not windows[0][1]:
+        return None
+    for _, t_ns, msg in bag_reader.read_messages([bag], ['reference_profile/progress']):
+        if msg.data[0] == 1.0:  # the player's RUNNING
+            return t_ns * 1e-9 - windows[0][1] * 1e-6
+    return None
+
+
+def _capacity_figure(session, bag: Path, path: Path) -> bool:
+    """Plot the controller's capacity estimate and the simulated fitness; True if any."""
+    from wrist_fes.storage import bag_reader
+    estimate_t, estimate = [], []
+    topic = 'wiener_pid/fatigue'
+    if bag_reader.absolute(topic) in bag_reader.bag_topics([bag]):
+        for _, t_ns, msg in bag_reader.read_messages([bag], [topic]):
+            estimate_t.append(t_ns * 1e-9)
+            estimate.append(float(msg.data[0]))
+    offset = _device_offset_s(session, bag)
+    truth_t, truth = [], []
+    if session.events.exists() and offset is not None:
+        events = realtime.read_event_log(session.events)
+        for event in events.get('sample', [])[::50]:
+            if 'fitness' in event:
+                truth_t.append(event['t_us'] * 1e-6 + offset)
+                truth.append(float(event['fitness']))
+    if not estimate and not truth:
+        return False
+    origin = min((estimate_t or truth_t)[0], (truth_t or estimate_t)[0])
+    fig = Figure(figsize=(10, 3.5))
+    ax = fig.subplots()
+    if truth:
+        ax.plot(np.asarray(truth_t) - origin, truth, color='k', lw=1,
+                label='simulated fitness (virtual device)')
+    if estimate:
+        ax.plot(np.asarray(estimate_t) - origin, estimate, lw=1, label='capacity estimate')
+    ax.set_xlabel('time (s)')
+    ax.set_ylabel('capacity, fitness (-)')
+    ax.set_ylim(0.0, 1.3)
+    ax.legend(loc='lower left')
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    return True
 
 
 def realtime_section(session) -> List[str]:
@@ -207,15 +369,18 @@ def write_report(session) -> Path:
     plan = session.plan
     lines = [f'# wrist_fes run: subject {plan.subject} (virtual)' if session.port is None
              else f'# wrist_fes run: {plan.subject} on {session.port}', '',
-             f'Identification: {plan.id_trials} trials, {plan.id_rest_s:g} s rest. Tracking: '
-             f'{plan.track_trials} x {plan.track_s:g} s at '
-             + ', '.join(f'{r:g}' for r in plan.references) + ' deg. Seed '
-             f'{plan.seed}. Subject file: `{session.subject_yaml.name}`.', '']
+             f'Identification: {plan.id_trials} trials, {plan.id_rest_s:g} s rest, then '
+             f'{plan.excitation_trials} excitation trial(s) of {plan.excitation_s:g} s. '
+             f'Tracking: {plan.track_trials} x {plan.track_s:g} s at '
+             + ', '.join(f'{r:g}' for r in session.references) + ' deg. Seed '
+             f'{plan.seed}. Subject file: `{session.subject_yaml.name}`.', '',
+             f'References: {session.references_text}.', '']
     if session.failed:
         lines += [f'**The run failed: {session.failed}**', '']
     sections = (lambda: identification_section(session, figures),
                 lambda: check_section(session),
-                lambda: tracking_section(session, figures), lambda: realtime_section(session))
+                lambda: tracking_section(session, figures),
+                lambda: profiles_section(session, figures), lambda: realtime_section(session))
     for section in sections:
         try:
             lines += section()

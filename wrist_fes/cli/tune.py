@@ -4,8 +4,11 @@
 ``wrist-fes tune SUBJECT.yaml``: tune the PID gains on the subject's model, in place.
 
 Reads and validates the subject file, tunes (Kp, Ki, Kd, N) on its model for
-30 and 50 deg steps (wrist_fes.control.tuner), prints the gains before and after
-with the metrics each predicts on the model, and rewrites ``control.kp``,
+steps to the references (wrist_fes.control.tuner): the paper's 30 and 50 deg where
+the model reaches them with margin, else 40 % and 60 % of the identified range
+(:func:`wrist_fes.control.references.references_for`; ``--references`` overrides),
+prints the gains before and after with the metrics each predicts on the model, and
+rewrites ``control.kp``,
 ``control.ki``, ``control.kd``, ``control.n``, ``control.mode``,
 ``control.feedforward`` and ``control.offset_us`` in the same file. The rewrite is a
 ruamel.yaml round trip: comments, key order and every other key stay as they were;
@@ -55,6 +58,7 @@ from wrist_fes.control.pid import PidGains
 from wrist_fes.control.plants import dynamics_variants, identified_dynamics, NOMINAL
 from wrist_fes.control.plants import PlantVariant, prior_variants, robust_variants
 from wrist_fes.control.plants import simulate_step
+from wrist_fes.control.references import ReferenceChoice, references_for
 from wrist_fes.control.tracking import SS_NOTE, TrackingMetrics
 from wrist_fes.control.tuner import DesignCheck, time_optimal_settling_s, tune, TuneResult
 from wrist_fes.control.verification import UNVERIFIED, VERIFIED_KEY
@@ -65,6 +69,7 @@ from wrist_fes.storage.subject import load_subject, Subject
 
 GAIN_KEYS = ('kp', 'ki', 'kd', 'n')
 EXIT_NO_DESIGN = 3
+SETPOINT_WEIGHT = 0.0  # bench_robust: with 1, the P kick failed the check on 2 of 4 people
 
 
 def _floats(text: str) -> List[float]:
@@ -91,13 +96,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--nominal', action='store_true',
                         help='tune on the model alone, as the paper (default: on '
                         'muscle-like surrogates of it)')
-    parser.add_argument('--references', type=_floats, default=[30.0, 50.0],
-                        help='step references in deg, comma-separated (default 30,50)')
+    parser.add_argument('--references', type=_floats, default=None,
+                        help='step references in deg, comma-separated (default: 30,50 where '
+                        'the model reaches them with margin, else 40 %% and 60 %% of its '
+                        'range)')
     parser.add_argument('--evaluations', type=int_at_least(10), default=200,
                         help='cost evaluations of the optimiser per law (default 200)')
     parser.add_argument('--no-offset', action='store_true',
                         help='keep control.offset_us at 0 (default: the laws without '
                         'feedforward tune it)')
+    parser.add_argument('--setpoint-weight', type=float, default=SETPOINT_WEIGHT,
+                        help='beta of P = kp (beta r - m), 0 to 1 (default 0: no '
+                        'proportional kick on a step; --nominal: 1, the paper)')
     parser.add_argument('--fallback', action='store_true',
                         help='when no law meets the constraints, write the conservative '
                         'integral-only design (default: exit 3, write nothing)')
@@ -139,7 +149,8 @@ def _yaml_float(yaml: YAML, value: float) -> Any:
 
 def rewrite_control(path: Path, gains: PidGains, mode: Optional[str] = None,
                     feedforward: Optional[bool] = None,
-                    offset_us: Optional[float] = None) -> None:
+                    offset_us: Optional[float] = None,
+                    setpoint_weight: Optional[float] = None) -> None:
     """
     Replace control.kp/ki/kd/n (and mode, feedforward, offset_us if given) in ``path``.
 
@@ -172,6 +183,9 @@ def rewrite_control(path: Path, gains: PidGains, mode: Optional[str] = None,
     if offset_us is not None:
         control['offset_us'] = _yaml_float(yaml, offset_us)
         expected['control.offset_us'] = float(offset_us)
+    if setpoint_weight is not None:
+        control['setpoint_weight'] = _yaml_float(yaml, setpoint_weight)
+        expected['control.setpoint_weight'] = float(setpoint_weight)
     out = io.StringIO()
     yaml.dump(tree, out)
     handle, tmp_name = tempfile.mkstemp(prefix=f'.{path.name}.', dir=str(path.parent))
@@ -261,7 +275,8 @@ def _text_report(path: Path, results: Sequence[TuneResult], chosen: TuneResult,
     lines.append('')
     if written:
         lines.append(f'wrote control.kp/ki/kd/n, mode={chosen.mode}, feedforward='
-                     f'{str(chosen.feedforward).lower()}, offset_us={chosen.offset_us:g} to '
+                     f'{str(chosen.feedforward).lower()}, offset_us={chosen.offset_us:g}, '
+                     f'setpoint_weight={chosen.setpoint_weight:g} to '
                      f'{path} (comments and other keys kept); control.verified=none: run '
                      'wrist-fes check on the person before closed-loop use')
     else:
@@ -284,7 +299,8 @@ def _finite(value: float) -> Optional[float]:
 
 def _result_dict(result: TuneResult) -> Dict[str, Any]:
     return {'mode': result.mode, 'feedforward': result.feedforward,
-            'offset_us': result.offset_us, 'gains': asdict(rounded(result.gains)),
+            'offset_us': result.offset_us, 'setpoint_weight': result.setpoint_weight,
+            'gains': asdict(rounded(result.gains)),
             'cost': result.cost, 'status': result.status, 'detune': result.detune,
             'check': _check_dict(result.check),
             'evaluations': result.evaluations, 'elapsed_s': result.elapsed_s}
@@ -321,6 +337,11 @@ def run(args: argparse.Namespace) -> int:
     model = WienerModel.from_subject(subject)
     plants = plants_for(subject, model, args.nominal)
     file_config = WienerPidConfig.from_subject(subject)
+    choice: ReferenceChoice | None = None
+    if args.references is None:
+        choice = references_for(model, file_config.pw_max_us)
+        args.references = list(choice.references_deg)
+    source = choice.text if choice is not None else 'given by --references'
     results: List[TuneResult] = []
     fallbacks: List[TuneResult] = []
     errors: List[str] = []
@@ -333,7 +354,8 @@ def run(args: argparse.Namespace) -> int:
                                 slew_us_per_s=file_config.slew_us_per_s,
                                 max_evaluations=args.evaluations, variants=plants.cost,
                                 offset=offset, nominal=plants.nominal,
-                                uncertainty=plants.uncertainty))
+                                uncertainty=plants.uncertainty,
+                                setpoint_weight=1.0 if args.nominal else args.setpoint_weight))
         except TuningError as err:
             errors.append(f'{_law(mode, feedforward)}: {err}')
             if isinstance(err.fallback, TuneResult):
@@ -362,10 +384,11 @@ def run(args: argparse.Namespace) -> int:
     write = not args.dry_run
     if write:
         rewrite_control(args.subject, after, chosen.mode, chosen.feedforward,
-                        chosen.offset_us)
+                        chosen.offset_us, chosen.setpoint_weight)
     if args.json:
         report = {'subject': str(args.subject), 'mode': chosen.mode,
                   'feedforward': chosen.feedforward, 'offset_us': chosen.offset_us,
+                  'setpoint_weight': chosen.setpoint_weight,
                   'written': write, 'status': chosen.status,
                   'nominal': asdict(plants.nominal),
                   'plants': [asdict(v) for v in plants.cost],
@@ -377,11 +400,15 @@ def run(args: argparse.Namespace) -> int:
                              'predicted': _metrics_dict(before_metrics)},
                   'after': {'gains': asdict(after), 'predicted': _metrics_dict(chosen.metrics)},
                   'time_optimal_settling_s': [b if b == b else None for b in bounds],
+                  'references': list(args.references),
+                  'references_source': choice.source if choice is not None else 'argument',
+                  'references_text': source,
                   'note': SS_NOTE, 'cost': chosen.cost,
                   'evaluations': sum(r.evaluations for r in results),
                   'elapsed_s': sum(r.elapsed_s for r in results)}
         print(json.dumps(report, indent=2, allow_nan=False))
     else:
+        print(f'references: {source}')
         print(_text_report(args.subject, results, chosen, before, before_metrics, bounds,
                            write, plants, errors))
     sys.stdout.flush()

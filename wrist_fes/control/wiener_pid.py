@@ -76,6 +76,11 @@ class WienerPidConfig:
         back-calculation drives the integral far negative while P alone saturates,
         and the recovery is slow (test_wiener_pid measures both).
     :param tracking_time_s: back-calculation time constant (s); None: the gains' default.
+    :param setpoint_weight: beta of P = kp (beta x_ref - x_meas), 0 to 1; 1 (default) is
+        the paper's P on the error; 0 puts P on the measurement only, so a reference
+        step moves the output through the integral (and the feedforward or offset)
+        alone, without the proportional kick that the sigmoid inverse makes large at
+        rest.
     """
 
     gains: PidGains
@@ -88,6 +93,7 @@ class WienerPidConfig:
     anti_windup: str = 'conditional'
     tracking_time_s: Optional[float] = None
     offset_us: float = 0.0
+    setpoint_weight: float = 1.0
 
     def __post_init__(self) -> None:
         """Check ranges; every message names the field and its allowed range."""
@@ -123,6 +129,11 @@ class WienerPidConfig:
         if self.anti_windup not in ANTI_WINDUP:
             raise ConfigError(f'anti_windup={self.anti_windup!r} is unknown: allowed '
                               + ', '.join(ANTI_WINDUP))
+        beta = self.setpoint_weight
+        if isinstance(beta, bool) or not isinstance(beta, (int, float)) \
+                or not (math.isfinite(beta) and 0.0 <= beta <= 1.0):
+            raise ConfigError(f'setpoint_weight={beta!r} is out of range: allowed 0 to 1')
+        object.__setattr__(self, 'setpoint_weight', float(beta))
 
     @classmethod
     def from_subject(cls, subject: Union[Subject, Mapping[str, Any]],
@@ -141,7 +152,8 @@ class WienerPidConfig:
                      feedforward=bool(values.get('control.feedforward', True)),
                      slew_us_per_s=values.get('control.slew_us_per_s', 0.0),
                      mode=values.get('control.mode', 'wiener'),
-                     offset_us=values.get('control.offset_us', 0.0))
+                     offset_us=values.get('control.offset_us', 0.0),
+                     setpoint_weight=values.get('control.setpoint_weight', 1.0))
         return replace(config, **overrides) if overrides else config
 
 
@@ -170,21 +182,25 @@ class ControlStep:
     reason: str = ''
 
 
-def scalar_inverse(sigmoid: Sigmoid, margin_deg: float) -> Callable[[float], float]:
+def scalar_inverse(sigmoid: Sigmoid, margin_deg: float,
+                   capacity: Callable[[], float] = lambda: 1.0,
+                   floor: Callable[[], float] = lambda: 0.0) -> Callable[[float], float]:
     """
     Return a fast float-only version of :meth:`Sigmoid.inverse` (same clamp, same formula).
 
     The control loop and the tuner call the inverse every sample; numpy's scalar
-    overhead would dominate. The test suite checks both agree.
+    overhead would dominate. The test suite checks both agree. ``capacity()`` scales
+    the ceiling a (the fatigue estimate, 1: the identified muscle) and ``floor()``
+    raises the lower clamp (deg), both read at each call.
 
     :raises ModelError: if ``margin_deg`` is outside (0, a / 2) deg.
     """
     sigmoid.inverse(sigmoid.a_deg / 2.0, margin_deg)  # validates the margin
-    a, b, x0 = sigmoid.a_deg, sigmoid.b, sigmoid.x0
-    low, high = margin_deg, a - margin_deg
+    a0, b, x0 = sigmoid.a_deg, sigmoid.b, sigmoid.x0
 
     def inverse(y_deg: float) -> float:
-        y = min(max(y_deg, low), high)
+        a = a0 * capacity()
+        y = min(max(y_deg, margin_deg, floor()), a - margin_deg)
         return x0 + b * math.log(y / (a - y))
     return inverse
 
@@ -254,11 +270,14 @@ class WienerPid:
         self._pid = self._make_pid(config)
         self._inverse = self._make_inverse(config)
         self._ff_cache = (math.nan, 0.0)
+        self._capacity = 1.0
+        self._floor = 0.0
         self.reset()
 
     def _make_pid(self, config: WienerPidConfig) -> Pid:
         limits = (self._map.forward(0.0), self._map.forward(config.pw_max_us))
-        return Pid(config.gains, limits, config.anti_windup, config.tracking_time_s)
+        return Pid(config.gains, limits, config.anti_windup, config.tracking_time_s,
+                   config.setpoint_weight)
 
     def _check_model(self, config: WienerPidConfig) -> None:
         if self._model is None and (config.mode == 'wiener' or config.feedforward):
@@ -268,12 +287,49 @@ class WienerPid:
         if config.mode == 'plain':
             return float
         assert self._model is not None  # checked by the constructor for mode=wiener
-        return scalar_inverse(self._model.sigmoid, config.margin_deg)
+        return scalar_inverse(self._model.sigmoid, config.margin_deg, lambda: self._capacity,
+                              lambda: self._floor)
 
     @property
     def config(self) -> WienerPidConfig:
         """Return the current configuration."""
         return self._config
+
+    @property
+    def capacity(self) -> float:
+        """Return the capacity the inverse uses (1: the identified muscle)."""
+        return self._capacity
+
+    def set_capacity(self, capacity: float) -> None:
+        """
+        Scale the model's muscle by ``capacity`` (the fatigue estimate, 0.2 to 1.5).
+
+        In wiener mode the sigmoid inverse uses the ceiling ``capacity * a`` (a
+        weaker muscle: the same angle is further up its curve); in plain mode the
+        PID's error is divided by ``capacity`` (its gain grows as the muscle fades).
+
+        :raises ConfigError: outside 0.2 to 1.5.
+        """
+        if isinstance(capacity, bool) or not isinstance(capacity, (int, float)) \
+                or not (math.isfinite(capacity) and 0.2 <= capacity <= 1.5):
+            raise ConfigError(f'capacity={capacity!r} is out of range: allowed 0.2 to 1.5')
+        self._capacity = float(capacity)
+
+    def set_inverse_floor(self, floor_deg: float) -> None:
+        """
+        Clamp angles below ``floor_deg`` (deg, 0 to 10) to it before the sigmoid inverse.
+
+        Wiener mode only (plain mode has no inverse). Near rest the inverse is a
+        logarithm: a fraction of a degree of noise or dead zone becomes a large error
+        in the linear block's domain. Along a known profile (feedforward on) the
+        feedback need not act there; 0 (the default) keeps the paper's law.
+
+        :raises ConfigError: outside 0 to 10 deg.
+        """
+        if isinstance(floor_deg, bool) or not isinstance(floor_deg, (int, float)) \
+                or not (math.isfinite(floor_deg) and 0.0 <= floor_deg <= 10.0):
+            raise ConfigError(f'floor_deg={floor_deg!r} is out of range: allowed 0 to 10 deg')
+        self._floor = float(floor_deg)
 
     @property
     def last_output_us(self) -> float:
@@ -303,6 +359,8 @@ class WienerPid:
             self.reset()
             return
         self._pid.set_gains(config.gains)
+        if config.setpoint_weight != old.setpoint_weight:
+            self._pid.set_setpoint_weight(config.setpoint_weight)
         if self._stepped and (old.feedforward, old.offset_us) != (config.feedforward,
                                                                   config.offset_us):
             new_ff = self._map.forward(self._feedforward(self._last_reference))
@@ -338,13 +396,19 @@ class WienerPid:
             self._ff_cache = (reference_deg, cached_ff)
         return cached_ff
 
-    def update(self, reference_deg: float, measured_deg: float, dt_s: float) -> ControlStep:
+    def update(self, reference_deg: float, measured_deg: float, dt_s: float, *,
+               feedforward_us: Optional[float] = None,
+               ceiling_us: Optional[float] = None) -> ControlStep:
         """
         Advance one control period and return the step (output in [0, pw_max] us).
 
         :param reference_deg: desired angle y_d (deg); clamped to [0, angle_max].
         :param measured_deg: measured angle y (deg).
         :param dt_s: time since the previous step (s), > 0 (0.02 at 50 Hz).
+        :param feedforward_us: a feedforward from outside (us, e.g. the model inverse
+            along a known profile plus a learned correction) in place of the
+            configured one (static inverse or offset); None: the configured one.
+        :param ceiling_us: a lower output ceiling for this step (us, e.g. a ramp-down).
         :returns: the step; a non-finite input gives a 0 us step with a reason.
         :raises ControlError: if dt_s is not a finite number > 0.
         """
@@ -359,10 +423,19 @@ class WienerPid:
                              'deg is not finite')
         cfg = self._config
         reference = self.clamp_reference(reference_deg)
-        x_ref = self._inverse(reference)
-        x_meas = self._inverse(measured_deg)
+        if cfg.mode == 'plain' and self._capacity != 1.0:
+            x_ref, x_meas = reference / self._capacity, measured_deg / self._capacity
+        else:
+            x_ref, x_meas = self._inverse(reference), self._inverse(measured_deg)
         ff = self._feedforward(reference)
+        if feedforward_us is not None:
+            if not math.isfinite(feedforward_us):
+                return self.hold(reference_deg, measured_deg, f'feedforward {feedforward_us!r} '
+                                 'us is not finite')
+            ff = min(max(float(feedforward_us), 0.0), cfg.pw_max_us)
         low, high = 0.0, cfg.pw_max_us
+        if ceiling_us is not None:
+            high = min(high, max(0.0, ceiling_us)) if math.isfinite(ceiling_us) else 0.0
         if cfg.slew_us_per_s > 0.0:  # rises only: stimulation may always drop at once
             high = min(high, self._last_output + cfg.slew_us_per_s * dt_s)
         to_v = self._map.forward

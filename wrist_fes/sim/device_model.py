@@ -62,7 +62,7 @@ class VirtualStimulator:
     """
     The virtual stimulator with the virtual person attached.
 
-    :param subject: virtual subject code ('S1' or 'S2').
+    :param subject: virtual subject name (S1, S2, F01 .. F20: :mod:`wrist_fes.sim.family`).
     :param seed: seed of the person and the IMU.
     :param on_event: called as ``on_event(kind, t_us, **fields)`` for 'pulse',
         'command', 'sample' and 'state' (see docs/virtual_device.md).
@@ -285,7 +285,7 @@ class VirtualStimulator:
         self._send(Sample(t_us=self._t % U32, ax=ax, ay=ay, az=az, gx=gx, gy=gy, gz=gz,
                           pw_us=self._delivered_pw, state=int(self._state)))
         self._emit('sample', self._t, seq=seq, true_angle_deg=self.rig.true_angle_deg,
-                   pw_us=self._delivered_pw)
+                   pw_us=self._delivered_pw, fitness=self.rig.wrist.fitness)
         self._next_sample += SAMPLE_PERIOD_US
 
     def _run_person_to(self, t_us: int) -> None:

@@ -33,7 +33,7 @@ Everything is deterministic under the seed.
 """
 
 from collections import deque
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 import math
 from typing import Dict
 
@@ -140,6 +140,33 @@ SUBJECTS: Dict[str, SubjectProfile] = {
         fatigue_time_s=140.0, recovery_time_s=120.0, tremor_deg=0.07, tremor_hz=10.5,
         drift_nm=0.003, **_COMMON),
 }
+
+# Fatigue presets (Riener fitness: fitness_min, fatigue_time_s, recovery_time_s). 'mild'
+# keeps each subject's own values (ten ramps lose a few degrees). 'session' makes a
+# 10-minute session honest: a 35 deg hold loses ~40 % of capacity in 120 s and
+# becomes unreachable near 180 s, and a session of identification plus 20 tasks ends
+# 30-40 % down, recovering at rest with T_rec = 150 s (docs/virtual_device.md).
+FATIGUE: Dict[str, Dict[str, float]] = {
+    'mild': {},
+    'session': {'fitness_min': 0.3, 'fatigue_time_s': 70.0, 'recovery_time_s': 150.0},
+}
+
+
+def with_fatigue(profile: SubjectProfile, preset: str) -> SubjectProfile:
+    """
+    Return ``profile`` with the fatigue parameters of ``preset`` (see :data:`FATIGUE`).
+
+    :raises ConfigError: for an unknown preset.
+    """
+    if preset not in FATIGUE:
+        raise ConfigError(f'fatigue preset {preset!r} is unknown: allowed '
+                          + ', '.join(FATIGUE))
+    values = FATIGUE[preset]
+    if not values:
+        return profile
+    return replace(profile, fitness_min=values['fitness_min'],
+                   fatigue_time_s=values['fatigue_time_s'],
+                   recovery_time_s=values['recovery_time_s'])
 
 
 def _softplus(x: float) -> float:
@@ -251,6 +278,31 @@ class VirtualWrist:
     def rest_angle_deg(self) -> float:
         """Return the static resting angle without stimulation (deg)."""
         return math.degrees(self._rest_theta())
+
+    def holding_torque_nm(self, angle_deg: float) -> float:
+        """Return the active torque that holds the wrist still at ``angle_deg`` (N m, step 6)."""
+        theta = math.radians(angle_deg)
+        return self._torque_passive(theta) - self._mgl * math.cos(theta)
+
+    def static_angle_deg(self, pw_us: float) -> float:
+        """
+        Return the angle (deg) the muscle as it is now would hold at a constant ``pw_us``.
+
+        The torque balance of step 6 at rest velocity with the current fitness and
+        burst gain (no drift, no tremor): the truth a benchmark compares with ("is
+        this target still reachable at pw_max?").
+        """
+        p = self.profile
+        active = self._fitness * self._gain * p.torque_max_nm * self.recruitment(pw_us)
+        low, high = math.radians(p.end_extension_deg - 30.0), math.radians(
+            p.end_flexion_deg + 30.0)
+        for _ in range(60):  # the net torque falls monotonically with the angle
+            mid = 0.5 * (low + high)
+            if active - self._torque_passive(mid) + self._mgl * math.cos(mid) > 0.0:
+                low = mid
+            else:
+                high = mid
+        return math.degrees(0.5 * (low + high))
 
     def recruitment(self, pw_us: float) -> float:
         """Return the recruited fraction r (0..1) for ``pw_us`` at 25 mA (step 3)."""

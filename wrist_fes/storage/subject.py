@@ -27,7 +27,8 @@ STRUCTURES = ('wiener1', 'wiener1_delay', 'wiener2_delay', 'hammerstein_wiener')
 
 Key = ParamSpec  # a subject-file key is a parameter spec (wrist_fes.param_spec)
 LIVE = ('control.kp', 'control.ki', 'control.kd', 'control.n', 'control.feedforward',
-        'control.slew_us_per_s', 'control.offset_us')  # changeable while wiener_pid runs
+        'control.slew_us_per_s', 'control.offset_us',
+        'control.setpoint_weight')  # changeable while wiener_pid runs
 
 SCHEMA: Tuple[Key, ...] = (
     Key('subject.id', 'str', doc='subject code (no names)'),
@@ -68,6 +69,10 @@ SCHEMA: Tuple[Key, ...] = (
         'dead-zone offset: pulse width added under the PID while the reference is above 0 '
         'deg (recruitment threshold compensation; needs feedforward false, below pw_max)',
         required=False, default=0.0),
+    Key('control.setpoint_weight', 'float', 0.0, 1.0, '-',
+        'beta of P = kp (beta reference - measurement): 1 P on the error (the paper), 0 P on '
+        'the measurement only (no proportional kick on a reference step)', required=False,
+        default=1.0),
     Key('control.verified', 'str', doc='fingerprint of the subject, model, stimulation and '
         'control values whose gains wrist-fes check verified on the person (none: never; '
         'wiener_pid refuses closed-loop control unless it matches)', required=False,
@@ -87,9 +92,28 @@ SCHEMA: Tuple[Key, ...] = (
     Key('oscillation.gain_factor', 'float', 0.1, 0.9, '-',
         'first event: every PID gain times this; a later event stops stimulation',
         required=False, default=0.5),
+    # the step dynamics from the excitation block (all or none; absent without the block):
+    # (wrist_fes.model.dynamics): delay, activation rising/falling, limb second order
+    Key('dynamics.delay_s', 'float', 0.0, 0.5, 's',
+        'delay from the stim/pulse_width command to the first response on wrist/angle',
+        required=False),
+    Key('dynamics.activation_tau_s', 'float', 0.005, 5.0, 's',
+        'muscle activation time constant while it rises', required=False),
+    Key('dynamics.deactivation_tau_s', 'float', 0.005, 5.0, 's',
+        'muscle activation time constant while it falls', required=False),
+    Key('dynamics.natural_frequency_rad_s', 'float', 0.5, 100.0, 'rad/s',
+        'limb second order: natural frequency wn', required=False),
+    Key('dynamics.damping_ratio', 'float', 0.05, 5.0, '-',
+        'limb second order: damping ratio zeta (< 1: under-damped)', required=False),
+    Key('dynamics.gain', 'float', 0.2, 5.0, '-',
+        'static gain of the steps relative to the ramp model (1: the same)', required=False),
+    Key('dynamics.fit_percent', 'float', -1000.0, 100.0, '%',
+        'held-out % best fit (Eq. 3) of the dynamics on the excitation trials',
+        required=False),
 )
 SCHEMA = tuple(replace(k, live=True) if k.name in LIVE else k for k in SCHEMA)
 SCHEMA_BY_NAME: Dict[str, Key] = by_name(SCHEMA)
+DYNAMICS_KEYS = tuple(k.name for k in SCHEMA if k.name.startswith('dynamics.'))
 STIMULATION = ('stimulation.amplitude_ma', 'stimulation.frequency_hz', 'stimulation.pw_max_us')
 """The stimulation settings: the stimulator is configured from the subject file only."""
 
@@ -131,13 +155,24 @@ def check_value(key: Key, value: Any, where: str = 'subject') -> Any:
     return key.check(value, where)
 
 
+def _may_be_absent(name: str) -> bool:
+    """Return True for an optional key without a default (absent stays absent)."""
+    spec = SCHEMA_BY_NAME.get(name)
+    return spec is not None and not spec.required and spec.default is None
+
+
 def validate(flat: Mapping[str, Any], where: str = 'subject') -> Dict[str, Any]:
     """
     Validate flat dotted keys against :data:`SCHEMA`; fill optional defaults.
 
+    An optional key without a default (``dynamics.*``) stays absent when it is absent
+    (or None).
+
     :raises ConfigError: for the first missing, mistyped or out-of-range key.
     """
-    out = check_all(SCHEMA, flat, where)
+    given = {k: v for k, v in flat.items() if not (v is None and _may_be_absent(k))}
+    out = {k: v for k, v in check_all(SCHEMA, given, where).items()
+           if not (v is None and _may_be_absent(k))}
     _check_consistency(out, where)
     return out
 
@@ -154,6 +189,11 @@ def _check_consistency(values: Mapping[str, Any], where: str) -> None:
     if offset > 0.0 and values['control.feedforward']:
         raise ConfigError(f'{where}: control.offset_us={offset} needs control.feedforward '
                           'false: the static inverse already covers the dead zone')
+    present = [name for name in DYNAMICS_KEYS if name in values]
+    if present and len(present) != len(DYNAMICS_KEYS):
+        missing = [name for name in DYNAMICS_KEYS if name not in values]
+        raise ConfigError(f'{where}: {", ".join(present)} given without {", ".join(missing)}: '
+                          'the dynamics.* keys come together (from the excitation block)')
     angle_max, ceiling = values['safety.angle_max_deg'], values['model.sigmoid_a_deg']
     if angle_max > ceiling + 30.0:
         raise ConfigError(f'{where}: safety.angle_max_deg={angle_max} is far above the model '
@@ -218,6 +258,8 @@ def subject_yaml_text(values: Mapping[str, Any], report: Optional[Mapping[str, A
     lines += ['/**:', '  ros__parameters:']
     section = None
     for key in SCHEMA:
+        if key.name not in checked:
+            continue
         group, leaf = key.name.split('.', 1)
         if group != section:
             lines.append(f'    {group}:')

@@ -1,0 +1,99 @@
+# Copyright 2026 The wrist_fes authors
+# SPDX-License-Identifier: Apache-2.0
+"""``wrist-fes demo``: the plan and its options; a STOP on the console ends the demo."""
+
+import argparse
+from pathlib import Path
+
+import pytest
+
+from wrist_fes.cli import demo
+from wrist_fes.cli.demo import add_arguments, demo_profiles, plan_from_args
+from wrist_fes.cli.graph import GraphError
+from wrist_fes.control.profiles import check_profile, Repeat
+
+
+def _parse(argv):
+    parser = argparse.ArgumentParser()
+    demo.add_arguments(parser)
+    return parser.parse_args(argv)
+
+
+def test_any_family_member_can_be_the_virtual_subject():
+    plan = demo.plan_from_args(_parse(['--subject', 'F07', '--quick']))
+    assert plan.subject == 'F07' and plan.id_trials == 5
+    assert plan.excitation_trials == 2 and plan.excitation_s == 6.0
+    no_excitation = demo.Plan(**{**plan.__dict__, 'excitation_trials': 0})
+    assert plan.estimate_s() - no_excitation.estimate_s() == pytest.approx(
+        2 * (6.0 + 2.0 + plan.id_rest_s))
+
+
+def test_an_unknown_subject_is_refused(capsys):
+    with pytest.raises(SystemExit):
+        _parse(['--subject', 'F99'])
+    assert "invalid choice: 'F99'" in capsys.readouterr().err
+
+
+def _plan(*argv):
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    return plan_from_args(parser.parse_args(list(argv)))
+
+
+@pytest.mark.parametrize('quick', [False, True])
+def test_the_demo_profiles_pass_the_check_of_a_typical_subject(quick):
+    profiles = dict(demo_profiles(quick))
+    assert set(profiles) == {'trajectory', 'repeated task'}
+    for profile in profiles.values():
+        checked = check_profile(profile, angle_max_deg=60.0)
+        assert checked.warning == '' and checked.peak_deg <= 40.0
+    repeated = profiles['repeated task']
+    assert isinstance(repeated, Repeat) and repeated.repetitions == (3 if quick else 5)
+    assert profiles['trajectory'].duration_s == pytest.approx(13.0 if quick else 21.0)
+
+
+def test_the_plan_plays_profiles_unless_told_not_to_and_passes_the_fatigue_on():
+    full, quick = _plan(), _plan('--quick')
+    assert len(full.profiles) == 2 and full.fatigue == 'mild'
+    assert full.estimate_s() > quick.estimate_s()
+    bare = _plan('--no-profiles', '--fatigue', 'session')
+    assert bare.profiles == () and bare.fatigue == 'session'
+    assert bare.estimate_s() < full.estimate_s()
+
+
+def test_console_options():
+    assert _parse([]).console is False
+    args = _parse(['--console', '--console-port', '0'])
+    assert args.console and args.console_port == 0
+    assert _parse(['--console']).console_port == 8765
+    assert demo.STOP_ORDER.index('console') < demo.STOP_ORDER.index('stim_bridge'), \
+        'the console may still call stim/stop while it stops'
+
+
+class _Member:
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+
+    def output(self) -> str:
+        return self.text
+
+
+class _Graph:
+
+    def __init__(self, console_log: str | None) -> None:
+        self.members = {} if console_log is None else {'console': _Member(console_log)}
+
+
+def _session(console_log):
+    plan = demo.plan_from_args(_parse(['--quick']))
+    return demo.DemoSession(plan, Path('.'), _Graph(console_log), demo.Progress(1.0), None,
+                            console_port=0)
+
+
+def test_a_stop_on_the_console_ends_the_demo_before_it_re_arms():
+    _session(None).check_console_stop()
+    _session('[INFO] console: open http://127.0.0.1:1/?token=x\n').check_console_stop()
+    session = _session('[WARN] [console]: STOP from the console: stopped\n')
+    with pytest.raises(GraphError, match='STOP was pressed on the operator console'):
+        session.check_console_stop()
