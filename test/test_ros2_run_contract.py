@@ -107,6 +107,8 @@ def test_node_starts_and_exits_cleanly_on_sigint(install, procs, ros_env, name):
     if name in ('wiener_pid', 'stim_bridge', 'identification', 'reference_profile'):
         args += ['--ros-args', '--params-file',
                  str(install / 'share/wrist_fes/config/paper_S1.yaml')]
+    if name == 'wiener_pid':  # the shipped gains are not verified: only check mode runs them
+        args += ['-p', 'check_mode:=true']
     if name == 'console':  # any free port: another run may hold the default
         args += ['--ros-args', '-p', 'port:=0']
     proc = procs.start(name, args, env=_env(install, ros_env))
