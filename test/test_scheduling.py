@@ -40,6 +40,21 @@ def test_refused_nice_too_stays_normal_and_names_both_refusals():
     assert 'SCHED_FIFO 10' in outcome.reason and f'nice {FALLBACK_NICE}' in outcome.reason
 
 
+def _gone(tid, *_args) -> None:
+    if tid == 12:
+        raise ProcessLookupError(3, 'No such process')
+
+
+def test_a_thread_that_ended_meanwhile_is_skipped_not_a_refusal():
+    # The link's configure thread ends while the node starts: ESRCH for that thread
+    # only. Seen in CI: the bridge fell back to normal scheduling for all threads.
+    outcome = request_realtime(10, threads=lambda: [11, 12, 13], set_fifo=_gone,
+                               set_nice=_refuse)
+    assert outcome.realtime and outcome.threads == 2
+    back = request_normal(threads=lambda: [11, 12, 13], set_other=_gone)
+    assert back.threads == 2 and 'refused' not in back.reason
+
+
 def test_priority_zero_changes_nothing():
     outcome = request_realtime(0, threads=lambda: pytest.fail('no thread listed'),
                                set_fifo=_refuse, set_nice=_refuse)

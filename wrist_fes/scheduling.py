@@ -67,6 +67,25 @@ def _set_nice(tid: int, nice: int) -> None:
     os.setpriority(os.PRIO_PROCESS, tid, nice)
 
 
+def _apply(tids: Iterable[int], change: Callable[[int], None]) -> int:
+    """
+    Apply ``change`` to every thread id; skip a thread that ended meanwhile; return the count.
+
+    A short-lived thread (the link's configure thread, an executor worker) can end
+    between the listing of ``/proc/self/task`` and the call: that is ``ESRCH``
+    (ProcessLookupError), not a refusal, and must not cost the other threads their
+    policy. A refusal (PermissionError, other OSError) propagates.
+    """
+    changed = 0
+    for tid in tids:
+        try:
+            change(tid)
+        except ProcessLookupError:
+            continue
+        changed += 1
+    return changed
+
+
 def request_realtime(priority: int, *, threads: Callable[[], Iterable[int]] = thread_ids,
                      set_fifo: Callable[[int, int], None] = _set_fifo,
                      set_nice: Callable[[int, int], None] = _set_nice) -> SchedulingOutcome:
@@ -88,15 +107,13 @@ def request_realtime(priority: int, *, threads: Callable[[], Iterable[int]] = th
         return SchedulingOutcome('normal', 0, 0, 'realtime_priority is 0')
     tids = list(threads())
     try:
-        for tid in tids:
-            set_fifo(tid, priority)
-        return SchedulingOutcome('SCHED_FIFO', priority, len(tids), 'granted')
+        changed = _apply(tids, lambda tid: set_fifo(tid, priority))
+        return SchedulingOutcome('SCHED_FIFO', priority, changed, 'granted')
     except (PermissionError, OSError) as err:
         refused = f'SCHED_FIFO {priority}: {err.strerror or err}'
     try:
-        for tid in tids:
-            set_nice(tid, FALLBACK_NICE)
-        return SchedulingOutcome('nice', FALLBACK_NICE, len(tids), refused)
+        changed = _apply(tids, lambda tid: set_nice(tid, FALLBACK_NICE))
+        return SchedulingOutcome('nice', FALLBACK_NICE, changed, refused)
     except (PermissionError, OSError) as err:
         return SchedulingOutcome('normal', 0, 0, f'{refused}; nice {FALLBACK_NICE}: '
                                                  f'{err.strerror or err}')
@@ -116,10 +133,8 @@ def request_normal(*, threads: Callable[[], Iterable[int]] = thread_ids,
     identification node's fit, after it has given up ``stim/pulse_width``): under
     SCHED_FIFO that work would hold a core for seconds. Never raises for a refusal.
     """
-    tids = list(threads())
     try:
-        for tid in tids:
-            set_other(tid)
+        changed = _apply(list(threads()), set_other)
     except (PermissionError, OSError) as err:
         return SchedulingOutcome('normal', 0, 0, f'back to normal refused: {err.strerror or err}')
-    return SchedulingOutcome('normal', 0, len(tids), 'back to normal scheduling')
+    return SchedulingOutcome('normal', 0, changed, 'back to normal scheduling')
