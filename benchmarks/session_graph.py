@@ -136,7 +136,7 @@ def run_profile_realtime(out: Path, subject: str, seed: int, values: dict, profi
         listener.start()
         ready.wait(10.0)
         _sleep(graph, 4.0)  # the angle filter's rest calibration, discovery settling
-        ok, text = node.arm(True)
+        ok, text = node.arm_when_connected()
         if not ok:
             raise GraphError(f'arm refused: {text}')
         ok, text = node.profile('start')

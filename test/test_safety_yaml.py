@@ -164,7 +164,7 @@ def test_bridge_with_a_subject_file_never_delivers_above_its_limit(
         pub = op.node.create_publisher(Float64, 'stim/pulse_width', 10)
         assert op.node.wait_for_bridge(30)
         before = time.monotonic()
-        ok, text = op.node.arm(True)
+        ok, text = op.node.arm_when_connected(before=lambda: pub.publish(Float64(data=0.0)))
         after = time.monotonic()
         assert ok, text
         for value in ADVERSARIAL * 3:  # 100 Hz: faster than the 50 Hz pulses

@@ -213,7 +213,7 @@ class GraphRig:
         """
         count = len(self.log.commands('ARM'))
         before = time.monotonic()
-        ok, text = self.node.arm(arm)
+        ok, text = self.node.arm_when_connected() if arm else self.node.arm(False)
         after = time.monotonic()
         try:
             wait_until(lambda: len(self.log.commands('ARM')) > count, 3, 'the ARM in the log')
@@ -261,6 +261,10 @@ class GraphRig:
                     if self.steady() if steady else self.stimulated_since(arm_us):
                         return arm_us
                     time.sleep(0.05)
+                # A guard may disarm within one poll of the first pulse (the angle limit
+                # 0.25 s after the arm): the pulse is in the log all the same.
+                if not steady and self.stimulated_since(arm_us):
+                    return arm_us
             self.node.arm(False)
             time.sleep(0.5)  # an operator's pace, not a tight loop of arm requests
         raise NotReady(f'no steady stimulation at {reference} deg within {timeout} s '

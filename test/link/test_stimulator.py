@@ -5,7 +5,7 @@
 import pytest
 
 from wrist_fes.errors import ConfigError
-from wrist_fes.link.stimulator import DeviceClock, StimConfig, Stimulator
+from wrist_fes.link.stimulator import DeviceClock, NO_WRITER, StimConfig, Stimulator
 from wrist_fes.protocol.v1 import Fault, State, StreamDecoder
 from wrist_fes.sim.device_model import VirtualStimulator
 
@@ -68,6 +68,12 @@ def _session(**config):
     return stim, links[0], device, samples, events, clock
 
 
+def _arm(stim):
+    """Arm as a connected controller does: it has been commanding 0 us (a live writer)."""
+    stim.set_pulse_width(0.0)
+    return stim.arm(True)
+
+
 def _run(link, clock, device, seconds, step_us=10_000):
     end = device.t_us + int(seconds * 1e6)
     while device.t_us < end:
@@ -78,7 +84,7 @@ def _run(link, clock, device, seconds, step_us=10_000):
 def test_arm_waits_for_ack_and_commands_reach_the_device():
     stim, link, device, samples, _, clock = _session()
     _run(link, clock, device, 0.1)
-    assert stim.arm(True) == (True, 'arm: ok')
+    assert _arm(stim) == (True, 'arm: ok')
     for _ in range(10):
         stim.set_pulse_width(150.0)
         _run(link, clock, device, 0.02)
@@ -89,7 +95,7 @@ def test_arm_waits_for_ack_and_commands_reach_the_device():
 def test_configure_while_armed_is_refused_by_the_device():
     stim, link, device, _, _, clock = _session()
     _run(link, clock, device, 0.05)
-    stim.arm(True)
+    _arm(stim)
     ok, text = stim._command_with_ack(stim.config.configure_message(), 'configure')
     assert not ok and 'WRONG_STATE' in text
 
@@ -97,7 +103,7 @@ def test_configure_while_armed_is_refused_by_the_device():
 def test_command_timeout_drops_to_zero_and_disarms():
     stim, link, device, _, events, clock = _session(command_timeout_s=0.1, watchdog_ms=500)
     _run(link, clock, device, 0.05)
-    stim.arm(True)
+    _arm(stim)
     stim.set_pulse_width(200.0)
     _run(link, clock, device, 0.05)
     assert stim.check_command_timeout() is None
@@ -112,18 +118,18 @@ def test_command_timeout_drops_to_zero_and_disarms():
 def test_stop_latches_estop_and_arm_clears_it():
     stim, link, device, _, events, clock = _session()
     _run(link, clock, device, 0.05)
-    stim.arm(True)
+    _arm(stim)
     stim.set_pulse_width(100.0)
     assert stim.stop()[0]
     assert device.fault == Fault.ESTOP and device.delivered_pw_us == 0
     assert any('ESTOP' in text for _, text in events)
-    assert stim.arm(True)[0] and device.fault == Fault.NONE
+    assert _arm(stim)[0] and device.fault == Fault.NONE
 
 
 def test_safe_off_sends_zero_then_disarm():
     stim, link, device, _, _, clock = _session()
     _run(link, clock, device, 0.05)
-    stim.arm(True)
+    _arm(stim)
     stim.set_pulse_width(120.0)
     _run(link, clock, device, 0.04)
     stim.safe_off('test')
@@ -187,11 +193,11 @@ def test_arm_is_refused_until_configure_is_acknowledged():
                       StimConfig(), lambda s: None, lambda level, text: None,
                       clock=Clock(), wall_clock=lambda: 1000.0)
     stim.start()
-    ok, text = stim.arm(True)
+    ok, text = _arm(stim)
     assert not ok and 'has not acknowledged CONFIGURE' in text
     assert stim.arm(False)[0]  # disarming is always allowed
     assert stim.configure() and stim.configured
-    assert stim.arm(True) == (True, 'arm: ok')
+    assert _arm(stim) == (True, 'arm: ok')
 
 
 def test_a_lost_configure_ack_is_retried():
@@ -206,7 +212,7 @@ def test_configure_gives_up_after_its_attempts_and_arming_stays_refused():
     stim, ok, events = _dropping_session(drop=5, attempts=3)
     assert not ok and not stim.configured
     assert events[-1][0] == 'ERROR' and 'configure failed 3 times' in events[-1][1]
-    assert not stim.arm(True)[0]
+    assert not _arm(stim)[0]
 
 
 def test_a_reconnect_needs_a_new_configure():
@@ -214,9 +220,9 @@ def test_a_reconnect_needs_a_new_configure():
     assert stim.configured
     stim._handle_link_state(False, 'port vanished')  # the link object itself stays open
     assert not stim.configured
-    ok, text = stim.arm(True)
+    ok, text = _arm(stim)
     assert not ok and 'has not acknowledged CONFIGURE' in text
-    assert stim.configure() and stim.arm(True)[0]
+    assert stim.configure() and _arm(stim)[0]
 
 
 class ClampingDevice(VirtualStimulator):
@@ -244,4 +250,39 @@ def test_the_settings_the_device_reports_are_kept_and_a_mismatch_refuses_arming(
     assert ('WARN', 'configure: the device reports 20 mA, 50 Hz, pulse-width limit 350 us, '
             'watchdog 100 ms, not the 25 mA, 50 Hz, pulse-width limit 350 us, watchdog 100 ms '
             'sent: arming stays refused (attempt 1 of 2)') in events
-    assert not stim.arm(True)[0]
+    assert not _arm(stim)[0]
+
+
+def test_arming_without_a_live_writer_is_refused_and_says_why():
+    # A controller that DDS has not matched yet: armed, the device would meet its
+    # watchdog 100 ms later. The bridge refuses instead, naming the cause.
+    stim, link, device, _, _, clock = _session()
+    ok, text = stim.arm(True)
+    assert not ok and text.startswith(NO_WRITER) and 'no pulse-width command' in text
+    assert device.state == State.DISARMED
+    stim.set_pulse_width(0.0)
+    _run(link, clock, device, 0.3)  # the writer went quiet: 0.3 s > 0.1 s
+    ok, text = stim.arm(True)
+    assert not ok and '0.300 s old' in text and 'allowed 0.1 s' in text
+    stim.set_pulse_width(0.0)
+    assert stim.arm(True) == (True, 'arm: ok')
+    assert stim.arm(False)[0]  # disarming never needs a writer
+    _run(link, clock, device, 0.3)
+    assert stim.arm(False)[0]
+
+
+def test_a_safe_off_on_its_way_is_not_repeated_under_another_reason():
+    # The disarm is sent; until the device's next frame says DISARMED the host still
+    # sees it armed. The 20 ms timeout check must not add a second, wrong reason.
+    stim, link, device, _, events, clock = _session()
+    _arm(stim)
+    stim.set_pulse_width(120.0)
+    _run(link, clock, device, 0.04)
+    stim.safe_off('2 publishers on stim/pulse_width')
+    stim.device_state = State.ARMED  # as if the DISARMED frame were not in yet
+    clock.t += 0.2
+    assert stim.check_command_timeout() is None
+    clock.t += stim.config.ack_timeout_s  # still armed after that: off again
+    assert 'armed without any pulse-width command' in stim.check_command_timeout()
+    reasons = [text for _, text in events if text.startswith('stimulation off')]
+    assert reasons[0] == 'stimulation off: 2 publishers on stim/pulse_width'

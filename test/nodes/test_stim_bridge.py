@@ -41,6 +41,10 @@ class Rig(GraphRig):
         self.pub = self.node.create_publisher(Float64, 'stim/pulse_width', 10)
         self.wait(lambda: len(self.imu) > 5, 20, 'IMU samples')
 
+    def arm(self):
+        """Arm as a connected writer: 0 us on stim/pulse_width before each try."""
+        return self.node.arm_when_connected(before=lambda: self.pub.publish(Float64(data=0.0)))
+
     def wait(self, predicate, timeout, what):
         wait_until(predicate, timeout, what)
 
@@ -90,7 +94,7 @@ def test_imu_is_si_and_stamps_are_monotonic_at_100_hz(rig):
 
 def test_commands_are_clamped_sanitised_and_delivered(rig):
     r = rig(bridge_args=['-p', 'stimulation.pw_max_us:=200.0'])
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(120.0, 0.3)
     r.stream(600.0, 0.3)
     r.stream(float('nan'), 0.2)
@@ -105,7 +109,7 @@ def test_commands_are_clamped_sanitised_and_delivered(rig):
 
 def test_bridge_timeout_sends_zero_and_disarms_before_the_device_watchdog(rig):
     r = rig(bridge_args=['-p', 'watchdog_ms:=400', '-p', 'command_timeout_s:=0.1'])
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(150.0, 0.5)
     r.wait(lambda: 'no pulse-width command' in r.bridge.output(), 5, 'bridge timeout')
     r.events_now()  # every command up to the timeout is in the log
@@ -121,7 +125,7 @@ def test_bridge_timeout_sends_zero_and_disarms_before_the_device_watchdog(rig):
 
 def test_stop_latches_until_explicit_arm(rig):
     r = rig()
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     writer = threading.Thread(target=r.stream, args=(180.0, 1.0), daemon=True)
     writer.start()
     r.wait(lambda: 180 in set(r.log.pulses()[1]), 5, 'a delivered 180 us pulse')
@@ -134,7 +138,7 @@ def test_stop_latches_until_explicit_arm(rig):
     assert realtime.time_to_zero_us(t, pw, stop_t) <= 20_000
     assert all(p == 0 for tt, p in zip(t, pw) if tt > stop_t)
     assert r.node.armed is False
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(90.0, 0.2)
     t, pw = _delivered(r.events_now())
     assert 90 in set(pw[t > stop_t])
@@ -143,12 +147,12 @@ def test_stop_latches_until_explicit_arm(rig):
 
 def test_second_writer_stops_stimulation_and_is_reported(rig):
     r = rig()
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     second = r.node.create_publisher(Float64, 'stim/pulse_width', 10)
     try:
         r.stream(100.0, 0.6)
         r.wait(lambda: 'only one writer' in r.bridge.output(), 5, 'single-writer report')
-        assert r.node.arm(True)[0] is False
+        assert r.node.arm(True)[0] is False  # refused: two writers
     finally:
         r.node.destroy_publisher(second)
     assert 'publishers on stim/pulse_width' in r.bridge.output()
@@ -156,7 +160,7 @@ def test_second_writer_stops_stimulation_and_is_reported(rig):
 
 def test_port_vanishing_recovers_disarmed_and_never_rearms(rig):
     r = rig()
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(100.0, 0.3)
     r.device.popen.send_signal(signal.SIGUSR1)
     r.bridge.wait_for('link down', 10)
@@ -171,7 +175,7 @@ def test_port_vanishing_recovers_disarmed_and_never_rearms(rig):
 
 def test_device_watchdog_when_the_bridge_is_killed(rig):
     r = rig()
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(160.0, 0.4)
     killed_us = r.kill(r.bridge)
     r.log.wait_past(killed_us + 400_000)  # past the watchdog (100 ms) and a pulse
@@ -189,7 +193,7 @@ def test_device_watchdog_when_the_bridge_is_killed(rig):
 
 def test_sigint_while_armed_sends_zero_then_disarms_and_logs_on_a_valid_context(rig):
     r = rig()
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(140.0, 0.3)
     r.bridge.interrupt()
     assert r.bridge.wait_exit(15) == 0
@@ -251,7 +255,7 @@ def test_the_device_is_configured_with_the_subject_files_current_and_rate(procs,
         while not any(s.name == 'stim_bridge: link' for m in diagnostics for s in m.status):
             assert time.monotonic() < deadline, 'no stim_bridge diagnostics'
             time.sleep(0.05)
-        assert node.arm(True)[0]
+        assert node.arm_when_connected(before=lambda: pub.publish(Float64(data=0.0)))[0]
         end = time.monotonic() + 0.6
         while time.monotonic() < end:
             pub.publish(Float64(data=100.0))

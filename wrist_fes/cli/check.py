@@ -135,7 +135,7 @@ def _step(graph: Graph, operator: Any, name: str, reference: float,
     """Make one check step on the graph and judge it."""
     member = graph.members[name]
     guard_before = _guard_lines(member.output())
-    ok, text = operator.arm(True)
+    ok, text = operator.arm_when_connected()
     if not ok:
         raise GraphError(f'stim_bridge refused to arm for the tuning check: {text}')
     start_deg = operator.angle_deg

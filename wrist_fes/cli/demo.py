@@ -393,7 +393,7 @@ class DemoSession:
     def _tracking_trial(self, reference: float, k: int, total: int) -> None:
         node = self.operator.node
         self.check_console_stop()
-        ok, text = node.arm(True)
+        ok, text = node.arm_when_connected()
         if not ok:
             raise GraphError(f'stim_bridge refused to arm for tracking trial {k}: {text}')
         node.reference(reference)
@@ -419,7 +419,7 @@ class DemoSession:
             ok, why = node.set_profile(json.dumps(profile.to_dict()))
             if not ok:
                 raise GraphError(f'reference_profile refused the {name} profile: {why}')
-            ok, text = node.arm(True)
+            ok, text = node.arm_when_connected()
             if not ok:
                 raise GraphError(f'stim_bridge refused to arm for the {name}: {text}')
             node.profile_state = None

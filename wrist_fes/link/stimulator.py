@@ -8,7 +8,10 @@ lost or refused CONFIGURE ACK, and refusing to arm until one came), turns
 SAMPLE frames into SI readings stamped from the device clock
 (:mod:`wrist_fes.link.device_clock`: jitter-free, never after their reception),
 sanitises every pulse-width command, waits for ACKs, and drops the output
-to 0 us and disarms when no fresh command comes for ``command_timeout_s``.
+to 0 us and disarms when no fresh command comes for ``command_timeout_s``. It
+refuses to arm unless a command came within ``command_timeout_s`` (a writer is
+connected and commanding, 0 us while disarmed): a controller that DDS has not
+matched yet would otherwise leave the armed device to its watchdog.
 """
 
 from dataclasses import dataclass
@@ -26,6 +29,7 @@ from wrist_fes.protocol.v1 import Ack, AckResult, Arm, Configure, Fault, Packet,
 from wrist_fes.protocol.v1 import SetPulseWidth, State, Status, Stop
 
 CONFIGURE_ATTEMPTS = 3  # CONFIGURE tries per connect; after that, arming stays refused
+NO_WRITER = 'arm refused: no live writer'  # the refusal a caller may retry (discovery)
 
 
 @dataclass(frozen=True)
@@ -120,6 +124,8 @@ class Stimulator:
         self._clock = clock
         self._wall = wall_clock
         self._timeout = CommandTimeout(config.command_timeout_s)
+        self._last_command_s: Optional[float] = None  # newest command (s), kept over disarms
+        self._safe_off_s: Optional[float] = None  # when safe_off last sent 0 us + disarm
         self._device_clock = DeviceClock()
         self._acks: dict = {}  # acked seq -> (result, receive time s)
         self._ack_cv = threading.Condition()
@@ -153,20 +159,47 @@ class Stimulator:
         command = sanitize_pulse_width(value, self.config.pw_limit_us)
         if command.warning:
             self._on_event('WARN', command.warning)
-        self._timeout.feed(self._clock())
+        now = self._clock()
+        self._timeout.feed(now)
+        self._last_command_s = now
         self.link.send(SetPulseWidth(command.pw_us))
         return command
 
+    def command_age(self) -> Optional[float]:
+        """Return seconds since the newest pulse-width command, or None if none came yet."""
+        return None if self._last_command_s is None else self._clock() - self._last_command_s
+
+    def _writer_problem(self) -> str:
+        """Return why arming now would trip the watchdog (no live writer), or ''."""
+        age = self.command_age()
+        limit = self.config.command_timeout_s
+        if age is not None and age <= limit:
+            return ''
+        since = 'no pulse-width command has arrived yet' if age is None else \
+            f'the newest pulse-width command is {age:.3f} s old'
+        return (f'{NO_WRITER}: {since} (allowed {limit:g} s); start the controller (or the '
+                'writer of stim/pulse_width) and wait until it is connected, then arm: armed '
+                'without commands the device would stop at its watchdog')
+
     def arm(self, on: bool) -> Tuple[bool, str]:
-        """Arm or disarm; wait for the ACK. Returns (ok, message)."""
+        """
+        Arm or disarm; wait for the ACK. Returns (ok, message).
+
+        Arming is refused (``NO_WRITER``) unless a pulse-width command arrived within
+        ``command_timeout_s``; disarming is always allowed.
+        """
         if not self.link.connected:
             return False, f'link to {self.link.port} is down: cannot {"arm" if on else "disarm"}'
         if on and not self.configured:
             return False, ('arm refused: the device has not acknowledged CONFIGURE since the '
                            'link came up (its limits and watchdog are unknown); wait for '
                            '"configure: ok" or reconnect the device')
+        problem = self._writer_problem() if on else ''
+        if problem:
+            return False, problem
         if on:
             self._timeout.feed(self._clock())
+            self._safe_off_s = None
         else:
             self.link.send(SetPulseWidth(0))
             self._timeout.clear()
@@ -182,6 +215,7 @@ class Stimulator:
         self.link.send(SetPulseWidth(0))
         self.link.send(Arm(False))
         self._timeout.clear()
+        self._safe_off_s = self._clock()
         self._on_event('WARN', f'stimulation off: {reason}')
 
     def check_command_timeout(self) -> Optional[str]:
@@ -189,6 +223,8 @@ class Stimulator:
         if not self.armed:
             return None
         now = self._clock()
+        if self._safe_off_s is not None and now - self._safe_off_s < self.config.ack_timeout_s:
+            return None  # 0 us and disarm are on their way: the first reason stays the reason
         if not self._timeout.expired(now):
             return None
         age = self._timeout.age(now)

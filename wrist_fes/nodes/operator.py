@@ -11,7 +11,7 @@ publishes ``stim/pulse_width``.
 from collections import deque
 import threading
 import time
-from typing import Deque, List, Optional, Tuple
+from typing import Callable, Deque, List, Optional, Tuple
 
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -24,6 +24,7 @@ from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Bool, Float64
 from std_srvs.srv import SetBool, Trigger
 
+from wrist_fes.link.stimulator import NO_WRITER
 from wrist_fes.nodes import conversions, topics
 
 
@@ -126,6 +127,26 @@ class Operator(Node):
     def arm(self, on: bool, timeout_s: float = 3.0) -> Tuple[bool, str]:
         """Call stim/arm."""
         return self._call(self._arm, SetBool.Request(data=on), timeout_s)
+
+    def arm_when_connected(self, timeout_s: float = 10.0,
+                           before: Optional[Callable[[], None]] = None,
+                           retry_s: float = 0.1) -> Tuple[bool, str]:
+        """
+        Arm; while the bridge refuses for want of a live writer, retry until ``timeout_s``.
+
+        A controller started a moment ago may not be matched to the bridge yet (DDS
+        discovery takes up to a few s): the bridge then refuses to arm (``NO_WRITER``).
+        Any other refusal is returned at once. ``before`` runs before each try (a
+        test writer publishes its 0 us there).
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if before is not None:
+                before()
+            ok, text = self.arm(True)
+            if ok or not text.startswith(NO_WRITER) or time.monotonic() >= deadline:
+                return ok, text
+            time.sleep(retry_s)
 
     def stop(self, timeout_s: float = 3.0) -> Tuple[bool, str]:
         """Call stim/stop."""
