@@ -124,7 +124,10 @@ def _connected(bench: Bench) -> None:
     bench.spin_until(lambda: bench.angle_pub.get_subscription_count() >= 1
                      and bench.ref_pub.get_subscription_count() >= 1
                      and bench.armed_pub.get_subscription_count() >= 1
-                     and bench.count_publishers('stim/pulse_width') >= 1, 20.0,
+                     and bench.count_publishers('stim/pulse_width') >= 1
+                     # matched both ways: the graph can list wiener_pid's publisher
+                     # before this node's subscription is matched to it (CI)
+                     and len(bench.commands) > 0, 20.0,
                      'wiener_pid to connect')
 
 
