@@ -37,6 +37,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from wrist_fes.errors import BagError, ConfigError
+from wrist_fes.gc_pauses import describe, freeze_startup, PauseWatch
 from wrist_fes.nodes.params import declare, ParamSpec
 from wrist_fes.nodes.spinning import spin_until_shutdown
 from wrist_fes.scheduling import PRIORITY_RANGE, request_realtime
@@ -45,6 +46,7 @@ N = TypeVar('N', bound=Node)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 START_ERRORS = (ConfigError, BagError, ParameterException)
 SAFETY_PATH_PRIORITY = 10  # SCHED_FIFO priority of the bridge, filter and controller
+GC_REPORT_PERIOD_S = 5.0  # long garbage collections are logged at most this often
 
 
 def realtime_spec(default: int) -> ParamSpec:
@@ -123,9 +125,13 @@ def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None,
         except START_ERRORS as err:
             node.get_logger().error(f'bad parameter: {err}; not started, no stimulation sent')
             return int(ExitCode.BAD_PARAMETER)
-        if not run.stop:
-            spin_until_shutdown(node, stop=lambda: run.stop or (
-                finished is not None and finished(node) is not None))
+        watch = _watch_collections(node)
+        try:
+            if not run.stop:
+                spin_until_shutdown(node, stop=lambda: run.stop or (
+                    finished is not None and finished(node) is not None))
+        finally:
+            watch.remove()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -139,6 +145,26 @@ def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None,
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return code
+
+
+def _watch_collections(node: Node) -> PauseWatch:
+    """
+    Freeze what the node built at start, then log long garbage collections.
+
+    A collection over everything rclpy and the node built at start would stop the
+    process for tens of ms (wrist_fes.gc_pauses); frozen, only later objects are
+    walked. A collection of 20 ms or more is logged (a warning, every 5 s at most)
+    with its duration, so a guard trip it caused can be told from one the host caused.
+    """
+    freeze_startup()
+    watch = PauseWatch().install()
+
+    def report() -> None:
+        text = describe(watch.take(), watch.threshold_s)
+        if text:
+            node.get_logger().warning(text)
+    node.create_timer(GC_REPORT_PERIOD_S, report)
+    return watch
 
 
 def _schedule(node: Node, default: int) -> None:
