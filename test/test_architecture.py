@@ -18,7 +18,8 @@ import sys
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / 'wrist_fes'
-PURE = ('errors', 'hardware', 'numeric', 'paper', 'param_spec', 'scheduling', 'validate',
+PURE = ('errors', 'gc_pauses', 'hardware', 'numeric', 'paper', 'param_spec', 'scheduling',
+        'validate',
         'protocol', 'estimation', 'model', 'identification', 'control', 'storage', 'sim',
         'report')
 # what each layer may not import (module prefixes, checked on every module's own imports)
