@@ -6,9 +6,10 @@ Rest calibration of the angle filter: gyro bias and tare at rest, and the calibr
 A :class:`BiasCalibrator` collects readings while the forearm is still (accelerometer
 and gyro spread under the configured limits) and returns a :class:`CalibrationResult`
 (gyro bias in rad/s, tare angle in deg) that :func:`apply_calibration` puts into a
-filter state without a jump. :func:`calibrate_at_rest` is the policy of the
+filter state without a jump. :func:`calibrate_at_rest` is the calibration of the
 ``angle_filter/calibrate`` service: bias, tare, and the accelerometer offsets from the
-bench (four poses) or from the flexion arc, in that order of preference.
+bench (four poses) or from the flexion arc, in that order of preference (when the
+service refuses before it: :mod:`wrist_fes.estimation.estimator`).
 """
 
 from collections import deque
