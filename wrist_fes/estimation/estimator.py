@@ -140,7 +140,7 @@ class AngleEstimator:
 
     @property
     def state(self) -> FilterState:
-        """Return the filter state (bias, tare, theta, counters)."""
+        """Return the filter state: bias, tare, theta, counters."""
         return self._state
 
     @property
