@@ -152,6 +152,16 @@ def test_calibrate_is_refused_during_and_just_after_stimulation_then_accepted():
     assert last_angle(wrist.feed(1, 20.0)) == pytest.approx(0.0, abs=1e-6)
 
 
+@pytest.mark.parametrize('value', [float('nan'), float('inf')])
+def test_a_pulse_width_that_is_not_a_number_counts_as_stimulation(value):
+    wrist = calibrated_wrist()
+    estimator = wrist.estimator
+    wrist.feed(200, 20.0)
+    estimator.on_applied_pulse_width(10.0, value)
+    answer = estimator.calibrate(10.1)
+    assert not answer.ok and answer.message.startswith('refused: stimulation was delivered')
+
+
 def test_calibrate_is_refused_while_moving_and_changes_nothing():
     wrist = calibrated_wrist()
     estimator = wrist.estimator

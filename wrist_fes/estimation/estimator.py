@@ -195,8 +195,12 @@ class AngleEstimator:
                 f'deg/s, tare {result.tare_deg:+.2f} deg (now 0 deg); publishing wrist/angle')
 
     def on_applied_pulse_width(self, now_s: float, pulse_width_us: float) -> None:
-        """Note the pulse width the stimulator delivered (us) at ``now_s`` (s)."""
-        if pulse_width_us > 0.0:
+        """
+        Note the pulse width the stimulator delivered (us) at ``now_s`` (s).
+
+        A value that is not a finite number counts as stimulation: in doubt, no tare.
+        """
+        if not math.isfinite(pulse_width_us) or pulse_width_us > 0.0:
             self._last_stim_s = now_s
 
     def stimulated_recently(self, now_s: float) -> float | None:
