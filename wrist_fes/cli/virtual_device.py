@@ -32,6 +32,7 @@ from wrist_fes.sim.pty_device import READY
 from wrist_fes.sim.rig import VirtualRig
 
 
+LATE_WAKE_S = 0.01  # a loop wake-up later than this is reported (s)
 TICK_S = 0.01
 DEVICE_PRIORITY = 20  # above the nodes' (10): the device is hardware, not a host program
 
@@ -125,8 +126,15 @@ def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, line: Dela
     print(f'virtual device clock: t_us {args.clock_start_us} at wall time {time.time():.6f} s',
           flush=True)
     reopen_at: Optional[float] = None
+    wake_at: Optional[float] = None  # when the loop meant to wake next (s, monotonic)
     while not flags.stop:
         now = time.monotonic()
+        if wake_at is not None and now - wake_at > LATE_WAKE_S:
+            # The virtual device stands for a microcontroller: a late loop delays its
+            # samples and the reading of commands, which the host would take for its
+            # own stall. Say so, with the time, so a measurement can tell.
+            print(f'virtual device: loop woke {(now - wake_at) * 1e3:.1f} ms late at wall '
+                  f'time {time.time():.3f} s', file=sys.stderr, flush=True)
         if args.duration is not None and now - t0 >= args.duration:
             break
         if flags.vanish:
@@ -157,7 +165,8 @@ def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, line: Dela
         release = line.next_due_s()
         if release is not None:
             due = min(due, release)
-        timeout = max(0.0, min(due, time.monotonic() + TICK_S) - time.monotonic())
+        wake_at = min(due, time.monotonic() + TICK_S)
+        timeout = max(0.0, wake_at - time.monotonic())
         if port.master is not None:
             try:
                 select.select([port.master], [], [], timeout)
