@@ -57,18 +57,7 @@ import math
 from wrist_fes.errors import ConfigError
 from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.model.wiener import WienerModel
-
-
-def _check(name: str, value: object, low: float, high: float, unit: str = '',
-           low_open: bool = False) -> float:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) \
-        and math.isfinite(value) and (value > low if low_open else value >= low) \
-        and value <= high
-    if not ok:
-        bracket = '(' if low_open else '['
-        raise ConfigError(f'{name}={value!r} is out of range: allowed {bracket}{low:g}, '
-                          f'{high:g}] {unit}'.rstrip())
-    return float(value)  # type: ignore[arg-type]
+from wrist_fes.validate import in_range
 
 
 @dataclass(frozen=True)
@@ -84,11 +73,12 @@ class CapacitySettings:
 
     def __post_init__(self) -> None:
         """Check the ranges."""
-        _check('fatigue.window_s', self.window_s, 1.0, 600.0, 's')
-        _check('fatigue.min_angle_deg', self.min_angle_deg, 0.5, 60.0, 'deg')
-        _check('fatigue.max_rate_dps', self.max_rate_dps, 0.5, 1000.0, 'deg/s')
-        _check('fatigue prior_weight', self.prior_weight, 0.0, 1e6, 'samples', low_open=True)
-        _check('fatigue.recovery_time_s', self.recovery_time_s, 1.0, 3600.0, 's')
+        in_range('fatigue.window_s', self.window_s, 1.0, 600.0, unit='s')
+        in_range('fatigue.min_angle_deg', self.min_angle_deg, 0.5, 60.0, unit='deg')
+        in_range('fatigue.max_rate_dps', self.max_rate_dps, 0.5, 1000.0, unit='deg/s')
+        in_range('fatigue prior_weight', self.prior_weight, 0.0, 1e6, unit='samples',
+                 low_open=True)
+        in_range('fatigue.recovery_time_s', self.recovery_time_s, 1.0, 3600.0, unit='s')
         low, high = self.capacity_range
         if not (0.0 < low < 1.0 < high <= 5.0):
             raise ConfigError(f'capacity_range={self.capacity_range!r} is invalid: allowed '
@@ -119,7 +109,7 @@ class CapacityEstimator:
         """Start at capacity 1 with the model at rest."""
         self.model = model
         self.settings = settings
-        self.period_s = _check('period_s', period_s, 0.0, 1.0, 's', low_open=True)
+        self.period_s = in_range('period_s', period_s, 0.0, 1.0, unit='s', low_open=True)
         self._forget = math.exp(-self.period_s / settings.window_s)
         self._relax = math.exp(-self.period_s / settings.recovery_time_s)
         self.reset()
@@ -201,15 +191,15 @@ class FatigueSettings:
 
     def __post_init__(self) -> None:
         """Check the ranges."""
-        _check('fatigue.warn_s', self.warn_s, 0.0, 3600.0, 's')
-        _check('fatigue.trend_s', self.trend_s, 5.0, 600.0, 's')
-        _check('fatigue.near_max_fraction', self.near_max_fraction, 0.5, 1.0, '')
-        _check('fatigue.near_max_s', self.near_max_s, 0.0, 600.0, 's')
-        _check('fatigue.tolerance_deg', self.tolerance_deg, 0.1, 30.0, 'deg')
-        _check('fatigue.saturation_s', self.saturation_s, 0.1, 600.0, 's')
-        _check('fatigue.rampdown_after_s', self.rampdown_after_s, 0.0, 3600.0, 's')
-        _check('fatigue.rampdown_s', self.rampdown_s, 0.0, 60.0, 's')
-        _check('fatigue.repeat_s', self.repeat_s, 1.0, 3600.0, 's')
+        in_range('fatigue.warn_s', self.warn_s, 0.0, 3600.0, unit='s')
+        in_range('fatigue.trend_s', self.trend_s, 5.0, 600.0, unit='s')
+        in_range('fatigue.near_max_fraction', self.near_max_fraction, 0.5, 1.0)
+        in_range('fatigue.near_max_s', self.near_max_s, 0.0, 600.0, unit='s')
+        in_range('fatigue.tolerance_deg', self.tolerance_deg, 0.1, 30.0, unit='deg')
+        in_range('fatigue.saturation_s', self.saturation_s, 0.1, 600.0, unit='s')
+        in_range('fatigue.rampdown_after_s', self.rampdown_after_s, 0.0, 3600.0, unit='s')
+        in_range('fatigue.rampdown_s', self.rampdown_s, 0.0, 60.0, unit='s')
+        in_range('fatigue.repeat_s', self.repeat_s, 1.0, 3600.0, unit='s')
 
 
 @dataclass(frozen=True, slots=True)
@@ -245,7 +235,7 @@ class FatigueMonitor:
                  settings: FatigueSettings = FatigueSettings()) -> None:
         """Start in OK."""
         self.model = model
-        self.pw_max_us = _check('pw_max_us', pw_max_us, 0.0, 350.0, 'us', low_open=True)
+        self.pw_max_us = in_range('pw_max_us', pw_max_us, 0.0, 350.0, unit='us', low_open=True)
         self.settings = settings
         self._rest = float(model.rest_angle_deg)
         self._top = float(model.static_curve(self.pw_max_us))

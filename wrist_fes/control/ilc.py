@@ -39,20 +39,9 @@ from scipy import signal
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.hardware import CONTROL_PERIOD_S, PW_HARD_MAX_US
+from wrist_fes.validate import in_range
 
 MAX_SAMPLES = 50_000  # samples of one repetition (1000 s at 50 Hz)
-
-
-def _check(name: str, value: object, low: float, high: float, unit: str,
-           low_open: bool = False) -> float:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) \
-        and math.isfinite(value) and (value > low if low_open else value >= low) \
-        and value <= high
-    if not ok:
-        bracket = '(' if low_open else '['
-        raise ConfigError(f'{name}={value!r} is out of range: allowed {bracket}{low:g}, '
-                          f'{high:g}] {unit}'.rstrip())
-    return float(value)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
@@ -79,13 +68,14 @@ class IlcConfig:
 
     def __post_init__(self) -> None:
         """Check every field against its range."""
-        _check('ilc pw_max_us', self.pw_max_us, 0.0, PW_HARD_MAX_US, 'us', low_open=True)
-        _check('ilc.gain', self.gain, 0.0, 1.5, '', low_open=True)
-        _check('ilc.lead_s', self.lead_s, 0.0, 1.0, 's')
-        _check('ilc.q_cutoff_hz', self.q_cutoff_hz, 0.1, 20.0, 'Hz')
-        _check('ilc.max_step_us', self.max_step_us, 0.0, PW_HARD_MAX_US, 'us', low_open=True)
-        _check('ilc min_coverage', self.min_coverage, 0.0, 1.0, '', low_open=True)
-        _check('ilc period_s', self.period_s, 0.0, 1.0, 's', low_open=True)
+        in_range('ilc pw_max_us', self.pw_max_us, 0.0, PW_HARD_MAX_US, unit='us', low_open=True)
+        in_range('ilc.gain', self.gain, 0.0, 1.5, low_open=True)
+        in_range('ilc.lead_s', self.lead_s, 0.0, 1.0, unit='s')
+        in_range('ilc.q_cutoff_hz', self.q_cutoff_hz, 0.1, 20.0, unit='Hz')
+        in_range('ilc.max_step_us', self.max_step_us, 0.0, PW_HARD_MAX_US, unit='us',
+                 low_open=True)
+        in_range('ilc min_coverage', self.min_coverage, 0.0, 1.0, low_open=True)
+        in_range('ilc period_s', self.period_s, 0.0, 1.0, unit='s', low_open=True)
         if self.q_cutoff_hz >= 0.5 / self.period_s:
             raise ConfigError(f'ilc.q_cutoff_hz={self.q_cutoff_hz!r} is out of range: allowed '
                               f'below the Nyquist frequency {0.5 / self.period_s:g} Hz')

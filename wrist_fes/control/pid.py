@@ -30,14 +30,9 @@ import math
 from typing import Optional, Tuple
 
 from wrist_fes.errors import ConfigError, ControlError
+from wrist_fes.validate import finite
 
 ANTI_WINDUP = ('back_calculation', 'conditional')
-
-
-def _check_finite(name: str, value: float, unit: str = '') -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ControlError(f'{name}={value!r} is not a finite number {unit}'.rstrip())
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -152,7 +147,7 @@ class Pid:
 
     def reset(self, integral: float = 0.0) -> None:
         """Forget the past: integral set to ``integral``, no previous measurement."""
-        self._integral = _check_finite('integral', integral)
+        self._integral = finite('integral', integral, error=ControlError)
         self._last_measurement: Optional[float] = None
         self._last_setpoint = 0.0
         self._last_p_error = 0.0
@@ -160,7 +155,7 @@ class Pid:
 
     def shift_integral(self, delta: float) -> None:
         """Add ``delta`` (output units) to the integral: bumpless transfer of an output offset."""
-        self._integral += _check_finite('delta', delta)
+        self._integral += finite('delta', delta, error=ControlError)
 
     def set_gains(self, gains: PidGains) -> None:
         """
@@ -230,7 +225,7 @@ class Pid:
         if not math.isfinite(setpoint + measurement + feedforward):  # one test on the hot path
             for name, value in (('setpoint', setpoint), ('measurement', measurement),
                                 ('feedforward', feedforward)):
-                _check_finite(name, value)
+                finite(name, value, error=ControlError)
         r, m, ff = float(setpoint), float(measurement), float(feedforward)
         lo, hi = self._limits(low, high)
         g = self._gains

@@ -68,18 +68,6 @@ VALID_STATUSES = frozenset({Status.OK, Status.INITIALISED, Status.GYRO_ONLY,
                             Status.REINITIALISED})
 
 
-def _check_range(name: str, value: float, low: float, high: float, *,
-                 low_open: bool = False, high_open: bool = False, unit: str = '') -> None:
-    """Raise ConfigError naming ``name`` unless ``value`` is a number in the interval."""
-    ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
-          and math.isfinite(value)
-          and (value > low if low_open else value >= low)
-          and (value < high if high_open else value <= high))
-    if not ok:
-        interval = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
-        raise ConfigError(f'{name}={value!r} is out of range: allowed {interval} {unit}'.rstrip())
-
-
 SETTINGS: Tuple[ParamSpec, ...] = (
     ParamSpec('alpha', 'float', 0.0, 1.0, '-', 'gyro weight of Eq. 4 (beta = 1 - alpha)',
               default=0.95, low_open=True, high_open=True, live=True),

@@ -29,7 +29,7 @@ import math
 from typing import Any, Mapping
 
 from wrist_fes.errors import ConfigError
-from wrist_fes.estimation.complementary import _check_range, FilterConfig, FilterCounters
+from wrist_fes.estimation.complementary import FilterConfig, FilterCounters
 from wrist_fes.estimation.complementary import FilterOutput
 from wrist_fes.estimation.complementary import FilterState, SETTINGS, Status, update
 from wrist_fes.estimation.complementary import VALID_STATUSES
@@ -37,6 +37,7 @@ from wrist_fes.estimation.imu import ImuReading
 from wrist_fes.estimation.offsets import arc_plane_axes, ArcAccumulator, ArcFit
 from wrist_fes.estimation.rest import apply_calibration, BiasCalibrator, calibrate_at_rest
 from wrist_fes.estimation.rest import CalibrationResult
+from wrist_fes.validate import in_range
 
 STIM_QUIET_S = 0.5  # calibrate refuses if a pulse > 0 us came within window + this, s
 ARC_FIT_PERIOD_S = 5.0  # diagnostics refit the arc at most this often, s
@@ -112,7 +113,7 @@ class AngleEstimator:
             ``calibration_s`` > 0).
         :raises ConfigError: if ``calibration_s`` is out of range.
         """
-        _check_range('calibration_s', calibration_s, 0.0, 60.0, unit='s')
+        in_range('calibration_s', calibration_s, 0.0, 60.0, unit='s')
         self._config = config
         self._calibrator = (BiasCalibrator(config, calibration_s)
                             if calibration_s > 0.0 else None)

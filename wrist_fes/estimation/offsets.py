@@ -19,8 +19,9 @@ from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
 from wrist_fes.errors import ConfigError
-from wrist_fes.estimation.complementary import _check_range, AXES, FilterConfig
+from wrist_fes.estimation.complementary import AXES, FilterConfig
 from wrist_fes.estimation.imu import ImuReading, STANDARD_GRAVITY, Vector3
+from wrist_fes.validate import in_range
 
 
 def accel_offsets_from_flips(z_up: Vector3, z_down: Vector3, x_up: Vector3,
@@ -231,13 +232,13 @@ class ArcAccumulator:
         :param norm_tolerance_g: largest | |a| - 1 g | kept (g), in (0, 1].
         :raises ConfigError: naming a value out of range.
         """
-        _check_range('smooth_s', smooth_s, 0.02, 5.0, unit='s')
-        _check_range('bin_deg', bin_deg, 0.1, 10.0, unit='deg')
-        _check_range('bin_memory', bin_memory, 1.0, 1e6)
-        _check_range('max_rate_dps', max_rate_dps, 0.0, 2000.0, low_open=True, unit='deg/s')
-        _check_range('max_angular_accel_dps2', max_angular_accel_dps2, 0.0, 1e5,
-                     low_open=True, unit='deg/s^2')
-        _check_range('norm_tolerance_g', norm_tolerance_g, 0.0, 1.0, low_open=True, unit='g')
+        in_range('smooth_s', smooth_s, 0.02, 5.0, unit='s')
+        in_range('bin_deg', bin_deg, 0.1, 10.0, unit='deg')
+        in_range('bin_memory', bin_memory, 1.0, 1e6)
+        in_range('max_rate_dps', max_rate_dps, 0.0, 2000.0, low_open=True, unit='deg/s')
+        in_range('max_angular_accel_dps2', max_angular_accel_dps2, 0.0, 1e5,
+                 low_open=True, unit='deg/s^2')
+        in_range('norm_tolerance_g', norm_tolerance_g, 0.0, 1.0, low_open=True, unit='g')
         self.config = config
         self.window_n = max(2, int(round(smooth_s / config.nominal_dt_s)))
         self.bin_deg = float(bin_deg)

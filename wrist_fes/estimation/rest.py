@@ -20,9 +20,10 @@ from typing import Deque, Optional
 import numpy as np
 
 from wrist_fes.errors import ConfigError
-from wrist_fes.estimation.complementary import _check_range, FilterConfig, FilterState
+from wrist_fes.estimation.complementary import FilterConfig, FilterState
 from wrist_fes.estimation.imu import ImuReading, STANDARD_GRAVITY
 from wrist_fes.estimation.offsets import arc_plane_axes, ArcAccumulator, ArcFit
+from wrist_fes.validate import in_range
 
 
 @dataclass(frozen=True)
@@ -97,7 +98,7 @@ class BiasCalibrator:
         :param duration_s: window length (s), > 0 and <= 60.
         :raises ConfigError: if ``duration_s`` is out of range.
         """
-        _check_range('calibration_s', duration_s, 0.0, 60.0, low_open=True, unit='s')
+        in_range('calibration_s', duration_s, 0.0, 60.0, low_open=True, unit='s')
         self.config = config
         self.duration_s = float(duration_s)
         self._window: Deque[ImuReading] = deque()

@@ -22,6 +22,7 @@ import numpy as np
 from wrist_fes.errors import ConfigError, IdentificationError
 from wrist_fes.identification.characteristics import ramp_characteristics
 from wrist_fes.protocol.v1 import PW_HARD_LIMIT_US
+from wrist_fes.validate import is_number
 
 LABEL = 'excitation'  # bag part label prefix of an excitation trial ("excitation 1", ...)
 FIRST_HOLD_S = 1.0  # the first level is held this long (the step from 0 us settles)
@@ -55,8 +56,7 @@ def is_excitation(label: str) -> bool:
 
 
 def _check_fraction(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) \
-            or not math.isfinite(value) or not 0.0 <= value <= 1.0:
+    if not is_number(value) or not 0.0 <= value <= 1.0:
         raise ConfigError(f'{name}={value!r} is out of range: allowed 0 to 1 of the span '
                           'pw_thresh -> pw_sat')
     return float(value)

@@ -19,6 +19,7 @@ import numpy as np
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.protocol.v1 import PW_HARD_LIMIT_US
+from wrist_fes.validate import positive
 
 
 def ramp_profile(peak_us: float = 350.0, step_us: float = 1.0) -> np.ndarray:
@@ -70,15 +71,6 @@ class RampTrial:
     angle_deg: np.ndarray
 
 
-def _check_positive(name: str, value: float, unit: str, allow_zero: bool = False) -> float:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) \
-        and math.isfinite(value) and (value >= 0.0 if allow_zero else value > 0.0)
-    if not ok:
-        bound = '>= 0' if allow_zero else '> 0'
-        raise ConfigError(f'{name}={value!r} is out of range: allowed {bound} {unit}')
-    return float(value)
-
-
 def run_ramp_trials(wrist: SimulatedWrist, trials: int = 10, rest_s: float = 30.0,
                     baseline_s: float = 1.0, profile: Optional[np.ndarray] = None,
                     pulse_hz: float = 50.0, samples_per_pulse: int = 2) -> List[RampTrial]:
@@ -106,9 +98,9 @@ def run_ramp_trials(wrist: SimulatedWrist, trials: int = 10, rest_s: float = 30.
             or samples_per_pulse < 1:
         raise ConfigError(f'samples_per_pulse={samples_per_pulse!r} is out of range: '
                           'allowed an integer >= 1')
-    rest_s = _check_positive('rest_s', rest_s, 's', allow_zero=True)
-    baseline_s = _check_positive('baseline_s', baseline_s, 's')
-    pulse_hz = _check_positive('pulse_hz', pulse_hz, 'Hz')
+    rest_s = positive('rest_s', rest_s, 's', allow_zero=True)
+    baseline_s = positive('baseline_s', baseline_s, 's')
+    pulse_hz = positive('pulse_hz', pulse_hz, 'Hz')
     if trials > 1 and baseline_s > rest_s:
         raise ConfigError(f'baseline_s={baseline_s!r} is out of range: allowed up to '
                           f'rest_s={rest_s!r} s')
