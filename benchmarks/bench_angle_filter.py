@@ -25,6 +25,7 @@ Medians over the seeds are printed. Run: ``.venv/bin/python benchmarks/bench_ang
 """
 
 import argparse
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 import math
 from pathlib import Path
@@ -32,7 +33,6 @@ import statistics
 import sys
 import tempfile
 import time
-from typing import Callable, Dict, List, Sequence, Tuple
 
 import _harness_path  # noqa: F401 (test/ on sys.path: the shared harness)
 from ahrs.common.orientation import q2R
@@ -61,10 +61,10 @@ SESSION_REST_S = 4.0  # rest between the session's ramps (the quick demo's), s
 class Recording:
     """One run of the rig: readings (SI), the true angle (deg) per reading, bench offsets."""
 
-    readings: List[ImuReading]
+    readings: list[ImuReading]
     truth_deg: np.ndarray
     n_cal: int
-    offsets_g: Tuple[float, float, float]
+    offsets_g: tuple[float, float, float]
 
     @property
     def rest_deg(self) -> float:
@@ -72,14 +72,14 @@ class Recording:
         return float(self.truth_deg[:self.n_cal].mean())
 
 
-def _period(rig: VirtualRig, pw_us: float, out: List[Tuple[ImuReading, float]]) -> None:
+def _period(rig: VirtualRig, pw_us: float, out: list[tuple[ImuReading, float]]) -> None:
     """Run one 20 ms pulse period (what VirtualRig.pulse does), keeping truth per sample."""
     for _ in range(2):
         rig.advance_us(10000, pw_us)
         out.append((rig.sample(), rig.true_angle_deg))
 
 
-def bench_offsets(seed: int) -> Tuple[float, float, float]:
+def bench_offsets(seed: int) -> tuple[float, float, float]:
     """
     Calibrate the accelerometer on the bench: four still poses, 2 s each, before mounting.
 
@@ -88,7 +88,7 @@ def bench_offsets(seed: int) -> Tuple[float, float, float]:
     """
     sensor = Mpu6050Model(seed)
 
-    def pose(angle_deg: float) -> Tuple[float, float, float]:
+    def pose(angle_deg: float) -> tuple[float, float, float]:
         reads = [sensor.scale.accel_to_si(sensor.read(angle_deg, 0.0, 0.0)[:3])
                  for _ in range(200)]
         return tuple(float(v) for v in np.mean(reads, axis=0))
@@ -97,7 +97,7 @@ def bench_offsets(seed: int) -> Tuple[float, float, float]:
                                     x_down=pose(-90.0))
 
 
-def _finish(samples: List[Tuple[ImuReading, float]], n_cal: int, seed: int) -> Recording:
+def _finish(samples: list[tuple[ImuReading, float]], n_cal: int, seed: int) -> Recording:
     return Recording([s for s, _ in samples], np.array([t for _, t in samples]), n_cal,
                      bench_offsets(seed))
 
@@ -105,7 +105,7 @@ def _finish(samples: List[Tuple[ImuReading, float]], n_cal: int, seed: int) -> R
 def record_ramp(seed: int) -> Recording:
     """Rest, the identification ramp, rest."""
     rig = VirtualRig(subject='S1', seed=seed)
-    samples: List[Tuple[ImuReading, float]] = []
+    samples: list[tuple[ImuReading, float]] = []
     for _ in range(int(CAL_S * 50)):
         _period(rig, 0.0, samples)
     n_cal = len(samples)
@@ -119,7 +119,7 @@ def record_ramp(seed: int) -> Recording:
 def record_tracking(seed: int) -> Recording:
     """Rest, then steps to 30 and 50 deg under a PI on the true angle."""
     rig = VirtualRig(subject='S1', seed=seed)
-    samples: List[Tuple[ImuReading, float]] = []
+    samples: list[tuple[ImuReading, float]] = []
     for _ in range(int(CAL_S * 50)):
         _period(rig, 0.0, samples)
     n_cal = len(samples)
@@ -127,7 +127,7 @@ def record_tracking(seed: int) -> Recording:
     return _finish(samples, n_cal, seed)
 
 
-def _track(rig: VirtualRig, samples: List[Tuple[ImuReading, float]]) -> None:
+def _track(rig: VirtualRig, samples: list[tuple[ImuReading, float]]) -> None:
     """Run the tracking profile under the PI on the true angle."""
     for reference, seconds in TRACKING:
         integral = 0.0
@@ -146,18 +146,18 @@ def _track(rig: VirtualRig, samples: List[Tuple[ImuReading, float]]) -> None:
 class Session:
     """Rest, ramps, rest, tracking on one rig; ``track_start``: first tracking sample."""
 
-    readings: List[ImuReading]
+    readings: list[ImuReading]
     truth_deg: np.ndarray
     n_cal: int
     track_start: int
-    bench_offsets_g: Tuple[float, float, float]
-    true_offsets_g: Tuple[float, float, float]
+    bench_offsets_g: tuple[float, float, float]
+    true_offsets_g: tuple[float, float, float]
 
 
 def record_session(seed: int, n_ramps: int) -> Session:
     """Rest (start-up calibration), ``n_ramps`` ramps, rest, then the tracking run."""
     rig = VirtualRig(subject='S1', seed=seed)
-    samples: List[Tuple[ImuReading, float]] = []
+    samples: list[tuple[ImuReading, float]] = []
     for _ in range(int(CAL_S * 50)):
         _period(rig, 0.0, samples)
     n_cal = len(samples)
@@ -205,7 +205,7 @@ def run_session(rec: Session, offsets: str):
     return out, fit
 
 
-def session_rows(seeds: Sequence[int], n_ramps: int) -> List[Tuple[str, List[float]]]:
+def session_rows(seeds: Sequence[int], n_ramps: int) -> list[tuple[str, list[float]]]:
     """Return (workflow, [track rmse, track max, |dx| mg, |dz| mg, span, fits ok])."""
     sessions = [record_session(s, n_ramps) for s in seeds]
     rows = []
@@ -254,7 +254,7 @@ def run_ours(rec: Recording, alpha: float, calibrate: bool, offsets: bool = Fals
     return out
 
 
-def _arrays(rec: Recording, debias: bool) -> Tuple[np.ndarray, np.ndarray]:
+def _arrays(rec: Recording, debias: bool) -> tuple[np.ndarray, np.ndarray]:
     """
     Return (gyro rad/s, accel m/s^2) arrays for the libraries, in physical axes.
 
@@ -312,14 +312,14 @@ def lib_imufusion(rec: Recording, debias: bool) -> np.ndarray:
     return out
 
 
-LIBRARIES: Dict[str, Callable[[Recording, bool], np.ndarray]] = {
+LIBRARIES: dict[str, Callable[[Recording, bool], np.ndarray]] = {
     'ahrs Complementary (gain 0.95)': lib_ahrs_complementary,
     'ahrs Madgwick (gain 0.033)': lib_ahrs_madgwick,
     'imufusion Ahrs (gain 0.5)': lib_imufusion,
 }
 
 
-def errors(rec: Recording, estimate: np.ndarray, tare: bool) -> Tuple[float, float, int]:
+def errors(rec: Recording, estimate: np.ndarray, tare: bool) -> tuple[float, float, int]:
     """Return (RMSE deg, max |error| deg, invalid samples) after the calibration window."""
     est = np.asarray(estimate, dtype=float)[rec.n_cal:]
     truth = rec.truth_deg[rec.n_cal:] - (rec.rest_deg if tare else 0.0)
@@ -333,7 +333,7 @@ def lib_tared(rec: Recording, raw: np.ndarray) -> np.ndarray:
     return raw - float(np.mean(raw[:rec.n_cal]))
 
 
-def accuracy_rows(seeds: Sequence[int]) -> List[Tuple[str, str, List[float]]]:
+def accuracy_rows(seeds: Sequence[int]) -> list[tuple[str, str, list[float]]]:
     """Return (filter, calibration, [ramp rmse, ramp max, track rmse, track max]) rows."""
     recs = [(record_ramp(s), record_tracking(s)) for s in seeds]
     cases = []
@@ -360,7 +360,7 @@ def accuracy_rows(seeds: Sequence[int]) -> List[Tuple[str, str, List[float]]]:
     return rows
 
 
-def cost_rows(n: int, repeats: int) -> List[Tuple[str, float]]:
+def cost_rows(n: int, repeats: int) -> list[tuple[str, float]]:
     """Return (filter, median us per sample) for single-sample updates."""
     rec = record_tracking(0)
     readings = (rec.readings * (n // len(rec.readings) + 1))[:n]
@@ -402,7 +402,7 @@ def cost_rows(n: int, repeats: int) -> List[Tuple[str, float]]:
     return out
 
 
-def _imu_stream(n: int) -> List[ImuReading]:
+def _imu_stream(n: int) -> list[ImuReading]:
     """Return 1 s at rest at 20 deg, then a 0.5 Hz, +-15 deg sway on a 0.1 deg/s drift."""
     out = []
     g = STANDARD_GRAVITY
@@ -417,7 +417,7 @@ def _imu_stream(n: int) -> List[ImuReading]:
     return out
 
 
-def node_delay(seconds: float) -> Dict[str, object]:
+def node_delay(seconds: float) -> dict[str, object]:
     """
     Start angle_filter as a process; publish Imu at 100 Hz; time its two outputs.
 
@@ -438,9 +438,9 @@ def node_delay(seconds: float) -> Dict[str, object]:
 
     graph = isolated_graph(Path(tempfile.mkdtemp(prefix='bench_angle_filter_')))
     graph.start('angle_filter', ['angle_filter', '--ros-args', '-p', 'calibration_s:=0.5'])
-    sent: Dict[int, float] = {}
-    joint_rx: List[Tuple[int, float]] = []
-    angle_rx: List[Tuple[float, float]] = []
+    sent: dict[int, float] = {}
+    joint_rx: list[tuple[int, float]] = []
+    angle_rx: list[tuple[float, float]] = []
     rclpy.init()
     node = Node('bench_angle_filter')
     executor = SingleThreadedExecutor()
@@ -474,7 +474,7 @@ def node_delay(seconds: float) -> Dict[str, object]:
         rclpy.try_shutdown()
         graph.stop('angle_filter', timeout_s=5.0)
     joint_delay = [t - sent[ns] for ns, t, _ in joint_rx if ns in sent]
-    by_value: Dict[float, List[int]] = {}
+    by_value: dict[float, list[int]] = {}
     for ns, _, pos in joint_rx:
         by_value.setdefault(round(math.degrees(pos), 9), []).append(ns)
     angle_delay = []
@@ -486,7 +486,7 @@ def node_delay(seconds: float) -> Dict[str, object]:
     return {'sent': len(sent), 'joint': joint_delay, 'angle': angle_delay}
 
 
-def _pct(values: List[float], q: float) -> float:
+def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values) * 1e3, q)) if values else math.nan
 
 

@@ -44,7 +44,6 @@ import math
 import statistics
 import sys
 import time
-from typing import List, Tuple
 
 from bench_identification import record_session  # the same simulated session
 import numpy as np
@@ -96,11 +95,11 @@ class Part1Row:
     subject: str
     limit_us: float
     tuned: TuneResult
-    bounds: Tuple[float, ...]
-    bounds_350: Tuple[float, ...]
+    bounds: tuple[float, ...]
+    bounds_350: tuple[float, ...]
 
 
-def part1(evaluations: int) -> List[Part1Row]:
+def part1(evaluations: int) -> list[Part1Row]:
     """Tune on each paper model (350 us and pw_max) and measure on the same model."""
     rows = []
     for code in SUBJECTS:
@@ -116,7 +115,7 @@ def part1(evaluations: int) -> List[Part1Row]:
     return rows
 
 
-def print_part1(rows: List[Part1Row]) -> bool:
+def print_part1(rows: list[Part1Row]) -> bool:
     """Print part 1; return True if its targets are met (at the 350 us limit)."""
     print("## Part 1: the paper's models (Table 2, no noise), tuned and measured on the model\n")
     print(f'10 s steps from rest; {SS_NOTE}. "bound": time-optimal 5 % settling under the '
@@ -181,7 +180,7 @@ class Person:
 
 
 def track(code: str, seed: int, config: WienerPidConfig, model: WienerModel, trials: int,
-          rest_s: float) -> List[TrackingMetrics]:
+          rest_s: float) -> list[TrackingMetrics]:
     """Run the tracking trials on a fresh person; return the metrics per trial."""
     person = Person(code, seed)
     controller = WienerPid(config, model)
@@ -211,10 +210,10 @@ class Part2Row:
     kept: str
     fit_percent: float
     tuned: TuneResult
-    summaries: Tuple[ReferenceSummary, ...]
+    summaries: tuple[ReferenceSummary, ...]
 
 
-def part2(args: argparse.Namespace) -> List[Part2Row]:
+def part2(args: argparse.Namespace) -> list[Part2Row]:
     """Identify, tune and track on each virtual subject."""
     rows = []
     for code in SUBJECTS:
@@ -248,14 +247,14 @@ def _pm(summary: ReferenceSummary, name: str, digits: int = 2) -> str:
     return f'{_f(summary.mean[name], digits)} +- {_f(summary.sd[name], digits)}'
 
 
-def chosen_rows(rows: List[Part2Row]) -> List[Part2Row]:
+def chosen_rows(rows: list[Part2Row]) -> list[Part2Row]:
     """Return, per subject, the law ``wrist-fes tune --mode auto`` keeps (lowest cost)."""
     return [min((r for r in rows if r.subject == code and r.label in AUTO_LAWS),
                 key=lambda r: r.tuned.cost)
             for code in SUBJECTS if any(r.subject == code for r in rows)]
 
 
-def print_part2(rows: List[Part2Row], args: argparse.Namespace) -> bool:
+def print_part2(rows: list[Part2Row], args: argparse.Namespace) -> bool:
     """Print part 2; return True if the laws ``wrist-fes tune`` keeps meet the targets."""
     chosen = chosen_rows(rows)
     print('## Part 2: virtual S1 and S2 (delay, fatigue, variation, noise, filter in the loop)\n')
@@ -297,7 +296,7 @@ def _met(ok) -> str:
     return 'not run' if ok is None else ('yes' if ok else 'no')
 
 
-def print_targets(ok1, ok2, rows2: List[Part2Row]) -> None:
+def print_targets(ok1, ok2, rows2: list[Part2Row]) -> None:
     """Print the target table (None: that part was not run)."""
     times = [r.tuned.elapsed_s for r in rows2]
     print('## Targets\n')
@@ -331,7 +330,7 @@ def main() -> int:
     args.evaluations = 120 if args.quick else 300
     started = time.perf_counter()
     ok1 = ok2 = None
-    rows2: List[Part2Row] = []
+    rows2: list[Part2Row] = []
     if args.part in ('1', 'both'):
         ok1 = print_part1(part1(args.evaluations))
     if args.part in ('2', 'both'):

@@ -30,7 +30,6 @@ import statistics
 import sys
 import tempfile
 import time
-from typing import Dict, List
 
 import _harness_path  # noqa: F401 (test/ on sys.path: the shared harness)
 from harness.rig import GraphRig, S1_STEADY, TRACKING_CONTROL
@@ -46,7 +45,7 @@ TARGET_LATENCY_P99_MS = 5.0
 TARGET_CPU_PCT = 30.0
 
 
-def run_once(root: Path, kind: str, rep: int, seconds: float) -> Dict[str, float]:
+def run_once(root: Path, kind: str, rep: int, seconds: float) -> dict[str, float]:
     """Run the graph with executor ``kind`` for ``seconds`` of tracking; return figures."""
     os.environ['WRIST_FES_EXECUTOR'] = kind
     rig = GraphRig.isolated(root / f'{kind}_{rep}', {**S1_STEADY, **TRACKING_CONTROL},
@@ -75,7 +74,7 @@ def run_once(root: Path, kind: str, rep: int, seconds: float) -> Dict[str, float
     finally:
         rig.graph.stop('recorder')
         rig.stop()
-    out: Dict[str, float] = {'armed_throughout': float(armed)}
+    out: dict[str, float] = {'armed_throughout': float(armed)}
     for name in NODES:
         c0, c1 = cpu0[name], rig.graph.cpu[name]
         out[f'cpu_{name}'] = 100.0 * (c1['cpu_s'] - c0['cpu_s']) / (c1['wall_s'] - c0['wall_s'])
@@ -107,7 +106,7 @@ ROWS = (('cpu_stim_bridge', 'CPU stim_bridge (% of one core)', 1),
         ('latency_p99_ms', 'latency sample -> command p99 (ms)', 2))
 
 
-def print_table(results: Dict[str, List[Dict[str, float]]], seconds: float) -> None:
+def print_table(results: dict[str, list[dict[str, float]]], seconds: float) -> None:
     """Print medians per executor and their ratio (Markdown)."""
     reps = len(results['events'])
     print(f'## Closed-loop graph, {reps} repetition(s) x {seconds:g} s per executor, '
@@ -140,7 +139,7 @@ def main(argv=None) -> int:
     print(f'bench_graph: {reps} repetition(s) x {seconds:g} s per executor; logs in {root}; '
           f'{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start\n',
           flush=True)
-    results: Dict[str, List[Dict[str, float]]] = {kind: [] for kind in KINDS}
+    results: dict[str, list[dict[str, float]]] = {kind: [] for kind in KINDS}
     for rep in range(reps):
         for kind in (KINDS if rep % 2 == 0 else tuple(reversed(KINDS))):
             results[kind].append(run_once(root, kind, rep, seconds))

@@ -32,7 +32,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Dict, List, Tuple
 
 import _harness_path  # noqa: F401 (test/ on sys.path: the shared harness)
 from harness.rig import GraphRig, S1_STEADY, TRACKING_CONTROL
@@ -68,13 +67,13 @@ out.close()
 """
 
 
-def _burners(n: int) -> List[subprocess.Popen]:
+def _burners(n: int) -> list[subprocess.Popen]:
     return [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(n)]
 
 
-def _read_probe(path: Path) -> Dict[str, np.ndarray]:
+def _read_probe(path: Path) -> dict[str, np.ndarray]:
     """Return each stream's wall-clock receive times (s) from the probe's file."""
-    rows: Dict[str, List[float]] = {k: [] for k in STREAMS}
+    rows: dict[str, list[float]] = {k: [] for k in STREAMS}
     for line in path.read_text().splitlines():
         parts = line.split()
         if len(parts) == 4 and parts[0] in rows:
@@ -98,7 +97,7 @@ def _silent(stream: np.ndarray, start: float, end: float) -> bool:
     return i >= stream.size or stream[i] > end
 
 
-def device_late(log_text: str) -> List[Tuple[float, float]]:
+def device_late(log_text: str) -> list[tuple[float, float]]:
     """Return (wall time s, lateness s) of each late loop the virtual device reported."""
     out = []
     for line in log_text.splitlines():
@@ -109,9 +108,9 @@ def device_late(log_text: str) -> List[Tuple[float, float]]:
     return out
 
 
-def classify(commands: np.ndarray, streams: Dict[str, np.ndarray],
-             window: Tuple[float, float],
-             late: List[Tuple[float, float]] = ()) -> List[Tuple[float, float, str]]:
+def classify(commands: np.ndarray, streams: dict[str, np.ndarray],
+             window: tuple[float, float],
+             late: list[tuple[float, float]] = ()) -> list[tuple[float, float, str]]:
     """Return (wall time, gap s, first silent stream) for each missed period in ``window``."""
     out = []
     for a, b in zip(commands[:-1], commands[1:]):
@@ -128,7 +127,7 @@ def classify(commands: np.ndarray, streams: Dict[str, np.ndarray],
     return out
 
 
-def _intervals(stream: np.ndarray, window: Tuple[float, float]) -> np.ndarray:
+def _intervals(stream: np.ndarray, window: tuple[float, float]) -> np.ndarray:
     s = stream[(stream >= window[0]) & (stream <= window[1])]
     return np.diff(s) * 1e3
 
@@ -137,7 +136,7 @@ def run(root: Path, minutes: float, competitors: int) -> None:
     """Run the loop with the probe; print the tables."""
     rig = GraphRig.isolated(root / 'graph', {**S1_STEADY, **TRACKING_CONTROL})
     probe_file = root / 'probe.txt'
-    burners: List[subprocess.Popen] = []
+    burners: list[subprocess.Popen] = []
     try:
         probe = rig.graph.start('hop_probe', [sys.executable, '-c', PROBE, str(probe_file)])
         probe.wait_for('probe ready', 30)

@@ -26,7 +26,6 @@ import os
 import statistics
 import sys
 import time
-from typing import Dict, List, Tuple
 
 import numpy as np
 
@@ -47,7 +46,7 @@ TARGET_FIT_S = 2.0
 
 
 def record_session(subject: str, seed: int, trials: int, rest_s: float
-                   ) -> Tuple[List[Trial], List[Trial]]:
+                   ) -> tuple[list[Trial], list[Trial]]:
     """
     Simulate one ramp session; return trials on the filtered and on the true angle.
 
@@ -60,11 +59,11 @@ def record_session(subject: str, seed: int, trials: int, rest_s: float
     config = FilterConfig(rest_accel_threshold_g=0.15)
     calibrator = BiasCalibrator(config, 2.0)
     state = FilterState()
-    pw_t: List[float] = []
-    pw_v: List[float] = []
-    ang_t: List[float] = []
-    ang_v: List[float] = []
-    true_v: List[float] = []
+    pw_t: list[float] = []
+    pw_v: list[float] = []
+    ang_t: list[float] = []
+    ang_v: list[float] = []
+    true_v: list[float] = []
     for _ in range(30):  # rest until the calibration accepts (the wrist settles first)
         for reading in rig.rest(1.0):
             calibrator.add(reading)
@@ -103,7 +102,7 @@ def record_session(subject: str, seed: int, trials: int, rest_s: float
     return filtered, true
 
 
-def fit_times(trials: List[Trial], repeats: int) -> Dict[str, Tuple[float, float]]:
+def fit_times(trials: list[Trial], repeats: int) -> dict[str, tuple[float, float]]:
     """Return (wall, CPU) median times (s) of one fit of each structure on all usable trials."""
     out = {}
     for name in DEFAULT_STRUCTURES:
@@ -117,7 +116,7 @@ def fit_times(trials: List[Trial], repeats: int) -> Dict[str, Tuple[float, float
     return out
 
 
-def model_fit_times(repeats: int) -> Dict[str, Tuple[float, float]]:
+def model_fit_times(repeats: int) -> dict[str, tuple[float, float]]:
     """
     Return (wall, CPU) median times (s) of one wiener1 fit on eight trials of the paper model.
 
@@ -144,9 +143,9 @@ def _cell(mean: float, sd: float) -> str:
     return f'{mean:.2f} +- {sd:.2f}'
 
 
-def print_tables(reports: Dict[str, IdentificationReport],
-                 true_reports: Dict[str, IdentificationReport],
-                 times: Dict[str, Dict[str, Tuple[float, float]]],
+def print_tables(reports: dict[str, IdentificationReport],
+                 true_reports: dict[str, IdentificationReport],
+                 times: dict[str, dict[str, tuple[float, float]]],
                  args: argparse.Namespace) -> bool:
     """Print the Markdown tables; return True if the targets are met."""
     n_it = len(next(iter(reports.values())).structures[0].iterations)

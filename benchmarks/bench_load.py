@@ -26,7 +26,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Dict, List
 
 import _harness_path  # noqa: F401 (test/ on sys.path: the shared harness)
 from harness.rig import GraphRig, S1_STEADY, TRACKING_CONTROL
@@ -55,19 +54,19 @@ print(' '.join(f'{x:.6f}' for x in late))
 """
 
 
-def start_burners(n: int) -> List[subprocess.Popen]:
+def start_burners(n: int) -> list[subprocess.Popen]:
     """Start ``n`` CPU-bound Python processes at normal priority."""
     return [subprocess.Popen([sys.executable, '-c', BURNER]) for _ in range(n)]
 
 
-def stop(procs: List[subprocess.Popen]) -> None:
+def stop(procs: list[subprocess.Popen]) -> None:
     """End the processes."""
     for proc in procs:
         proc.kill()
         proc.wait(timeout=10)
 
 
-def probe(priority: int, seconds: float) -> Dict[str, float]:
+def probe(priority: int, seconds: float) -> dict[str, float]:
     """Run the wake-up probe; return lateness percentiles (ms) and the share > 10 ms."""
     result = subprocess.run([sys.executable, '-c', PROBE, str(priority), str(PERIOD_S),
                              str(seconds)], capture_output=True, text=True,
@@ -114,7 +113,7 @@ def _rig_class(priority: int) -> type:
     return PriorityRig
 
 
-def _trips(rig: GraphRig, start_us: int, stop_us: int) -> Dict[str, int]:
+def _trips(rig: GraphRig, start_us: int, stop_us: int) -> dict[str, int]:
     """Count the unrequested disarms in [start_us, stop_us] by the layer that acted."""
     rig.log.update()
     counts = {'watchdog': 0, 'disarm': 0, 'other': 0}
@@ -127,13 +126,13 @@ def _trips(rig: GraphRig, start_us: int, stop_us: int) -> Dict[str, int]:
 
 
 def run_graph(root: Path, label: str, load: int, priority: int,
-              seconds: float) -> Dict[str, float]:
+              seconds: float) -> dict[str, float]:
     """Track a changing reference for ``seconds`` with ``load`` competitors; return figures."""
     device_priority = DEVICE_PRIORITY if priority else 0
     rig = _rig_class(priority).isolated(
         root / label, {**S1_STEADY, **TRACKING_CONTROL},
         device_args=('--realtime-priority', str(device_priority)))
-    burners: List[subprocess.Popen] = []
+    burners: list[subprocess.Popen] = []
     try:
         rig.stimulate(reference=REFERENCES[0], steady=False)
         burners = start_burners(load)

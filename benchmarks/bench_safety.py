@@ -21,6 +21,7 @@ Run: ``.venv/bin/python benchmarks/bench_safety.py [--quick] [--reps N] [--soak-
 """
 
 import argparse
+from collections.abc import Callable
 from dataclasses import dataclass, field
 import json
 import math
@@ -32,7 +33,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Callable, Dict, List, Optional, Tuple
 
 import _harness_path  # noqa: F401 (test/ on sys.path: the shared harness)
 from harness.devices import Device, DEVICES, PROTOCOL_V1
@@ -65,12 +65,12 @@ OPERATOR = 'bench_safety_operator'
 class Outcome:
     """One repetition of one fault."""
 
-    reaction_us: Optional[int]
+    reaction_us: int | None
     layer: str
     disarmed: bool
-    quiet: Optional[bool] = None
-    data_kept: Optional[bool] = None
-    extra: Dict[str, float] = field(default_factory=dict)
+    quiet: bool | None = None
+    data_kept: bool | None = None
+    extra: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -79,9 +79,9 @@ class FaultRow:
 
     name: str
     bound: str
-    bound_us: Optional[int] = None
-    outcomes: List[Outcome] = field(default_factory=list)
-    setup_failures: List[str] = field(default_factory=list)
+    bound_us: int | None = None
+    outcomes: list[Outcome] = field(default_factory=list)
+    setup_failures: list[str] = field(default_factory=list)
 
 
 class Rig(GraphRig):
@@ -89,7 +89,7 @@ class Rig(GraphRig):
 
     sessions = 0  # identification sessions started on this rig
 
-    def restart(self, name: str, extra: Tuple[str, ...] = ()) -> float:
+    def restart(self, name: str, extra: tuple[str, ...] = ()) -> float:
         """Restart a node process; return the host time it was seen ready."""
         self.start(name, extra=extra)
         return time.monotonic()
@@ -100,7 +100,7 @@ class Rig(GraphRig):
         member.wait_for('ready', 30)
         return member
 
-    def reaction(self, after_us: int, timeout: float = 10.0) -> Optional[int]:
+    def reaction(self, after_us: int, timeout: float = 10.0) -> int | None:
         """Return the delay (us) from ``after_us`` to the first 0 us pulse (None: none)."""
         before = self.pulses_before(after_us)
         if not (before.size and np.all(before > 0)):
@@ -117,7 +117,7 @@ class Rig(GraphRig):
         t, pw = self.log.pulses()
         return reaction if np.all(pw[t >= after_us + reaction] == 0) else None
 
-    def outcome(self, after_us: int) -> Tuple[str, bool]:
+    def outcome(self, after_us: int) -> tuple[str, bool]:
         """Return (the layer that acted, device disarmed now) after a fault at ``after_us``."""
         later = [e for e in self.log.states() if e['t_us'] >= after_us]
         layer = {'watchdog': 'device watchdog', 'disarm': 'host disarm', 'stop': 'ESTOP',
@@ -290,7 +290,7 @@ def rep_identification(rig: Rig, k: int) -> Outcome:
                           'recording gaps > 0.25 s': holes})
 
 
-def _data_kept(out: Path) -> Tuple[bool, int, int]:
+def _data_kept(out: Path) -> tuple[bool, int, int]:
     """
     Check the session bag of a killed session.
 
@@ -325,7 +325,7 @@ class Fault:
     """One fault of the table: its name, bound (us, None: none set), rig options, one rep."""
 
     name: str
-    bound_us: Optional[int]
+    bound_us: int | None
     bound: str
     options: dict
     rep: Callable[[Rig, int], Outcome]
@@ -364,7 +364,7 @@ FAULTS = (
 
 
 def run_faults(root: Path, reps: int, only: str = '',
-               device: Device = PROTOCOL_V1) -> List[FaultRow]:
+               device: Device = PROTOCOL_V1) -> list[FaultRow]:
     """Run each fault (whose name contains ``only``) ``reps`` times; return the rows."""
     rows = []
     for index, fault in enumerate(FAULTS):
@@ -393,16 +393,16 @@ def run_faults(root: Path, reps: int, only: str = '',
     return rows
 
 
-def _ms(us: Optional[float]) -> str:
+def _ms(us: float | None) -> str:
     return 'never' if us is None or not math.isfinite(us) else f'{us / 1000:.1f}'
 
 
-def _count(values: List[Optional[bool]]) -> str:
+def _count(values: list[bool | None]) -> str:
     known = [v for v in values if v is not None]
     return f'{sum(known)}/{len(known)}' if known else '-'
 
 
-def print_faults(rows: List[FaultRow], reps: int) -> None:
+def print_faults(rows: list[FaultRow], reps: int) -> None:
     """Print the fault table (Markdown)."""
     print(f'## Faults: reaction to a delivered 0 us pulse, device clock ({reps} repetitions)\n')
     print('| fault | layer that acted | n | p50 (ms) | max (ms) | bound | within | '
@@ -443,15 +443,15 @@ class SoakResult:
 
     seconds: float
     periods: realtime.PeriodStats
-    rss: Dict[str, Tuple[float, float]]
-    errors: Dict[str, int]
+    rss: dict[str, tuple[float, float]]
+    errors: dict[str, int]
     watchdog_trips: int
     rearms: int
-    rmse_deg: List[float]
+    rmse_deg: list[float]
     segments: int
 
 
-def _rss_mb(pid: int) -> Optional[float]:
+def _rss_mb(pid: int) -> float | None:
     try:
         return psutil.Process(pid).memory_info().rss / 2**20
     except psutil.Error:
@@ -469,8 +469,8 @@ def run_soak(root: Path, minutes: float, device: Device = PROTOCOL_V1) -> SoakRe
         offsets = {name: path.stat().st_size for name, path in logs.items()}  # soak only
         start_us = rig.log.last_t_us()
         trips_before = len([s for s in rig.log.states() if s['reason'] == 'watchdog'])
-        rss: Dict[str, List[Tuple[float, float]]] = {name: [] for name in NODES}
-        segments: List[Tuple[int, float]] = []
+        rss: dict[str, list[tuple[float, float]]] = {name: [] for name in NODES}
+        segments: list[tuple[int, float]] = []
         rearms = 0
         start = time.monotonic()
         end = start + 60.0 * minutes
@@ -516,7 +516,7 @@ def run_soak(root: Path, minutes: float, device: Device = PROTOCOL_V1) -> SoakRe
         rig.stop()
 
 
-def _segment_rmse(log: EventTail, segments, stop_us: int, rest: float) -> Tuple[List[float], int]:
+def _segment_rmse(log: EventTail, segments, stop_us: int, rest: float) -> tuple[list[float], int]:
     """
     Return the RMSE (deg) of the true angle over the last 5 s of each clean 10 s segment.
 

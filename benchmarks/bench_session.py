@@ -50,7 +50,6 @@ import math
 from pathlib import Path
 import sys
 import time
-from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 from session_sim import DT, identify_person, Law, make_person, Person, Run, run_profile
@@ -58,8 +57,8 @@ from session_sim import session_controller
 
 from wrist_fes.cli.tune import plants_for
 from wrist_fes.control.ilc import IlcConfig
-from wrist_fes.control.profiles import check_profile, MinimumJerk, Move, Profile, Repeat
-from wrist_fes.control.profiles import Sequence, Sine, Step
+from wrist_fes.control.profiles import check_profile, MinimumJerk, Move, Profile, Repeat, Sequence
+from wrist_fes.control.profiles import Sine, Step
 from wrist_fes.control.session import SessionSettings
 from wrist_fes.control.trajectory import trajectory_metrics
 from wrist_fes.control.tuner import tune, TuneResult
@@ -82,7 +81,7 @@ def _f(value: float, digits: int = 2) -> str:
     return f'{value:.{digits}f}' if value is not None and math.isfinite(value) else 'n/a'
 
 
-def _yes(ok: Optional[bool]) -> str:
+def _yes(ok: bool | None) -> str:
     return 'n/a' if ok is None else ('yes' if ok else 'no')
 
 
@@ -101,7 +100,7 @@ class Prepared:
     mean_capacity: float
     person: Person  # the identification person, after the ramps and the calibration
     rested: Person  # the same person after 10 min of rest (targets 1-3 start from it)
-    laws: Dict[str, Law]
+    laws: dict[str, Law]
     today: Law
     ident_s: float
     tune_s: float
@@ -146,10 +145,10 @@ def _settings(prep: Prepared, ilc: bool) -> SessionSettings:
     return SessionSettings(ilc=IlcConfig(pw_max_us=pw_max) if ilc else None)
 
 
-def controllers(prep: Prepared, ilc: bool, with_no_ilc: bool = False) -> List[Tuple[str, object]]:
+def controllers(prep: Prepared, ilc: bool, with_no_ilc: bool = False) -> list[tuple[str, object]]:
     """Return (label, controller) for one target: plain PID, today, session (+ no ILC)."""
     model = WienerModel.from_subject(prep.values)
-    out: List[Tuple[str, object]] = [
+    out: list[tuple[str, object]] = [
         ('plain PID', WienerPid(prep.laws['plain PID'].config(prep.values), model)),
         (f'today ({prep.today.label})', WienerPid(prep.today.config(prep.values), model))]
     if with_no_ilc:
@@ -160,7 +159,7 @@ def controllers(prep: Prepared, ilc: bool, with_no_ilc: bool = False) -> List[Tu
     return out
 
 
-def _window(run: Run, start: float, end: float) -> Dict[str, np.ndarray]:
+def _window(run: Run, start: float, end: float) -> dict[str, np.ndarray]:
     a = run.arrays()
     inside = (a['t'] >= start) & (a['t'] < end)
     return {k: v[inside] for k, v in a.items() if v.size == a['t'].size}
@@ -177,7 +176,7 @@ HOLD = Sequence((MinimumJerk(0.0, (Move(35.0, 2.0, 0.0),)), Step(35.0, 298.0)))
 
 def session_tasks() -> Profile:
     """Return the 20 tasks of the session target as one profile."""
-    parts: List[Profile] = []
+    parts: list[Profile] = []
     for k in range(20):
         parts.append(Repeat(TASK, 3, rest_s=1.0) if k % 2 == 0 else Step(30.0, 20.0))
         parts.append(Step(0.0, 5.0))
@@ -190,11 +189,11 @@ class Row:
 
     subject: str
     controller: str
-    cells: Tuple[str, ...]
-    met: Optional[bool]
+    cells: tuple[str, ...]
+    met: bool | None
 
 
-def sine_target(prep: Prepared) -> List[Row]:
+def sine_target(prep: Prepared) -> list[Row]:
     """Target 1 (see the module docstring)."""
     checked = check_profile(SINE, prep.values['safety.angle_max_deg'])
     section = next(s for s in checked.sections if 'sine' in s.label)
@@ -211,7 +210,7 @@ def sine_target(prep: Prepared) -> List[Row]:
     return rows
 
 
-def repetition_target(prep: Prepared) -> List[Row]:
+def repetition_target(prep: Prepared) -> list[Row]:
     """Target 2 (see the module docstring)."""
     checked = check_profile(REPEATED, prep.values['safety.angle_max_deg'])
     reps = [s for s in checked.sections if s.repetition]
@@ -230,7 +229,7 @@ def repetition_target(prep: Prepared) -> List[Row]:
     return rows
 
 
-def hold_target(prep: Prepared) -> List[Row]:
+def hold_target(prep: Prepared) -> list[Row]:
     """Target 3 (see the module docstring)."""
     checked = check_profile(HOLD, prep.values['safety.angle_max_deg'])
     pw_max = prep.values['stimulation.pw_max_us']
@@ -263,7 +262,7 @@ def hold_target(prep: Prepared) -> List[Row]:
     return rows
 
 
-def session_target(prep: Prepared) -> Tuple[List[Row], Dict[str, Run]]:
+def session_target(prep: Prepared) -> tuple[list[Row], dict[str, Run]]:
     """Target 4 (see the module docstring); returns the runs for the figures."""
     checked = check_profile(session_tasks(), prep.values['safety.angle_max_deg'])
     rows, runs = [], {}
@@ -305,7 +304,7 @@ def law_values(values: dict, law: Law) -> dict:
 
 
 def realtime_controllers(prep: Prepared, ilc: bool,
-                         with_no_ilc: bool = False) -> List[Tuple[str, dict, List[str]]]:
+                         with_no_ilc: bool = False) -> list[tuple[str, dict, list[str]]]:
     """Return (label, subject values, wiener_pid arguments) for one real-time target."""
     off = ['-p', 'session.enabled:=false']
     on = ['-p', 'session.enabled:=true']
@@ -318,12 +317,12 @@ def realtime_controllers(prep: Prepared, ilc: bool,
     return out
 
 
-def realtime_targets(prep: Prepared, seed: int, out: Path) -> Dict[str, List[Row]]:
+def realtime_targets(prep: Prepared, seed: int, out: Path) -> dict[str, list[Row]]:
     """Targets 1-3 with the nodes as processes, in real time (true angle, device log)."""
     from session_graph import run_profile_realtime
     offsets = prep.person.config.accel_offset_g
     limit = prep.values['safety.angle_max_deg']
-    tables: Dict[str, List[Row]] = {'sine': [], 'ilc': [], 'hold': []}
+    tables: dict[str, list[Row]] = {'sine': [], 'ilc': [], 'hold': []}
     sine = check_profile(SINE, limit)
     section = next(s for s in sine.sections if 'sine' in s.label)
     for k, (label, values, extra) in enumerate(realtime_controllers(prep, ilc=False)):
@@ -376,13 +375,13 @@ def realtime_targets(prep: Prepared, seed: int, out: Path) -> Dict[str, List[Row
     return tables
 
 
-def _log_times(text: str, needle: str) -> List[str]:
+def _log_times(text: str, needle: str) -> list[str]:
     return [line for line in text.splitlines() if needle in line]
 
 
 # --------------------------------------------------------------------------- printing
 
-def print_table(title: str, note: str, headers: Tuple[str, ...], rows: List[Row]) -> None:
+def print_table(title: str, note: str, headers: tuple[str, ...], rows: list[Row]) -> None:
     """Print one Markdown table (subject, controller, cells..., target met)."""
     print(f'### {title}\n\n{note}\n')
     print('| subject | controller | ' + ' | '.join(headers) + ' | target met |')
@@ -393,7 +392,7 @@ def print_table(title: str, note: str, headers: Tuple[str, ...], rows: List[Row]
     print()
 
 
-def print_realtime(tables: Dict[str, List[Row]], code: str, seconds: float) -> None:
+def print_realtime(tables: dict[str, list[Row]], code: str, seconds: float) -> None:
     """Print the real-time tables."""
     print(f'## Real time: the nodes as processes ({code}; {seconds:.0f} s of runs)\n')
     print('Each row is its own graph: the virtual device (session fatigue, a fresh person '
@@ -436,7 +435,7 @@ def main() -> int:
     subjects = ['S1'] if args.quick else [s.strip() for s in args.subjects.split(',') if s]
     evaluations = 100 if args.quick else args.evaluations
     started = time.perf_counter()
-    tables: Dict[str, List[Row]] = {'sine': [], 'ilc': [], 'hold': [], 'session': []}
+    tables: dict[str, list[Row]] = {'sine': [], 'ilc': [], 'hold': [], 'session': []}
     preps = []
     for code in subjects:
         prep = prepare(code, args.seed, evaluations)
@@ -489,7 +488,7 @@ def main() -> int:
                  'tracking RMSE (deg)', 'capacity error median (%)', 'p95 (%)', 'max (%)',
                  'within 10 % (% of time)', 'p95 against mu alone (%)'), tables['session'])
     realtime_started = time.perf_counter()
-    rt: Dict[str, List[Row]] = {}
+    rt: dict[str, list[Row]] = {}
     if args.realtime or args.realtime_only:
         rt = realtime_targets(preps[0], args.seed, Path(args.out))
         print_realtime(rt, preps[0].code, time.perf_counter() - realtime_started)

@@ -14,9 +14,9 @@ Run: ``.venv/bin/python benchmarks/bench_virtual_subject.py [--quick] [--seed N]
 """
 
 import argparse
+from collections.abc import Callable
 import statistics
 import time
-from typing import Callable, List
 
 from wrist_fes.identification.characteristics import ramp_characteristics, summarize
 from wrist_fes.identification.ramp import run_ramp_trials
@@ -32,7 +32,7 @@ TABLE_1 = {  # docs/paper.md, Table 1
 NAMES = ('max flexion (deg)', 'rise time (s)', 'pw_thresh (us)', 'saturation from (us)')
 
 
-def calibration_table(trials: int, seed: int) -> List[str]:
+def calibration_table(trials: int, seed: int) -> list[str]:
     """Return the Markdown rows of the Table 1 comparison."""
     rows = ['| subject | characteristic | ours (mean +- sd) | paper | difference |',
             '|---|---|---|---|---|']
@@ -68,9 +68,9 @@ def _device(seconds: float) -> None:
         device.advance_to(device.t_us + 20000)
 
 
-def speed_table(seconds: float, repeats: int) -> List[str]:
+def speed_table(seconds: float, repeats: int) -> list[str]:
     """Return the Markdown rows of the simulation-speed comparison (median of repeats)."""
-    cases: List[tuple] = [('VirtualWrist (person only)', _person),
+    cases: list[tuple] = [('VirtualWrist (person only)', _person),
                           ('VirtualRig (person + MPU6050)', _rig),
                           ('VirtualStimulator (firmware + rig, wire bytes)', _device)]
     rows = ['| simulation | simulated s per run | median wall s | x real time |',

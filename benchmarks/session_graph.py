@@ -14,6 +14,7 @@ non-zero pulse-width command, which both the device and this listener receive
 within a millisecond or two of each other (the alignment error is reported).
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 import json
 import math
@@ -21,7 +22,6 @@ import os
 from pathlib import Path
 import threading
 import time
-from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -37,9 +37,9 @@ STOP_ORDER = ['reference_profile', 'wiener_pid', 'angle_filter', 'stim_bridge', 
 class Listener:
     """Host-side records: reference and command messages with their monotonic times."""
 
-    reference: List[Tuple[float, float]] = field(default_factory=list)
-    command: List[Tuple[float, float]] = field(default_factory=list)
-    progress: List[Tuple[float, float]] = field(default_factory=list)
+    reference: list[tuple[float, float]] = field(default_factory=list)
+    command: list[tuple[float, float]] = field(default_factory=list)
+    progress: list[tuple[float, float]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -52,13 +52,13 @@ class RealTimeRun:
     fitness: np.ndarray
     pw_us: np.ndarray
     alignment_error_s: float
-    disarmed_s: Optional[float]
-    logs: Dict[str, str]
+    disarmed_s: float | None
+    logs: dict[str, str]
     start_s: float
 
 
 def _listen(stop: threading.Event, ready: threading.Event, record: Listener,
-            env: Dict[str, str]) -> None:
+            env: dict[str, str]) -> None:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64, Float64MultiArray
@@ -83,7 +83,7 @@ def _listen(stop: threading.Event, ready: threading.Event, record: Listener,
 
 def run_profile_realtime(out: Path, subject: str, seed: int, values: dict, profile: Profile,
                          accel_offset_g: Sequence[float], controller_args: Sequence[str] = (),
-                         max_s: Optional[float] = None) -> RealTimeRun:
+                         max_s: float | None = None) -> RealTimeRun:
     """
     Run one profile on the graph in real time; return the aligned record.
 
@@ -175,8 +175,8 @@ def _sleep(graph: Graph, seconds: float) -> None:
         time.sleep(0.05)
 
 
-def _analyse(events_path: Path, record: Listener, disarmed_at: Optional[float],
-             logs: Dict[str, str]) -> RealTimeRun:
+def _analyse(events_path: Path, record: Listener, disarmed_at: float | None,
+             logs: dict[str, str]) -> RealTimeRun:
     events = realtime.read_event_log(events_path)
     samples = events.get('sample', [])
     commands = [e for e in events.get('command', []) if e.get('msg') == 'SET_PULSE_WIDTH']

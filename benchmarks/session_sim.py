@@ -9,9 +9,9 @@ controller sees the filtered angle, the metrics use the true angle (minus the
 person's resting angle, as the filter's tare does). Used by ``bench_session.py``.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 import math
-from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -58,7 +58,7 @@ class Person:
         self.arc = ArcAccumulator(self.config)
         self.angle = self.state.angle_deg
         self.rest_deg = self.rig.true_angle_deg
-        self.log: Dict[str, List[float]] = {'t': [], 'pw': [], 'angle': []}
+        self.log: dict[str, list[float]] = {'t': [], 'pw': [], 'angle': []}
 
     @property
     def true_angle_deg(self) -> float:
@@ -136,11 +136,11 @@ class Identified:
 def identify_person(person: Person, trials: int, rest_s: float, seed: int,
                     subject_id: str) -> Identified:
     """Run the ramp session on ``person`` (it tires), fit and export the subject values."""
-    pw_t: List[float] = []
-    pw_v: List[float] = []
-    ang_t: List[float] = []
-    ang_v: List[float] = []
-    fitness: List[float] = []
+    pw_t: list[float] = []
+    pw_v: list[float] = []
+    ang_t: list[float] = []
+    ang_v: list[float] = []
+    fitness: list[float] = []
 
     def period(pw: float) -> None:
         pw_t.append(person.rig.t_s)
@@ -189,26 +189,26 @@ class Law:
 class Run:
     """The per-period record of one profile run (true angle in deg, tared)."""
 
-    t: List[float] = field(default_factory=list)
-    reference: List[float] = field(default_factory=list)
-    angle: List[float] = field(default_factory=list)
-    measured: List[float] = field(default_factory=list)
-    pw: List[float] = field(default_factory=list)
-    capacity: List[float] = field(default_factory=list)
-    fitness: List[float] = field(default_factory=list)
-    torque: List[float] = field(default_factory=list)
-    state: List[str] = field(default_factory=list)
-    reachable: List[float] = field(default_factory=list)
-    messages: List[Tuple[float, str, str]] = field(default_factory=list)
-    disarmed_at: Optional[float] = None
+    t: list[float] = field(default_factory=list)
+    reference: list[float] = field(default_factory=list)
+    angle: list[float] = field(default_factory=list)
+    measured: list[float] = field(default_factory=list)
+    pw: list[float] = field(default_factory=list)
+    capacity: list[float] = field(default_factory=list)
+    fitness: list[float] = field(default_factory=list)
+    torque: list[float] = field(default_factory=list)
+    state: list[str] = field(default_factory=list)
+    reachable: list[float] = field(default_factory=list)
+    messages: list[tuple[float, str, str]] = field(default_factory=list)
+    disarmed_at: float | None = None
 
-    def arrays(self) -> Dict[str, np.ndarray]:
+    def arrays(self) -> dict[str, np.ndarray]:
         """Return every record as a numpy array."""
         return {k: np.asarray(getattr(self, k)) for k in (
             't', 'reference', 'angle', 'measured', 'pw', 'capacity', 'fitness', 'torque')}
 
 
-Controller = Callable[[float, float, float, Optional[Preview]], Tuple[float, object]]
+Controller = Callable[[float, float, float, Preview | None], tuple[float, object]]
 
 
 def session_controller(values: dict, law: Law, settings: SessionSettings) -> SessionController:
@@ -218,8 +218,8 @@ def session_controller(values: dict, law: Law, settings: SessionSettings) -> Ses
 
 
 def run_profile(person: Person, checked: CheckedProfile, controller: object,
-                run: Optional[Run] = None, t0: float = 0.0,
-                stop_on_disarm: bool = True, reach_us: Optional[float] = None) -> Run:
+                run: Run | None = None, t0: float = 0.0,
+                stop_on_disarm: bool = True, reach_us: float | None = None) -> Run:
     """
     Play a checked profile on a person; return the record (times from ``t0``).
 

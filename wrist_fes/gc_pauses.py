@@ -13,10 +13,10 @@ reach (``gc.freeze``), so later collections walk only what came after;
 logged with its duration instead of showing up only as a guard trip.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 import gc
 import time
-from typing import Callable, Optional
 
 LONG_PAUSE_S = 0.02  # one 50 Hz control period
 
@@ -50,7 +50,7 @@ class PauseWatch:
                  clock: Callable[[], float] = time.perf_counter) -> None:
         self.threshold_s = float(threshold_s)
         self._clock = clock
-        self._started: Optional[float] = None
+        self._started: float | None = None
         self._reset()
 
     def _reset(self) -> None:

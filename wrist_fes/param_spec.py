@@ -11,10 +11,11 @@ node's own parameters (:mod:`wrist_fes.nodes.params`) are tuples of
 parameter, the bad value and the allowed values with their unit.
 """
 
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 import math
 import re
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 from wrist_fes.errors import ConfigError
 

@@ -15,10 +15,10 @@ at normal priority. The outcome always names what was applied and why.
 The OS calls are injected, so the policy is tested without privileges.
 """
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 import os
 from pathlib import Path
-from typing import Callable, Iterable
 
 from wrist_fes.errors import ConfigError
 

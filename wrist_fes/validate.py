@@ -10,7 +10,6 @@ NaN or an infinity.
 """
 
 import math
-from typing import Type
 
 from wrist_fes.errors import ConfigError, WristFesError
 
@@ -32,7 +31,7 @@ def interval(low: float, high: float, low_open: bool = False, high_open: bool = 
 
 def in_range(name: str, value: object, low: float, high: float, *, unit: str = '',
              low_open: bool = False, high_open: bool = False,
-             error: Type[WristFesError] = ConfigError) -> float:
+             error: type[WristFesError] = ConfigError) -> float:
     """
     Return ``value`` as a float if it is a number in the interval; else raise naming it.
 
@@ -48,7 +47,7 @@ def in_range(name: str, value: object, low: float, high: float, *, unit: str = '
 
 
 def positive(name: str, value: object, unit: str = '', *, allow_zero: bool = False,
-             error: Type[WristFesError] = ConfigError) -> float:
+             error: type[WristFesError] = ConfigError) -> float:
     """
     Return ``value`` as a float if it is a number above 0 (or at least 0); else raise.
 
@@ -62,7 +61,7 @@ def positive(name: str, value: object, unit: str = '', *, allow_zero: bool = Fal
 
 
 def finite(name: str, value: object, unit: str = '', *,
-           error: Type[WristFesError] = ConfigError) -> float:
+           error: type[WristFesError] = ConfigError) -> float:
     """
     Return ``value`` as a float if it is a finite number; else raise naming it.
 

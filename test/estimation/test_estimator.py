@@ -6,16 +6,16 @@ The angle estimator's policy on a fake clock: start-up calibration, calibrate, d
 Readings carry their own stamps (100 Hz); ``now_s`` is the caller's clock, set by hand.
 """
 
+from collections.abc import Callable
 import math
 import re
-from typing import Callable, List
 
 import pytest
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.estimation.complementary import FilterConfig
-from wrist_fes.estimation.estimator import AngleEstimator, ARC_FIT_PERIOD_S, Phase
-from wrist_fes.estimation.estimator import SampleStep, STIM_QUIET_S
+from wrist_fes.estimation.estimator import AngleEstimator, ARC_FIT_PERIOD_S, Phase, SampleStep
+from wrist_fes.estimation.estimator import STIM_QUIET_S
 from wrist_fes.estimation.imu import ImuReading, STANDARD_GRAVITY
 
 G = STANDARD_GRAVITY
@@ -41,7 +41,7 @@ class Wrist:
                           (0.0, math.radians(rate_dps + BIAS_DPS), 0.0))
 
     def feed(self, n: int, angle_deg: Angle, rate_dps: Angle = 0.0,
-             nan: bool = False) -> List[SampleStep]:
+             nan: bool = False) -> list[SampleStep]:
         """Feed ``n`` samples; angle and rate are numbers or functions of the index."""
         steps = []
         for _ in range(n):
@@ -78,7 +78,7 @@ def calibrated_wrist(angle_deg: float = 0.0, config: FilterConfig | None = None,
     return wrist
 
 
-def last_angle(steps: List[SampleStep]) -> float:
+def last_angle(steps: list[SampleStep]) -> float:
     out = steps[-1].output
     assert out is not None, 'the last sample gave no angle'
     return out.angle_deg

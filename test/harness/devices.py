@@ -13,9 +13,9 @@ backend to the fault table and the process tests is one more entry in
 :data:`DEVICES`.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 
 @dataclass(frozen=True)

@@ -15,10 +15,10 @@ Host events (a kill, a service call) are placed on the device clock with
 (both clocks are CLOCK_MONOTONIC).
 """
 
+from collections.abc import Callable
 import json
 import math
 from pathlib import Path
-from typing import Callable
 
 from harness.waiting import NotReady, wait_until
 import numpy as np

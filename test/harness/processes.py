@@ -10,9 +10,9 @@ processes are :class:`wrist_fes.cli.graph.Graph` members: each has its own log f
 waits poll that log (no fixed sleeps), and every process is ended at the end.
 """
 
+from collections.abc import Callable
 import os
 from pathlib import Path
-from typing import Callable
 
 from wrist_fes.cli.graph import fresh_domain_id, Graph, isolated_ros_env
 

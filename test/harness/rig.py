@@ -12,10 +12,10 @@ whether the device ended disarmed. The process tests (``test/test_safety_graph.p
 ``bench_graph``) put their assertions or their tables on top of it.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 import time
-from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from harness.devices import Device, device_named, PROTOCOL_V1
@@ -29,8 +29,7 @@ from wrist_fes.control.verification import verified
 from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.nodes.operator import OperatorThread
 from wrist_fes.sim import realtime
-from wrist_fes.storage.subject import paper_subject, STIMULATION, write_stimulation
-from wrist_fes.storage.subject import write_subject
+from wrist_fes.storage.subject import paper_subject, STIMULATION, write_stimulation, write_subject
 
 # The paper's S1 model with gains that hold the virtual person steadily: both the placeholder
 # gains of paper_subject() and those of `wrist-fes tune` on the paper model make it oscillate

@@ -2,8 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """Waiting on an event in another process: poll a condition until it holds, or fail naming it."""
 
+from collections.abc import Callable
 import time
-from typing import Callable
 
 POLL_S = 0.02  # s between two looks at the condition
 

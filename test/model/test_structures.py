@@ -2,7 +2,6 @@
 # SPDX-License-Identifier: Apache-2.0
 """Tests of wrist_fes.model.structures: parameter vectors, conversion, fits, NARX."""
 
-from typing import Optional
 
 import numpy as np
 import pytest
@@ -58,7 +57,7 @@ def _steps() -> np.ndarray:
 
 
 def _data(model: WienerModel, n: int = 4, noise: float = NOISE_DEG,
-          u: Optional[np.ndarray] = None) -> FitData:
+          u: np.ndarray | None = None) -> FitData:
     rng = np.random.default_rng(9)
     u = _pw() if u is None else u
     y = model.simulate(u) - model.rest_angle_deg

@@ -11,7 +11,6 @@ The test process plays the bridge: it publishes sensor_msgs/Imu with synthetic s
 import math
 import re
 import time
-from typing import List, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 import pytest
@@ -57,11 +56,11 @@ class Bench(Node):
     def __init__(self) -> None:
         super().__init__('angle_filter_test_bench')
         self.pub = self.create_publisher(Imu, 'imu/data_raw', 10)
-        self.angles: List[float] = []
-        self.joints: List[Tuple[int, float, float]] = []  # (stamp ns, rad, rad/s)
+        self.angles: list[float] = []
+        self.joints: list[tuple[int, float, float]] = []  # (stamp ns, rad, rad/s)
         self.create_subscription(Float64, 'wrist/angle', self._on_angle, 100)
         self.create_subscription(JointState, 'joint_states', self._on_joint, 100)
-        self.diagnostics: List[dict] = []
+        self.diagnostics: list[dict] = []
         self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics, 10)
         self.client = self.create_client(Trigger, 'angle_filter/calibrate')
         self.k = 0
@@ -96,7 +95,7 @@ class Bench(Node):
         assert self.client.wait_for_service(timeout_sec=10.0)
 
     def feed(self, n: int, angle_deg, rate_dps: float = 0.0, nan: bool = False,
-             until=None) -> List[int]:
+             until=None) -> list[int]:
         """
         Publish ``n`` samples (fewer if ``until()`` turns true).
 
@@ -123,7 +122,7 @@ class Bench(Node):
         """Wait until joint_states carries ``stamp`` (the node has processed it)."""
         return self.spin_until(lambda: any(j[0] == stamp for j in self.joints[-5:]), timeout)
 
-    def feed_rest_until_calibrated(self, angle_deg: float) -> List[int]:
+    def feed_rest_until_calibrated(self, angle_deg: float) -> list[int]:
         """Feed rest samples until the first angle arrives (start-up calibration done)."""
         sent = self.feed(1000, angle_deg, until=lambda: bool(self.joints))
         assert self.joints, 'no angle after 10 s of rest samples'

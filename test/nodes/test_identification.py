@@ -10,7 +10,6 @@ and publishes ``wrist/angle`` (0.5 deg per us of pulse width while armed),
 
 import threading
 import time
-from typing import List, Tuple
 
 from harness.waiting import wait_until
 import numpy as np
@@ -49,8 +48,8 @@ class FakeBridge(Node):
         self.silent_above_us = silent_above_us
         self.silent = False
         self.disarm_above_us = disarm_above_us
-        self.commands: List[Tuple[float, float, bool]] = []  # (t, us, armed when received)
-        self.arm_requests: List[Tuple[float, bool]] = []
+        self.commands: list[tuple[float, float, bool]] = []  # (t, us, armed when received)
+        self.arm_requests: list[tuple[float, bool]] = []
         self.stops = 0
         self.create_subscription(Float64, 'stim/pulse_width', self._on_command, 10)
         self.create_service(SetBool, 'stim/arm', self._on_arm)

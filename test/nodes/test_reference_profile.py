@@ -7,9 +7,9 @@ The test process listens to ``wrist/reference``, ``wrist/reference_preview`` and
 progress topic, publishes ``stim/armed`` and calls the services and ``set_parameters``.
 """
 
+from collections.abc import Callable
 import json
 import time
-from typing import Callable, List, Tuple
 
 import pytest
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -32,10 +32,10 @@ class Bench(Node):
 
     def __init__(self) -> None:
         super().__init__('reference_profile_test_bench')
-        self.references: List[Tuple[float, float]] = []
+        self.references: list[tuple[float, float]] = []
         self.previews: list = []
         self.progress: list = []
-        self.profiles: List[str] = []
+        self.profiles: list[str] = []
         self.armed_pub = self.create_publisher(Bool, 'stim/armed', 10)
         self.create_subscription(Float64, 'wrist/reference', self._on_ref, 100)
         self.create_subscription(Float64MultiArray, 'wrist/reference_preview',
@@ -72,7 +72,7 @@ class Bench(Node):
         self.spin_until(future.done, 10.0, 'set_parameters profile')
         return future.result().results[0]
 
-    def since(self, t: float) -> List[float]:
+    def since(self, t: float) -> list[float]:
         return [v for when, v in self.references if when > t]
 
 

@@ -8,11 +8,11 @@ The test process plays the rest of the graph: it publishes ``wrist/angle`` (100 
 ``diagnostics``. Every wait is a spin_once loop with a deadline (no fixed sleeps).
 """
 
+from collections.abc import Callable
 import math
 from pathlib import Path
 import re
 import time
-from typing import Callable, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray
 import pytest
@@ -38,9 +38,9 @@ class Bench(Node):
         self.angle_pub = self.create_publisher(Float64, 'wrist/angle', 10)
         self.ref_pub = self.create_publisher(Float64, 'wrist/reference', 10)
         self.armed_pub = self.create_publisher(Bool, 'stim/armed', 10)
-        self.commands: List[Tuple[float, float]] = []  # (receive time, us)
-        self.diagnostics: List[str] = []
-        self.state_labels: Optional[str] = None
+        self.commands: list[tuple[float, float]] = []  # (receive time, us)
+        self.diagnostics: list[str] = []
+        self.state_labels: str | None = None
         self.create_subscription(Float64, 'stim/pulse_width', self._on_command, 100)
         self.create_subscription(DiagnosticArray, 'diagnostics', self._on_diag, 10)
         self.create_subscription(Float64MultiArray, 'wiener_pid/state', self._on_state, 10)
@@ -69,12 +69,12 @@ class Bench(Node):
             assert time.monotonic() < deadline, f'timed out waiting for {what}'
             rclpy.spin_once(self, timeout_sec=0.01)
 
-    def commands_since(self, t: float) -> List[float]:
+    def commands_since(self, t: float) -> list[float]:
         """Return the commands (us) received after monotonic time ``t``."""
         return [us for when, us in self.commands if when > t]
 
     def wait_commands(self, predicate: Callable[[float], bool], count: int, timeout: float,
-                      what: str) -> List[float]:
+                      what: str) -> list[float]:
         """Wait for ``count`` consecutive new commands satisfying ``predicate``."""
         start = time.monotonic()
 
@@ -131,7 +131,7 @@ def _connected(bench: Bench) -> None:
                      'wiener_pid to connect')
 
 
-def _running(bench: Bench) -> List[float]:
+def _running(bench: Bench) -> list[float]:
     bench.armed_pub.publish(Bool(data=True))
     bench.ref_pub.publish(Float64(data=30.0))
     return bench.wait_commands(lambda us: us > 0.0, 10, 5.0, 'non-zero pulse widths')

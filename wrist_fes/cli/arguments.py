@@ -3,7 +3,7 @@
 """Argument types shared by the ``wrist-fes`` subcommands."""
 
 import argparse
-from typing import Callable
+from collections.abc import Callable
 
 
 def int_at_least(low: int) -> Callable[[str], int]:

@@ -20,6 +20,7 @@ check after tuning.
 """
 
 import argparse
+from collections.abc import Callable
 from dataclasses import replace
 import io
 import json
@@ -29,14 +30,14 @@ import shutil
 import sys
 import tempfile
 import time
-from typing import Any, Callable, Dict
+from typing import Any
 
 from ruamel.yaml import YAML
 
 from wrist_fes.cli.graph import Graph, GraphError
 from wrist_fes.cli.tune import gains_of, rewrite_control
-from wrist_fes.control.check import check_reference_deg, CheckSettings, judge_step
-from wrist_fes.control.check import StepResult, TuningCheck
+from wrist_fes.control.check import check_reference_deg, CheckSettings, judge_step, StepResult
+from wrist_fes.control.check import TuningCheck
 from wrist_fes.control.verification import fingerprint, VERIFIED_KEY
 from wrist_fes.errors import ConfigError
 from wrist_fes.model.wiener import WienerModel
@@ -246,7 +247,7 @@ def run(args: argparse.Namespace) -> int:
     return 0 if check.verified is not None else EXIT_NOT_VERIFIED
 
 
-def _json_report(check: TuningCheck) -> Dict[str, Any]:
+def _json_report(check: TuningCheck) -> dict[str, Any]:
     report = check.report()
     report['verified_gains'] = (None if check.verified is None else
                                 {'kp': check.verified.gains.kp, 'ki': check.verified.gains.ki,

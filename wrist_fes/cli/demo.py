@@ -27,7 +27,7 @@ import shutil
 import subprocess
 import sys
 import time
-from typing import Any, List, Optional
+from typing import Any
 
 from wrist_fes.cli.graph import executable, Graph, GraphError, isolated_ros_env
 from wrist_fes.errors import WristFesError
@@ -196,11 +196,11 @@ class DemoSession:
     """The steps of one run, with the state they share."""
 
     def __init__(self, plan: Plan, out: Path, graph: Graph, progress: Progress,
-                 port: Optional[str], stimulation: Optional[Path] = None,
-                 console_port: Optional[int] = None) -> None:
+                 port: str | None, stimulation: Path | None = None,
+                 console_port: int | None = None) -> None:
         self.plan = plan
         self.console_port = console_port
-        self.console_url: Optional[str] = None
+        self.console_url: str | None = None
         self.out = out
         self.graph = graph
         self.progress = progress
@@ -210,13 +210,13 @@ class DemoSession:
         self.operator: Any = None  # an OperatorThread once the graph is up
         self.subject_yaml = out / f'{plan.subject}.yaml'
         self.stimulation = stimulation or self._virtual_stimulation()
-        self.tracking_window_us: List[int] = []
-        self.profile_windows: List[tuple] = []  # (name, device us at start, at end)
+        self.tracking_window_us: list[int] = []
+        self.profile_windows: list[tuple] = []  # (name, device us at start, at end)
         self.tune_json: dict = {}
         self.check: Any = None  # the TuningCheck once it ran
         self.references: tuple = plan.references
         self.references_text = 'not chosen yet (the run stopped before tuning)'
-        self.failed: Optional[str] = None
+        self.failed: str | None = None
 
     def _virtual_stimulation(self) -> Path:
         """Write the virtual subject's stimulation file (ramps reach the 350 us ceiling)."""
@@ -442,7 +442,7 @@ class DemoSession:
                 raise GraphError(f'stim_bridge did not disarm after the {name}: {text}')
             self._hold(PROFILE_REST_S, f'rest after the {name}', extra=['reference_profile'])
 
-    def _hold(self, seconds: float, detail: str, extra: Optional[List[str]] = None) -> None:
+    def _hold(self, seconds: float, detail: str, extra: list[str] | None = None) -> None:
         deadline = time.monotonic() + seconds
         watched = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder'] + (extra or [])
         if self.port is None:

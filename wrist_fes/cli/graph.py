@@ -11,6 +11,7 @@ the bridge, the bridge before the device) or end everything at once. The demo
 runs on it, and so do the tests' and benchmarks' harness (``test/harness``).
 """
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 import os
 from pathlib import Path
@@ -21,7 +22,6 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Dict, List, Mapping, Optional
 
 import psutil
 
@@ -37,7 +37,7 @@ def fresh_domain_id() -> int:
     return random.SystemRandom().randint(1, 200)
 
 
-def isolated_ros_env(domain_id: Optional[int] = None) -> Dict[str, str]:
+def isolated_ros_env(domain_id: int | None = None) -> dict[str, str]:
     """
     Return an environment with its own ROS_DOMAIN_ID and localhost-only discovery.
 
@@ -165,17 +165,17 @@ class Member:
 class Graph:
     """The processes of one run."""
 
-    def __init__(self, env: Dict[str, str], logdir: Path, cwd: Optional[Path] = None) -> None:
+    def __init__(self, env: dict[str, str], logdir: Path, cwd: Path | None = None) -> None:
         self.env = env
         self.logdir = logdir
         self.cwd = cwd
-        self.members: Dict[str, Member] = {}
-        self.started: List[Member] = []
-        self.cpu: Dict[str, Dict[str, float]] = {}
+        self.members: dict[str, Member] = {}
+        self.started: list[Member] = []
+        self.cpu: dict[str, dict[str, float]] = {}
         logdir.mkdir(parents=True, exist_ok=True)
 
-    def start(self, name: str, argv: List[str],
-              env: Optional[Mapping[str, str]] = None) -> Member:
+    def start(self, name: str, argv: list[str],
+              env: Mapping[str, str] | None = None) -> Member:
         """
         Start a process (``argv[0]`` looked up by :func:`executable`) named ``name``.
 
@@ -204,7 +204,7 @@ class Graph:
         """
         return self.members[name].wait_for(pattern, timeout_s)
 
-    def check_alive(self, names: Optional[List[str]] = None) -> None:
+    def check_alive(self, names: list[str] | None = None) -> None:
         """Raise GraphError naming the first listed process that has exited."""
         for name in names or list(self.members):
             member = self.members.get(name)
@@ -228,7 +228,7 @@ class Graph:
                           'cpu_pct': 100.0 * (times.user + times.system) / max(wall, 1e-9),
                           'rss_mb': rss / 2**20}
 
-    def stop(self, name: str, timeout_s: float = 10.0) -> Optional[int]:
+    def stop(self, name: str, timeout_s: float = 10.0) -> int | None:
         """SIGINT a process, SIGKILL it after ``timeout_s``; return its exit code."""
         member = self.members.get(name)
         if member is None:
@@ -238,7 +238,7 @@ class Graph:
             _end(member, timeout_s)
         return member.popen.returncode
 
-    def stop_all(self, order: List[str]) -> None:
+    def stop_all(self, order: list[str]) -> None:
         """Stop the named processes in order, then any others (older ones of a name too)."""
         for name in order + [n for n in self.members if n not in order]:
             self.stop(name)

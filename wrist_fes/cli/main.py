@@ -9,9 +9,9 @@ never pays for rclpy.
 """
 
 import argparse
+from collections.abc import Sequence
 import importlib
 import sys
-from typing import Optional, Sequence
 
 from wrist_fes.errors import WristFesError
 
@@ -25,7 +25,7 @@ SUBCOMMANDS = {
 }
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """Run ``wrist-fes``; return the process exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in SUBCOMMANDS:

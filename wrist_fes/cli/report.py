@@ -11,7 +11,6 @@ the device clock) and the processes' CPU counters.
 import json
 import math
 from pathlib import Path
-from typing import List
 
 from matplotlib.figure import Figure
 import numpy as np
@@ -39,7 +38,7 @@ def _f(value, digits: int = 2) -> str:
     return f'{value:.{digits}f}' if math.isfinite(value) else 'n/a'
 
 
-def identification_section(session, figures: Path) -> List[str]:
+def identification_section(session, figures: Path) -> list[str]:
     """Tabulate the fit the identification node wrote beside the subject file (no refit)."""
     from wrist_fes.identification.pipeline import load_trials, read_fit_report
     from wrist_fes.storage.subject import load_subject
@@ -90,7 +89,7 @@ def identification_section(session, figures: Path) -> List[str]:
     return lines
 
 
-def dynamics_section(dynamics: dict, code: str, virtual: bool) -> List[str]:
+def dynamics_section(dynamics: dict, code: str, virtual: bool) -> list[str]:
     """Tabulate the excitation block's dynamics fit (and the virtual subject's truth)."""
     lines = ['### Step dynamics (excitation block)', '']
     if 'delay_s' not in dynamics:
@@ -131,7 +130,7 @@ def dynamics_section(dynamics: dict, code: str, virtual: bool) -> List[str]:
     return lines
 
 
-def tracking_section(session, figures: Path) -> List[str]:
+def tracking_section(session, figures: Path) -> list[str]:
     """Tracking metrics from the recorder's bag, and the Fig. 4 analog."""
     bag = session.out / 'bag'
     try:
@@ -184,7 +183,7 @@ def _tracking_figure(trials, path: Path) -> None:
     fig.savefig(path, dpi=100)
 
 
-def profiles_section(session, figures: Path) -> List[str]:
+def profiles_section(session, figures: Path) -> list[str]:
     """Return the section of the played profiles: metrics per section, three figures."""
     from wrist_fes.cli.metrics import trajectory_rows
     from wrist_fes.control.trajectory import format_metrics, metrics_dict
@@ -301,7 +300,7 @@ def _capacity_figure(session, bag: Path, path: Path) -> bool:
     return True
 
 
-def realtime_section(session) -> List[str]:
+def realtime_section(session) -> list[str]:
     """Control period, latency (device clock) and CPU of each process."""
     lines = ['## Real-time figures', '']
     if session.events.exists() and len(session.tracking_window_us) == 2:
@@ -337,7 +336,7 @@ def realtime_section(session) -> List[str]:
     return lines
 
 
-def check_section(session) -> List[str]:
+def check_section(session) -> list[str]:
     """Tabulate the tuning check on the person (the subject file's check: report)."""
     from wrist_fes.storage.subject import load_subject
     check = session.check

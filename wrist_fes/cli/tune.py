@@ -41,6 +41,7 @@ the gains must be verified on the person again (``wrist-fes check``).
 """
 
 import argparse
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 import io
 import json
@@ -48,16 +49,15 @@ import os
 from pathlib import Path
 import sys
 import tempfile
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any
 
 import numpy as np
 from ruamel.yaml import YAML
 
 from wrist_fes.cli.arguments import int_at_least
 from wrist_fes.control.pid import PidGains
-from wrist_fes.control.plants import dynamics_variants, identified_dynamics, NOMINAL
-from wrist_fes.control.plants import PlantVariant, prior_variants, robust_variants
-from wrist_fes.control.plants import simulate_step
+from wrist_fes.control.plants import dynamics_variants, identified_dynamics, NOMINAL, PlantVariant
+from wrist_fes.control.plants import prior_variants, robust_variants, simulate_step
 from wrist_fes.control.references import ReferenceChoice, references_for
 from wrist_fes.control.tracking import SS_NOTE, TrackingMetrics
 from wrist_fes.control.tuner import DesignCheck, time_optimal_settling_s, tune, TuneResult
@@ -72,7 +72,7 @@ EXIT_NO_DESIGN = 3
 SETPOINT_WEIGHT = 0.0  # bench_robust: with 1, the P kick failed the check on 2 of 4 people
 
 
-def _floats(text: str) -> List[float]:
+def _floats(text: str) -> list[float]:
     try:
         values = [float(v) for v in text.split(',') if v.strip()]
     except ValueError:
@@ -113,12 +113,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         'integral-only design (default: exit 3, write nothing)')
 
 
-def _metrics_dict(metrics: Sequence[TrackingMetrics]) -> List[Dict[str, Any]]:
+def _metrics_dict(metrics: Sequence[TrackingMetrics]) -> list[dict[str, Any]]:
     return [{k: (v if v == v else None) for k, v in asdict(m).items()} for m in metrics]
 
 
 def predict(model: WienerModel, config: WienerPidConfig, references: Sequence[float],
-            plant: PlantVariant = PlantVariant()) -> List[TrackingMetrics]:
+            plant: PlantVariant = PlantVariant()) -> list[TrackingMetrics]:
     """Return the metrics of 10 s steps to ``references`` on ``plant`` with ``config``."""
     return [simulate_step(model, WienerPid(config, model), ref, 10.0, plant).metrics()
             for ref in references]
@@ -147,10 +147,10 @@ def _yaml_float(yaml: YAML, value: float) -> Any:
     return yaml.load(f'v: {text}')['v']
 
 
-def rewrite_control(path: Path, gains: PidGains, mode: Optional[str] = None,
-                    feedforward: Optional[bool] = None,
-                    offset_us: Optional[float] = None,
-                    setpoint_weight: Optional[float] = None) -> None:
+def rewrite_control(path: Path, gains: PidGains, mode: str | None = None,
+                    feedforward: bool | None = None,
+                    offset_us: float | None = None,
+                    setpoint_weight: float | None = None) -> None:
     """
     Replace control.kp/ki/kd/n (and mode, feedforward, offset_us if given) in ``path``.
 
@@ -219,7 +219,7 @@ def _law(mode: str, feedforward: bool, offset_us: float = 0.0) -> str:
 
 
 def candidates(mode: str, file_feedforward: bool,
-               offset: bool = True) -> List[Tuple[str, bool, bool]]:
+               offset: bool = True) -> list[tuple[str, bool, bool]]:
     """Return the (mode, feedforward, tune the offset) laws to tune for ``--mode``."""
     if mode == 'wiener':
         return [('wiener', file_feedforward, offset and not file_feedforward)]
@@ -228,7 +228,7 @@ def candidates(mode: str, file_feedforward: bool,
     return [('wiener', True, False), ('wiener', False, offset), ('plain', False, offset)]
 
 
-def _check_lines(check: Optional[DesignCheck]) -> List[str]:
+def _check_lines(check: DesignCheck | None) -> list[str]:
     if check is None:
         return ['constraints: none (unconstrained tuning)']
     lines = ['| constraint | worst value | limit | where | met |', '|---' * 5 + '|']
@@ -239,7 +239,7 @@ def _check_lines(check: Optional[DesignCheck]) -> List[str]:
     return lines
 
 
-def _law_row(r: TuneResult, chosen: Optional[TuneResult]) -> str:
+def _law_row(r: TuneResult, chosen: TuneResult | None) -> str:
     g = r.gains
     mark = ' (chosen)' if r is chosen else ''
     binding = r.check.binding.name if r.check is not None else '-'
@@ -284,7 +284,7 @@ def _text_report(path: Path, results: Sequence[TuneResult], chosen: TuneResult,
     return '\n'.join(lines)
 
 
-def _check_dict(check: Optional[DesignCheck]) -> Optional[Dict[str, Any]]:
+def _check_dict(check: DesignCheck | None) -> dict[str, Any] | None:
     if check is None:
         return None
     return {'ok': check.ok, 'binding': check.binding.text(),
@@ -293,11 +293,11 @@ def _check_dict(check: Optional[DesignCheck]) -> Optional[Dict[str, Any]]:
                             for c in check.constraints]}
 
 
-def _finite(value: float) -> Optional[float]:
+def _finite(value: float) -> float | None:
     return value if value == value and abs(value) != float('inf') else None
 
 
-def _result_dict(result: TuneResult) -> Dict[str, Any]:
+def _result_dict(result: TuneResult) -> dict[str, Any]:
     return {'mode': result.mode, 'feedforward': result.feedforward,
             'offset_us': result.offset_us, 'setpoint_weight': result.setpoint_weight,
             'gains': asdict(rounded(result.gains)),
@@ -311,8 +311,8 @@ class Plants:
     """The plants of one tuning: nominal (overshoot), cost, uncertainty (margins)."""
 
     nominal: PlantVariant
-    cost: Tuple[PlantVariant, ...]
-    uncertainty: Tuple[PlantVariant, ...]
+    cost: tuple[PlantVariant, ...]
+    uncertainty: tuple[PlantVariant, ...]
 
 
 def plants_for(subject: Subject, model: WienerModel, nominal_only: bool = False) -> Plants:
@@ -342,9 +342,9 @@ def run(args: argparse.Namespace) -> int:
         choice = references_for(model, file_config.pw_max_us)
         args.references = list(choice.references_deg)
     source = choice.text if choice is not None else 'given by --references'
-    results: List[TuneResult] = []
-    fallbacks: List[TuneResult] = []
-    errors: List[str] = []
+    results: list[TuneResult] = []
+    fallbacks: list[TuneResult] = []
+    errors: list[str] = []
     laws = candidates(args.mode, file_config.feedforward, offset=not args.no_offset)
     for mode, feedforward, offset in laws:
         try:

@@ -15,20 +15,19 @@ delivered pulse on the device clock (docs/virtual_device.md).
 """
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
 import select
 import signal
 import sys
 import time
-from typing import Optional, Sequence
 
 from wrist_fes.errors import ConfigError, WristFesError
 from wrist_fes.scheduling import request_realtime
 from wrist_fes.sim.device_model import VirtualStimulator
 from wrist_fes.sim.family import NAMES, virtual_subject
 from wrist_fes.sim.physiology import FATIGUE, with_fatigue
-from wrist_fes.sim.pty_device import DEFAULT_LINK, DelayLine, EventLog, LineNoise, PtyPort
-from wrist_fes.sim.pty_device import READY
+from wrist_fes.sim.pty_device import DEFAULT_LINK, DelayLine, EventLog, LineNoise, PtyPort, READY
 from wrist_fes.sim.rig import VirtualRig
 
 
@@ -125,8 +124,8 @@ def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, line: Dela
     # Tests map the device clock onto host time with this (wall clock, s).
     print(f'virtual device clock: t_us {args.clock_start_us} at wall time {time.time():.6f} s',
           flush=True)
-    reopen_at: Optional[float] = None
-    wake_at: Optional[float] = None  # when the loop meant to wake next (s, monotonic)
+    reopen_at: float | None = None
+    wake_at: float | None = None  # when the loop meant to wake next (s, monotonic)
     while not flags.stop:
         now = time.monotonic()
         if wake_at is not None and now - wake_at > LATE_WAKE_S:
@@ -217,7 +216,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """Console script ``virtual_device``: parse the options and run."""
     parser = argparse.ArgumentParser(prog='virtual_device',
                                      description='simulated stimulator + wrist on a pty')

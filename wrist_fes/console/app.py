@@ -15,15 +15,15 @@ Page -> console messages (JSON objects, ``type`` first): ``stop``,
 never publishes ``stim/pulse_width``: there is no message for it.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 import math
 import threading
-from typing import Callable, Protocol
+from typing import Protocol
 
 from wrist_fes.console.fit_view import fit_view
-from wrist_fes.console.session import (ArmConfirm, ArmWatch, check_reference, link_summary,
-                                       NodeStatus, preset_steps, SampleLog, StatusBoard,
-                                       WINDOW_S)
+from wrist_fes.console.session import ArmConfirm, ArmWatch, check_reference, link_summary
+from wrist_fes.console.session import NodeStatus, preset_steps, SampleLog, StatusBoard, WINDOW_S
 
 SERIES = ('angle', 'reference', 'pw')
 MAX_POINTS_PER_UPDATE = 4000  # per series: a new page gets the whole 30 s window at once

@@ -11,6 +11,7 @@ recorder started by someone else (the demo's) is shown, not touched. The
 process is started through an injected ``spawn`` so tests need no process.
 """
 
+from collections.abc import Callable
 from datetime import datetime
 import os
 from pathlib import Path
@@ -19,7 +20,7 @@ import signal
 import subprocess
 import sys
 import threading
-from typing import Callable, Protocol
+from typing import Protocol
 
 STOP_WAIT_S = 10.0
 

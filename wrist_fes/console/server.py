@@ -18,6 +18,7 @@ Routes (every one needs the token, see :mod:`wrist_fes.console.access`):
 ========================  ====================================================
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 import http.server
 import importlib.resources
@@ -27,7 +28,6 @@ import socketserver
 import sys
 import threading
 import time
-from typing import Callable
 from urllib.parse import parse_qs, unquote, urlsplit
 
 from wrist_fes.console import websocket as ws
@@ -347,7 +347,7 @@ class _Handler(http.server.BaseHTTPRequestHandler):
         while page.alive:
             try:
                 data = page.sock.recv(65536)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             except OSError:
                 return

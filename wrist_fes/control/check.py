@@ -29,9 +29,10 @@ the check fails and nothing is verified. Pure: the caller runs the steps on the
 graph and hands over the samples.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 import math
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike

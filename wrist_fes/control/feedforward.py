@@ -28,8 +28,8 @@ inverse of a non-minimum-phase B). Without a preview (a bare reference from
 ``ros2 topic pub``) the static inverse of the current reference is used.
 """
 
+from collections.abc import Sequence
 import math
-from typing import Sequence
 
 from wrist_fes.control.wiener_pid import InputMap
 from wrist_fes.errors import ConfigError

@@ -25,10 +25,11 @@ clock, s).
 """
 
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass
 import enum
 import math
-from typing import Any, Mapping
+from typing import Any
 
 from wrist_fes.errors import ConfigError
 

@@ -27,7 +27,6 @@ measurement are in linear-block units and the output is the pulse width in us.
 
 from dataclasses import dataclass
 import math
-from typing import Optional, Tuple
 
 from wrist_fes.errors import ConfigError, ControlError
 from wrist_fes.validate import finite
@@ -103,9 +102,9 @@ class Pid:
     :raises ConfigError: for bad limits, strategy, tracking time or setpoint weight.
     """
 
-    def __init__(self, gains: PidGains, output_limits: Tuple[float, float],
+    def __init__(self, gains: PidGains, output_limits: tuple[float, float],
                  anti_windup: str = 'back_calculation',
-                 tracking_time_s: Optional[float] = None,
+                 tracking_time_s: float | None = None,
                  setpoint_weight: float = 1.0) -> None:
         """Create the controller at rest (integral 0, no previous measurement)."""
         low, high = output_limits
@@ -136,7 +135,7 @@ class Pid:
         return self._gains
 
     @property
-    def output_limits(self) -> Tuple[float, float]:
+    def output_limits(self) -> tuple[float, float]:
         """Return the configured (low, high) output limits."""
         return self._low, self._high
 
@@ -148,7 +147,7 @@ class Pid:
     def reset(self, integral: float = 0.0) -> None:
         """Forget the past: integral set to ``integral``, no previous measurement."""
         self._integral = finite('integral', integral, error=ControlError)
-        self._last_measurement: Optional[float] = None
+        self._last_measurement: float | None = None
         self._last_setpoint = 0.0
         self._last_p_error = 0.0
         self._derivative = 0.0
@@ -194,7 +193,7 @@ class Pid:
             return 0.0
         return 1.0 if tt <= dt_s else dt_s / tt
 
-    def _limits(self, low: Optional[float], high: Optional[float]) -> Tuple[float, float]:
+    def _limits(self, low: float | None, high: float | None) -> tuple[float, float]:
         lo = self._low if low is None else max(self._low, low)
         hi = self._high if high is None else min(self._high, high)
         if not lo <= hi or (low is not None and not math.isfinite(low)) \
@@ -204,8 +203,8 @@ class Pid:
         return lo, hi
 
     def update(self, setpoint: float, measurement: float, dt_s: float,
-               feedforward: float = 0.0, low: Optional[float] = None,
-               high: Optional[float] = None, integrate: bool = True) -> PidTerms:
+               feedforward: float = 0.0, low: float | None = None,
+               high: float | None = None, integrate: bool = True) -> PidTerms:
         """
         Advance one sample and return the terms and the saturated output.
 

@@ -24,9 +24,10 @@ gain (``gain_scale``), a first-order lag (``extra_lag_s``) and a unit-DC-gain
 second-order limb stage (``natural_frequency_rad_s``, ``damping_ratio``).
 """
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 import math
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.linalg import expm

@@ -31,13 +31,14 @@ given per section; iterative learning works on the repetitions, whose ``task_key
 tells repetitions of the same task apart from a new one.
 """
 
+from collections.abc import Callable, Mapping, Sequence as Seq
 import csv
 from dataclasses import dataclass, field
 import hashlib
 import json
 import math
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence as Seq
+from typing import Any
 
 import numpy as np
 

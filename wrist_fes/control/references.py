@@ -12,9 +12,9 @@ takes fixed fractions (40 % and 60 %) of the range from the rest angle. The choi
 which rule applied, for the report.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 import math
-from typing import Sequence
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.model.wiener import WienerModel

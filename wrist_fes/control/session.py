@@ -26,13 +26,13 @@ a new task. It records, per sample, the error, the model's inverse slope at the
 reference (us per deg, scaled by c) and the command without its correction.
 """
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 import math
-from typing import Any, Mapping
+from typing import Any
 
 from wrist_fes.control.fatigue import CapacityEstimate, CapacityEstimator, CapacitySettings
-from wrist_fes.control.fatigue import FatigueMonitor, FatigueSettings, FatigueState
-from wrist_fes.control.fatigue import FatigueStatus
+from wrist_fes.control.fatigue import FatigueMonitor, FatigueSettings, FatigueState, FatigueStatus
 from wrist_fes.control.feedforward import ModelFeedforward
 from wrist_fes.control.ilc import IlcConfig, IlcUpdate, IterativeLearning
 from wrist_fes.control.wiener_pid import ControlStep, WienerPid

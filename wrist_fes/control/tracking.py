@@ -22,9 +22,10 @@ Each step of the reference to a new non-zero value starts a trial
 """
 
 from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 import math
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -88,7 +89,7 @@ def _settling_time(t: np.ndarray, dev: np.ndarray, band: float, t0: float) -> fl
 
 
 def trial_metrics(t_s: Any, reference_deg: float, angle_deg: Any,
-                  step_time_s: Optional[float] = None, start_deg: Optional[float] = None,
+                  step_time_s: float | None = None, start_deg: float | None = None,
                   ss_window_s: float = 5.0, band: float = 0.05) -> TrackingMetrics:
     """
     Return the metrics of one step trial.
@@ -147,9 +148,9 @@ class TrackingTrial:
                              start_deg=self.start_deg)
 
 
-def _steps(ref_t: np.ndarray, ref_v: np.ndarray, tol: float) -> List[tuple]:
+def _steps(ref_t: np.ndarray, ref_v: np.ndarray, tol: float) -> list[tuple]:
     """Return (time, value) of every change of the reference (non-finite values skipped)."""
-    changes: List[tuple] = []
+    changes: list[tuple] = []
     previous = 0.0
     for t, v in zip(ref_t, ref_v):
         if not (math.isfinite(t) and math.isfinite(v)):
@@ -161,7 +162,7 @@ def _steps(ref_t: np.ndarray, ref_v: np.ndarray, tol: float) -> List[tuple]:
 
 
 def find_tracking_trials(ref_t: Any, ref_values: Any, angle_t: Any, angle_values: Any,
-                         duration_s: float = 10.0, tol_deg: float = 1e-6) -> List[TrackingTrial]:
+                         duration_s: float = 10.0, tol_deg: float = 1e-6) -> list[TrackingTrial]:
     """
     Cut step trials out of a recording of the reference and the angle.
 
@@ -184,7 +185,7 @@ def find_tracking_trials(ref_t: Any, ref_values: Any, angle_t: Any, angle_values
     ang_t, ang_v = ang_t[keep], ang_v[keep]
     ref_order = np.argsort(ref_t, kind='stable')
     changes = _steps(ref_t[ref_order], ref_v[ref_order], tol_deg)
-    trials: List[TrackingTrial] = []
+    trials: list[TrackingTrial] = []
     for k, (start, value) in enumerate(changes):
         if abs(value) <= tol_deg:
             continue
@@ -214,8 +215,8 @@ class ReferenceSummary:
     reference_deg: float
     n: int
     n_unsettled: int
-    mean: Dict[str, float]
-    sd: Dict[str, float]
+    mean: dict[str, float]
+    sd: dict[str, float]
 
 
 def _mean_sd(values: Sequence[float]) -> tuple:
@@ -230,13 +231,13 @@ def _mean_sd(values: Sequence[float]) -> tuple:
 
 
 def summarize_by_reference(metrics: Sequence[TrackingMetrics],
-                           decimals: int = 1) -> List[ReferenceSummary]:
+                           decimals: int = 1) -> list[ReferenceSummary]:
     """
     Group trials by reference (rounded to ``decimals``) and return mean +- sd of each metric.
 
     :returns: one summary per reference, in increasing reference order.
     """
-    groups: Dict[float, List[TrackingMetrics]] = OrderedDict()
+    groups: dict[float, list[TrackingMetrics]] = OrderedDict()
     for m in sorted(metrics, key=lambda m: m.reference_deg):
         groups.setdefault(round(m.reference_deg, decimals), []).append(m)
     out = []
@@ -279,12 +280,12 @@ def format_summary(summaries: Sequence[ReferenceSummary]) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def _json_number(value: float) -> Optional[float]:
+def _json_number(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
 
 def report_dict(metrics: Sequence[TrackingMetrics],
-                summaries: Sequence[ReferenceSummary]) -> Dict[str, Any]:
+                summaries: Sequence[ReferenceSummary]) -> dict[str, Any]:
     """Return trials and summaries as one JSON-ready dict (NaN -> None, with the note)."""
     trials = [{f.name: (_json_number(getattr(m, f.name)))
                for f in fields(TrackingMetrics)} for m in metrics]

@@ -21,9 +21,10 @@ a repeated task) from the samples' section numbers, so the same code serves an
 offline run and a recorded bag.
 """
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 import math
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

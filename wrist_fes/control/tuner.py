@@ -49,10 +49,10 @@ slack).
 pulse-width limit: full stimulation until the angle enters the 5 % band.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 import math
 import time
-from typing import Sequence
 
 import numpy as np
 from scipy.optimize import minimize

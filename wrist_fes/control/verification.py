@@ -15,9 +15,10 @@ were never tried on this person by mistake; it is not a signature (anyone can
 compute it, see ``docs/safety.md``).
 """
 
+from collections.abc import Mapping
 import hashlib
 import json
-from typing import Any, Mapping
+from typing import Any
 
 from wrist_fes.storage.subject import validate
 

@@ -41,9 +41,10 @@ be 0 and :mod:`wrist_fes.control.loop` runs the controller at the control rate.
 """
 
 from bisect import bisect_left
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 import math
-from typing import Any, Callable, Mapping, Optional, Union
+from typing import Any
 
 import numpy as np
 
@@ -91,7 +92,7 @@ class WienerPidConfig:
     margin_deg: float = 0.05
     mode: str = 'wiener'
     anti_windup: str = 'conditional'
-    tracking_time_s: Optional[float] = None
+    tracking_time_s: float | None = None
     offset_us: float = 0.0
     setpoint_weight: float = 1.0
 
@@ -136,7 +137,7 @@ class WienerPidConfig:
         object.__setattr__(self, 'setpoint_weight', float(beta))
 
     @classmethod
-    def from_subject(cls, subject: Union[Subject, Mapping[str, Any]],
+    def from_subject(cls, subject: Subject | Mapping[str, Any],
                      **overrides: Any) -> 'WienerPidConfig':
         """
         Build the config from a validated subject (``control.*`` incl. mode, pw_max, angle_max).
@@ -214,7 +215,7 @@ class InputMap:
     there; a flat stretch maps to its lowest pulse width).
     """
 
-    def __init__(self, model: Optional[WienerModel]) -> None:
+    def __init__(self, model: WienerModel | None) -> None:
         """Tabulate the polynomial of ``model`` (None or identity: nothing to do)."""
         self.identity = model is None or model.is_identity_input
         if model is not None and not self.identity:
@@ -261,7 +262,7 @@ class WienerPid:
     _last_reference: float
     _last_ff: float
 
-    def __init__(self, config: WienerPidConfig, model: Optional[WienerModel] = None) -> None:
+    def __init__(self, config: WienerPidConfig, model: WienerModel | None = None) -> None:
         """Create the controller at rest (output 0 us)."""
         self._model = model
         self._check_model(config)
@@ -397,8 +398,8 @@ class WienerPid:
         return cached_ff
 
     def update(self, reference_deg: float, measured_deg: float, dt_s: float, *,
-               feedforward_us: Optional[float] = None,
-               ceiling_us: Optional[float] = None) -> ControlStep:
+               feedforward_us: float | None = None,
+               ceiling_us: float | None = None) -> ControlStep:
         """
         Advance one control period and return the step (output in [0, pw_max] us).
 

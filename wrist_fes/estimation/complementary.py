@@ -37,10 +37,10 @@ flexion plane the readings lie on a circle of radius 1 g around the offsets.
 :func:`calibrate_at_rest` is what the node's calibrate service does with both.
 """
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 import enum
 import math
-from typing import Iterable, List, Optional, Tuple
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.estimation.imu import ImuReading, STANDARD_GRAVITY
@@ -68,7 +68,7 @@ VALID_STATUSES = frozenset({Status.OK, Status.INITIALISED, Status.GYRO_ONLY,
                             Status.REINITIALISED})
 
 
-SETTINGS: Tuple[ParamSpec, ...] = (
+SETTINGS: tuple[ParamSpec, ...] = (
     ParamSpec('alpha', 'float', 0.0, 1.0, '-', 'gyro weight of Eq. 4 (beta = 1 - alpha)',
               default=0.95, low_open=True, high_open=True, live=True),
     ParamSpec('nominal_dt_s', 'float', 0.0, 1.0, 's', 'nominal sample period',
@@ -133,10 +133,10 @@ class FilterConfig:
     rest_accel_threshold_g: float = _SETTING['rest_accel_threshold_g'].default
     rest_rate_threshold_dps: float = _SETTING['rest_rate_threshold_dps'].default
     rest_drift_threshold_dps: float = _SETTING['rest_drift_threshold_dps'].default
-    accel_offset_g: Tuple[float, float, float] = tuple(_SETTING['accel_offset_g'].default)
-    accel_offset_si: Tuple[float, float, float] = field(init=False, repr=False, compare=False,
+    accel_offset_g: tuple[float, float, float] = tuple(_SETTING['accel_offset_g'].default)
+    accel_offset_si: tuple[float, float, float] = field(init=False, repr=False, compare=False,
                                                         default=(0.0, 0.0, 0.0))
-    accel_index: Tuple[int, int, int] = field(init=False, repr=False, compare=False,
+    accel_index: tuple[int, int, int] = field(init=False, repr=False, compare=False,
                                               default=(0, 1, 2))
     gyro_index: int = field(init=False, repr=False, compare=False, default=1)
 
@@ -199,8 +199,8 @@ class FilterState:
     bias_rad_s: float = 0.0
     tare_rad: float = 0.0
     initialised: bool = False
-    last_t_s: Optional[float] = None
-    bad_norm_since_s: Optional[float] = None
+    last_t_s: float | None = None
+    bad_norm_since_s: float | None = None
     counters: FilterCounters = FilterCounters()
 
     @property
@@ -231,7 +231,7 @@ class FilterOutput:
         return self.status in VALID_STATUSES
 
 
-def accel_angle_rad(config: FilterConfig, accel: Tuple[float, float, float]) -> float:
+def accel_angle_rad(config: FilterConfig, accel: tuple[float, float, float]) -> float:
     """
     Return the accelerometer tilt of Eq. 5 (rad, flexion positive).
 
@@ -241,13 +241,13 @@ def accel_angle_rad(config: FilterConfig, accel: Tuple[float, float, float]) -> 
     return config.sign * math.atan2(accel[i], math.hypot(accel[o1], accel[o2]))
 
 
-def accel_norm_error_g(accel: Tuple[float, float, float]) -> float:
+def accel_norm_error_g(accel: tuple[float, float, float]) -> float:
     """Return | |a| - 1 g | in g for an acceleration in m/s^2."""
     return abs(math.hypot(accel[0], accel[1], accel[2]) / STANDARD_GRAVITY - 1.0)
 
 
 def _reject(state: FilterState, reading: ImuReading, status: Status,
-            **changes) -> Tuple[FilterState, FilterOutput]:
+            **changes) -> tuple[FilterState, FilterOutput]:
     """Count a sample that gives no valid angle; the output repeats the last angle."""
     t_s = reading.t_s if math.isfinite(reading.t_s) else (state.last_t_s or 0.0)
     new = replace(state, counters=state.counters.bumped(status), **changes)
@@ -255,7 +255,7 @@ def _reject(state: FilterState, reading: ImuReading, status: Status,
 
 
 def _start(state: FilterState, reading: ImuReading, theta_acc: float, rate: float,
-           status: Status) -> Tuple[FilterState, FilterOutput]:
+           status: Status) -> tuple[FilterState, FilterOutput]:
     """Initialise theta from the accelerometer (first sample, gap, end of a bad-norm spell)."""
     counters = state.counters.bumped(status) if status is Status.REINITIALISED else state.counters
     new = FilterState(theta_acc, state.bias_rad_s, state.tare_rad, True, reading.t_s, None,
@@ -264,7 +264,7 @@ def _start(state: FilterState, reading: ImuReading, theta_acc: float, rate: floa
 
 
 def update(config: FilterConfig, state: FilterState,
-           reading: ImuReading) -> Tuple[FilterState, FilterOutput]:
+           reading: ImuReading) -> tuple[FilterState, FilterOutput]:
     """
     Run one sample through the complementary filter (Eq. 4-6); never raises on data.
 
@@ -321,7 +321,7 @@ def update(config: FilterConfig, state: FilterState,
 
 
 def run(config: FilterConfig, readings: Iterable[ImuReading],
-        state: Optional[FilterState] = None) -> Tuple[FilterState, List[FilterOutput]]:
+        state: FilterState | None = None) -> tuple[FilterState, list[FilterOutput]]:
     """
     Run :func:`update` over a sequence of readings (offline analysis, benchmarks).
 

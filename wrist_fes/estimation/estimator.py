@@ -23,14 +23,14 @@ Times (``now_s``, s) are the caller's clock; the readings carry their own stamps
 Nothing here logs: results carry the texts the caller is to log.
 """
 
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 import enum
 import math
-from typing import Any, Mapping
+from typing import Any
 
 from wrist_fes.errors import ConfigError
-from wrist_fes.estimation.complementary import FilterConfig, FilterCounters
-from wrist_fes.estimation.complementary import FilterOutput
+from wrist_fes.estimation.complementary import FilterConfig, FilterCounters, FilterOutput
 from wrist_fes.estimation.complementary import FilterState, SETTINGS, Status, update
 from wrist_fes.estimation.complementary import VALID_STATUSES
 from wrist_fes.estimation.imu import ImuReading

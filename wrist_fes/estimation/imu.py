@@ -9,7 +9,6 @@ full-scale ranges (protocol v1 STATUS fields ``accel_fs_g``, ``gyro_fs_dps``).
 
 from dataclasses import dataclass
 import math
-from typing import Tuple
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.hardware import STANDARD_GRAVITY
@@ -22,7 +21,7 @@ ACCEL_NOISE_DENSITY_G = 400e-6  # g/sqrt(Hz)
 GYRO_NOISE_DENSITY_DPS = 0.005  # (deg/s)/sqrt(Hz)
 DLPF_BANDWIDTH_HZ = 44.0  # the DLPF setting assumed by the covariances
 
-Vector3 = Tuple[float, float, float]
+Vector3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -64,12 +63,12 @@ class ImuScale:
         """Gyroscope sensitivity (LSB/(deg/s)): 131 at +-250 deg/s."""
         return 131.0 * 250.0 / self.gyro_fs_dps
 
-    def accel_to_si(self, counts: Tuple[int, int, int]) -> Vector3:
+    def accel_to_si(self, counts: tuple[int, int, int]) -> Vector3:
         """Convert raw accelerometer counts to m/s^2."""
         k = STANDARD_GRAVITY / self.accel_lsb_per_g
         return (counts[0] * k, counts[1] * k, counts[2] * k)
 
-    def gyro_to_si(self, counts: Tuple[int, int, int]) -> Vector3:
+    def gyro_to_si(self, counts: tuple[int, int, int]) -> Vector3:
         """Convert raw gyroscope counts to rad/s."""
         k = math.radians(1.0) / self.gyro_lsb_per_dps
         return (counts[0] * k, counts[1] * k, counts[2] * k)

@@ -12,7 +12,6 @@ spread set of samples of the identification ramps for that fit.
 from collections import deque
 from dataclasses import dataclass
 import math
-from typing import Deque, Dict, List, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -25,7 +24,7 @@ from wrist_fes.validate import in_range
 
 
 def accel_offsets_from_flips(z_up: Vector3, z_down: Vector3, x_up: Vector3,
-                             x_down: Vector3) -> Tuple[float, float, float]:
+                             x_down: Vector3) -> tuple[float, float, float]:
     """
     Return the accelerometer zero-g offsets (g) from four resting poses of the sensor.
 
@@ -66,14 +65,14 @@ class ArcFit:
 
     ok: bool
     reason: str
-    offset_g: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    offset_g: tuple[float, float, float] = (0.0, 0.0, 0.0)
     span_deg: float = 0.0
     radius_g: float = 0.0
     residual_g: float = 0.0
     n_samples: int = 0
 
     @property
-    def offset_mg(self) -> Tuple[float, float, float]:
+    def offset_mg(self) -> tuple[float, float, float]:
         """Return the offsets in mg."""
         x, y, z = self.offset_g
         return (1e3 * x, 1e3 * y, 1e3 * z)
@@ -84,7 +83,7 @@ class ArcFit:
         return self.ok or not self.reason.startswith(NOT_ENOUGH_ARC)
 
 
-def arc_plane_axes(config: FilterConfig) -> Tuple[int, int, int]:
+def arc_plane_axes(config: FilterConfig) -> tuple[int, int, int]:
     """
     Return the axis indices (flexion axis, other in-plane axis, rotation axis).
 
@@ -96,7 +95,7 @@ def arc_plane_axes(config: FilterConfig) -> Tuple[int, int, int]:
     return i, k, j
 
 
-def _circle_fit(u: np.ndarray, v: np.ndarray, w: np.ndarray) -> Tuple[float, float, float]:
+def _circle_fit(u: np.ndarray, v: np.ndarray, w: np.ndarray) -> tuple[float, float, float]:
     """Return the weighted geometric circle fit (centre u, centre v, radius), free radius."""
     # Algebraic (Kasa) start: u^2 + v^2 = 2 bu u + 2 bv v + c, then geometric refinement.
     sw = np.sqrt(w)
@@ -118,7 +117,7 @@ def accel_offsets_from_arc(config: FilterConfig, accel: ArrayLike, *,
                            min_span_deg: float = ARC_MIN_SPAN_DEG,
                            min_samples: int = ARC_MIN_SAMPLES,
                            max_residual_g: float = ARC_MAX_RESIDUAL_G,
-                           radius_range_g: Tuple[float, float] = ARC_RADIUS_RANGE_G) -> ArcFit:
+                           radius_range_g: tuple[float, float] = ARC_RADIUS_RANGE_G) -> ArcFit:
     """
     Return the accelerometer offsets (g) from samples of a slow flexion arc, or a refusal.
 
@@ -246,10 +245,10 @@ class ArcAccumulator:
         self.max_rate_rad_s = math.radians(max_rate_dps)
         self.max_angular_accel_rad_s2 = math.radians(max_angular_accel_dps2)
         self.norm_tolerance_g = float(norm_tolerance_g)
-        self._window: Deque[Tuple[float, float, float, float, float]] = deque()
+        self._window: deque[tuple[float, float, float, float, float]] = deque()
         self._sums = [0.0, 0.0, 0.0, 0.0]
         self._since_resum = 0
-        self._bins: Dict[int, List[float]] = {}  # bin -> [weight, sum ax, sum ay, sum az]
+        self._bins: dict[int, list[float]] = {}  # bin -> [weight, sum ax, sum ay, sum az]
         self.n_kept = 0
         self.n_rejected_motion = 0
 
@@ -313,7 +312,7 @@ class ArcAccumulator:
         self._sums = [0.0, 0.0, 0.0, 0.0]
         self._since_resum = 0
 
-    def _keep(self, sums: List[float], bias_rad_s: float) -> None:
+    def _keep(self, sums: list[float], bias_rad_s: float) -> None:
         window = self._window
         n = len(window)
         ax, ay, az, rate = (s / n for s in sums)

@@ -15,7 +15,6 @@ service refuses before it: :mod:`wrist_fes.estimation.estimator`).
 from collections import deque
 from dataclasses import dataclass, replace
 import math
-from typing import Deque, Optional
 
 import numpy as np
 
@@ -101,7 +100,7 @@ class BiasCalibrator:
         in_range('calibration_s', duration_s, 0.0, 60.0, low_open=True, unit='s')
         self.config = config
         self.duration_s = float(duration_s)
-        self._window: Deque[ImuReading] = deque()
+        self._window: deque[ImuReading] = deque()
 
     def clear(self) -> None:
         """Forget every sample."""
@@ -135,7 +134,7 @@ class BiasCalibrator:
         while len(window) > 1 and reading.t_s - window[1].t_s + period >= self.duration_s:
             window.popleft()
 
-    def evaluate(self, config: Optional[FilterConfig] = None) -> CalibrationResult:
+    def evaluate(self, config: FilterConfig | None = None) -> CalibrationResult:
         """
         Compute bias and tare from the window, or say why not.
 
@@ -203,7 +202,7 @@ class RestCalibration:
 
     config: FilterConfig
     calibration: CalibrationResult
-    arc: Optional[ArcFit]
+    arc: ArcFit | None
     arc_applied: bool
     arc_note: str
 
@@ -214,7 +213,7 @@ class RestCalibration:
 
 
 def calibrate_at_rest(config: FilterConfig, calibrator: BiasCalibrator,
-                      arc: Optional[ArcAccumulator] = None,
+                      arc: ArcAccumulator | None = None,
                       offsets_fixed: bool = False) -> RestCalibration:
     """
     Compute bias and tare at rest and, if the arc fit is good, new accelerometer offsets.

@@ -18,9 +18,9 @@ Definitions, for one trial of the identification ramp (angle in deg, + = flexion
 All levels are relative to the resting angle.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 import math
-from typing import Dict, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -41,7 +41,7 @@ class RampCharacteristics:
     pw_sat_us: float
 
 
-def _arrays(t_s, pw_us, angle_deg) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _arrays(t_s, pw_us, angle_deg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     arrays = [np.asarray(a, dtype=float) for a in (t_s, pw_us, angle_deg)]
     names = ('t_s', 'pw_us', 'angle_deg')
     for name, arr in zip(names, arrays):
@@ -105,7 +105,7 @@ def ramp_characteristics(t_s: ArrayLike, pw_us: ArrayLike,
         pw_thresh_us=float(np.interp(t05, t, pw)), pw_sat_us=float(np.interp(t95, t, pw)))
 
 
-def summarize(chars: Sequence[RampCharacteristics]) -> Dict[str, Tuple[float, float]]:
+def summarize(chars: Sequence[RampCharacteristics]) -> dict[str, tuple[float, float]]:
     """
     Return (mean, sample sd) of each characteristic over trials (sd 0 for one trial).
 

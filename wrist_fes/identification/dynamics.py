@@ -22,9 +22,10 @@ ramp model's static curve times that fit's gain: a prediction with no parameter 
 from the trial it scores.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 import math
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from scipy import optimize

@@ -13,9 +13,9 @@ sequence of steps among three levels (:func:`excitation_profile`), one value per
 stimulation pulse, that starts with a step from 0 us and ends with a step back to 0 us.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 import math
-from typing import Sequence
 
 import numpy as np
 

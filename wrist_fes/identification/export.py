@@ -2,7 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """From an identification report to the subject file's values (model, limits, starting gains)."""
 
-from typing import Any, Dict, Mapping, Optional
+from collections.abc import Mapping
+from typing import Any
 
 from wrist_fes.identification.results import IdentificationReport
 from wrist_fes.model.wiener import PW_HARD_MAX_US, WienerModel
@@ -13,7 +14,7 @@ ANGLE_MARGIN_DEG = 5.0  # safety.angle_max_deg = mean max flexion + this (capped
 ANGLE_CAP_DEG = 90.0
 
 
-def _default_gains(model: WienerModel, pw_mid_us: float) -> Dict[str, float]:
+def _default_gains(model: WienerModel, pw_mid_us: float) -> dict[str, float]:
     """
     Return the paper-model default gains rescaled to this model's small-signal gain.
 
@@ -33,7 +34,7 @@ def _default_gains(model: WienerModel, pw_mid_us: float) -> Dict[str, float]:
 
 
 def subject_values(report: IdentificationReport, subject_id: str,
-                   base: Optional[Mapping[str, Any]] = None) -> Dict[str, Any]:
+                   base: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """
     Return validated flat subject values from the identification.
 
@@ -47,7 +48,7 @@ def subject_values(report: IdentificationReport, subject_id: str,
     """
     model = report.kept_model
     summary = report.summary_dict
-    values: Dict[str, Any] = {k: v for k, v in paper_subject('S1').items()
+    values: dict[str, Any] = {k: v for k, v in paper_subject('S1').items()
                               if not k.startswith(('model.', 'control.kp', 'control.ki',
                                                    'control.kd', 'control.n'))}
     if base:
@@ -63,10 +64,10 @@ def subject_values(report: IdentificationReport, subject_id: str,
     return validate(values, 'identified subject')
 
 
-def subject_report(report: IdentificationReport) -> Dict[str, Any]:
+def subject_report(report: IdentificationReport) -> dict[str, Any]:
     """Return the flat fit report for the subject file's ``fit:`` section (units in names)."""
     kept = report.kept_result
-    out: Dict[str, Any] = {
+    out: dict[str, Any] = {
         'structure': kept.name, 'iteration': kept.best.iteration, 'seed': report.seed,
         'trials': list(report.trials),
         'excluded_trials': [f'{n} ({r})' for n, r in report.excluded],

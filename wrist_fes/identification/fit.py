@@ -18,8 +18,8 @@ starts at, say, 1.5 deg is compared by its flexion above rest. Eq. 3 is
 unchanged by a common offset.
 """
 
+from collections.abc import Mapping, Sequence
 import time
-from typing import List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -43,7 +43,7 @@ PAPER_BEST_FIT_PERCENT = dict(KEPT_FIT)  # Table 3, the chosen iterations
 DEFAULT_STRUCTURES = ALL_STRUCTURES if narx_available() else WIENER_STRUCTURES
 
 
-def _half_crossings(trial: Trial) -> Optional[Tuple[float, float, float]]:
+def _half_crossings(trial: Trial) -> tuple[float, float, float] | None:
     """Return (u up, u down, ramp rate in us/s) where the angle crosses half its maximum."""
     rel = trial.angle_rel_deg
     peak = int(np.argmax(rel))
@@ -59,7 +59,7 @@ def _half_crossings(trial: Trial) -> Optional[Tuple[float, float, float]]:
 
 
 def initial_guess(trials: Sequence[Trial],
-                  chars: Mapping[str, Tuple[float, float]]) -> InitialGuess:
+                  chars: Mapping[str, tuple[float, float]]) -> InitialGuess:
     """
     Return the fit's starting point from the ramp characteristics.
 
@@ -95,7 +95,7 @@ def model_prediction_deg(model: Model, trial: Trial) -> np.ndarray:
 
 
 def fit_structure(name: str, trials: Sequence[Trial],
-                  guess: Optional[InitialGuess] = None) -> Model:
+                  guess: InitialGuess | None = None) -> Model:
     """
     Fit structure ``name`` on ``trials`` (output-error least squares, from rest).
 
@@ -115,11 +115,11 @@ def fit_structure(name: str, trials: Sequence[Trial],
     return fit_wiener(name, data, guess).model
 
 
-def _characteristics(trials: Sequence[Trial]) -> List[RampCharacteristics]:
+def _characteristics(trials: Sequence[Trial]) -> list[RampCharacteristics]:
     return [ramp_characteristics(t.t_s, t.pw_us, t.angle_deg) for t in trials]
 
 
-def _select(results: Sequence[StructureResult], keep: Optional[str]) -> str:
+def _select(results: Sequence[StructureResult], keep: str | None) -> str:
     usable = [r for r in results if r.controller_usable]
     if not usable:
         raise IdentificationError('no controller-usable structure was fitted: fit one of '
@@ -139,7 +139,7 @@ def _select(results: Sequence[StructureResult], keep: Optional[str]) -> str:
 
 def identify(trials: Sequence[Trial], seed: int = 0,
              structures: Sequence[str] = DEFAULT_STRUCTURES, iterations: int = 3,
-             n_validation: Optional[int] = None, keep: Optional[str] = None
+             n_validation: int | None = None, keep: str | None = None
              ) -> IdentificationReport:
     """
     Fit every structure on the same seeded splits and score it on held-out trials.

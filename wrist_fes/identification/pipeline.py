@@ -18,13 +18,14 @@ file and the ``dynamics`` section of the fit report; a bag without excitation tr
 gives a subject file without them.
 """
 
+from collections.abc import Mapping, Sequence
 import dataclasses
 from dataclasses import dataclass
 import json
 import math
 import os
 from pathlib import Path
-from typing import Any, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Union
 
 from wrist_fes.errors import BagError, ConfigError, IdentificationError
 from wrist_fes.identification.dynamics import DynamicsFit, fit_dynamics
@@ -49,11 +50,11 @@ PathLike = Union[str, os.PathLike]
 FIT_REPORT_SUFFIX = '.fit.json'
 
 
-def _resolve_pw_topic(paths: Sequence[Path], pw_topic: Optional[str],
+def _resolve_pw_topic(paths: Sequence[Path], pw_topic: str | None,
                       angle_topic: str) -> str:
     """Return the pulse-width topic to read; BagError names every missing topic."""
     present = bag_reader.bag_topics(paths)
-    missing: List[str] = []
+    missing: list[str] = []
     if pw_topic is None or pw_topic == AUTO:
         if bag_reader.absolute(APPLIED_PW_TOPIC) in present:
             pw_topic = APPLIED_PW_TOPIC
@@ -102,7 +103,7 @@ def _renamed(trials: Sequence[Trial], prefix: str) -> list[Trial]:
 
 
 def _cut(paths: Sequence[Path], topic: str, angle_topic: str,
-         hold_offset_s: float = 0.0) -> List[Trial]:
+         hold_offset_s: float = 0.0) -> list[Trial]:
     series = bag_reader.read_series(paths, [topic, angle_topic])
     pw, angle = series[topic], series[angle_topic]
     if len(pw) < 2:
@@ -112,7 +113,7 @@ def _cut(paths: Sequence[Path], topic: str, angle_topic: str,
                                                    angle.values, hold_offset_s=hold_offset_s))
 
 
-def load_session(bag_paths: Sequence[PathLike], pw_topic: Optional[str] = None,
+def load_session(bag_paths: Sequence[PathLike], pw_topic: str | None = None,
                  angle_topic: str = ANGLE_TOPIC) -> SessionTrials:
     """
     Read the bags and cut the ramp and the excitation trials.
@@ -140,8 +141,8 @@ def load_session(bag_paths: Sequence[PathLike], pw_topic: Optional[str] = None,
     return SessionTrials(tuple(ramps), tuple(excitation), topic, excitation_topic)
 
 
-def load_trials(bag_paths: Sequence[PathLike], pw_topic: Optional[str] = None,
-                angle_topic: str = ANGLE_TOPIC) -> Tuple[List[Trial], str]:
+def load_trials(bag_paths: Sequence[PathLike], pw_topic: str | None = None,
+                angle_topic: str = ANGLE_TOPIC) -> tuple[list[Trial], str]:
     """
     Read the bags and cut the ramp trials; return them and the pulse-width topic used.
 
@@ -155,7 +156,7 @@ def load_trials(bag_paths: Sequence[PathLike], pw_topic: Optional[str] = None,
     return list(session.ramps), session.topic
 
 
-def _apply_session_flags(paths: Sequence[Path], trials: List[Trial]) -> List[Trial]:
+def _apply_session_flags(paths: Sequence[Path], trials: list[Trial]) -> list[Trial]:
     """Mark trials that lie in a part the session bag flagged as excluded (e.g. an abort)."""
     flagged = [part for part in bag_reader.bag_parts(paths) if part.excluded]
     if not flagged:

@@ -13,7 +13,7 @@ from rest with a rest between them, the angle sampled at 100 Hz.
 
 from dataclasses import dataclass
 import math
-from typing import List, Optional, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -72,8 +72,8 @@ class RampTrial:
 
 
 def run_ramp_trials(wrist: SimulatedWrist, trials: int = 10, rest_s: float = 30.0,
-                    baseline_s: float = 1.0, profile: Optional[np.ndarray] = None,
-                    pulse_hz: float = 50.0, samples_per_pulse: int = 2) -> List[RampTrial]:
+                    baseline_s: float = 1.0, profile: np.ndarray | None = None,
+                    pulse_hz: float = 50.0, samples_per_pulse: int = 2) -> list[RampTrial]:
     """
     Run the ramp protocol on ``wrist`` and record each trial.
 

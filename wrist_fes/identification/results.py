@@ -2,8 +2,9 @@
 # SPDX-License-Identifier: Apache-2.0
 """Result objects of an identification: per iteration, per structure, the whole report (JSON)."""
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
-from typing import Any, Dict, Sequence, Tuple, Union
+from typing import Any, Union
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from wrist_fes.paper import KEPT_FIT
 Model = Union[WienerModel, NarxModel]
 
 
-def _mean_sd(values: Sequence[float]) -> Tuple[float, float]:
+def _mean_sd(values: Sequence[float]) -> tuple[float, float]:
     arr = np.asarray(values, dtype=float)
     return float(np.mean(arr)), float(np.std(arr, ddof=1)) if arr.size > 1 else 0.0
 
@@ -27,9 +28,9 @@ class IterationResult:
     """One structure on one split: trials, % best fit per validation trial, model."""
 
     iteration: int
-    identification_trials: Tuple[str, ...]
-    validation_trials: Tuple[str, ...]
-    best_fit_percent: Tuple[float, ...]
+    identification_trials: tuple[str, ...]
+    validation_trials: tuple[str, ...]
+    best_fit_percent: tuple[float, ...]
     fit_time_s: float
     model: Any = field(compare=False, repr=False)
 
@@ -66,7 +67,7 @@ class StructureResult:
     """One structure over all iterations; the best iteration's model is kept."""
 
     name: str
-    iterations: Tuple[IterationResult, ...]
+    iterations: tuple[IterationResult, ...]
 
     @property
     def controller_usable(self) -> bool:
@@ -84,7 +85,7 @@ class StructureResult:
         return self.best.model
 
     @property
-    def held_out(self) -> Tuple[float, float]:
+    def held_out(self) -> tuple[float, float]:
         """Return (mean, sd) of the per-iteration mean % best fit."""
         return _mean_sd([it.mean_percent for it in self.iterations])
 
@@ -114,11 +115,11 @@ class IdentificationReport:
     """
 
     seed: int
-    trials: Tuple[str, ...]
-    excluded: Tuple[Tuple[str, str], ...]
-    characteristics: Tuple[Tuple[str, RampCharacteristics], ...]
-    summary: Tuple[Tuple[str, Tuple[float, float]], ...]
-    structures: Tuple[StructureResult, ...]
+    trials: tuple[str, ...]
+    excluded: tuple[tuple[str, str], ...]
+    characteristics: tuple[tuple[str, RampCharacteristics], ...]
+    summary: tuple[tuple[str, tuple[float, float]], ...]
+    structures: tuple[StructureResult, ...]
     kept: str
 
     def __str__(self) -> str:
@@ -156,7 +157,7 @@ class IdentificationReport:
         return model
 
     @property
-    def summary_dict(self) -> Dict[str, Tuple[float, float]]:
+    def summary_dict(self) -> dict[str, tuple[float, float]]:
         """Return the Table 1 characteristics as {field: (mean, sd)}."""
         return dict(self.summary)
 

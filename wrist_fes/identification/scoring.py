@@ -4,7 +4,6 @@
 
 from dataclasses import dataclass
 import math
-from typing import List, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -35,11 +34,11 @@ def best_fit_percent(y: ArrayLike, y_hat: ArrayLike) -> float:
 class Split:
     """One iteration's trial indices: identification and validation (disjoint)."""
 
-    identification: Tuple[int, ...]
-    validation: Tuple[int, ...]
+    identification: tuple[int, ...]
+    validation: tuple[int, ...]
 
 
-def splits(n_trials: int, seed: int, iterations: int = 3, n_validation: int = 2) -> List[Split]:
+def splits(n_trials: int, seed: int, iterations: int = 3, n_validation: int = 2) -> list[Split]:
     """
     Return random identification/validation splits, seeded, one per iteration.
 
@@ -57,7 +56,7 @@ def splits(n_trials: int, seed: int, iterations: int = 3, n_validation: int = 2)
     rng = np.random.default_rng(seed)
     n_sets = math.comb(n_trials, n_validation)
     seen: set = set()
-    out: List[Split] = []
+    out: list[Split] = []
     while len(out) < iterations:
         validation = tuple(sorted(int(i) for i in rng.choice(n_trials, n_validation,
                                                              replace=False)))

@@ -9,7 +9,6 @@ whose angle never rose (electrode off) or has gaps (no angle).
 """
 
 from dataclasses import dataclass
-from typing import List, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -93,11 +92,11 @@ def _hold(t_src: np.ndarray, v_src: np.ndarray, t_grid: np.ndarray) -> np.ndarra
     return v_src[np.clip(idx, 0, len(v_src) - 1)]
 
 
-def _excursions(active: np.ndarray, min_gap: int) -> List[Tuple[int, int]]:
+def _excursions(active: np.ndarray, min_gap: int) -> list[tuple[int, int]]:
     """Return [start, end) index runs of ``active``, merging gaps shorter than min_gap."""
     edges = np.diff(np.concatenate([[0], active.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    runs: List[Tuple[int, int]] = []
+    runs: list[tuple[int, int]] = []
     for start, end in zip(starts, ends):
         if runs and start - runs[-1][1] < min_gap:
             runs[-1] = (runs[-1][0], int(end))
@@ -107,7 +106,7 @@ def _excursions(active: np.ndarray, min_gap: int) -> List[Tuple[int, int]]:
 
 
 def _sorted_series(t_s: ArrayLike, values: ArrayLike,
-                   name: str) -> Tuple[np.ndarray, np.ndarray]:
+                   name: str) -> tuple[np.ndarray, np.ndarray]:
     t = np.asarray(t_s, dtype=float)
     v = np.asarray(values, dtype=float)
     if t.ndim != 1 or t.shape != v.shape:
@@ -135,7 +134,7 @@ def find_trials(t_s: ArrayLike, pw_us: ArrayLike, angle_t_s: ArrayLike,
                 min_gap_s: float = 0.5, min_duration_s: float = 0.5,
                 max_gap_s: float = 0.25,
                 min_flexion_deg: float = MIN_FLEXION_DEG,
-                hold_offset_s: float = 0.0) -> List[Trial]:
+                hold_offset_s: float = 0.0) -> list[Trial]:
     """
     Cut ramp trials out of a pulse-width stream and an angle stream.
 
@@ -179,7 +178,7 @@ def find_trials(t_s: ArrayLike, pw_us: ArrayLike, angle_t_s: ArrayLike,
     before = int(round(rest_before_s / sample_time_s))
     after = int(round(rest_after_s / sample_time_s))
     both = pw_ok & ang_ok
-    trials: List[Trial] = []
+    trials: list[Trial] = []
     for start, end in runs:
         if start == 0 or end >= len(grid) or not (pw_ok[start - 1] and pw_ok[end]) \
                 or not np.all(pw_ok[start:end]) or (end - start) * sample_time_s < min_duration_s:

@@ -9,10 +9,10 @@ link reports it, closes the port and retries with exponential backoff. The
 link never sends anything by itself: no keep-alive, no re-sent command.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 import termios
 import threading
-from typing import Callable, Optional
 
 import serial
 
@@ -73,10 +73,10 @@ class SerialLink:
         self._backoff_min = backoff_s
         self._backoff_max = backoff_max_s
         self._decoder = StreamDecoder()
-        self._serial: Optional[serial.SerialBase] = None
+        self._serial: serial.SerialBase | None = None
         self._write_lock = threading.Lock()
         self._stop = threading.Event()
-        self._thread: Optional[threading.Thread] = None
+        self._thread: threading.Thread | None = None
         self._tx_seq = 0
         self.connects = 0
         self.disconnects = 0
@@ -108,7 +108,7 @@ class SerialLink:
                          tx_frames=self.tx_frames, tx_errors=self.tx_errors,
                          last_error=self.last_error or (self._decoder.last_error or ''))
 
-    def send(self, message: Message) -> Optional[int]:
+    def send(self, message: Message) -> int | None:
         """
         Encode and write one message; return its sequence number, or None if not sent.
 

@@ -14,10 +14,10 @@ connected and commanding, 0 us while disarmed): a controller that DDS has not
 matched yet would otherwise leave the armed device to its watchdog.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 import threading
 import time
-from typing import Callable, Optional, Tuple
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.estimation.imu import ImuReading, ImuScale
@@ -124,15 +124,15 @@ class Stimulator:
         self._clock = clock
         self._wall = wall_clock
         self._timeout = CommandTimeout(config.command_timeout_s)
-        self._last_command_s: Optional[float] = None  # newest command (s), kept over disarms
-        self._safe_off_s: Optional[float] = None  # when safe_off last sent 0 us + disarm
+        self._last_command_s: float | None = None  # newest command (s), kept over disarms
+        self._safe_off_s: float | None = None  # when safe_off last sent 0 us + disarm
         self._device_clock = DeviceClock()
         self._acks: dict = {}  # acked seq -> (result, receive time s)
         self._ack_cv = threading.Condition()
-        self.status: Optional[Status] = None
+        self.status: Status | None = None
         self._statuses = 0  # STATUS frames received
         self._statuses_at_ack = 0  # ... when the last ACK came (the device sends ACK, STATUS)
-        self.acknowledged: Optional[DeviceSettings] = None  # since the last CONFIGURE ACK
+        self.acknowledged: DeviceSettings | None = None  # since the last CONFIGURE ACK
         self.device_state = State.DISARMED
         self.samples = 0
         self.configured = False  # CONFIGURE acknowledged since the last connect
@@ -165,7 +165,7 @@ class Stimulator:
         self.link.send(SetPulseWidth(command.pw_us))
         return command
 
-    def command_age(self) -> Optional[float]:
+    def command_age(self) -> float | None:
         """Return seconds since the newest pulse-width command, or None if none came yet."""
         return None if self._last_command_s is None else self._clock() - self._last_command_s
 
@@ -181,7 +181,7 @@ class Stimulator:
                 'writer of stim/pulse_width) and wait until it is connected, then arm: armed '
                 'without commands the device would stop at its watchdog')
 
-    def arm(self, on: bool) -> Tuple[bool, str]:
+    def arm(self, on: bool) -> tuple[bool, str]:
         """
         Arm or disarm; wait for the ACK. Returns (ok, message).
 
@@ -205,7 +205,7 @@ class Stimulator:
             self._timeout.clear()
         return self._command_with_ack(Arm(on), 'arm' if on else 'disarm')
 
-    def stop(self) -> Tuple[bool, str]:
+    def stop(self) -> tuple[bool, str]:
         """Emergency stop: the device outputs 0, disarms and latches ESTOP."""
         self._timeout.clear()
         return self._command_with_ack(Stop(), 'stop')
@@ -218,7 +218,7 @@ class Stimulator:
         self._safe_off_s = self._clock()
         self._on_event('WARN', f'stimulation off: {reason}')
 
-    def check_command_timeout(self) -> Optional[str]:
+    def check_command_timeout(self) -> str | None:
         """If armed and no fresh command came for the timeout, go safe; return why."""
         if not self.armed:
             return None
@@ -234,7 +234,7 @@ class Stimulator:
         self.safe_off(reason)
         return reason
 
-    def _command_with_ack(self, message, what: str) -> Tuple[bool, str]:
+    def _command_with_ack(self, message, what: str) -> tuple[bool, str]:
         sent_at = self._clock()
         seq = self.link.send(message)
         if seq is None:
@@ -304,7 +304,7 @@ class Stimulator:
             self._timeout.clear()
             self._on_event('INFO' if self._closing else 'ERROR', f'link down: {reason}')
 
-    def _check_reported(self, sent: DeviceSettings) -> Tuple[bool, str]:
+    def _check_reported(self, sent: DeviceSettings) -> tuple[bool, str]:
         """
         Wait for the STATUS that follows the CONFIGURE ACK; compare it with what was sent.
 

@@ -28,9 +28,10 @@ model's sample time for a tuner (linear: ``tau_rise``, the slower of the two). N
 imports the subject file: :meth:`from_values` reads flat dotted keys.
 """
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 import math
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from scipy import signal

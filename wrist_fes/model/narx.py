@@ -7,10 +7,11 @@ The NARX baseline of the identification (polynomial NARX by FROLS, through ``sys
 :func:`narx_available` is false and the identification skips this structure.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 import importlib.util
 import math
-from typing import Any, Sequence, Tuple
+from typing import Any
 
 import numpy as np
 
@@ -34,8 +35,8 @@ class NarxModel:
 
     estimator: Any  # a fitted sysidentpy FROLS model
     max_lag: int
-    terms: Tuple[Tuple[int, ...], ...]
-    theta: Tuple[float, ...]
+    terms: tuple[tuple[int, ...], ...]
+    theta: tuple[float, ...]
     structure: str = 'narx'
 
     def simulate_rel(self, u_us: np.ndarray) -> np.ndarray:

@@ -21,10 +21,10 @@ Structures (the first four are controller-usable, see wrist_fes.storage.subject)
   by FROLS in SysIdentPy and scored in free-run simulation (comparison only).
 """
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 import math
-from typing import Callable, Dict, List, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -116,7 +116,7 @@ def _bernstein_matrix(degree: int) -> np.ndarray:
     return m
 
 
-def bernstein_gain(fractions: ArrayLike) -> Tuple[float, ...]:
+def bernstein_gain(fractions: ArrayLike) -> tuple[float, ...]:
     """
     Return the input polynomial (c1 .. cn on u/350) of a monotone Bernstein shape.
 
@@ -132,7 +132,7 @@ def bernstein_gain(fractions: ArrayLike) -> Tuple[float, ...]:
     return tuple(float(c) for c in coefs[1:])
 
 
-def identity_fractions(degree: int) -> Tuple[float, ...]:
+def identity_fractions(degree: int) -> tuple[float, ...]:
     """Return the Bernstein fractions t_i of the identity polynomial (beta_k = k / n)."""
     return tuple(1.0 / (degree - i + 1) for i in range(1, degree))
 
@@ -151,7 +151,7 @@ class Structure:
     name: str
     order: int = 1
     degree: int = 0
-    delays: Tuple[int, ...] = (0,)
+    delays: tuple[int, ...] = (0,)
 
     @property
     def n_params(self) -> int:
@@ -159,7 +159,7 @@ class Structure:
         return 4 + (2 if self.order == 2 else 0) + max(0, self.degree - 1) + \
             (1 if len(self.delays) > 1 else 0)
 
-    def initial(self, guess: InitialGuess) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def initial(self, guess: InitialGuess) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return (theta0, lower, upper) for ``guess`` (identity input polynomial)."""
         theta = [math.log(min(max(guess.tau_s, 0.05), 5.0))]
         low = [math.log(0.02)]
@@ -201,7 +201,7 @@ class Structure:
         identity = np.arange(1, self.degree) / self.degree
         return SHAPE_WEIGHT_DEG * (np.asarray(beta) - identity)
 
-    def _split(self, theta: np.ndarray) -> Tuple[np.ndarray, np.ndarray, Tuple[float, ...],
+    def _split(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[float, ...],
                                                  float, float, float]:
         """Return unit-DC numerator, denominator, input gain, a, c, w."""
         p1 = _pole(theta[0])
@@ -216,7 +216,7 @@ class Structure:
         else:
             num = np.array([1.0 - p1])
             den = np.array([1.0, -p1])
-        gain: Tuple[float, ...] = (1.0,)
+        gain: tuple[float, ...] = (1.0,)
         if self.degree > 1:
             gain = bernstein_gain(theta[i:i + self.degree - 1])
             i += self.degree - 1
@@ -250,7 +250,7 @@ class Structure:
                            input_gain=gain, sample_time_s=SAMPLE_TIME_S, structure=self.name)
 
 
-STRUCTURES: Dict[str, Structure] = {
+STRUCTURES: dict[str, Structure] = {
     'wiener1': Structure('wiener1'),
     'wiener1_delay': Structure('wiener1_delay', delays=DELAY_GRID),
     'wiener2_delay': Structure('wiener2_delay', order=2, delays=DELAY_GRID),
@@ -271,7 +271,7 @@ def _residual_fn(structure: Structure, delay: int, data: FitData) -> Callable:
 
 
 def _solve(structure: Structure, delay: int, data: FitData, theta0: np.ndarray,
-           bounds: Tuple[np.ndarray, np.ndarray], max_nfev: int) -> optimize.OptimizeResult:
+           bounds: tuple[np.ndarray, np.ndarray], max_nfev: int) -> optimize.OptimizeResult:
     theta0 = np.clip(theta0, bounds[0] + 1e-9, bounds[1] - 1e-9)
     return optimize.least_squares(_residual_fn(structure, delay, data), theta0, bounds=bounds,
                                   x_scale='jac', method='trf', tr_solver='lsmr', max_nfev=max_nfev)
@@ -322,7 +322,7 @@ def fit_wiener(name: str, data: FitData, guess: InitialGuess) -> WienerFit:
                      cost=float(best.cost), n_evaluations=int(evaluations))
 
 
-def structure_names(names: Sequence[str]) -> List[str]:
+def structure_names(names: Sequence[str]) -> list[str]:
     """
     Return ``names`` checked against :data:`ALL_STRUCTURES`.
 

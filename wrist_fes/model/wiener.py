@@ -19,11 +19,12 @@ and the output nonlinearity (Eq. 2) gives the flexion angle in deg::
 S1 model (Table 2) has B = 1, f1 = 0.9837, so the DC gain is 1/(1 - f1) ~ 61.
 """
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 import math
 from numbers import Real
-from typing import Any, Mapping, Sequence, Tuple, Union
+from typing import Any, Union
 
 import numpy as np
 from scipy import signal
@@ -39,7 +40,7 @@ _INVERSE_GRID = 3501  # points of the numeric inverse of the input polynomial (0
 ArrayLike = Union[float, Sequence[float], np.ndarray]
 
 
-def _finite_tuple(name: str, values: Sequence[float]) -> Tuple[float, ...]:
+def _finite_tuple(name: str, values: Sequence[float]) -> tuple[float, ...]:
     try:
         out = tuple(float(v) for v in values)
     except (TypeError, ValueError) as err:
@@ -87,18 +88,18 @@ class Sigmoid:
         if self.b <= 0.0:
             raise ModelError(f'sigmoid b={self.b!r} must be > 0 (linear-block units)')
 
-    def __call__(self, x: ArrayLike) -> Union[float, np.ndarray]:
+    def __call__(self, x: ArrayLike) -> float | np.ndarray:
         """Return the angle y (deg) for linear-block output ``x`` (Eq. 2)."""
         y = self.a_deg * expit((np.asarray(x, dtype=float) - self.x0) / self.b)
         return float(y) if np.ndim(y) == 0 else y
 
-    def derivative(self, x: ArrayLike) -> Union[float, np.ndarray]:
+    def derivative(self, x: ArrayLike) -> float | np.ndarray:
         """Return dy/dx (deg per linear-block unit) at ``x``: (a / b) s (1 - s)."""
         s = expit((np.asarray(x, dtype=float) - self.x0) / self.b)
         d = self.a_deg / self.b * s * (1.0 - s)
         return float(d) if np.ndim(d) == 0 else d
 
-    def inverse(self, y_deg: ArrayLike, margin_deg: float = 0.05) -> Union[float, np.ndarray]:
+    def inverse(self, y_deg: ArrayLike, margin_deg: float = 0.05) -> float | np.ndarray:
         """
         Return x such that sigmoid(x) = y, always finite.
 
@@ -132,8 +133,8 @@ class LinearState:
     (u[k-1], u[k-2], ...) (1 + delay + len(b) - 1 values, us-like units).
     """
 
-    x_hist: Tuple[float, ...]
-    u_hist: Tuple[float, ...]
+    x_hist: tuple[float, ...]
+    u_hist: tuple[float, ...]
 
     @property
     def x(self) -> float:
@@ -150,8 +151,8 @@ class LinearBlock:
     of F(z) = 1 - f1 z^-1 - f2 z^-2 ..., ``b`` = (b0, b1, ...).
     """
 
-    b: Tuple[float, ...]
-    f: Tuple[float, ...]
+    b: tuple[float, ...]
+    f: tuple[float, ...]
     delay_samples: int = 0
 
     def __post_init__(self) -> None:
@@ -234,7 +235,7 @@ class LinearBlock:
         x, _ = signal.lfilter(num, den, arr, zi=zi)
         return x
 
-    def step(self, state: LinearState, u: float) -> Tuple[LinearState, float]:
+    def step(self, state: LinearState, u: float) -> tuple[LinearState, float]:
         """
         Apply input ``u`` at sample k; return the state at k+1 and x[k+1].
 
@@ -268,7 +269,7 @@ class WienerModel:
 
     linear: LinearBlock
     sigmoid: Sigmoid
-    input_gain: Tuple[float, ...] = (1.0,)
+    input_gain: tuple[float, ...] = (1.0,)
     sample_time_s: float = 0.02
     structure: str = 'wiener1'
 
@@ -303,7 +304,7 @@ class WienerModel:
         """Return True if the input polynomial is the identity (a plain Wiener model)."""
         return self.input_gain == (1.0,)
 
-    def input_map(self, u_us: ArrayLike) -> Union[float, np.ndarray]:
+    def input_map(self, u_us: ArrayLike) -> float | np.ndarray:
         """Return v = 350 sum_i c_i (u/350)^i (us-like units); identity for (1.0,)."""
         u = np.asarray(u_us, dtype=float)
         if self.is_identity_input:
@@ -334,18 +335,17 @@ class WienerModel:
         """Return the rest state (u = 0) for :meth:`step`."""
         return self.linear.initial_state(0.0)
 
-    def step(self, state: LinearState, u_us: float) -> Tuple[LinearState, float]:
+    def step(self, state: LinearState, u_us: float) -> tuple[LinearState, float]:
         """Apply pulse width ``u_us`` at sample k; return the state and y[k+1] (deg)."""
         state, x = self.linear.step(state, float(self.input_map(float(u_us))))
         return state, float(self.sigmoid(x))
 
-    def static_curve(self, u_us: ArrayLike) -> Union[float, np.ndarray]:
+    def static_curve(self, u_us: ArrayLike) -> float | np.ndarray:
         """Return the steady-state angle (deg) for constant pulse width ``u_us``."""
         v = np.asarray(self.input_map(u_us), dtype=float)
         return self.sigmoid(self.linear.dc_gain * v)
 
-    def static_inverse(self, y_deg: ArrayLike, margin_deg: float = 0.05) -> Union[
-            float, np.ndarray]:
+    def static_inverse(self, y_deg: ArrayLike, margin_deg: float = 0.05) -> float | np.ndarray:
         """
         Return the constant pulse width (us) whose steady-state angle is ``y_deg``.
 
@@ -380,7 +380,7 @@ class WienerModel:
         return float(self.static_inverse(rest + fraction * (self.sigmoid.a_deg - rest)))
 
     @classmethod
-    def from_subject(cls, subject_or_values: Union[Subject, Mapping[str, Any]]) -> 'WienerModel':
+    def from_subject(cls, subject_or_values: Subject | Mapping[str, Any]) -> 'WienerModel':
         """
         Build the model from a :class:`Subject` or flat dotted ``model.*`` values.
 

@@ -19,9 +19,10 @@ that policy are :class:`~wrist_fes.estimation.estimator.AngleEstimator`; this no
 only wires it to parameters, topics, the service, the timer and the log.
 """
 
+from collections.abc import Mapping
 import math
 import sys
-from typing import Any, Mapping, Tuple
+from typing import Any
 
 from rclpy.node import Node
 from std_msgs.msg import Float64
@@ -40,7 +41,7 @@ CONFIG_FIELDS = ('alpha', 'accel_axis', 'gyro_axis', 'sign', 'gyro_sign', 'rest_
                  'rest_rate_threshold_dps', 'rest_drift_threshold_dps',
                  'accel_norm_tolerance_g', 'accel_norm_timeout_s', 'accel_offset_g')
 # The filter's own settings (defaults, ranges, live or not) plus three of the node's.
-PARAMETERS: Tuple[ParamSpec, ...] = (
+PARAMETERS: tuple[ParamSpec, ...] = (
     *(_FILTER[name] for name in CONFIG_FIELDS),
     ParamSpec('nominal_rate_hz', 'float', 1.0, 1000.0, 'Hz', 'nominal IMU rate; a gap of '
               'more than 5 periods re-initialises from the accelerometer', default=100.0),
@@ -52,7 +53,7 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
 )
 
 
-def config_from_parameters(values: Mapping[str, Any]) -> Tuple[FilterConfig, float]:
+def config_from_parameters(values: Mapping[str, Any]) -> tuple[FilterConfig, float]:
     """
     Turn the node's parameter values into a filter config and the calibration time (s).
 

@@ -6,8 +6,8 @@ Message <-> core type conversion, in one place.
 Nodes call these and never build messages field by field themselves.
 """
 
+from collections.abc import Iterable, Mapping
 import math
-from typing import Iterable, Mapping, Tuple
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -78,7 +78,7 @@ def joint_state_msg(t_s: float, name: str, position_rad: float,
 
 def diagnostic_array_msg(
         stamp: Time,
-        statuses: Iterable[Tuple[str, str, str, str, Mapping[str, object]]]) -> DiagnosticArray:
+        statuses: Iterable[tuple[str, str, str, str, Mapping[str, object]]]) -> DiagnosticArray:
     """
     Build a DiagnosticArray.
 

@@ -30,12 +30,13 @@ timeout); before the fit it returns to normal scheduling. Exit code
 1 aborted, 2 bad parameter or output folder, 3 fit failed.
 """
 
+from collections.abc import Callable
 from datetime import datetime
 import json
 from pathlib import Path
 import sys
 import time
-from typing import Any, Callable
+from typing import Any
 
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node

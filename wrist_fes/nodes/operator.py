@@ -9,9 +9,9 @@ publishes ``stim/pulse_width``.
 """
 
 from collections import deque
+from collections.abc import Callable
 import threading
 import time
-from typing import Callable, Deque, List, Optional, Tuple
 
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -42,18 +42,18 @@ class Operator(Node):
             'stop': self.create_client(Trigger, topics.PROFILE_STOP.name)}
         self._profile_params: Client = self.create_client(SetParameters,
                                                           'reference_profile/set_parameters')
-        self.profile_state: Optional[float] = None
+        self.profile_state: float | None = None
         self.profile_elapsed_s = 0.0
         topics.subscription(self, topics.PROFILE_PROGRESS, self._on_progress)
         self._arm: Client = self.create_client(SetBool, 'stim/arm')
         self._stop: Client = self.create_client(Trigger, 'stim/stop')
         self._calibrate: Client = self.create_client(Trigger, 'angle_filter/calibrate')
         self._reference = self.create_publisher(Float64, 'wrist/reference', 10)
-        self.angle_deg: Optional[float] = None
-        self.angle_time: Optional[float] = None
+        self.angle_deg: float | None = None
+        self.angle_time: float | None = None
         self.angle_count = 0
-        self.samples: Deque[Tuple[float, float]] = deque(maxlen=ANGLE_BUFFER)
-        self.armed: Optional[bool] = None
+        self.samples: deque[tuple[float, float]] = deque(maxlen=ANGLE_BUFFER)
+        self.armed: bool | None = None
         self.create_subscription(Float64, 'wrist/angle', self._on_angle, qos_profile_sensor_data)
         self.create_subscription(Bool, 'stim/armed', self._on_armed, 10)
 
@@ -63,7 +63,7 @@ class Operator(Node):
         self.angle_count += 1
         self.samples.append((self.angle_time, float(msg.data)))
 
-    def angles_since(self, t_monotonic: float) -> List[Tuple[float, float]]:
+    def angles_since(self, t_monotonic: float) -> list[tuple[float, float]]:
         """Return the (monotonic time s, angle deg) samples received after ``t_monotonic``."""
         return [(t, a) for t, a in list(self.samples) if t > t_monotonic]
 
@@ -79,7 +79,7 @@ class Operator(Node):
             self.profile_state = float(msg.data[0])
             self.profile_elapsed_s = float(msg.data[1]) if len(msg.data) > 1 else 0.0
 
-    def set_profile(self, text: str, timeout_s: float = 5.0) -> Tuple[bool, str]:
+    def set_profile(self, text: str, timeout_s: float = 5.0) -> tuple[bool, str]:
         """Set the reference_profile node's ``profile`` (JSON); return (accepted, reason)."""
         client = self._profile_params
         if not client.wait_for_service(timeout_sec=timeout_s):
@@ -97,7 +97,7 @@ class Operator(Node):
         result = answer.results[0]
         return bool(result.successful), str(result.reason)
 
-    def profile(self, action: str, timeout_s: float = 3.0) -> Tuple[bool, str]:
+    def profile(self, action: str, timeout_s: float = 3.0) -> tuple[bool, str]:
         """Call reference_profile/start, /pause or /stop."""
         return self._call(self._profile_calls[action], Trigger.Request(), timeout_s)
 
@@ -113,7 +113,7 @@ class Operator(Node):
             time.sleep(0.02)
         return self.angle_count > 0
 
-    def _call(self, client, request, timeout_s: float) -> Tuple[bool, str]:
+    def _call(self, client, request, timeout_s: float) -> tuple[bool, str]:
         if not client.wait_for_service(timeout_sec=timeout_s):
             return False, f'service {client.srv_name} not available'
         future = client.call_async(request)
@@ -124,13 +124,13 @@ class Operator(Node):
         result = future.result()
         return bool(result.success), str(result.message)
 
-    def arm(self, on: bool, timeout_s: float = 3.0) -> Tuple[bool, str]:
+    def arm(self, on: bool, timeout_s: float = 3.0) -> tuple[bool, str]:
         """Call stim/arm."""
         return self._call(self._arm, SetBool.Request(data=on), timeout_s)
 
     def arm_when_connected(self, timeout_s: float = 10.0,
-                           before: Optional[Callable[[], None]] = None,
-                           retry_s: float = 0.1) -> Tuple[bool, str]:
+                           before: Callable[[], None] | None = None,
+                           retry_s: float = 0.1) -> tuple[bool, str]:
         """
         Arm; while the bridge refuses for want of a live writer, retry until ``timeout_s``.
 
@@ -148,11 +148,11 @@ class Operator(Node):
                 return ok, text
             time.sleep(retry_s)
 
-    def stop(self, timeout_s: float = 3.0) -> Tuple[bool, str]:
+    def stop(self, timeout_s: float = 3.0) -> tuple[bool, str]:
         """Call stim/stop."""
         return self._call(self._stop, Trigger.Request(), timeout_s)
 
-    def calibrate_angle(self, timeout_s: float = 5.0) -> Tuple[bool, str]:
+    def calibrate_angle(self, timeout_s: float = 5.0) -> tuple[bool, str]:
         """Call angle_filter/calibrate (the wrist must be at rest); return (success, message)."""
         return self._call(self._calibrate, Trigger.Request(), timeout_s)
 

@@ -31,11 +31,12 @@ refuse a combination by raising ConfigError), stored and logged.
 """
 
 import array
+from collections.abc import Callable, Iterable, Mapping
 import sys
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rcl_interfaces.msg import ParameterType, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter

@@ -17,7 +17,6 @@ from datetime import datetime
 import importlib
 from pathlib import Path
 import sys
-from typing import Dict, List, Tuple
 
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile
@@ -29,7 +28,7 @@ from wrist_fes.nodes.runtime import run_node
 from wrist_fes.storage import bag_writer, files
 
 # topic -> (message class, sensor stream: best-effort subscription)
-KNOWN_TOPICS: Dict[str, Tuple[type, bool]] = {
+KNOWN_TOPICS: dict[str, tuple[type, bool]] = {
     t.name: (t.msg_type, t.sensor) for t in topics.TOPICS}
 COMMAND_TOPICS = tuple(t.name for t in topics.COMMANDS)
 RELIABLE = QoSProfile(depth=100)
@@ -65,7 +64,7 @@ def message_class(msgtype: str) -> type:
         raise ConfigError(f'message type {msgtype!r} cannot be imported: {err}') from err
 
 
-def parse_topics(specs: List[str]) -> List[Tuple[str, type, bool]]:
+def parse_topics(specs: list[str]) -> list[tuple[str, type, bool]]:
     """
     Return (topic, message class, sensor stream) per spec 'name' or 'name:pkg/msg/Type'.
 

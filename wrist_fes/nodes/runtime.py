@@ -25,10 +25,11 @@ code  name            meaning
 ====  ==============  ===============================================================
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 import signal
-from typing import Any, Callable, Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 import rclpy
 from rclpy.exceptions import ParameterException

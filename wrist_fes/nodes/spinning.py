@@ -16,8 +16,9 @@ The loop returns to Python every 0.1 s at most, so Python signal handlers (Ctrl-
 SIGTERM) run promptly on either executor.
 """
 
+from collections.abc import Callable
 import os
-from typing import Any, Callable
+from typing import Any
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor

@@ -15,8 +15,9 @@ and never queues old samples; subscribers to commands and states (``RELIABLE``) 
 reliable, keep-last 10.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node

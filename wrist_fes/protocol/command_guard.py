@@ -10,7 +10,6 @@ or the hard 350 us of protocol v1, and NaN, inf or negative values become 0.
 
 from dataclasses import dataclass
 import math
-from typing import Optional
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.protocol.v1 import PW_HARD_LIMIT_US
@@ -21,7 +20,7 @@ class SanitizedCommand:
     """A pulse width safe to send (us, integer) and why it differs from the request."""
 
     pw_us: int
-    warning: Optional[str] = None
+    warning: str | None = None
 
 
 def check_limit(limit_us: float) -> float:
@@ -72,7 +71,7 @@ class CommandTimeout:
         if not (math.isfinite(timeout_s) and timeout_s > 0.0):
             raise ConfigError(f'command timeout {timeout_s!r} s must be a positive number')
         self.timeout_s = float(timeout_s)
-        self._last: Optional[float] = None
+        self._last: float | None = None
 
     def feed(self, now_s: float) -> None:
         """Record that a fresh command arrived at ``now_s``."""
@@ -82,7 +81,7 @@ class CommandTimeout:
         """Forget the last command (after disarming)."""
         self._last = None
 
-    def age(self, now_s: float) -> Optional[float]:
+    def age(self, now_s: float) -> float | None:
         """Return seconds since the last command, or None if none since clear()."""
         return None if self._last is None else now_s - self._last
 

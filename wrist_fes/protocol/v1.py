@@ -243,13 +243,13 @@ class StreamDecoder:
         self._buffer = bytearray()
         self._max = max_frame_bytes
         self._discarding = False
-        self._last_seq: Union[int, None] = None
+        self._last_seq: int | None = None
         self.ok = 0
         self.bad = 0
         self.lost = 0
         self.overflow = 0
         self.resynced = 0
-        self.last_error: Union[str, None] = None
+        self.last_error: str | None = None
 
     def counts(self) -> DecoderCounts:
         """Return a snapshot of the counters."""
@@ -286,7 +286,7 @@ class StreamDecoder:
                         packets.append(packet)
         return packets
 
-    def _decode(self, frame: bytes) -> Union[Packet, None]:
+    def _decode(self, frame: bytes) -> Packet | None:
         packet: Packet | None
         try:
             packet = decode_frame(frame)
@@ -308,7 +308,7 @@ _FRAME_SIZES = {4 + layout.size + 1 + (4 + layout.size) // 254 for _, layout in
                 _LAYOUTS.values()}
 
 
-def _decode_suffix(frame: bytes) -> Union[Packet, None]:
+def _decode_suffix(frame: bytes) -> Packet | None:
     """
     Find a whole valid frame at the end of a bad one (line noise glued before it).
 

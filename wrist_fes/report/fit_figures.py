@@ -7,8 +7,8 @@ Drawn with matplotlib's object API (``matplotlib.figure.Figure``, Agg canvas), s
 no pyplot state and no display are involved; safe inside a node.
 """
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Dict, List, Sequence, Union
 
 from matplotlib.figure import Figure
 import numpy as np
@@ -22,11 +22,11 @@ from wrist_fes.model.wiener import PW_HARD_MAX_US, WienerModel
 DPI = 110
 
 
-def _by_name(trials: Sequence[Trial]) -> Dict[str, Trial]:
+def _by_name(trials: Sequence[Trial]) -> dict[str, Trial]:
     return {t.name: t for t in trials}
 
 
-def validation_figure(report: IdentificationReport, trial: Trial, path: Union[str, Path],
+def validation_figure(report: IdentificationReport, trial: Trial, path: str | Path,
                       percent: float) -> Path:
     """
     Draw measured vs model angle (deg) and the pulse width (us) of one validation trial.
@@ -61,7 +61,7 @@ def validation_figure(report: IdentificationReport, trial: Trial, path: Union[st
 
 
 def static_curve_figure(report: IdentificationReport, trials: Sequence[Trial],
-                        path: Union[str, Path]) -> Path:
+                        path: str | Path) -> Path:
     """
     Draw the kept model's static curve and the measured ramp points (angle above rest).
 
@@ -100,7 +100,7 @@ def static_curve_figure(report: IdentificationReport, trials: Sequence[Trial],
 
 
 def write_figures(report: IdentificationReport, trials: Sequence[Trial],
-                  directory: Union[str, Path]) -> List[Path]:
+                  directory: str | Path) -> list[Path]:
     """
     Write the PNG figures into ``directory`` (created if needed); return their paths.
 
@@ -125,7 +125,7 @@ def write_figures(report: IdentificationReport, trials: Sequence[Trial],
 
 
 def kept_model_figures(model: WienerModel, trials: Sequence[Trial], fit_report: dict,
-                       directory: Union[str, Path]) -> List[Path]:
+                       directory: str | Path) -> list[Path]:
     """
     Draw the kept model (from the subject file) against the fit report's validation trials.
 

@@ -24,8 +24,8 @@ SAMPLEs and the 2 Hz STATUS, and returns the wire bytes to send. Firmware rules
 The physiology behind it (a :class:`VirtualRig`) sees only delivered pulses.
 """
 
+from collections.abc import Callable
 import math
-from typing import Callable, Optional
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.protocol.v1 import Ack, AckResult, Arm, Configure, encode_frame, Fault, Message
@@ -46,7 +46,7 @@ U32 = 1 << 32
 EventSink = Callable[..., None]
 
 
-def configure_problem(config: Configure) -> Optional[str]:
+def configure_problem(config: Configure) -> str | None:
     """Return why ``config`` is out of range (None if it is fine)."""
     for name, (low, high), unit in (('amplitude_ua', AMPLITUDE_RANGE_UA, 'uA'),
                                     ('frequency_hz', FREQUENCY_RANGE_HZ, 'Hz'),
@@ -71,8 +71,8 @@ class VirtualStimulator:
     """
 
     def __init__(self, subject: str = 'S1', seed: int = 0,
-                 on_event: Optional[EventSink] = None, *, start_us: int = 0,
-                 rig: Optional[VirtualRig] = None) -> None:
+                 on_event: EventSink | None = None, *, start_us: int = 0,
+                 rig: VirtualRig | None = None) -> None:
         if isinstance(start_us, bool) or not isinstance(start_us, int) or start_us < 0:
             raise ConfigError(f'start_us={start_us!r} is out of range: allowed an integer >= 0')
         self.rig = rig if rig is not None else VirtualRig(subject, seed)
@@ -89,7 +89,7 @@ class VirtualStimulator:
         self._command_pw = 0
         self._delivered_pw = 0
         self._held_pw = 0.0
-        self._deadline: Optional[int] = None
+        self._deadline: int | None = None
         self._period = self._pulse_period(self.config.frequency_hz)
         self._next_pulse = start_us
         self._next_sample = start_us + SAMPLE_PERIOD_US
@@ -254,7 +254,7 @@ class VirtualStimulator:
         self.config = config
         return AckResult.OK
 
-    def _output_off(self, fault: Optional[Fault], reason: str) -> None:
+    def _output_off(self, fault: Fault | None, reason: str) -> None:
         """Output 0 at once and disarm; latch ``fault`` if given."""
         changed = self._state == State.ARMED or (fault is not None and fault != self._fault)
         self._command_pw = 0

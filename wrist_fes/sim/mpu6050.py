@@ -33,7 +33,6 @@ over the 44 Hz DLPF bandwidth, zero-g offsets within +-50 mg (x, y) and
 """
 
 import math
-from typing import Tuple
 
 import numpy as np
 
@@ -41,7 +40,7 @@ from wrist_fes.errors import ConfigError
 from wrist_fes.estimation.imu import ACCEL_NOISE_DENSITY_G, DLPF_BANDWIDTH_HZ
 from wrist_fes.estimation.imu import GYRO_NOISE_DENSITY_DPS, ImuScale, STANDARD_GRAVITY
 
-RawSample = Tuple[int, int, int, int, int, int]
+RawSample = tuple[int, int, int, int, int, int]
 COUNT_MIN = -32768
 COUNT_MAX = 32767
 _NOISE_BLOCK = 6 * 1024
@@ -96,11 +95,11 @@ class Mpu6050Model:
         self.radius_m = float(sensor_radius_m)
         offsets = rng.uniform(-1.0, 1.0, 3) * accel_offset_g * np.array([1.0, 1.0, 1.6])
         ox, oy, oz = (float(v) for v in offsets)
-        self.accel_offset_g: Tuple[float, float, float] = (ox, oy, oz)
+        self.accel_offset_g: tuple[float, float, float] = (ox, oy, oz)
         bx, by, bz = (float(v) for v in rng.uniform(-gyro_bias_dps, gyro_bias_dps, 3))
         if gyro_bias_y_dps is not None:
             by = float(gyro_bias_y_dps)
-        self.gyro_bias_dps: Tuple[float, float, float] = (bx, by, bz)
+        self.gyro_bias_dps: tuple[float, float, float] = (bx, by, bz)
         self.mounting_roll_deg = float(rng.uniform(-mounting_roll_deg, mounting_roll_deg))
         self.tilt_deg = float(tilt_deg)
         tilt = math.radians(self.tilt_deg)
@@ -121,8 +120,8 @@ class Mpu6050Model:
         return block
 
     def ideal(self, angle_deg: float, velocity_dps: float,
-              acceleration_dps2: float) -> Tuple[Tuple[float, float, float],
-                                                 Tuple[float, float, float]]:
+              acceleration_dps2: float) -> tuple[tuple[float, float, float],
+                                                 tuple[float, float, float]]:
         """
         Return the noise-free specific force (g) and rate (deg/s) in sensor axes.
 

@@ -18,10 +18,11 @@ the next pulse at once (the graph adds 0-20 ms until that pulse plus a few ms of
 messaging), and the angle is on time.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 import json
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

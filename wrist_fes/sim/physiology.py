@@ -35,7 +35,6 @@ Everything is deterministic under the seed.
 from collections import deque
 from dataclasses import dataclass, fields, replace
 import math
-from typing import Dict
 
 import numpy as np
 
@@ -126,7 +125,7 @@ _COMMON = {
     'drift_tau_s': 3.0,
 }
 
-SUBJECTS: Dict[str, SubjectProfile] = {
+SUBJECTS: dict[str, SubjectProfile] = {
     'S1': SubjectProfile(
         code='S1', pw_threshold_us=132.9, pw_saturation_us=277.8, emd_s=0.06,
         tau_rise_s=0.22, tau_fall_s=0.12, torque_max_nm=1.653, stiffness_nm_per_rad=1.2,
@@ -146,7 +145,7 @@ SUBJECTS: Dict[str, SubjectProfile] = {
 # 10-minute session honest: a 35 deg hold loses ~40 % of capacity in 120 s and
 # becomes unreachable near 180 s, and a session of identification plus 20 tasks ends
 # 30-40 % down, recovering at rest with T_rec = 150 s (docs/virtual_device.md).
-FATIGUE: Dict[str, Dict[str, float]] = {
+FATIGUE: dict[str, dict[str, float]] = {
     'mild': {},
     'session': {'fitness_min': 0.3, 'fatigue_time_s': 70.0, 'recovery_time_s': 150.0},
 }

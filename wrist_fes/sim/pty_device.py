@@ -17,7 +17,7 @@ import struct
 import termios
 import time
 import tty
-from typing import IO, Optional
+from typing import IO
 
 import numpy as np
 
@@ -34,7 +34,7 @@ READY = 'virtual device ready: {link} -> {slave}'
 class EventLog:
     """JSON-lines writer of device events, flushed at least every 50 ms."""
 
-    def __init__(self, handle: Optional[IO[str]]) -> None:
+    def __init__(self, handle: IO[str] | None) -> None:
         self._handle = handle
         self._last_flush = time.monotonic()
         self._dirty = False
@@ -140,7 +140,7 @@ class DelayLine:
             out += self._queue.pop(0)[1]
         return bytes(out)
 
-    def next_due_s(self) -> Optional[float]:
+    def next_due_s(self) -> float | None:
         """Return the release time of the next chunk, if any."""
         return self._queue[0][0] if self._queue else None
 
@@ -150,8 +150,8 @@ class PtyPort:
 
     def __init__(self, link: Path) -> None:
         self.link = link
-        self.master: Optional[int] = None
-        self._slave: Optional[int] = None
+        self.master: int | None = None
+        self._slave: int | None = None
         self.slave_name = ''
 
     def publish(self) -> str:

@@ -11,10 +11,10 @@ one computed from it as long as the latency stays below the sample period
 (10 ms), which the reported maximum lets the reader check.
 """
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 import json
 from pathlib import Path
-from typing import Dict, Iterable, List, Optional, Tuple, Union
 
 import numpy as np
 
@@ -45,9 +45,9 @@ class LatencyStats:
     max_s: float
 
 
-def read_event_log(path: Union[str, Path]) -> Dict[str, List[dict]]:
+def read_event_log(path: str | Path) -> dict[str, list[dict]]:
     """Read a JSON-lines device event log, grouped by event kind (bad lines skipped)."""
-    groups: Dict[str, List[dict]] = {}
+    groups: dict[str, list[dict]] = {}
     with open(path, encoding='utf-8') as handle:
         for line in handle:
             try:
@@ -59,22 +59,22 @@ def read_event_log(path: Union[str, Path]) -> Dict[str, List[dict]]:
     return groups
 
 
-def command_times_us(events: Dict[str, List[dict]],
-                     window_us: Optional[Tuple[int, int]] = None) -> np.ndarray:
+def command_times_us(events: dict[str, list[dict]],
+                     window_us: tuple[int, int] | None = None) -> np.ndarray:
     """Return receipt times (us) of SET_PULSE_WIDTH commands, optionally in a window."""
     times = [int(e['t_us']) for e in events.get('command', [])
              if str(e.get('type', e.get('msg', ''))).upper() == 'SET_PULSE_WIDTH']
     return _window(np.asarray(times, dtype=np.int64), window_us)
 
 
-def sample_times_us(events: Dict[str, List[dict]],
-                    window_us: Optional[Tuple[int, int]] = None) -> np.ndarray:
+def sample_times_us(events: dict[str, list[dict]],
+                    window_us: tuple[int, int] | None = None) -> np.ndarray:
     """Return emission times (us) of SAMPLE frames, optionally in a window."""
     times = [int(e['t_us']) for e in events.get('sample', [])]
     return _window(np.asarray(times, dtype=np.int64), window_us)
 
 
-def _window(times: np.ndarray, window_us: Optional[Tuple[int, int]]) -> np.ndarray:
+def _window(times: np.ndarray, window_us: tuple[int, int] | None) -> np.ndarray:
     times = np.sort(times)
     if window_us is None:
         return times
@@ -118,7 +118,7 @@ def latency_stats(sample_us: np.ndarray, command_us: np.ndarray,
                         p99_s=float(np.percentile(delays, 99)), max_s=float(delays.max()))
 
 
-def delivered_pulses(events: Dict[str, List[dict]]) -> Tuple[np.ndarray, np.ndarray]:
+def delivered_pulses(events: dict[str, list[dict]]) -> tuple[np.ndarray, np.ndarray]:
     """Return (t_us, pw_us) of every delivered pulse."""
     pulses = events.get('pulse', [])
     t = np.asarray([int(e['t_us']) for e in pulses], dtype=np.int64)
@@ -126,7 +126,7 @@ def delivered_pulses(events: Dict[str, List[dict]]) -> Tuple[np.ndarray, np.ndar
     return t, pw
 
 
-def time_to_zero_us(t_us: Iterable[int], pw_us: Iterable[float], after_us: int) -> Optional[int]:
+def time_to_zero_us(t_us: Iterable[int], pw_us: Iterable[float], after_us: int) -> int | None:
     """Return the delay (us) from ``after_us`` to the first pulse of 0 us, or None."""
     for t, pw in zip(t_us, pw_us):
         if t >= after_us and pw == 0:

@@ -11,7 +11,6 @@ The true angle is exposed for benchmarks; it never goes on the wire.
 """
 
 import math
-from typing import List, Optional, Tuple
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.estimation.imu import ImuReading
@@ -47,8 +46,8 @@ class VirtualRig:
     """
 
     def __init__(self, subject: str = 'S1', seed: int = 0, *,
-                 profile: Optional[SubjectProfile] = None, accel_fs_g: int = 2,
-                 gyro_fs_dps: int = 250, mount: Optional[SensorMount] = None) -> None:
+                 profile: SubjectProfile | None = None, accel_fs_g: int = 2,
+                 gyro_fs_dps: int = 250, mount: SensorMount | None = None) -> None:
         if profile is None or mount is None:
             member = virtual_subject(subject)
             profile = member.profile if profile is None else profile
@@ -62,7 +61,7 @@ class VirtualRig:
                                 gyro_bias_y_dps=self.mount.gyro_bias_dps)
         self.scale = self.imu.scale
         self._t_us = 0
-        self._raw_last: Optional[RawSample] = None
+        self._raw_last: RawSample | None = None
 
     @property
     def t_s(self) -> float:
@@ -80,7 +79,7 @@ class VirtualRig:
         return self.wrist.angle_deg
 
     @property
-    def raw_last(self) -> Optional[RawSample]:
+    def raw_last(self) -> RawSample | None:
         """Return the raw counts (ax, ay, az, gx, gy, gz) of the last sample (None before one)."""
         return self._raw_last
 
@@ -112,7 +111,7 @@ class VirtualRig:
         return ImuReading(t_s=self.t_s, accel=self.scale.accel_to_si(raw[:3]),
                           gyro=self.scale.gyro_to_si(raw[3:]))
 
-    def pulse(self, pw_us: float) -> Tuple[ImuReading, ImuReading]:
+    def pulse(self, pw_us: float) -> tuple[ImuReading, ImuReading]:
         """
         Deliver one 50 Hz pulse of ``pw_us`` (already clamped) and run its 20 ms period.
 
@@ -126,7 +125,7 @@ class VirtualRig:
         self.advance_us(SAMPLE_PERIOD_US, pw_us)
         return first, self.sample()
 
-    def rest(self, seconds: float) -> List[ImuReading]:
+    def rest(self, seconds: float) -> list[ImuReading]:
         """
         Rest without stimulation for ``seconds``; return the 100 Hz samples.
 

@@ -6,7 +6,8 @@ Message objects of the graph's types built in the ``rosbags`` typestore, and the
 Used to write bags without ROS (tests, the offline tools); times are integer ns.
 """
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 

@@ -9,12 +9,13 @@ path. :func:`bag_parts` lists the closed parts of a session bag written by
 :class:`wrist_fes.storage.bag_writer.BagWriter`.
 """
 
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 import json
 import os
 from pathlib import Path
 import struct
-from typing import Any, Dict, Iterator, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any
 
 import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
@@ -46,7 +47,7 @@ class Series:
         return int(self.t_s.size)
 
 
-def _paths(bag_paths: Union[Sequence[Path], Path, str]) -> List[Path]:
+def _paths(bag_paths: Sequence[Path] | Path | str) -> list[Path]:
     """Return ``bag_paths`` as a non-empty list of Paths."""
     if isinstance(bag_paths, (str, os.PathLike)):
         paths = [Path(bag_paths)]
@@ -57,7 +58,7 @@ def _paths(bag_paths: Union[Sequence[Path], Path, str]) -> List[Path]:
     return paths
 
 
-def _unreadable(paths: Sequence[Path]) -> List[str]:
+def _unreadable(paths: Sequence[Path]) -> list[str]:
     """Return one 'path: why' line per bag that rosbags cannot open."""
     problems = []
     for path in paths:
@@ -87,7 +88,7 @@ def _open(paths: Sequence[Path]) -> AnyReader:
     raise BagError('unreadable bag(s): ' + '; '.join(problems))
 
 
-def bag_topics(bag_paths: Sequence[Path]) -> Dict[str, str]:
+def bag_topics(bag_paths: Sequence[Path]) -> dict[str, str]:
     """
     Return ``{topic: msgtype}`` over all ``bag_paths``; names are absolute ('/wrist/angle').
 
@@ -96,7 +97,7 @@ def bag_topics(bag_paths: Sequence[Path]) -> Dict[str, str]:
     paths = _paths(bag_paths)
     reader = _open(paths)
     try:
-        topics: Dict[str, str] = {}
+        topics: dict[str, str] = {}
         for conn in reader.connections:
             name = absolute(conn.topic)
             if topics.setdefault(name, conn.msgtype) != conn.msgtype:
@@ -113,13 +114,13 @@ def absolute(topic: str) -> str:
 
 
 def _require(reader: AnyReader, paths: Sequence[Path],
-             topics: Sequence[str]) -> Dict[str, list]:
+             topics: Sequence[str]) -> dict[str, list]:
     """
     Return ``{requested topic: its connections}``; 'a/b' and '/a/b' are the same topic.
 
     :raises BagError: naming the bags and every missing topic.
     """
-    found: Dict[str, list] = {t: [] for t in topics}
+    found: dict[str, list] = {t: [] for t in topics}
     by_name = {absolute(t): t for t in topics}
     for conn in reader.connections:
         requested = by_name.get(absolute(conn.topic))
@@ -133,13 +134,13 @@ def _require(reader: AnyReader, paths: Sequence[Path],
     return found
 
 
-def _by_connection(found: Mapping[str, list]) -> Dict[int, str]:
+def _by_connection(found: Mapping[str, list]) -> dict[int, str]:
     """Return ``{id(connection): requested topic}``."""
     return {id(conn): topic for topic, conns in found.items() for conn in conns}
 
 
 def read_messages(bag_paths: Sequence[Path],
-                  topics: Sequence[str]) -> Iterator[Tuple[str, int, Any]]:
+                  topics: Sequence[str]) -> Iterator[tuple[str, int, Any]]:
     """
     Yield ``(topic, t_ns, message)`` of ``topics`` from all bags, in receive-time order.
 
@@ -160,7 +161,7 @@ def read_messages(bag_paths: Sequence[Path],
     return _iterate(reader, found)
 
 
-def _iterate(reader: AnyReader, found: Mapping[str, list]) -> Iterator[Tuple[str, int, Any]]:
+def _iterate(reader: AnyReader, found: Mapping[str, list]) -> Iterator[tuple[str, int, Any]]:
     """Yield deserialized messages, closing the reader at the end."""
     names = _by_connection(found)
     connections = [conn for conns in found.values() for conn in conns]
@@ -171,7 +172,7 @@ def _iterate(reader: AnyReader, found: Mapping[str, list]) -> Iterator[Tuple[str
         reader.close()
 
 
-def float64_from_cdr(raw: bytes) -> Optional[float]:
+def float64_from_cdr(raw: bytes) -> float | None:
     """Return the value of a CDR-serialized std_msgs/Float64, or None if not that layout."""
     if len(raw) != _F64_CDR_SIZE:
         return None
@@ -183,7 +184,7 @@ def float64_from_cdr(raw: bytes) -> Optional[float]:
 
 
 def read_series(bag_paths: Sequence[Path], topics: Sequence[str],
-                time: str = 'receive') -> Dict[str, Series]:
+                time: str = 'receive') -> dict[str, Series]:
     """
     Read std_msgs/Float64 ``topics`` from all bags into :class:`Series`.
 
@@ -210,8 +211,8 @@ def read_series(bag_paths: Sequence[Path], topics: Sequence[str],
         if wrong:
             raise BagError(f'read_series reads only {FLOAT64}; in {", ".join(map(str, paths))} '
                            f'these are not: {", ".join(wrong)}')
-        times: Dict[str, List[int]] = {t: [] for t in topics}
-        values: Dict[str, List[float]] = {t: [] for t in topics}
+        times: dict[str, list[int]] = {t: [] for t in topics}
+        values: dict[str, list[float]] = {t: [] for t in topics}
         for conn, t_ns, raw in reader.messages(connections=connections):
             value = float64_from_cdr(raw)
             if value is None:
@@ -226,7 +227,7 @@ def read_series(bag_paths: Sequence[Path], topics: Sequence[str],
                       values=np.asarray(values[t], dtype=float)) for t in topics}
 
 
-def _load_metadata(bag: Path) -> Optional[dict]:
+def _load_metadata(bag: Path) -> dict | None:
     """Return a bag directory's rosbag2_bagfile_information, or None for a single file."""
     meta = bag / 'metadata.yaml'
     if not bag.is_dir():
@@ -238,7 +239,7 @@ def _load_metadata(bag: Path) -> Optional[dict]:
         raise BagError(f'bag {bag}: cannot read {meta}: {err}') from err
 
 
-def custom_data(bag: Path) -> Dict[str, str]:
+def custom_data(bag: Path) -> dict[str, str]:
     """
     Return the custom data of a bag's metadata (empty for a single file or none recorded).
 
@@ -249,7 +250,7 @@ def custom_data(bag: Path) -> Dict[str, str]:
     return {str(k): str(v) for k, v in data.items()} if isinstance(data, dict) else {}
 
 
-def bag_parts(bag_paths: Sequence[Path]) -> Tuple[PartInfo, ...]:
+def bag_parts(bag_paths: Sequence[Path]) -> tuple[PartInfo, ...]:
     """
     Return every closed file (part) of ``bag_paths``, in time order.
 
@@ -259,7 +260,7 @@ def bag_parts(bag_paths: Sequence[Path]) -> Tuple[PartInfo, ...]:
 
     :raises BagError: if a bag or its metadata.yaml cannot be read.
     """
-    parts: List[PartInfo] = []
+    parts: list[PartInfo] = []
     for bag in _paths(bag_paths):
         info = _load_metadata(bag)
         if info is None or not info.get('files'):  # a single file, or metadata before v5

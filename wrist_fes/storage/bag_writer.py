@@ -9,13 +9,14 @@ replaced atomically. A process killed with SIGKILL leaves a bag that lists every
 part and nothing half-written.
 """
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from io import StringIO
 import json
 import os
 from pathlib import Path
 import shutil
-from typing import Any, Dict, List, Mapping, Optional, Tuple
+from typing import Any
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
 from rosbags.interfaces import QosTime
@@ -64,7 +65,7 @@ class BagWriter:
     not listed until closed.
     """
 
-    def __init__(self, path: Path, custom_data: Optional[Mapping[str, str]] = None) -> None:
+    def __init__(self, path: Path, custom_data: Mapping[str, str] | None = None) -> None:
         """
         Create the bag directory ``path`` and write its (empty) metadata.yaml.
 
@@ -78,13 +79,13 @@ class BagWriter:
         except OSError as err:
             raise BagError(f'bag {self.path} cannot be created: {err.strerror or err}') from err
         self._custom = {str(k): str(v) for k, v in (custom_data or {}).items()}
-        self._topics: Dict[str, _Topic] = {}
-        self._files: List[dict] = []
-        self._notes: List[dict] = []
-        self._closed_topics: Dict[Tuple[str, str], dict] = {}
-        self._writer: Optional[Writer] = None
-        self._connections: Dict[str, Any] = {}
-        self._part_dir: Optional[Path] = None
+        self._topics: dict[str, _Topic] = {}
+        self._files: list[dict] = []
+        self._notes: list[dict] = []
+        self._closed_topics: dict[tuple[str, str], dict] = {}
+        self._writer: Writer | None = None
+        self._connections: dict[str, Any] = {}
+        self._part_dir: Path | None = None
         self._closed = False
         self._write_metadata()
 
@@ -181,7 +182,7 @@ class BagWriter:
             raise BagError(f'bag {self.path}: cannot write {topic}: {err}') from err
 
     def close_part(self, label: str = '', excluded: bool = False,
-                   reason: str = '') -> Optional[PartInfo]:
+                   reason: str = '') -> PartInfo | None:
         """
         Close the open part, move its MCAP into the bag, rewrite metadata.yaml.
 

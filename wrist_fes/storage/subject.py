@@ -10,9 +10,10 @@ allowed range and unit: nodes declare their ROS parameters from it, the loader
 validates against it, and the writer prints its units as comments.
 """
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
+from typing import Any
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.paper import TABLE1, TABLE2
@@ -30,7 +31,7 @@ LIVE = ('control.kp', 'control.ki', 'control.kd', 'control.n', 'control.feedforw
         'control.slew_us_per_s', 'control.offset_us',
         'control.setpoint_weight')  # changeable while wiener_pid runs
 
-SCHEMA: Tuple[Key, ...] = (
+SCHEMA: tuple[Key, ...] = (
     Key('subject.id', 'str', doc='subject code (no names)'),
     Key('model.structure', 'str', doc='model structure', choices=STRUCTURES),
     Key('model.sample_time_s', 'float', 0.001, 0.1, 's', 'model sample time'),
@@ -112,7 +113,7 @@ SCHEMA: Tuple[Key, ...] = (
         required=False),
 )
 SCHEMA = tuple(replace(k, live=True) if k.name in LIVE else k for k in SCHEMA)
-SCHEMA_BY_NAME: Dict[str, Key] = by_name(SCHEMA)
+SCHEMA_BY_NAME: dict[str, Key] = by_name(SCHEMA)
 DYNAMICS_KEYS = tuple(k.name for k in SCHEMA if k.name.startswith('dynamics.'))
 STIMULATION = ('stimulation.amplitude_ma', 'stimulation.frequency_hz', 'stimulation.pw_max_us')
 """The stimulation settings: the stimulator is configured from the subject file only."""
@@ -134,8 +135,8 @@ class Subject:
         return self.values[name]
 
 
-def _flatten(tree: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:
-    flat: Dict[str, Any] = {}
+def _flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    flat: dict[str, Any] = {}
     for key, value in tree.items():
         name = f'{prefix}{key}'
         if isinstance(value, Mapping) and name not in REPORT_SECTIONS \
@@ -161,7 +162,7 @@ def _may_be_absent(name: str) -> bool:
     return spec is not None and not spec.required and spec.default is None
 
 
-def validate(flat: Mapping[str, Any], where: str = 'subject') -> Dict[str, Any]:
+def validate(flat: Mapping[str, Any], where: str = 'subject') -> dict[str, Any]:
     """
     Validate flat dotted keys against :data:`SCHEMA`; fill optional defaults.
 
@@ -200,7 +201,7 @@ def _check_consistency(values: Mapping[str, Any], where: str) -> None:
                           f'ceiling model.sigmoid_a_deg={ceiling}: allowed up to ceiling + 30 deg')
 
 
-def load_subject(path: Union[str, Path]) -> Subject:
+def load_subject(path: str | Path) -> Subject:
     """
     Read and validate a subject YAML file.
 
@@ -244,7 +245,7 @@ def _yaml_scalar(value: Any) -> str:
         '\n...').strip()
 
 
-def subject_yaml_text(values: Mapping[str, Any], report: Optional[Mapping[str, Any]] = None,
+def subject_yaml_text(values: Mapping[str, Any], report: Mapping[str, Any] | None = None,
                       header: str = '') -> str:
     """
     Return the subject file text, with each key's unit and meaning as a comment.
@@ -254,7 +255,7 @@ def subject_yaml_text(values: Mapping[str, Any], report: Optional[Mapping[str, A
     :param header: comment lines for the top of the file.
     """
     checked = validate(values, 'subject being written')
-    lines: List[str] = [f'# {line}'.rstrip() for line in header.splitlines()]
+    lines: list[str] = [f'# {line}'.rstrip() for line in header.splitlines()]
     lines += ['/**:', '  ros__parameters:']
     section = None
     for key in SCHEMA:
@@ -273,15 +274,15 @@ def subject_yaml_text(values: Mapping[str, Any], report: Optional[Mapping[str, A
     return '\n'.join(lines) + '\n'
 
 
-def write_subject(path: Union[str, Path], values: Mapping[str, Any],
-                  report: Optional[Mapping[str, Any]] = None, header: str = '') -> Path:
+def write_subject(path: str | Path, values: Mapping[str, Any],
+                  report: Mapping[str, Any] | None = None, header: str = '') -> Path:
     """Validate and write a subject file; return its path."""
     path = Path(path)
     path.write_text(subject_yaml_text(values, report, header), encoding='utf-8')
     return path
 
 
-def write_stimulation(path: Union[str, Path], values: Mapping[str, Any],
+def write_stimulation(path: str | Path, values: Mapping[str, Any],
                       header: str = '') -> Path:
     """
     Write a params file holding only the stimulation section; return its path.
@@ -303,7 +304,7 @@ def write_stimulation(path: Union[str, Path], values: Mapping[str, Any],
     return path
 
 
-def paper_subject(code: str) -> Dict[str, Any]:
+def paper_subject(code: str) -> dict[str, Any]:
     """
     Return the paper's identified model (Table 2) as flat subject values.
 
