@@ -4,6 +4,7 @@
 
 import argparse
 from pathlib import Path
+import types
 
 import pytest
 
@@ -97,3 +98,52 @@ def test_a_stop_on_the_console_ends_the_demo_before_it_re_arms():
     session = _session('[WARN] [console]: STOP from the console: stopped\n')
     with pytest.raises(GraphError, match='STOP was pressed on the operator console'):
         session.check_console_stop()
+
+
+class _RearmNode:
+    """The operator node as the re-arm policy sees it: arm and profile calls recorded."""
+
+    def __init__(self, arm_answer=(True, 'arm: ok')):
+        self.calls = []
+        self.arm_answer = arm_answer
+
+    def arm_when_connected(self):
+        self.calls.append('arm')
+        return self.arm_answer
+
+    def profile(self, action):
+        self.calls.append(action)
+        return True, 'started'
+
+
+class _RearmSession:
+    """The few DemoSession members the re-arm policy uses."""
+
+    def __init__(self, node):
+        self.operator = types.SimpleNamespace(node=node)
+        self.trips = []
+        self.held = []
+
+    def _hold(self, seconds, detail, extra=None):
+        self.held.append(seconds)
+
+
+def test_a_trip_mid_profile_is_re_armed_and_resumed_a_bounded_number_of_times(capsys):
+    node = _RearmNode()
+    session = _RearmSession(node)
+    rearms = 0
+    for _ in range(demo.MAX_PROFILE_REARMS):
+        rearms = demo.DemoSession._rearm_profile(session, 'trajectory', rearms)
+    assert node.calls == ['arm', 'start'] * demo.MAX_PROFILE_REARMS
+    assert session.trips == ['trajectory'] * demo.MAX_PROFILE_REARMS
+    assert session.held == [demo.PROFILE_REARM_PAUSE_S] * demo.MAX_PROFILE_REARMS
+    assert 're-arming and resuming (1 of at most' in capsys.readouterr().out
+    with pytest.raises(GraphError, match='disarmed during the trajectory profile again'):
+        demo.DemoSession._rearm_profile(session, 'trajectory', rearms)
+    assert node.calls.count('arm') == demo.MAX_PROFILE_REARMS  # no arm past the limit
+
+
+def test_a_refused_re_arm_stops_the_demo_naming_the_refusal():
+    session = _RearmSession(_RearmNode(arm_answer=(False, 'arm refused: no live writer')))
+    with pytest.raises(GraphError, match='refused to re-arm for the sine: arm refused'):
+        demo.DemoSession._rearm_profile(session, 'sine', 0)

@@ -69,6 +69,8 @@ class Plan:
 
 
 PROFILE_REST_S = 5.0  # rest (disarmed) after each profile, s
+MAX_PROFILE_REARMS = 2  # re-arms after a trip within one profile, as an operator would
+PROFILE_REARM_PAUSE_S = 1.0  # pause before such a re-arm, s
 
 
 def demo_profiles(quick: bool):
@@ -212,6 +214,7 @@ class DemoSession:
         self.stimulation = stimulation or self._virtual_stimulation()
         self.tracking_window_us: list[int] = []
         self.profile_windows: list[tuple] = []  # (name, device us at start, at end)
+        self.trips: list[str] = []  # the profiles re-armed after a trip, one entry each
         self.tune_json: dict = {}
         self.check: Any = None  # the TuningCheck once it ran
         self.references: tuple = plan.references
@@ -428,11 +431,15 @@ class DemoSession:
                 raise GraphError(f'reference_profile/start refused the {name}: {text}')
             started = _last_device_time_us(self.events)
             deadline = time.monotonic() + profile.duration_s + 15.0
+            rearms = 0
             while node.profile_state != 3.0:  # DONE
                 if time.monotonic() > deadline:
                     raise GraphError(f'the {name} profile did not finish within '
                                      f'{profile.duration_s + 15.0:.0f} s (progress state '
                                      f'{node.profile_state})')
+                if node.profile_state == 2.0 and node.armed is False:  # PAUSED by a trip
+                    rearms = self._rearm_profile(name, rearms)
+                    deadline += PROFILE_REARM_PAUSE_S
                 self._hold(0.2, f'{name}: {node.profile_elapsed_s:.1f} of '
                            f'{profile.duration_s:.1f} s', extra=['reference_profile'])
             self._hold(0.5, f'{name}: done, back at 0 deg', extra=['reference_profile'])
@@ -441,6 +448,35 @@ class DemoSession:
             if not ok:
                 raise GraphError(f'stim_bridge did not disarm after the {name}: {text}')
             self._hold(PROFILE_REST_S, f'rest after the {name}', extra=['reference_profile'])
+
+    def _rearm_profile(self, name: str, rearms: int) -> int:
+        """
+        Re-arm and resume after a guard or the watchdog disarmed mid-profile.
+
+        As an operator would, at most ``MAX_PROFILE_REARMS`` times per profile; each
+        one is printed and kept in ``self.trips``. The cause is in the nodes' logs (a
+        stalled host trips the 100 ms bounds).
+
+        :returns: the re-arms made for this profile so far.
+        :raises GraphError: past the limit, or if arming or resuming is refused.
+        """
+        if rearms >= MAX_PROFILE_REARMS:
+            raise GraphError(f'the stimulator disarmed during the {name} profile again after '
+                             f'{rearms} re-arm(s): stopped (see the logs of the nodes)')
+        node = self.operator.node
+        self.trips.append(name)
+        print(f'{name}: the stimulator disarmed during the profile (a guard or watchdog '
+              f'trip, see the logs); re-arming and resuming ({rearms + 1} of at most '
+              f'{MAX_PROFILE_REARMS})', flush=True)
+        self._hold(PROFILE_REARM_PAUSE_S, f'{name}: paused after a trip',
+                   extra=['reference_profile'])
+        ok, text = node.arm_when_connected()
+        if not ok:
+            raise GraphError(f'stim_bridge refused to re-arm for the {name}: {text}')
+        ok, text = node.profile('start')
+        if not ok:
+            raise GraphError(f'reference_profile/start refused to resume the {name}: {text}')
+        return rearms + 1
 
     def _hold(self, seconds: float, detail: str, extra: list[str] | None = None) -> None:
         deadline = time.monotonic() + seconds

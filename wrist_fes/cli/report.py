@@ -200,6 +200,12 @@ def profiles_section(session, figures: Path) -> list[str]:
              + '; '.join(f'{name} ({p.duration_s:.1f} s)' for name, p in session.plan.profiles)
              + '. Metrics per section, on the recorded (filtered) angle; lag: the delay that '
              'best aligns the angle with the reference.', '', format_metrics(rows)]
+    trips = getattr(session, 'trips', [])
+    if trips:
+        lines += ['', f'**The stimulator disarmed {len(trips)} time(s) during a profile** '
+                  f'({", ".join(trips)}: a guard or the device watchdog acted, see the logs); '
+                  'the demo re-armed and resumed as an operator would, so those sections '
+                  'hold a pause.', '']
     plays = _profile_figure(rows, ref, angle, figures / 'profiles.png')
     if plays:
         lines += ['![reference and angle](figures/profiles.png)', '']
