@@ -74,7 +74,7 @@ def test_the_arming_page_closed_for_over_1_s_stops():
     watch.closed('page', 3.0)
     assert watch.tick(3.9) is None and watch.tick(4.0) is None
     reason = watch.tick(4.01)
-    assert reason is not None and 'lost its connection for 1.01 s' in reason
+    assert reason is not None and 'lost its connection for 1.010 s' in reason
     assert watch.tick(5.0) is None, 'one stop per loss; the owner is released'
 
 

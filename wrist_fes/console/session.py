@@ -178,7 +178,9 @@ class ArmWatch:
         if gone <= self.timeout_s:
             return None
         self.owner = None
-        return (f'the page that armed the stimulator lost its connection for {gone:.2f} s '
+        shown = (math.ceil(gone * 1000.0 - 1e-6) / 1000.0 if math.isfinite(gone)
+                 else gone)  # never rounded down onto the limit
+        return (f'the page that armed the stimulator lost its connection for {shown:.3f} s '
                 f'(limit {self.timeout_s:g} s)')
 
     def forget_idle(self, now: float, keep_s: float = 60.0) -> None:
