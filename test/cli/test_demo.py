@@ -121,6 +121,7 @@ class _RearmSession:
 
     def __init__(self, node):
         self.operator = types.SimpleNamespace(node=node)
+        self.port = None  # the virtual device
         self.trips = []
         self.held = []
 
@@ -147,3 +148,12 @@ def test_a_refused_re_arm_stops_the_demo_naming_the_refusal():
     session = _RearmSession(_RearmNode(arm_answer=(False, 'arm refused: no live writer')))
     with pytest.raises(GraphError, match='refused to re-arm for the sine: arm refused'):
         demo.DemoSession._rearm_profile(session, 'sine', 0)
+
+
+def test_on_a_real_stimulator_a_trip_mid_profile_is_never_re_armed():
+    node = _RearmNode()
+    session = _RearmSession(node)
+    session.port = '/dev/ttyACM0'
+    with pytest.raises(GraphError, match='does not re-arm by itself'):
+        demo.DemoSession._rearm_profile(session, 'trajectory', 0)
+    assert node.calls == [] and session.trips == []

@@ -453,13 +453,18 @@ class DemoSession:
         """
         Re-arm and resume after a guard or the watchdog disarmed mid-profile.
 
-        As an operator would, at most ``MAX_PROFILE_REARMS`` times per profile; each
+        On the virtual device only (with ``--port`` it stops instead: a guard acted on
+        a person). As an operator would, at most ``MAX_PROFILE_REARMS`` times per profile; each
         one is printed and kept in ``self.trips``. The cause is in the nodes' logs (a
         stalled host trips the 100 ms bounds).
 
         :returns: the re-arms made for this profile so far.
         :raises GraphError: past the limit, or if arming or resuming is refused.
         """
+        if self.port is not None:  # a real stimulator: a person decides, never the demo
+            raise GraphError(f'the stimulator disarmed during the {name} profile (a guard or '
+                             'the device watchdog acted, see the logs); on a real stimulator '
+                             'the demo does not re-arm by itself')
         if rearms >= MAX_PROFILE_REARMS:
             raise GraphError(f'the stimulator disarmed during the {name} profile again after '
                              f'{rearms} re-arm(s): stopped (see the logs of the nodes)')
