@@ -42,8 +42,20 @@ class Rig(GraphRig):
         self.wait(lambda: len(self.imu) > 5, 20, 'IMU samples')
 
     def arm(self):
-        """Arm as a connected writer: 0 us on stim/pulse_width before each try."""
-        return self.node.arm_when_connected(before=lambda: self.pub.publish(Float64(data=0.0)))
+        """Arm as a connected writer does: 0 us on stim/pulse_width every 20 ms meanwhile."""
+        done = threading.Event()
+
+        def zeros():
+            while not done.is_set():
+                self.pub.publish(Float64(data=0.0))
+                time.sleep(0.02)
+        writer = threading.Thread(target=zeros, daemon=True)
+        writer.start()
+        try:
+            return self.node.arm_when_connected()
+        finally:
+            done.set()
+            writer.join(timeout=2)
 
     def wait(self, predicate, timeout, what):
         wait_until(predicate, timeout, what)
