@@ -15,6 +15,7 @@ NODES = [
     'wiener_pid = wrist_fes.nodes.wiener_pid:main',
     'recorder = wrist_fes.nodes.recorder:main',
     'reference_profile = wrist_fes.nodes.reference_profile:main',
+    'console = wrist_fes.nodes.console:main',
 ]
 COMMANDS = [
     'wrist-fes = wrist_fes.cli.main:main',
@@ -38,7 +39,8 @@ setup(
     ],
     # The NARX baseline of the identification; without it only the Wiener structures fit.
     extras_require={'narx': ['sysidentpy']},
-    package_data={'wrist_fes': ['py.typed']},
+    # py.typed; the operator console's page: plain HTML/JS/CSS, no build step, no CDN.
+    package_data={'wrist_fes': ['py.typed'], 'wrist_fes.console': ['static/*']},
     zip_safe=True,
     maintainer='wrist_fes maintainers',
     maintainer_email='wrist_fes@example.org',

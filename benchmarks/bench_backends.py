@@ -32,7 +32,6 @@ import statistics
 import sys
 import tempfile
 import time
-from typing import Dict, List
 
 import _harness_path  # noqa: F401 (test/ on sys.path: the shared harness)
 from harness.rig import GraphRig, S1_STEADY, TRACKING_CONTROL
@@ -46,7 +45,7 @@ REFERENCES = (30.0, 50.0)
 STEP_S = 10.0
 
 
-def delivery_v1(events: Dict[str, List[dict]], window: tuple) -> tuple:
+def delivery_v1(events: dict[str, list[dict]], window: tuple) -> tuple:
     """Return (latencies us, dropped, commands) for protocol v1 in ``window``."""
     commands = sorted((int(e['t_us']), e['value']) for e in events.get('command', [])
                       if e.get('msg') == 'SET_PULSE_WIDTH' and window[0] <= e['t_us'] <= window[1])
@@ -63,11 +62,11 @@ def delivery_v1(events: Dict[str, List[dict]], window: tuple) -> tuple:
     return latencies, dropped, len(commands)
 
 
-def delivery_rehastim2(events: Dict[str, List[dict]], window: tuple) -> tuple:
+def delivery_rehastim2(events: dict[str, list[dict]], window: tuple) -> tuple:
     """Return (latencies us, dropped, updates) for the RehaStim2 in ``window``."""
     applied = [e for e in events.get('command', []) if e.get('msg') == 'APPLIED'
                and window[0] <= e['received_us'] <= window[1]]
-    first_pulse: Dict[int, int] = {}
+    first_pulse: dict[int, int] = {}
     for e in events.get('pulse', []):
         first_pulse.setdefault(int(e.get('update', -1)), int(e['t_us']))
     dropped_ids = {int(e['update']) for e in events.get('dropped', [])}
@@ -77,7 +76,7 @@ def delivery_rehastim2(events: Dict[str, List[dict]], window: tuple) -> tuple:
     return latencies, dropped, len(applied)
 
 
-def run_once(root: Path, backend: str, rep: int, seconds: float) -> Dict[str, float]:
+def run_once(root: Path, backend: str, rep: int, seconds: float) -> dict[str, float]:
     """Track for ``seconds`` through ``backend``; return the figures."""
     rig = GraphRig.isolated(root / f'{backend}_{rep}', {**S1_STEADY, **TRACKING_CONTROL},
                             device=backend, operator='bench_backends_operator')
@@ -121,7 +120,7 @@ def run_once(root: Path, backend: str, rep: int, seconds: float) -> Dict[str, fl
     return out
 
 
-def _tracking(events: Dict[str, List[dict]], refs: list, window: tuple) -> Dict[str, float]:
+def _tracking(events: dict[str, list[dict]], refs: list, window: tuple) -> dict[str, float]:
     samples = [e for e in events.get('sample', []) if window[0] <= e['t_us'] <= window[1]]
     t = np.asarray([e['t_us'] for e in samples]) * 1e-6
     angle = np.asarray([e['true_angle_deg'] for e in samples])
@@ -130,7 +129,7 @@ def _tracking(events: Dict[str, List[dict]], refs: list, window: tuple) -> Dict[
     offs = [e['t_us'] * 1e-6 for e in events.get('state', []) if e['state'] == 'DISARMED']
     trials = [tr for tr in trials  # only steps stimulated throughout (no trip inside)
               if not any(tr.start_s <= x <= tr.start_s + STEP_S for x in offs)]
-    out: Dict[str, float] = {}
+    out: dict[str, float] = {}
     for ref in REFERENCES:
         metrics = [tracking.trial_metrics(tr.t_s, tr.reference_deg, tr.angle_deg,
                                           step_time_s=0.0, start_deg=tr.start_deg)
@@ -162,7 +161,7 @@ ROWS = (('delivery_p50_ms', 'command -> delivery p50 (ms)', 2),
         ('trials_50', '50 deg trials', 0))
 
 
-def print_table(results: Dict[str, List[Dict[str, float]]], seconds: float) -> None:
+def print_table(results: dict[str, list[dict[str, float]]], seconds: float) -> None:
     """Print medians per backend and the RehaStim2 / v1 ratio (Markdown)."""
     reps = len(results[BACKENDS[0]])
     print(f'## Backends, {reps} repetition(s) x {seconds:g} s of tracking each, alternating; '
@@ -189,7 +188,7 @@ def main(argv=None) -> int:
     print(f'bench_backends: {args.reps} repetition(s) x {args.seconds:g} s per backend; logs '
           f'in {root}; {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start\n',
           flush=True)
-    results: Dict[str, List[Dict[str, float]]] = {b: [] for b in BACKENDS}
+    results: dict[str, list[dict[str, float]]] = {b: [] for b in BACKENDS}
     for rep in range(args.reps):
         for backend in (BACKENDS if rep % 2 == 0 else tuple(reversed(BACKENDS))):
             results[backend].append(run_once(root, backend, rep, args.seconds))

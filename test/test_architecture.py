@@ -3,7 +3,9 @@
 """
 The layering shows in the tree, and every layer's imports point one way.
 
-pure packages (no rclpy, no device) -> link (serial) -> nodes -> cli. The real
+pure packages (no rclpy, no device) -> link (serial) -> nodes -> cli. The operator
+console's package (``console``: page server on the standard library, no rclpy, no
+device) sits beside link: only ``nodes/console.py`` wires it to ROS. The real
 hardware path (protocol, link, nodes) never imports the simulation (``sim``) or
 the plotting (``report``, matplotlib), not even indirectly.
 """
@@ -16,7 +18,8 @@ import sys
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / 'wrist_fes'
-PURE = ('errors', 'hardware', 'numeric', 'paper', 'param_spec', 'scheduling', 'validate',
+PURE = ('errors', 'gc_pauses', 'hardware', 'numeric', 'paper', 'param_spec', 'scheduling',
+        'validate',
         'protocol', 'estimation', 'model', 'identification', 'control', 'storage', 'sim',
         'report')
 # what each layer may not import (module prefixes, checked on every module's own imports)
@@ -30,6 +33,7 @@ RULES = {
     'sim': ROS + UPPER + ('serial', 'wrist_fes.report', 'matplotlib'),
     'report': ROS + UPPER + ('serial',),
     'link': ROS + ('wrist_fes.nodes', 'wrist_fes.cli') + OFF_HARDWARE,
+    'console': ROS + UPPER + ('serial',) + OFF_HARDWARE,
     'nodes': ('wrist_fes.cli',) + OFF_HARDWARE,
     'cli': (),
 }
@@ -87,7 +91,8 @@ def _loaded_after_import(names: list[str]) -> list[str]:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.parametrize('layer', [name for name in PURE if (PKG / name).is_dir()] + ['link'])
+@pytest.mark.parametrize('layer', [name for name in PURE if (PKG / name).is_dir()]
+                         + ['link', 'console'])
 def test_importing_a_pure_layer_does_not_import_ros(layer):
     names = [_module_name(p) for p in _layer_modules(layer)]
     assert names, f'no modules found in wrist_fes/{layer}'

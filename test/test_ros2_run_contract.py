@@ -20,7 +20,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 NODES = ('stim_bridge', 'angle_filter', 'identification', 'wiener_pid', 'recorder',
-         'reference_profile')
+         'reference_profile', 'console')
 COMMANDS = ('wrist-fes', 'virtual_device')
 
 
@@ -50,6 +50,28 @@ def test_ament_index_and_share_files(install):
         source = sorted(p.name for p in (REPO / folder).iterdir() if p.is_file())
         installed = sorted(p.name for p in (install / 'share/wrist_fes' / folder).iterdir())
         assert source and installed == source, f'{folder}: {installed} != {source}'
+
+
+def test_the_console_page_is_installed_with_the_package(install):
+    site = next(install.glob('lib/python3*/site-packages'))
+    static = next(site.glob('**/wrist_fes/console/static'))
+    source = sorted(p.name for p in (REPO / 'wrist_fes/console/static').iterdir())
+    assert sorted(p.name for p in static.iterdir()) == source
+    assert {'index.html', 'console.js', 'console.css'} <= set(source)
+
+
+@pytest.mark.ros
+def test_the_installed_console_serves_its_page(install, procs, ros_env):
+    import urllib.request
+    proc = procs.start('console', [str(install / 'lib/wrist_fes/console'), '--ros-args', '-p',
+                                   'port:=0'], env=_env(install, ros_env))
+    base, token = proc.wait_for(r'console: open (http://127\.0\.0\.1:\d+)/\?token=([\w-]+)',
+                                timeout=30).groups()
+    for path in ('/', '/static/console.js', '/static/console.css'):
+        with urllib.request.urlopen(f'{base}{path}?token={token}', timeout=5) as response:
+            assert response.status == 200 and len(response.read()) > 500, path
+    proc.interrupt()
+    assert proc.wait_exit(timeout=15) == 0, proc.output()[-2000:]
 
 
 def test_every_node_is_an_executable_where_ros2_run_looks(install):
@@ -85,6 +107,10 @@ def test_node_starts_and_exits_cleanly_on_sigint(install, procs, ros_env, name):
     if name in ('wiener_pid', 'stim_bridge', 'identification', 'reference_profile'):
         args += ['--ros-args', '--params-file',
                  str(install / 'share/wrist_fes/config/paper_S1.yaml')]
+    if name == 'wiener_pid':  # the shipped gains are not verified: only check mode runs them
+        args += ['-p', 'check_mode:=true']
+    if name == 'console':  # any free port: another run may hold the default
+        args += ['--ros-args', '-p', 'port:=0']
     proc = procs.start(name, args, env=_env(install, ros_env))
     proc.wait_for(r'\[', timeout=30)  # the node's first log line
     assert proc.popen.poll() is None, f'{name} exited early:\n{proc.output()}'

@@ -1,13 +1,16 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
-"""``wrist-fes demo``: the plan and its options (the run itself is the main job)."""
+"""``wrist-fes demo``: the plan and its options; a STOP on the console ends the demo."""
 
 import argparse
+from pathlib import Path
+import types
 
 import pytest
 
 from wrist_fes.cli import demo
 from wrist_fes.cli.demo import add_arguments, demo_profiles, plan_from_args
+from wrist_fes.cli.graph import GraphError
 from wrist_fes.control.profiles import check_profile, Repeat
 
 
@@ -57,3 +60,100 @@ def test_the_plan_plays_profiles_unless_told_not_to_and_passes_the_fatigue_on():
     bare = _plan('--no-profiles', '--fatigue', 'session')
     assert bare.profiles == () and bare.fatigue == 'session'
     assert bare.estimate_s() < full.estimate_s()
+
+
+def test_console_options():
+    assert _parse([]).console is False
+    args = _parse(['--console', '--console-port', '0'])
+    assert args.console and args.console_port == 0
+    assert _parse(['--console']).console_port == 8765
+    assert demo.STOP_ORDER.index('console') < demo.STOP_ORDER.index('stim_bridge'), \
+        'the console may still call stim/stop while it stops'
+
+
+class _Member:
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+
+    def output(self) -> str:
+        return self.text
+
+
+class _Graph:
+
+    def __init__(self, console_log: str | None) -> None:
+        self.members = {} if console_log is None else {'console': _Member(console_log)}
+
+
+def _session(console_log):
+    plan = demo.plan_from_args(_parse(['--quick']))
+    return demo.DemoSession(plan, Path('.'), _Graph(console_log), demo.Progress(1.0), None,
+                            console_port=0)
+
+
+def test_a_stop_on_the_console_ends_the_demo_before_it_re_arms():
+    _session(None).check_console_stop()
+    _session('[INFO] console: open http://127.0.0.1:1/?token=x\n').check_console_stop()
+    session = _session('[WARN] [console]: STOP from the console: stopped\n')
+    with pytest.raises(GraphError, match='STOP was pressed on the operator console'):
+        session.check_console_stop()
+
+
+class _RearmNode:
+    """The operator node as the re-arm policy sees it: arm and profile calls recorded."""
+
+    def __init__(self, arm_answer=(True, 'arm: ok')):
+        self.calls = []
+        self.arm_answer = arm_answer
+
+    def arm_when_connected(self):
+        self.calls.append('arm')
+        return self.arm_answer
+
+    def profile(self, action):
+        self.calls.append(action)
+        return True, 'started'
+
+
+class _RearmSession:
+    """The few DemoSession members the re-arm policy uses."""
+
+    def __init__(self, node):
+        self.operator = types.SimpleNamespace(node=node)
+        self.port = None  # the virtual device
+        self.trips = []
+        self.held = []
+
+    def _hold(self, seconds, detail, extra=None):
+        self.held.append(seconds)
+
+
+def test_a_trip_mid_profile_is_re_armed_and_resumed_a_bounded_number_of_times(capsys):
+    node = _RearmNode()
+    session = _RearmSession(node)
+    rearms = 0
+    for _ in range(demo.MAX_PROFILE_REARMS):
+        rearms = demo.DemoSession._rearm_profile(session, 'trajectory', rearms)
+    assert node.calls == ['arm', 'start'] * demo.MAX_PROFILE_REARMS
+    assert session.trips == ['trajectory'] * demo.MAX_PROFILE_REARMS
+    assert session.held == [demo.PROFILE_REARM_PAUSE_S] * demo.MAX_PROFILE_REARMS
+    assert 're-arming and resuming (1 of at most' in capsys.readouterr().out
+    with pytest.raises(GraphError, match='disarmed during the trajectory profile again'):
+        demo.DemoSession._rearm_profile(session, 'trajectory', rearms)
+    assert node.calls.count('arm') == demo.MAX_PROFILE_REARMS  # no arm past the limit
+
+
+def test_a_refused_re_arm_stops_the_demo_naming_the_refusal():
+    session = _RearmSession(_RearmNode(arm_answer=(False, 'arm refused: no live writer')))
+    with pytest.raises(GraphError, match='refused to re-arm for the sine: arm refused'):
+        demo.DemoSession._rearm_profile(session, 'sine', 0)
+
+
+def test_on_a_real_stimulator_a_trip_mid_profile_is_never_re_armed():
+    node = _RearmNode()
+    session = _RearmSession(node)
+    session.port = '/dev/ttyACM0'
+    with pytest.raises(GraphError, match='does not re-arm by itself'):
+        demo.DemoSession._rearm_profile(session, 'trajectory', 0)
+    assert node.calls == [] and session.trips == []

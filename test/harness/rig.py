@@ -12,10 +12,10 @@ whether the device ended disarmed. The process tests (``test/test_safety_graph.p
 ``bench_graph``) put their assertions or their tables on top of it.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 import time
-from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from harness.devices import Device, device_named, PROTOCOL_V1
@@ -29,8 +29,7 @@ from wrist_fes.control.verification import verified
 from wrist_fes.hardware import CONTROL_PERIOD_S
 from wrist_fes.nodes.operator import OperatorThread
 from wrist_fes.sim import realtime
-from wrist_fes.storage.subject import paper_subject, STIMULATION, write_stimulation
-from wrist_fes.storage.subject import write_subject
+from wrist_fes.storage.subject import paper_subject, STIMULATION, write_stimulation, write_subject
 
 # The paper's S1 model with gains that hold the virtual person steadily: both the placeholder
 # gains of paper_subject() and those of `wrist-fes tune` on the paper model make it oscillate
@@ -213,7 +212,7 @@ class GraphRig:
         """
         count = len(self.log.commands('ARM'))
         before = time.monotonic()
-        ok, text = self.node.arm(arm)
+        ok, text = self.node.arm_when_connected() if arm else self.node.arm(False)
         after = time.monotonic()
         try:
             wait_until(lambda: len(self.log.commands('ARM')) > count, 3, 'the ARM in the log')
@@ -261,6 +260,10 @@ class GraphRig:
                     if self.steady() if steady else self.stimulated_since(arm_us):
                         return arm_us
                     time.sleep(0.05)
+                # A guard may disarm within one poll of the first pulse (the angle limit
+                # 0.25 s after the arm): the pulse is in the log all the same.
+                if not steady and self.stimulated_since(arm_us):
+                    return arm_us
             self.node.arm(False)
             time.sleep(0.5)  # an operator's pace, not a tight loop of arm requests
         raise NotReady(f'no steady stimulation at {reference} deg within {timeout} s '

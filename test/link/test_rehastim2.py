@@ -11,7 +11,7 @@ import signal
 import time
 
 import pytest
-from wrist_fes.link.backend import BackendSettings, open_backend
+from wrist_fes.link.backend import BackendSettings, NO_WRITER, open_backend
 from wrist_fes.sim import realtime
 
 
@@ -43,6 +43,11 @@ class Session:
     def connect(self):
         wait(lambda: self.stim.connected, 5, 'Init/InitAck')
 
+    def arm(self):
+        """Arm as a controller does: its 0 us stream is live when the arm request comes."""
+        self.stim.set_pulse_width(0)
+        return self.stim.arm(True)
+
     def stream(self, value, seconds, period=0.02):
         end = time.monotonic() + seconds
         while time.monotonic() < end:
@@ -72,7 +77,7 @@ def session(procs, tmp_path):
 def test_arm_stream_and_imu(session):
     s = session()
     s.connect()
-    ok, text = s.stim.arm(True)
+    ok, text = s.arm()
     assert ok, text
     s.stream(200, 1.0)
     last = s.samples[-1]
@@ -89,7 +94,7 @@ def test_zero_us_is_no_current(session):
     """'0 us' must never become the device's 20 us floor at 25 mA."""
     s = session()
     s.connect()
-    assert s.stim.arm(True)[0]
+    assert s.arm()[0]
     s.stream(0, 0.4)  # armed, commanded 0 us from the start
     s.stream(180, 0.4)
     s.stream(0, 0.6)
@@ -109,7 +114,7 @@ def test_zero_us_is_no_current(session):
 def test_command_timeout_ends_current_within_150_ms(session):
     s = session()
     s.connect()
-    assert s.stim.arm(True)[0]
+    assert s.arm()[0]
     s.stream(220, 0.6)
     wait(lambda: not s.stim.armed, 1.0, 'the backend to disarm on its own timeout')
     events = s.events()
@@ -124,7 +129,7 @@ def test_command_timeout_ends_current_within_150_ms(session):
 def test_stop_latches_and_commands_are_then_ignored(session):
     s = session()
     s.connect()
-    assert s.stim.arm(True)[0]
+    assert s.arm()[0]
     s.stream(250, 0.5)
     t0 = time.monotonic()
     ok, text = s.stim.stop()
@@ -141,7 +146,7 @@ def test_stop_latches_and_commands_are_then_ignored(session):
 def test_device_error_disarms_logs_and_never_rearms(session):
     s = session(device_args=('--signal-error', 'EMERGENCY_SWITCH'))
     s.connect()
-    assert s.stim.arm(True)[0]
+    assert s.arm()[0]
     s.stream(200, 0.4)
     s.device.popen.send_signal(signal.SIGUSR2)
     wait(lambda: not s.stim.armed, 1.0, 'disarm on the stimulation error')
@@ -153,7 +158,7 @@ def test_device_error_disarms_logs_and_never_rearms(session):
     events = s.events()
     err_t = max(e['t_us'] for e in events['state'] if e['fault'] == 'EMERGENCY_SWITCH')
     assert not [e for e in events['pulse'] if e['t_us'] > err_t and e['current_ma'] > 0]
-    assert s.stim.arm(True)[0]  # only an explicit arm clears it
+    assert s.arm()[0]  # only an explicit arm clears it
     assert s.stim.diagnostics().values['fault'] == 'NONE'
 
 
@@ -174,6 +179,23 @@ def test_keepalive_keeps_the_connection_only_while_disarmed(session):
     events = s.events()
     assert not [e for e in events.get('state', []) if e['fault'] == 'WATCHDOG']
     assert not [t for _, t in s.log if 'sent Init again' in t]
-    assert s.stim.arm(True)[0]
+    assert s.arm()[0]
     s.stream(150, 0.3)
     assert s.stim.armed
+
+
+def test_arming_without_a_live_writer_is_refused_and_says_why(session):
+    """No command within the backend's timeout: the device would be left to its watchdog."""
+    s = session(imu=False)
+    s.connect()
+    ok, text = s.stim.arm(True)
+    assert not ok and text.startswith(NO_WRITER) and 'no pulse-width command' in text
+    s.stim.set_pulse_width(0)
+    time.sleep(0.15)  # older than the 0.094 s the backend allows
+    ok, text = s.stim.arm(True)
+    assert not ok and text.startswith(NO_WRITER) and 's old (allowed 0.094 s' in text
+    assert not s.stim.armed
+    events = s.events()
+    assert not [e for e in events.get('state', []) if e['state'] == 'ARMED']
+    assert s.arm()[0]  # a live writer: armed
+    assert s.stim.arm(False)[0]  # disarming is always allowed, writer or not

@@ -14,6 +14,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 
+from wrist_fes.link.backend import NO_WRITER
 from wrist_fes.nodes.operator import OperatorThread
 from wrist_fes.sim import realtime
 from wrist_fes.storage.subject import write_stimulation
@@ -40,6 +41,22 @@ class Rig(GraphRig):
                                       qos_profile_sensor_data)
         self.pub = self.node.create_publisher(Float64, 'stim/pulse_width', 10)
         self.wait(lambda: len(self.imu) > 5, 20, 'IMU samples')
+
+    def arm(self):
+        """Arm as a connected writer does: 0 us on stim/pulse_width every 20 ms meanwhile."""
+        done = threading.Event()
+
+        def zeros():
+            while not done.is_set():
+                self.pub.publish(Float64(data=0.0))
+                time.sleep(0.02)
+        writer = threading.Thread(target=zeros, daemon=True)
+        writer.start()
+        try:
+            return self.node.arm_when_connected()
+        finally:
+            done.set()
+            writer.join(timeout=2)
 
     def wait(self, predicate, timeout, what):
         wait_until(predicate, timeout, what)
@@ -90,7 +107,7 @@ def test_imu_is_si_and_stamps_are_monotonic_at_100_hz(rig):
 
 def test_commands_are_clamped_sanitised_and_delivered(rig):
     r = rig(bridge_args=['-p', 'stimulation.pw_max_us:=200.0'])
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(120.0, 0.3)
     r.stream(600.0, 0.3)
     r.stream(float('nan'), 0.2)
@@ -105,7 +122,7 @@ def test_commands_are_clamped_sanitised_and_delivered(rig):
 
 def test_bridge_timeout_sends_zero_and_disarms_before_the_device_watchdog(rig):
     r = rig(bridge_args=['-p', 'watchdog_ms:=400', '-p', 'command_timeout_s:=0.1'])
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(150.0, 0.5)
     r.wait(lambda: 'no pulse-width command' in r.bridge.output(), 5, 'bridge timeout')
     r.events_now()  # every command up to the timeout is in the log
@@ -121,7 +138,7 @@ def test_bridge_timeout_sends_zero_and_disarms_before_the_device_watchdog(rig):
 
 def test_stop_latches_until_explicit_arm(rig):
     r = rig()
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     writer = threading.Thread(target=r.stream, args=(180.0, 1.0), daemon=True)
     writer.start()
     r.wait(lambda: 180 in set(r.log.pulses()[1]), 5, 'a delivered 180 us pulse')
@@ -134,7 +151,7 @@ def test_stop_latches_until_explicit_arm(rig):
     assert realtime.time_to_zero_us(t, pw, stop_t) <= 20_000
     assert all(p == 0 for tt, p in zip(t, pw) if tt > stop_t)
     assert r.node.armed is False
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(90.0, 0.2)
     t, pw = _delivered(r.events_now())
     assert 90 in set(pw[t > stop_t])
@@ -143,12 +160,12 @@ def test_stop_latches_until_explicit_arm(rig):
 
 def test_second_writer_stops_stimulation_and_is_reported(rig):
     r = rig()
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     second = r.node.create_publisher(Float64, 'stim/pulse_width', 10)
     try:
         r.stream(100.0, 0.6)
         r.wait(lambda: 'only one writer' in r.bridge.output(), 5, 'single-writer report')
-        assert r.node.arm(True)[0] is False
+        assert r.node.arm(True)[0] is False  # refused: two writers
     finally:
         r.node.destroy_publisher(second)
     assert 'publishers on stim/pulse_width' in r.bridge.output()
@@ -156,7 +173,7 @@ def test_second_writer_stops_stimulation_and_is_reported(rig):
 
 def test_port_vanishing_recovers_disarmed_and_never_rearms(rig):
     r = rig()
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(100.0, 0.3)
     r.device.popen.send_signal(signal.SIGUSR1)
     r.bridge.wait_for('link down', 10)
@@ -171,7 +188,7 @@ def test_port_vanishing_recovers_disarmed_and_never_rearms(rig):
 
 def test_device_watchdog_when_the_bridge_is_killed(rig):
     r = rig()
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(160.0, 0.4)
     killed_us = r.kill(r.bridge)
     r.log.wait_past(killed_us + 400_000)  # past the watchdog (100 ms) and a pulse
@@ -189,7 +206,7 @@ def test_device_watchdog_when_the_bridge_is_killed(rig):
 
 def test_sigint_while_armed_sends_zero_then_disarms_and_logs_on_a_valid_context(rig):
     r = rig()
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(140.0, 0.3)
     r.bridge.interrupt()
     assert r.bridge.wait_exit(15) == 0
@@ -251,7 +268,7 @@ def test_the_device_is_configured_with_the_subject_files_current_and_rate(procs,
         while not any(s.name == 'stim_bridge: link' for m in diagnostics for s in m.status):
             assert time.monotonic() < deadline, 'no stim_bridge diagnostics'
             time.sleep(0.05)
-        assert node.arm(True)[0]
+        assert node.arm_when_connected(before=lambda: pub.publish(Float64(data=0.0)))[0]
         end = time.monotonic() + 0.6
         while time.monotonic() < end:
             pub.publish(Float64(data=100.0))
@@ -330,7 +347,7 @@ def test_imu_stamps_are_never_after_their_reception_on_a_delayed_line(procs, tmp
 
 def test_rehastim2_through_the_bridge_zero_us_is_no_current(rig):
     r = rig(device='rehastim2')
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(200, 0.6)
     assert r.applied[-1] == 200.0
     r.stream(0, 0.4)
@@ -341,15 +358,17 @@ def test_rehastim2_through_the_bridge_zero_us_is_no_current(rig):
     events = r.events_now()
     charged = [e for e in events['pulse'] if e['current_ma'] > 0]
     assert charged and {e['width_us'] for e in charged} == {200}
-    zero_cmds = [e for e in events['command'] if e.get('msg') == 'APPLIED' and e['value'] == 0]
-    after = [e for e in events['pulse'] if e['t_us'] > zero_cmds[1]['t_us'] + 25000]
+    applied = [e for e in events['command'] if e.get('msg') == 'APPLIED']
+    last_200 = max(e['t_us'] for e in applied if e['value'] == 200)
+    zero_t = min(e['t_us'] for e in applied if e['value'] == 0 and e['t_us'] > last_200)
+    after = [e for e in events['pulse'] if e['t_us'] > zero_t + 25000]
     assert after and all(e['current_ma'] == 0 for e in after)  # 0 us: 0 mA, never 20 us
     assert 'stim/stop requested: stop: ok' in r.bridge.output()
 
 
 def test_rehastim2_device_error_disarms_until_arm(rig):
     r = rig(device='rehastim2')
-    assert r.node.arm(True)[0]
+    assert r.arm()[0]
     r.stream(180, 0.4)
     r.device.popen.send_signal(signal.SIGUSR2)  # electrode error on the device
     r.bridge.wait_for(r'stimulation error ELECTRODE \(-2\): the device stopped', 5)
@@ -358,4 +377,13 @@ def test_rehastim2_device_error_disarms_until_arm(rig):
     err_t = max(e['t_us'] for e in events['state'] if e['fault'] == 'ELECTRODE')
     assert not [e for e in events['pulse'] if e['t_us'] > err_t and e['current_ma'] > 0]
     assert r.applied[-1] == 0.0
-    assert r.node.arm(True)[0]  # an explicit arm clears it
+    assert r.arm()[0]  # an explicit arm clears it
+
+
+def test_rehastim2_through_the_bridge_refuses_to_arm_without_a_live_writer(rig):
+    r = rig(device='rehastim2')
+    ok, text = r.node.arm(True)  # nobody publishes stim/pulse_width
+    assert not ok and text.startswith(NO_WRITER), text
+    events = r.events_now()
+    assert not [e for e in events.get('state', []) if e['state'] == 'ARMED']
+    assert r.arm()[0]  # with a writer streaming 0 us: armed

@@ -27,15 +27,16 @@ import shutil
 import subprocess
 import sys
 import time
-from typing import Any, List, Optional
+from typing import Any
 
 from wrist_fes.cli.graph import executable, Graph, GraphError, isolated_ros_env
 from wrist_fes.errors import WristFesError
 from wrist_fes.link.backend import READY_PATTERN
 from wrist_fes.sim.family import NAMES
 
-STOP_ORDER = ['reference_profile', 'wiener_pid', 'identification', 'angle_filter', 'recorder',
-              'stim_bridge', 'virtual_device']
+STOP_ORDER = ['reference_profile', 'wiener_pid', 'identification', 'console', 'angle_filter',
+              'recorder', 'stim_bridge', 'virtual_device']
+CONSOLE_STOP = 'STOP from the console'  # the console logs this on every stim/stop it calls
 GRAPH_NODES = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder']
 
 
@@ -69,6 +70,8 @@ class Plan:
 
 
 PROFILE_REST_S = 5.0  # rest (disarmed) after each profile, s
+MAX_PROFILE_REARMS = 2  # re-arms after a trip within one profile, as an operator would
+PROFILE_REARM_PAUSE_S = 1.0  # pause before such a re-arm, s
 
 
 def demo_profiles(quick: bool):
@@ -127,6 +130,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--fatigue', choices=('mild', 'session'), default='mild',
                         help="virtual person's fatigue preset (default mild; session: a "
                              '10-minute session loses 30-50 %% of capacity)')
+    parser.add_argument('--console', action='store_true',
+                        help='also start the operator console (a web page on 127.0.0.1); its '
+                             'URL is printed; STOP on the page ends the demo')
+    parser.add_argument('--console-port', type=int, default=8765,
+                        help='TCP port of the console (default 8765; 0: any free port)')
 
 
 class Progress:
@@ -178,7 +186,8 @@ def run(args: argparse.Namespace) -> int:
     print(f'wrist-fes demo: subject {plan.subject}, report in {out}', flush=True)
     session = DemoSession(plan, out, graph, progress, port=args.port,
                           stimulation=args.stimulation, device=args.device,
-                          imu_port=args.imu_port)
+                          imu_port=args.imu_port,
+                          console_port=args.console_port if args.console else None)
     try:
         session.execute()
     except (GraphError, WristFesError) as err:
@@ -196,9 +205,12 @@ class DemoSession:
     """The steps of one run, with the state they share."""
 
     def __init__(self, plan: Plan, out: Path, graph: Graph, progress: Progress,
-                 port: Optional[str], stimulation: Optional[Path] = None,
-                 device: str = 'protocol_v1', imu_port: Optional[str] = None) -> None:
+                 port: str | None, stimulation: Path | None = None,
+                 device: str = 'protocol_v1', imu_port: str | None = None,
+                 console_port: int | None = None) -> None:
         self.plan = plan
+        self.console_port = console_port
+        self.console_url: str | None = None
         self.out = out
         self.graph = graph
         self.progress = progress
@@ -210,13 +222,14 @@ class DemoSession:
         self.operator: Any = None  # an OperatorThread once the graph is up
         self.subject_yaml = out / f'{plan.subject}.yaml'
         self.stimulation = stimulation or self._virtual_stimulation()
-        self.tracking_window_us: List[int] = []
-        self.profile_windows: List[tuple] = []  # (name, device us at start, at end)
+        self.tracking_window_us: list[int] = []
+        self.profile_windows: list[tuple] = []  # (name, device us at start, at end)
+        self.trips: list[str] = []  # the profiles re-armed after a trip, one entry each
         self.tune_json: dict = {}
         self.check: Any = None  # the TuningCheck once it ran
         self.references: tuple = plan.references
         self.references_text = 'not chosen yet (the run stopped before tuning)'
-        self.failed: Optional[str] = None
+        self.failed: str | None = None
 
     def _virtual_stimulation(self) -> Path:
         """Write the virtual subject's stimulation file (ramps reach the 350 us ceiling)."""
@@ -259,6 +272,8 @@ class DemoSession:
         self.graph.wait_for('stim_bridge', READY_PATTERN, 30)
         self.graph.start('angle_filter', ['angle_filter', '--ros-args', '-p',
                                           f'calibration_s:={self.plan.calibration_s}'])
+        if self.console_port is not None:
+            self.start_console()
         self.graph.start('recorder', ['recorder', '--ros-args', '-p',
                                       f'output:={self.out / "bag"}'])
         self.operator = OperatorThread('wrist_fes_demo')
@@ -268,6 +283,22 @@ class DemoSession:
             self.graph.check_alive()
             raise GraphError('angle_filter: no wrist/angle within 40 s:\n'
                              + self.graph.members['angle_filter'].tail())
+
+    def start_console(self) -> None:
+        """Start the operator console and print the URL to open (with its token)."""
+        self.graph.start('console', ['console', '--ros-args', '-p',
+                                     f'port:={self.console_port}'])
+        match = self.graph.wait_for('console', r'console: open (http://\S+)', 30)
+        self.console_url = match.group(1)
+        print(f'operator console: open {self.console_url}  (STOP: Space or Escape on the '
+              'page; STOP ends the demo)', flush=True)
+
+    def check_console_stop(self) -> None:
+        """Raise GraphError if STOP was pressed on the console: the demo never re-arms."""
+        member = self.graph.members.get('console')
+        if member is not None and CONSOLE_STOP in member.output():
+            raise GraphError('STOP was pressed on the operator console: stimulation is off '
+                             'and the demo ends here')
 
     def identify(self) -> None:
         """Run the identification session to its end."""
@@ -283,12 +314,14 @@ class DemoSession:
             '-p', f'excitation_s:={plan.excitation_s}'])
         member = self.graph.members['identification']
         while member.popen.poll() is None:
+            self.check_console_stop()
             self.graph.check_alive(['stim_bridge', 'angle_filter', 'recorder']
                                    + (['virtual_device'] if self.port is None else []))
             lines = [ln for ln in member.output().splitlines()
                      if 'trial' in ln.lower() or 'excitation' in ln.lower()]
             self.progress.show(lines[-1].split(']')[-1].strip() if lines else '')
             time.sleep(0.5)
+        self.check_console_stop()
         if member.popen.returncode != 0:
             raise GraphError(f'identification exited with code {member.popen.returncode}:\n'
                              f'{member.tail()}')
@@ -376,7 +409,8 @@ class DemoSession:
 
     def _tracking_trial(self, reference: float, k: int, total: int) -> None:
         node = self.operator.node
-        ok, text = node.arm(True)
+        self.check_console_stop()
+        ok, text = node.arm_when_connected()
         if not ok:
             raise GraphError(f'stim_bridge refused to arm for tracking trial {k}: {text}')
         node.reference(reference)
@@ -402,7 +436,7 @@ class DemoSession:
             ok, why = node.set_profile(json.dumps(profile.to_dict()))
             if not ok:
                 raise GraphError(f'reference_profile refused the {name} profile: {why}')
-            ok, text = node.arm(True)
+            ok, text = node.arm_when_connected()
             if not ok:
                 raise GraphError(f'stim_bridge refused to arm for the {name}: {text}')
             node.profile_state = None
@@ -411,11 +445,15 @@ class DemoSession:
                 raise GraphError(f'reference_profile/start refused the {name}: {text}')
             started = _last_device_time_us(self.events)
             deadline = time.monotonic() + profile.duration_s + 15.0
+            rearms = 0
             while node.profile_state != 3.0:  # DONE
                 if time.monotonic() > deadline:
                     raise GraphError(f'the {name} profile did not finish within '
                                      f'{profile.duration_s + 15.0:.0f} s (progress state '
                                      f'{node.profile_state})')
+                if node.profile_state == 2.0 and node.armed is False:  # PAUSED by a trip
+                    rearms = self._rearm_profile(name, rearms)
+                    deadline += PROFILE_REARM_PAUSE_S
                 self._hold(0.2, f'{name}: {node.profile_elapsed_s:.1f} of '
                            f'{profile.duration_s:.1f} s', extra=['reference_profile'])
             self._hold(0.5, f'{name}: done, back at 0 deg', extra=['reference_profile'])
@@ -425,12 +463,49 @@ class DemoSession:
                 raise GraphError(f'stim_bridge did not disarm after the {name}: {text}')
             self._hold(PROFILE_REST_S, f'rest after the {name}', extra=['reference_profile'])
 
-    def _hold(self, seconds: float, detail: str, extra: Optional[List[str]] = None) -> None:
+    def _rearm_profile(self, name: str, rearms: int) -> int:
+        """
+        Re-arm and resume after a guard or the watchdog disarmed mid-profile.
+
+        On the virtual device only (with ``--port`` it stops instead: a guard acted on
+        a person). As an operator would, at most ``MAX_PROFILE_REARMS`` times per profile; each
+        one is printed and kept in ``self.trips``. The cause is in the nodes' logs (a
+        stalled host trips the 100 ms bounds).
+
+        :returns: the re-arms made for this profile so far.
+        :raises GraphError: past the limit, or if arming or resuming is refused.
+        """
+        if self.port is not None:  # a real stimulator: a person decides, never the demo
+            raise GraphError(f'the stimulator disarmed during the {name} profile (a guard or '
+                             'the device watchdog acted, see the logs); on a real stimulator '
+                             'the demo does not re-arm by itself')
+        if rearms >= MAX_PROFILE_REARMS:
+            raise GraphError(f'the stimulator disarmed during the {name} profile again after '
+                             f'{rearms} re-arm(s): stopped (see the logs of the nodes)')
+        node = self.operator.node
+        self.trips.append(name)
+        print(f'{name}: the stimulator disarmed during the profile (a guard or watchdog '
+              f'trip, see the logs); re-arming and resuming ({rearms + 1} of at most '
+              f'{MAX_PROFILE_REARMS})', flush=True)
+        self._hold(PROFILE_REARM_PAUSE_S, f'{name}: paused after a trip',
+                   extra=['reference_profile'])
+        ok, text = node.arm_when_connected()
+        if not ok:
+            raise GraphError(f'stim_bridge refused to re-arm for the {name}: {text}')
+        ok, text = node.profile('start')
+        if not ok:
+            raise GraphError(f'reference_profile/start refused to resume the {name}: {text}')
+        return rearms + 1
+
+    def _hold(self, seconds: float, detail: str, extra: list[str] | None = None) -> None:
         deadline = time.monotonic() + seconds
         watched = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder'] + (extra or [])
         if self.port is None:
             watched.append('virtual_device')
+        if 'console' in self.graph.members:
+            watched.append('console')
         while time.monotonic() < deadline:
+            self.check_console_stop()
             self.graph.check_alive(watched)
             self.progress.show(detail)
             time.sleep(0.05)

@@ -21,12 +21,12 @@ stimulation error chosen by ``--signal-error`` (docs/rehastim2.md).
 """
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
 import select
 import signal
 import sys
 import time
-from typing import Optional, Sequence
 
 from wrist_fes.errors import ConfigError, WristFesError
 from wrist_fes.protocol import sciencemode2 as sm2
@@ -34,14 +34,12 @@ from wrist_fes.scheduling import request_realtime
 from wrist_fes.sim.device_model import VirtualStimulator
 from wrist_fes.sim.family import NAMES, virtual_subject
 from wrist_fes.sim.physiology import FATIGUE, with_fatigue
-from wrist_fes.sim.pty_device import DEFAULT_LINK, DelayLine, EventLog, LineNoise, PtyPort
-from wrist_fes.sim.pty_device import READY
+from wrist_fes.sim.pty_device import DEFAULT_LINK, DelayLine, EventLog, LineNoise, PtyPort, READY
 from wrist_fes.sim.rehastim2_device import Rehastim2Device
 from wrist_fes.sim.rig import VirtualRig
 
 IMU_READY = 'virtual IMU ready: {link} -> {slave}'
-
-
+LATE_WAKE_S = 0.01  # a loop wake-up later than this is reported (s)
 TICK_S = 0.01
 DEVICE_PRIORITY = 20  # above the nodes' (10): the device is hardware, not a host program
 
@@ -153,9 +151,16 @@ def _loop(device: VirtualStimulator | Rehastim2Device, port: PtyPort, noise: Lin
     # Tests map the device clock onto host time with this (wall clock, s).
     print(f'virtual device clock: t_us {args.clock_start_us} at wall time {time.time():.6f} s',
           flush=True)
-    reopen_at: Optional[float] = None
+    reopen_at: float | None = None
+    wake_at: float | None = None  # when the loop meant to wake next (s, monotonic)
     while not flags.stop:
         now = time.monotonic()
+        if wake_at is not None and now - wake_at > LATE_WAKE_S:
+            # The virtual device stands for a microcontroller: a late loop delays its
+            # samples and the reading of commands, which the host would take for its
+            # own stall. Say so, with the time, so a measurement can tell.
+            print(f'virtual device: loop woke {(now - wake_at) * 1e3:.1f} ms late at wall '
+                  f'time {time.time():.3f} s', file=sys.stderr, flush=True)
         if args.duration is not None and now - t0 >= args.duration:
             break
         if flags.vanish:
@@ -193,7 +198,8 @@ def _loop(device: VirtualStimulator | Rehastim2Device, port: PtyPort, noise: Lin
         release = line.next_due_s()
         if release is not None:
             due = min(due, release)
-        timeout = max(0.0, min(due, time.monotonic() + TICK_S) - time.monotonic())
+        wake_at = min(due, time.monotonic() + TICK_S)
+        timeout = max(0.0, wake_at - time.monotonic())
         if port.master is not None:
             try:
                 select.select([port.master], [], [], timeout)
@@ -260,7 +266,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """Console script ``virtual_device``: parse the options and run."""
     parser = argparse.ArgumentParser(prog='virtual_device',
                                      description='simulated stimulator + wrist on a pty')

@@ -27,17 +27,11 @@ measurement are in linear-block units and the output is the pulse width in us.
 
 from dataclasses import dataclass
 import math
-from typing import Optional, Tuple
 
 from wrist_fes.errors import ConfigError, ControlError
+from wrist_fes.validate import finite
 
 ANTI_WINDUP = ('back_calculation', 'conditional')
-
-
-def _check_finite(name: str, value: float, unit: str = '') -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ControlError(f'{name}={value!r} is not a finite number {unit}'.rstrip())
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -108,9 +102,9 @@ class Pid:
     :raises ConfigError: for bad limits, strategy, tracking time or setpoint weight.
     """
 
-    def __init__(self, gains: PidGains, output_limits: Tuple[float, float],
+    def __init__(self, gains: PidGains, output_limits: tuple[float, float],
                  anti_windup: str = 'back_calculation',
-                 tracking_time_s: Optional[float] = None,
+                 tracking_time_s: float | None = None,
                  setpoint_weight: float = 1.0) -> None:
         """Create the controller at rest (integral 0, no previous measurement)."""
         low, high = output_limits
@@ -141,7 +135,7 @@ class Pid:
         return self._gains
 
     @property
-    def output_limits(self) -> Tuple[float, float]:
+    def output_limits(self) -> tuple[float, float]:
         """Return the configured (low, high) output limits."""
         return self._low, self._high
 
@@ -152,15 +146,15 @@ class Pid:
 
     def reset(self, integral: float = 0.0) -> None:
         """Forget the past: integral set to ``integral``, no previous measurement."""
-        self._integral = _check_finite('integral', integral)
-        self._last_measurement: Optional[float] = None
+        self._integral = finite('integral', integral, error=ControlError)
+        self._last_measurement: float | None = None
         self._last_setpoint = 0.0
         self._last_p_error = 0.0
         self._derivative = 0.0
 
     def shift_integral(self, delta: float) -> None:
         """Add ``delta`` (output units) to the integral: bumpless transfer of an output offset."""
-        self._integral += _check_finite('delta', delta)
+        self._integral += finite('delta', delta, error=ControlError)
 
     def set_gains(self, gains: PidGains) -> None:
         """
@@ -199,7 +193,7 @@ class Pid:
             return 0.0
         return 1.0 if tt <= dt_s else dt_s / tt
 
-    def _limits(self, low: Optional[float], high: Optional[float]) -> Tuple[float, float]:
+    def _limits(self, low: float | None, high: float | None) -> tuple[float, float]:
         lo = self._low if low is None else max(self._low, low)
         hi = self._high if high is None else min(self._high, high)
         if not lo <= hi or (low is not None and not math.isfinite(low)) \
@@ -209,8 +203,8 @@ class Pid:
         return lo, hi
 
     def update(self, setpoint: float, measurement: float, dt_s: float,
-               feedforward: float = 0.0, low: Optional[float] = None,
-               high: Optional[float] = None, integrate: bool = True) -> PidTerms:
+               feedforward: float = 0.0, low: float | None = None,
+               high: float | None = None, integrate: bool = True) -> PidTerms:
         """
         Advance one sample and return the terms and the saturated output.
 
@@ -230,7 +224,7 @@ class Pid:
         if not math.isfinite(setpoint + measurement + feedforward):  # one test on the hot path
             for name, value in (('setpoint', setpoint), ('measurement', measurement),
                                 ('feedforward', feedforward)):
-                _check_finite(name, value)
+                finite(name, value, error=ControlError)
         r, m, ff = float(setpoint), float(measurement), float(feedforward)
         lo, hi = self._limits(low, high)
         g = self._gains

@@ -41,9 +41,10 @@ be 0 and :mod:`wrist_fes.control.loop` runs the controller at the control rate.
 """
 
 from bisect import bisect_left
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 import math
-from typing import Any, Callable, Mapping, Optional, Union
+from typing import Any
 
 import numpy as np
 
@@ -76,6 +77,11 @@ class WienerPidConfig:
         back-calculation drives the integral far negative while P alone saturates,
         and the recovery is slow (test_wiener_pid measures both).
     :param tracking_time_s: back-calculation time constant (s); None: the gains' default.
+    :param setpoint_weight: beta of P = kp (beta x_ref - x_meas), 0 to 1; 1 (default) is
+        the paper's P on the error; 0 puts P on the measurement only, so a reference
+        step moves the output through the integral (and the feedforward or offset)
+        alone, without the proportional kick that the sigmoid inverse makes large at
+        rest.
     """
 
     gains: PidGains
@@ -86,8 +92,9 @@ class WienerPidConfig:
     margin_deg: float = 0.05
     mode: str = 'wiener'
     anti_windup: str = 'conditional'
-    tracking_time_s: Optional[float] = None
+    tracking_time_s: float | None = None
     offset_us: float = 0.0
+    setpoint_weight: float = 1.0
 
     def __post_init__(self) -> None:
         """Check ranges; every message names the field and its allowed range."""
@@ -123,9 +130,14 @@ class WienerPidConfig:
         if self.anti_windup not in ANTI_WINDUP:
             raise ConfigError(f'anti_windup={self.anti_windup!r} is unknown: allowed '
                               + ', '.join(ANTI_WINDUP))
+        beta = self.setpoint_weight
+        if isinstance(beta, bool) or not isinstance(beta, (int, float)) \
+                or not (math.isfinite(beta) and 0.0 <= beta <= 1.0):
+            raise ConfigError(f'setpoint_weight={beta!r} is out of range: allowed 0 to 1')
+        object.__setattr__(self, 'setpoint_weight', float(beta))
 
     @classmethod
-    def from_subject(cls, subject: Union[Subject, Mapping[str, Any]],
+    def from_subject(cls, subject: Subject | Mapping[str, Any],
                      **overrides: Any) -> 'WienerPidConfig':
         """
         Build the config from a validated subject (``control.*`` incl. mode, pw_max, angle_max).
@@ -141,7 +153,8 @@ class WienerPidConfig:
                      feedforward=bool(values.get('control.feedforward', True)),
                      slew_us_per_s=values.get('control.slew_us_per_s', 0.0),
                      mode=values.get('control.mode', 'wiener'),
-                     offset_us=values.get('control.offset_us', 0.0))
+                     offset_us=values.get('control.offset_us', 0.0),
+                     setpoint_weight=values.get('control.setpoint_weight', 1.0))
         return replace(config, **overrides) if overrides else config
 
 
@@ -202,7 +215,7 @@ class InputMap:
     there; a flat stretch maps to its lowest pulse width).
     """
 
-    def __init__(self, model: Optional[WienerModel]) -> None:
+    def __init__(self, model: WienerModel | None) -> None:
         """Tabulate the polynomial of ``model`` (None or identity: nothing to do)."""
         self.identity = model is None or model.is_identity_input
         if model is not None and not self.identity:
@@ -249,7 +262,7 @@ class WienerPid:
     _last_reference: float
     _last_ff: float
 
-    def __init__(self, config: WienerPidConfig, model: Optional[WienerModel] = None) -> None:
+    def __init__(self, config: WienerPidConfig, model: WienerModel | None = None) -> None:
         """Create the controller at rest (output 0 us)."""
         self._model = model
         self._check_model(config)
@@ -264,7 +277,8 @@ class WienerPid:
 
     def _make_pid(self, config: WienerPidConfig) -> Pid:
         limits = (self._map.forward(0.0), self._map.forward(config.pw_max_us))
-        return Pid(config.gains, limits, config.anti_windup, config.tracking_time_s)
+        return Pid(config.gains, limits, config.anti_windup, config.tracking_time_s,
+                   config.setpoint_weight)
 
     def _check_model(self, config: WienerPidConfig) -> None:
         if self._model is None and (config.mode == 'wiener' or config.feedforward):
@@ -346,6 +360,8 @@ class WienerPid:
             self.reset()
             return
         self._pid.set_gains(config.gains)
+        if config.setpoint_weight != old.setpoint_weight:
+            self._pid.set_setpoint_weight(config.setpoint_weight)
         if self._stepped and (old.feedforward, old.offset_us) != (config.feedforward,
                                                                   config.offset_us):
             new_ff = self._map.forward(self._feedforward(self._last_reference))
@@ -382,8 +398,8 @@ class WienerPid:
         return cached_ff
 
     def update(self, reference_deg: float, measured_deg: float, dt_s: float, *,
-               feedforward_us: Optional[float] = None,
-               ceiling_us: Optional[float] = None) -> ControlStep:
+               feedforward_us: float | None = None,
+               ceiling_us: float | None = None) -> ControlStep:
         """
         Advance one control period and return the step (output in [0, pw_max] us).
 

@@ -12,19 +12,19 @@ spread set of samples of the identification ramps for that fit.
 from collections import deque
 from dataclasses import dataclass
 import math
-from typing import Deque, Dict, List, Tuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
 from wrist_fes.errors import ConfigError
-from wrist_fes.estimation.complementary import _check_range, AXES, FilterConfig
+from wrist_fes.estimation.complementary import AXES, FilterConfig
 from wrist_fes.estimation.imu import ImuReading, STANDARD_GRAVITY, Vector3
+from wrist_fes.validate import in_range
 
 
 def accel_offsets_from_flips(z_up: Vector3, z_down: Vector3, x_up: Vector3,
-                             x_down: Vector3) -> Tuple[float, float, float]:
+                             x_down: Vector3) -> tuple[float, float, float]:
     """
     Return the accelerometer zero-g offsets (g) from four resting poses of the sensor.
 
@@ -65,14 +65,14 @@ class ArcFit:
 
     ok: bool
     reason: str
-    offset_g: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    offset_g: tuple[float, float, float] = (0.0, 0.0, 0.0)
     span_deg: float = 0.0
     radius_g: float = 0.0
     residual_g: float = 0.0
     n_samples: int = 0
 
     @property
-    def offset_mg(self) -> Tuple[float, float, float]:
+    def offset_mg(self) -> tuple[float, float, float]:
         """Return the offsets in mg."""
         x, y, z = self.offset_g
         return (1e3 * x, 1e3 * y, 1e3 * z)
@@ -83,7 +83,7 @@ class ArcFit:
         return self.ok or not self.reason.startswith(NOT_ENOUGH_ARC)
 
 
-def arc_plane_axes(config: FilterConfig) -> Tuple[int, int, int]:
+def arc_plane_axes(config: FilterConfig) -> tuple[int, int, int]:
     """
     Return the axis indices (flexion axis, other in-plane axis, rotation axis).
 
@@ -95,7 +95,7 @@ def arc_plane_axes(config: FilterConfig) -> Tuple[int, int, int]:
     return i, k, j
 
 
-def _circle_fit(u: np.ndarray, v: np.ndarray, w: np.ndarray) -> Tuple[float, float, float]:
+def _circle_fit(u: np.ndarray, v: np.ndarray, w: np.ndarray) -> tuple[float, float, float]:
     """Return the weighted geometric circle fit (centre u, centre v, radius), free radius."""
     # Algebraic (Kasa) start: u^2 + v^2 = 2 bu u + 2 bv v + c, then geometric refinement.
     sw = np.sqrt(w)
@@ -117,7 +117,7 @@ def accel_offsets_from_arc(config: FilterConfig, accel: ArrayLike, *,
                            min_span_deg: float = ARC_MIN_SPAN_DEG,
                            min_samples: int = ARC_MIN_SAMPLES,
                            max_residual_g: float = ARC_MAX_RESIDUAL_G,
-                           radius_range_g: Tuple[float, float] = ARC_RADIUS_RANGE_G) -> ArcFit:
+                           radius_range_g: tuple[float, float] = ARC_RADIUS_RANGE_G) -> ArcFit:
     """
     Return the accelerometer offsets (g) from samples of a slow flexion arc, or a refusal.
 
@@ -231,13 +231,13 @@ class ArcAccumulator:
         :param norm_tolerance_g: largest | |a| - 1 g | kept (g), in (0, 1].
         :raises ConfigError: naming a value out of range.
         """
-        _check_range('smooth_s', smooth_s, 0.02, 5.0, unit='s')
-        _check_range('bin_deg', bin_deg, 0.1, 10.0, unit='deg')
-        _check_range('bin_memory', bin_memory, 1.0, 1e6)
-        _check_range('max_rate_dps', max_rate_dps, 0.0, 2000.0, low_open=True, unit='deg/s')
-        _check_range('max_angular_accel_dps2', max_angular_accel_dps2, 0.0, 1e5,
-                     low_open=True, unit='deg/s^2')
-        _check_range('norm_tolerance_g', norm_tolerance_g, 0.0, 1.0, low_open=True, unit='g')
+        in_range('smooth_s', smooth_s, 0.02, 5.0, unit='s')
+        in_range('bin_deg', bin_deg, 0.1, 10.0, unit='deg')
+        in_range('bin_memory', bin_memory, 1.0, 1e6)
+        in_range('max_rate_dps', max_rate_dps, 0.0, 2000.0, low_open=True, unit='deg/s')
+        in_range('max_angular_accel_dps2', max_angular_accel_dps2, 0.0, 1e5,
+                 low_open=True, unit='deg/s^2')
+        in_range('norm_tolerance_g', norm_tolerance_g, 0.0, 1.0, low_open=True, unit='g')
         self.config = config
         self.window_n = max(2, int(round(smooth_s / config.nominal_dt_s)))
         self.bin_deg = float(bin_deg)
@@ -245,10 +245,10 @@ class ArcAccumulator:
         self.max_rate_rad_s = math.radians(max_rate_dps)
         self.max_angular_accel_rad_s2 = math.radians(max_angular_accel_dps2)
         self.norm_tolerance_g = float(norm_tolerance_g)
-        self._window: Deque[Tuple[float, float, float, float, float]] = deque()
+        self._window: deque[tuple[float, float, float, float, float]] = deque()
         self._sums = [0.0, 0.0, 0.0, 0.0]
         self._since_resum = 0
-        self._bins: Dict[int, List[float]] = {}  # bin -> [weight, sum ax, sum ay, sum az]
+        self._bins: dict[int, list[float]] = {}  # bin -> [weight, sum ax, sum ay, sum az]
         self.n_kept = 0
         self.n_rejected_motion = 0
 
@@ -312,7 +312,7 @@ class ArcAccumulator:
         self._sums = [0.0, 0.0, 0.0, 0.0]
         self._since_resum = 0
 
-    def _keep(self, sums: List[float], bias_rad_s: float) -> None:
+    def _keep(self, sums: list[float], bias_rad_s: float) -> None:
         window = self._window
         n = len(window)
         ax, ay, az, rate = (s / n for s in sums)

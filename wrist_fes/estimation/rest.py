@@ -6,22 +6,23 @@ Rest calibration of the angle filter: gyro bias and tare at rest, and the calibr
 A :class:`BiasCalibrator` collects readings while the forearm is still (accelerometer
 and gyro spread under the configured limits) and returns a :class:`CalibrationResult`
 (gyro bias in rad/s, tare angle in deg) that :func:`apply_calibration` puts into a
-filter state without a jump. :func:`calibrate_at_rest` is the policy of the
+filter state without a jump. :func:`calibrate_at_rest` is the calibration of the
 ``angle_filter/calibrate`` service: bias, tare, and the accelerometer offsets from the
-bench (four poses) or from the flexion arc, in that order of preference.
+bench (four poses) or from the flexion arc, in that order of preference (when the
+service refuses before it: :mod:`wrist_fes.estimation.estimator`).
 """
 
 from collections import deque
 from dataclasses import dataclass, replace
 import math
-from typing import Deque, Optional
 
 import numpy as np
 
 from wrist_fes.errors import ConfigError
-from wrist_fes.estimation.complementary import _check_range, FilterConfig, FilterState
+from wrist_fes.estimation.complementary import FilterConfig, FilterState
 from wrist_fes.estimation.imu import ImuReading, STANDARD_GRAVITY
 from wrist_fes.estimation.offsets import arc_plane_axes, ArcAccumulator, ArcFit
+from wrist_fes.validate import in_range
 
 
 @dataclass(frozen=True)
@@ -96,10 +97,10 @@ class BiasCalibrator:
         :param duration_s: window length (s), > 0 and <= 60.
         :raises ConfigError: if ``duration_s`` is out of range.
         """
-        _check_range('calibration_s', duration_s, 0.0, 60.0, low_open=True, unit='s')
+        in_range('calibration_s', duration_s, 0.0, 60.0, low_open=True, unit='s')
         self.config = config
         self.duration_s = float(duration_s)
-        self._window: Deque[ImuReading] = deque()
+        self._window: deque[ImuReading] = deque()
 
     def clear(self) -> None:
         """Forget every sample."""
@@ -140,7 +141,7 @@ class BiasCalibrator:
         while len(window) > 1 and reading.t_s - window[1].t_s + period >= self.duration_s:
             window.popleft()
 
-    def evaluate(self, config: Optional[FilterConfig] = None) -> CalibrationResult:
+    def evaluate(self, config: FilterConfig | None = None) -> CalibrationResult:
         """
         Compute bias and tare from the window, or say why not.
 
@@ -208,7 +209,7 @@ class RestCalibration:
 
     config: FilterConfig
     calibration: CalibrationResult
-    arc: Optional[ArcFit]
+    arc: ArcFit | None
     arc_applied: bool
     arc_note: str
 
@@ -219,7 +220,7 @@ class RestCalibration:
 
 
 def calibrate_at_rest(config: FilterConfig, calibrator: BiasCalibrator,
-                      arc: Optional[ArcAccumulator] = None,
+                      arc: ArcAccumulator | None = None,
                       offsets_fixed: bool = False) -> RestCalibration:
     """
     Compute bias and tare at rest and, if the arc fit is good, new accelerometer offsets.

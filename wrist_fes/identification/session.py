@@ -249,6 +249,20 @@ def minutes(seconds: float) -> str:
     return f'{seconds // 60}:{seconds % 60:02d}'
 
 
+@dataclass(frozen=True)
+class Progress:
+    """Where a session is, for a display: phase, trial k of n, time left (s)."""
+
+    phase: str
+    trial: int  # 1-based position in the plan (ramps, then excitation trials); 0 before
+    trials: int  # ramp and excitation trials planned
+    trial_label: str  # 'trial 3/10', 'excitation 1/2', '' before the first
+    phase_left_s: float
+    session_left_s: float
+    kept: int
+    flagged: int
+
+
 class RampSession:
     """
     The identification session; see the module docstring for the protocol.
@@ -344,6 +358,17 @@ class RampSession:
             left += (0.0 if first_after_rest else c.rest_s) + 2 * c.baseline_s \
                 + self._profile_s(trial)
         return left
+
+    def progress(self, now_s: float) -> Progress:
+        """Return where the session is at ``now_s`` (s), for a display."""
+        now_s = max(now_s, self._phase_t)
+        running = self.phase not in (Phase.WAITING, Phase.IDLE, Phase.DONE, Phase.ABORTING)
+        current = self.trial
+        return Progress(self.phase.value, self._position + 1 if current is not None else 0,
+                        len(self._plan), current.title if current is not None else '',
+                        self._phase_left(now_s) if running else 0.0,
+                        self.session_left(now_s) if running else 0.0,
+                        len(self.kept), len(self.flagged))
 
     # ------------------------------------------------------------------ inputs
 

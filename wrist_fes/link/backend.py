@@ -7,21 +7,42 @@ Two implementations: :class:`~wrist_fes.link.stimulator.Stimulator` (protocol v1
 the custom STM32 board with its own IMU) and
 :class:`~wrist_fes.link.rehastim2.Rehastim2Stimulator` (Hasomed RehaStim2 over
 ScienceMode2, with a separate IMU). Every backend keeps the same safety contract
-(docs/safety.md): it starts disarmed and never arms by itself, sanitises every
+(docs/safety.md): it starts disarmed and never arms by itself, refuses to arm
+without a live writer (:data:`NO_WRITER`: no pulse-width command within its command
+timeout, so an armed device would be left to its watchdog), sanitises every
 command, sends 0 us (no current) and disarms when no fresh command comes for
 ``command_timeout_s``, and its ``close()`` commands 0 us before anything else.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.protocol.command_guard import SanitizedCommand
 
 DEVICES = ('protocol_v1', 'rehastim2')
 READY_PATTERN = r'configure: ok|InitAck sent'  # the bridge's log line once a device answered
+NO_WRITER = 'arm refused: no live writer'  # the refusal a caller may retry (discovery)
 EventCallback = Callable[[str, str], None]
 SampleCallback = Callable[[Any], None]
+
+
+def writer_problem(age_s: float | None, limit_s: float, limit_text: str = '') -> str:
+    """
+    Return why arming now would leave the device to its watchdog (no live writer), or ''.
+
+    :param age_s: seconds since the newest pulse-width command (None: none came yet).
+    :param limit_s: the oldest command that still counts as a live writer (s).
+    :param limit_text: how ``limit_s`` comes about, for the message (default: none).
+    """
+    if age_s is not None and age_s <= limit_s:
+        return ''
+    since = 'no pulse-width command has arrived yet' if age_s is None else \
+        f'the newest pulse-width command is {age_s:.3f} s old'
+    return (f'{NO_WRITER}: {since} (allowed {limit_s:g} s{limit_text}); start the controller '
+            '(or the writer of stim/pulse_width) and wait until it is connected, then arm: '
+            'armed without commands the device would stop at its watchdog')
 
 
 @dataclass(frozen=True)
@@ -54,7 +75,7 @@ class StimulatorBackend(Protocol):
         """Sanitise and forward one fresh pulse-width command (us)."""
 
     def arm(self, on: bool) -> tuple[bool, str]:
-        """Arm or disarm on request; return (ok, message)."""
+        """Arm or disarm on request; return (ok, message); arming refused without a writer."""
 
     def stop(self) -> tuple[bool, str]:
         """Emergency stop: no current at once; latched until the next arm."""

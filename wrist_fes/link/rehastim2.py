@@ -23,19 +23,22 @@ Safety rules (docs/safety.md, docs/rehastim2.md):
   response within 100 ms each, a refused command or no Init at all: ERROR, disarm,
   a log line; nothing re-arms except an explicit ``arm(True)``. One late response
   is a warning (a host stall of the bridge process shows up like that).
+* Arming is refused without a live writer (``NO_WRITER``): no pulse-width command
+  within the backend's command timeout (the bridge's less 6 ms), since the device
+  would then be left to its 1200 ms watchdog. Disarming is always allowed.
 """
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 import threading
 import time
-from typing import Callable
 
 import serial
 
 from wrist_fes.errors import ConfigError
-from wrist_fes.link.backend import (BackendDiagnostics, BackendSettings, EventCallback,
-                                    SampleCallback)
+from wrist_fes.link.backend import BackendDiagnostics, BackendSettings, EventCallback
+from wrist_fes.link.backend import SampleCallback, writer_problem
 from wrist_fes.link.serial_link import open_serial, SerialLink
 from wrist_fes.link.stimulator import SampleStamper, StampedSample
 from wrist_fes.protocol import sciencemode2 as sm2
@@ -181,6 +184,7 @@ class Rehastim2Stimulator:
         self._on_event = on_event
         self._clock = clock
         self._timeout = CommandTimeout(config.effective_timeout_s)
+        self._last_command_s: float | None = None  # newest command (s), kept over disarms
         self._stamper = SampleStamper(wall_clock)
         self._cv = threading.Condition()
         self._requests: deque = deque()
@@ -260,20 +264,35 @@ class Rehastim2Stimulator:
         command = sanitize_pulse_width(value, self.config.pw_limit_us)
         if command.warning:
             self._on_event('WARN', command.warning)
-        self._timeout.feed(self._clock())
+        now = self._clock()
+        self._timeout.feed(now)
+        self._last_command_s = now
         if self._armed:  # a command while disarmed is never kept for later
             with self._cv:
                 self._latest = command
                 self._cv.notify_all()
         return command
 
+    def command_age(self) -> float | None:
+        """Return seconds since the newest pulse-width command, or None if none came yet."""
+        return None if self._last_command_s is None else self._clock() - self._last_command_s
+
     def arm(self, on: bool) -> tuple[bool, str]:
-        """Arm (init and start the channel list at 0 mA) or disarm; wait for the device."""
+        """
+        Arm (init and start the channel list at 0 mA) or disarm; wait for the device.
+
+        Arming is refused (``backend.NO_WRITER``) unless a pulse-width command arrived
+        within the backend's command timeout; disarming is always allowed.
+        """
         if on and not self.link.connected:
             return False, f'link to {self.link.port} is down: cannot arm'
         if on and not self.connected:
             return False, ('arm refused: no Init from the RehaStim2 since the port opened '
                            '(is it on and in ScienceMode2?)')
+        problem = (writer_problem(self.command_age(), self.config.effective_timeout_s,
+                                  ': command_timeout_s less 0.006 s') if on else '')
+        if problem:
+            return False, problem
         return self._call(_Request('arm' if on else 'disarm'), 1.0)
 
     def stop(self) -> tuple[bool, str]:

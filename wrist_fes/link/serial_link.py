@@ -9,11 +9,12 @@ link reports it, closes the port and retries with exponential backoff. The
 link never sends anything by itself: no keep-alive, no re-sent command.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 import os
 import termios
 import threading
-from typing import Any, Callable, Optional, Protocol
+from typing import Any, Protocol
 
 import serial
 
@@ -27,7 +28,7 @@ StateCallback = Callable[[bool, str], None]
 class Decoder(Protocol):
     """What the link needs of a stream decoder (protocol v1's or ScienceMode2's)."""
 
-    last_error: Optional[str]
+    last_error: str | None
 
     def feed(self, data: bytes) -> list:
         """Return the frames completed by ``data``."""
@@ -95,7 +96,7 @@ class SerialLink:
                  on_state: StateCallback,
                  opener: Callable[[str, int], serial.SerialBase] = open_serial,
                  backoff_s: float = 0.1, backoff_max_s: float = 2.0,
-                 decoder: Optional[Decoder] = None) -> None:
+                 decoder: Decoder | None = None) -> None:
         self.port = port
         self.baud = baud
         self._on_packet = on_packet
@@ -104,10 +105,10 @@ class SerialLink:
         self._backoff_min = backoff_s
         self._backoff_max = backoff_max_s
         self._decoder: Decoder = decoder if decoder is not None else StreamDecoder()
-        self._serial: Optional[serial.SerialBase] = None
+        self._serial: serial.SerialBase | None = None
         self._write_lock = threading.Lock()
         self._stop = threading.Event()
-        self._thread: Optional[threading.Thread] = None
+        self._thread: threading.Thread | None = None
         self._tx_seq = 0
         self.connects = 0
         self.disconnects = 0
@@ -139,7 +140,7 @@ class SerialLink:
                          tx_frames=self.tx_frames, tx_errors=self.tx_errors,
                          last_error=self.last_error or (self._decoder.last_error or ''))
 
-    def send(self, message: Message) -> Optional[int]:
+    def send(self, message: Message) -> int | None:
         """
         Encode and write one message; return its sequence number, or None if not sent.
 

@@ -8,17 +8,20 @@ lost or refused CONFIGURE ACK, and refusing to arm until one came), turns
 SAMPLE frames into SI readings stamped from the device clock
 (:mod:`wrist_fes.link.device_clock`: jitter-free, never after their reception),
 sanitises every pulse-width command, waits for ACKs, and drops the output
-to 0 us and disarms when no fresh command comes for ``command_timeout_s``.
+to 0 us and disarms when no fresh command comes for ``command_timeout_s``. It
+refuses to arm unless a command came within ``command_timeout_s`` (a writer is
+connected and commanding, 0 us while disarmed): a controller that DDS has not
+matched yet would otherwise leave the armed device to its watchdog.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 import threading
 import time
-from typing import Callable, Optional, Tuple
 
 from wrist_fes.errors import ConfigError
 from wrist_fes.estimation.imu import ImuReading, ImuScale
-from wrist_fes.link.backend import BackendDiagnostics
+from wrist_fes.link.backend import BackendDiagnostics, writer_problem
 from wrist_fes.link.device_clock import DeviceClock
 from wrist_fes.link.serial_link import SerialLink
 from wrist_fes.protocol.command_guard import check_limit, CommandTimeout, sanitize_pulse_width
@@ -105,7 +108,7 @@ class SampleStamper:
         self._wall = wall_clock
         self.clock = DeviceClock()
 
-    def reading(self, sample: Sample, status: Optional[Status]) -> Tuple[ImuReading, int]:
+    def reading(self, sample: Sample, status: Status | None) -> tuple[ImuReading, int]:
         """Return (reading in SI with its host stamp, unwrapped device time us)."""
         scale = (ImuScale(status.accel_fs_g, status.gyro_fs_dps) if status is not None
                  else ImuScale())
@@ -143,13 +146,15 @@ class Stimulator:
         self._clock = clock
         self._wall = wall_clock
         self._timeout = CommandTimeout(config.command_timeout_s)
+        self._last_command_s: float | None = None  # newest command (s), kept over disarms
+        self._safe_off_s: float | None = None  # when safe_off last sent 0 us + disarm
         self._device_clock = DeviceClock()
         self._acks: dict = {}  # acked seq -> (result, receive time s)
         self._ack_cv = threading.Condition()
-        self.status: Optional[Status] = None
+        self.status: Status | None = None
         self._statuses = 0  # STATUS frames received
         self._statuses_at_ack = 0  # ... when the last ACK came (the device sends ACK, STATUS)
-        self.acknowledged: Optional[DeviceSettings] = None  # since the last CONFIGURE ACK
+        self.acknowledged: DeviceSettings | None = None  # since the last CONFIGURE ACK
         self.device_state = State.DISARMED
         self.samples = 0
         self.configured = False  # CONFIGURE acknowledged since the last connect
@@ -215,26 +220,45 @@ class Stimulator:
         command = sanitize_pulse_width(value, self.config.pw_limit_us)
         if command.warning:
             self._on_event('WARN', command.warning)
-        self._timeout.feed(self._clock())
+        now = self._clock()
+        self._timeout.feed(now)
+        self._last_command_s = now
         self.link.send(SetPulseWidth(command.pw_us))
         return command
 
-    def arm(self, on: bool) -> Tuple[bool, str]:
-        """Arm or disarm; wait for the ACK. Returns (ok, message)."""
+    def command_age(self) -> float | None:
+        """Return seconds since the newest pulse-width command, or None if none came yet."""
+        return None if self._last_command_s is None else self._clock() - self._last_command_s
+
+    def _writer_problem(self) -> str:
+        """Return why arming now would trip the watchdog (no live writer), or ''."""
+        return writer_problem(self.command_age(), self.config.command_timeout_s)
+
+    def arm(self, on: bool) -> tuple[bool, str]:
+        """
+        Arm or disarm; wait for the ACK. Returns (ok, message).
+
+        Arming is refused (``backend.NO_WRITER``) unless a pulse-width command arrived within
+        ``command_timeout_s``; disarming is always allowed.
+        """
         if not self.link.connected:
             return False, f'link to {self.link.port} is down: cannot {"arm" if on else "disarm"}'
         if on and not self.configured:
             return False, ('arm refused: the device has not acknowledged CONFIGURE since the '
                            'link came up (its limits and watchdog are unknown); wait for '
                            '"configure: ok" or reconnect the device')
+        problem = self._writer_problem() if on else ''
+        if problem:
+            return False, problem
         if on:
             self._timeout.feed(self._clock())
+            self._safe_off_s = None
         else:
             self.link.send(SetPulseWidth(0))
             self._timeout.clear()
         return self._command_with_ack(Arm(on), 'arm' if on else 'disarm')
 
-    def stop(self) -> Tuple[bool, str]:
+    def stop(self) -> tuple[bool, str]:
         """Emergency stop: the device outputs 0, disarms and latches ESTOP."""
         self._timeout.clear()
         return self._command_with_ack(Stop(), 'stop')
@@ -244,13 +268,16 @@ class Stimulator:
         self.link.send(SetPulseWidth(0))
         self.link.send(Arm(False))
         self._timeout.clear()
+        self._safe_off_s = self._clock()
         self._on_event('WARN', f'stimulation off: {reason}')
 
-    def check_command_timeout(self) -> Optional[str]:
+    def check_command_timeout(self) -> str | None:
         """If armed and no fresh command came for the timeout, go safe; return why."""
         if not self.armed:
             return None
         now = self._clock()
+        if self._safe_off_s is not None and now - self._safe_off_s < self.config.ack_timeout_s:
+            return None  # 0 us and disarm are on their way: the first reason stays the reason
         if not self._timeout.expired(now):
             return None
         age = self._timeout.age(now)
@@ -260,7 +287,7 @@ class Stimulator:
         self.safe_off(reason)
         return reason
 
-    def _command_with_ack(self, message, what: str) -> Tuple[bool, str]:
+    def _command_with_ack(self, message, what: str) -> tuple[bool, str]:
         sent_at = self._clock()
         seq = self.link.send(message)
         if seq is None:
@@ -330,7 +357,7 @@ class Stimulator:
             self._timeout.clear()
             self._on_event('INFO' if self._closing else 'ERROR', f'link down: {reason}')
 
-    def _check_reported(self, sent: DeviceSettings) -> Tuple[bool, str]:
+    def _check_reported(self, sent: DeviceSettings) -> tuple[bool, str]:
         """
         Wait for the STATUS that follows the CONFIGURE ACK; compare it with what was sent.
 

@@ -6,8 +6,8 @@ Message <-> core type conversion, in one place.
 Nodes call these and never build messages field by field themselves.
 """
 
+from collections.abc import Iterable, Mapping
 import math
-from typing import Iterable, Mapping, Tuple
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -78,7 +78,7 @@ def joint_state_msg(t_s: float, name: str, position_rad: float,
 
 def diagnostic_array_msg(
         stamp: Time,
-        statuses: Iterable[Tuple[str, str, str, str, Mapping[str, object]]]) -> DiagnosticArray:
+        statuses: Iterable[tuple[str, str, str, str, Mapping[str, object]]]) -> DiagnosticArray:
     """
     Build a DiagnosticArray.
 
@@ -167,3 +167,12 @@ def preview_from_msg(msg, received_s: float):
     key = f'{int(task):012x}' if task > 0.0 else ''
     return Preview(tuple(data[5:]), received_s, period, key, int(repetition), int(index),
                    int(samples))
+
+
+def statuses_from_diagnostic_array(msg: DiagnosticArray, received_s: float) -> list:
+    """Return the console's NodeStatus of every status in a DiagnosticArray."""
+    from wrist_fes.console.session import NodeStatus
+    names = {v: k for k, v in DIAG_LEVELS.items()}
+    return [NodeStatus(name=s.name, level=names.get(s.level, 'ERROR'), message=s.message,
+                       values={kv.key: kv.value for kv in s.values},
+                       received=received_s) for s in msg.status]

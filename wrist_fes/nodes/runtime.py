@@ -6,9 +6,10 @@ The one process life cycle of every node: init, spin, signals, safe exit, exit c
 :func:`run_node` is each node's ``main``. It takes over SIGINT and SIGTERM itself
 (rclpy's own handler would shut the context down at once, so the node's last
 messages, above all the 0 us command, would go out on an invalid context: "publisher's
-context is invalid"). A signal ends the spin within one spin slice; the node's
-``safe_exit`` then runs with the context still valid (it commands 0 us before anything
-else, then closes links and files), and a second signal cannot interrupt it. Only
+context is invalid"). A signal ends the spin within one spin slice (0.1 s, plus the
+callback running at that moment); the node's ``safe_exit`` then runs with the context
+still valid (it commands 0 us before anything else, then closes links and files), and
+a second signal cannot interrupt it. Only
 then is the node destroyed and rclpy shut down.
 
 Exit codes, the same for every node (:class:`ExitCode`):
@@ -24,10 +25,11 @@ code  name            meaning
 ====  ==============  ===============================================================
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 import signal
-from typing import Any, Callable, Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -36,6 +38,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from wrist_fes.errors import BagError, ConfigError
+from wrist_fes.gc_pauses import describe, freeze_startup, PauseWatch
 from wrist_fes.nodes.params import declare, ParamSpec
 from wrist_fes.nodes.spinning import spin_until_shutdown
 from wrist_fes.scheduling import PRIORITY_RANGE, request_realtime
@@ -44,6 +47,7 @@ N = TypeVar('N', bound=Node)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 START_ERRORS = (ConfigError, BagError, ParameterException)
 SAFETY_PATH_PRIORITY = 10  # SCHED_FIFO priority of the bridge, filter and controller
+GC_REPORT_PERIOD_S = 5.0  # long garbage collections are logged at most this often
 
 
 def realtime_spec(default: int) -> ParamSpec:
@@ -70,7 +74,6 @@ class _Run(Generic[N]):
 
     node: N | None = None
     stop: bool = False
-    spinning: bool = False
 
 
 def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None, *,
@@ -102,10 +105,11 @@ def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None,
         if (node is not None and on_signal is not None and not run.stop
                 and on_signal(node, signal.Signals(signum).name)):
             return
+        # Only mark the stop: the spin loop sees it within one slice (0.1 s). Raising
+        # KeyboardInterrupt here instead would unwind through the executor mid-dispatch,
+        # and rclpy's EventsExecutor then aborts the process when it is destroyed
+        # ("Destroying callback manager with callbacks remaining"): seen under load.
         run.stop = True
-        if run.spinning:  # leave a blocking callback at once; never the safe exit
-            run.spinning = False
-            raise KeyboardInterrupt
 
     previous = {s: signal.signal(s, handle) for s in STOP_SIGNALS}
     code = int(ExitCode.DONE)
@@ -122,14 +126,16 @@ def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None,
         except START_ERRORS as err:
             node.get_logger().error(f'bad parameter: {err}; not started, no stimulation sent')
             return int(ExitCode.BAD_PARAMETER)
-        if not run.stop:
-            run.spinning = True
-            spin_until_shutdown(node, stop=lambda: run.stop or (
-                finished is not None and finished(node) is not None))
+        watch = _watch_collections(node)
+        try:
+            if not run.stop:
+                spin_until_shutdown(node, stop=lambda: run.stop or (
+                    finished is not None and finished(node) is not None))
+        finally:
+            watch.remove()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        run.spinning = False
         if run.node is not None:
             if safe_exit is not None:
                 safe_exit(run.node)
@@ -140,6 +146,26 @@ def run_node(factory: Callable[[], N], name: str, args: list[str] | None = None,
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return code
+
+
+def _watch_collections(node: Node) -> PauseWatch:
+    """
+    Freeze what the node built at start, then log long garbage collections.
+
+    A collection over everything rclpy and the node built at start would stop the
+    process for tens of ms (wrist_fes.gc_pauses); frozen, only later objects are
+    walked. A collection of 20 ms or more is logged (a warning, every 5 s at most)
+    with its duration, so a guard trip it caused can be told from one the host caused.
+    """
+    freeze_startup()
+    watch = PauseWatch().install()
+
+    def report() -> None:
+        text = describe(watch.take(), watch.threshold_s)
+        if text:
+            node.get_logger().warning(text)
+    node.create_timer(GC_REPORT_PERIOD_S, report)
+    return watch
 
 
 def _schedule(node: Node, default: int) -> None:

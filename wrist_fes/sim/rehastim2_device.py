@@ -31,8 +31,8 @@ on the forearm is a separate device (:class:`ImuOnlySource`) whose SAMPLE frames
 collect in :meth:`take_imu`.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
