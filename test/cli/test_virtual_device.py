@@ -146,3 +146,17 @@ def test_bad_option_exits_non_zero_naming_it(procs, tmp_path, option, value):
                                 str(tmp_path / 'tty'), option, value])
     assert proc.wait_exit(timeout=20) != 0
     assert option in proc.output()
+
+
+def test_late_loop_lines_are_limited_to_five_a_second_and_the_rest_counted(capsys):
+    from wrist_fes.cli.virtual_device import _LateWakes
+    late = _LateWakes()
+    for k in range(8):  # eight late wake-ups within one second
+        late.report(10.0 + 0.1 * k, 0.012 + 0.001 * k)
+    late.report(11.5, 0.02)  # the next second: the count of the held ones first
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 7
+    assert all('loop woke' in line and 'at wall time' in line for line in lines[:5])
+    assert lines[5] == ('virtual device: 3 more late loops in the second before, not printed, '
+                        'worst 19.0 ms')
+    assert 'loop woke 20.0 ms late' in lines[6]

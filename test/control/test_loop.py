@@ -80,18 +80,64 @@ def test_dt_is_the_elapsed_time_and_the_nominal_period_after_a_gap_or_a_hold():
     _running(loop)
     loop.on_angle(0.021, 10.0)  # elapsed 21 ms
     loop.on_angle(0.200, 10.0)  # 179 ms > MAX_DT_S: nominal period
-    loop.on_angle(0.216, 10.0)
+    loop.on_angle(0.218, 10.0)
     assert loop.controller.dts[0] == CONTROL_PERIOD_S  # first active step
     assert loop.controller.dts[1] == pytest.approx(0.021)
     assert loop.controller.dts[2] == CONTROL_PERIOD_S
-    assert loop.controller.dts[3] == pytest.approx(0.016)
+    assert loop.controller.dts[3] == pytest.approx(0.018)
 
 
-def test_an_angle_sooner_than_15_ms_after_a_step_is_not_stepped():
+def test_an_angle_more_than_3_ms_before_the_step_is_due_is_not_stepped():
+    loop = _loop()
+    _running(loop)  # step at 0: due 0.020
+    assert loop.on_angle(0.010, 10.0) is None
+    assert loop.on_angle(0.0165, 10.0) is None
+    assert loop.on_angle(0.0175, 10.0) is not None
+
+
+def test_one_sample_a_few_ms_late_does_not_skip_the_next_period():
+    loop = _loop()
+    _running(loop)  # step at 0; due 0.020
+    assert loop.on_angle(0.010, 10.0) is None
+    assert loop.on_angle(0.026, 10.0) is not None  # the 20 ms sample, 6 ms late
+    assert loop.on_angle(0.0305, 10.0) is None  # the 30 ms sample
+    step = loop.on_angle(0.040, 10.0)  # the 40 ms sample: on the grid, 14 ms after
+    assert step is not None  # a 15 ms rule from the last step skipped it (30 ms gap)
+    assert loop.on_angle(0.050, 10.0) is None
+    assert loop.on_angle(0.060, 10.0) is not None
+
+
+def test_late_samples_lose_no_period_where_the_last_step_rule_lost_one_in_a_hundred():
+    import random
+    rng = random.Random(3)
+    times = []  # 60 s at 100 Hz: 0.4 ms jitter, 2 % of the samples 5-15 ms late, in order
+    for k in range(1, 6001):
+        late = rng.uniform(0.0, 0.0004) + (rng.uniform(0.005, 0.015) if rng.random() < 0.02
+                                           else 0.0)
+        times.append(max(0.01 * k + late, times[-1] if times else 0.0))
     loop = _loop()
     _running(loop)
-    assert loop.on_angle(0.010, 10.0) is None
-    assert loop.on_angle(0.015, 10.0) is not None
+    steps = [0.0] + [t for t in times if loop.on_angle(t, 10.0) is not None]
+    old, last = [0.0], 0.0  # the rule before: the first angle 15 ms after the last step
+    for t in times:
+        if t - last >= 0.015:
+            old.append(t)
+            last = t
+    assert 3000 <= len(steps) <= 3001  # one command per 20 ms period
+    assert len(old) < 2980  # what the rule before gave on the same samples
+    assert min(b - a for a, b in zip(steps, steps[1:])) >= 0.008
+
+
+def test_samples_queued_by_a_stall_step_once_and_the_grid_restarts():
+    loop = _loop()
+    _running(loop)
+    assert loop.on_angle(0.020, 10.0) is not None
+    # a 45 ms stall: the 30, 40, 50 and 60 ms samples arrive together at 65 ms
+    stepped = [loop.on_angle(0.065 + 1e-4 * k, 10.0) is not None for k in range(4)]
+    assert stepped == [True, False, False, False]
+    assert loop.on_angle(0.070, 10.0) is None  # 5 ms after the burst's step: too soon
+    assert loop.on_angle(0.080, 10.0) is None  # due 85 ms: 5 ms early
+    assert loop.on_angle(0.090, 10.0) is not None
 
 
 def test_timer_is_silent_while_steps_run_and_while_the_angle_is_only_late():

@@ -16,6 +16,7 @@ delivered pulse on the device clock (docs/virtual_device.md).
 
 import argparse
 from collections.abc import Sequence
+import math
 from pathlib import Path
 import select
 import signal
@@ -32,6 +33,7 @@ from wrist_fes.sim.rig import VirtualRig
 
 
 LATE_WAKE_S = 0.01  # a loop wake-up later than this is reported (s)
+LATE_LINES_PER_S = 5  # at most this many late-loop lines a second; the rest are counted
 TICK_S = 0.01
 DEVICE_PRIORITY = 20  # above the nodes' (10): the device is hardware, not a host program
 
@@ -118,6 +120,35 @@ def _announce(port: PtyPort) -> None:
     print(READY.format(link=port.link, slave=port.slave_name), flush=True)
 
 
+class _LateWakes:
+    """Late loop wake-ups on stderr, at most LATE_LINES_PER_S lines a second, the rest counted."""
+
+    def __init__(self) -> None:
+        self.window_s = -math.inf
+        self.printed = 0
+        self.held = 0
+        self.held_worst_s = 0.0
+
+    def report(self, now_s: float, late_s: float) -> None:
+        """Print one late wake-up (monotonic ``now_s``, lateness ``late_s``, s), or count it."""
+        if now_s - self.window_s >= 1.0:
+            self._flush()
+            self.window_s, self.printed = now_s, 0
+        if self.printed >= LATE_LINES_PER_S:
+            self.held += 1
+            self.held_worst_s = max(self.held_worst_s, late_s)
+            return
+        self.printed += 1
+        print(f'virtual device: loop woke {late_s * 1e3:.1f} ms late at wall '
+              f'time {time.time():.3f} s', file=sys.stderr, flush=True)
+
+    def _flush(self) -> None:
+        if self.held:
+            print(f'virtual device: {self.held} more late loops in the second before, not '
+                  f'printed, worst {self.held_worst_s * 1e3:.1f} ms', file=sys.stderr, flush=True)
+        self.held, self.held_worst_s = 0, 0.0
+
+
 def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, line: DelayLine,
           log: EventLog, flags: _Flags, args: argparse.Namespace) -> None:
     t0 = time.monotonic()
@@ -126,14 +157,14 @@ def _loop(device: VirtualStimulator, port: PtyPort, noise: LineNoise, line: Dela
           flush=True)
     reopen_at: float | None = None
     wake_at: float | None = None  # when the loop meant to wake next (s, monotonic)
+    late_wakes = _LateWakes()
     while not flags.stop:
         now = time.monotonic()
         if wake_at is not None and now - wake_at > LATE_WAKE_S:
             # The virtual device stands for a microcontroller: a late loop delays its
             # samples and the reading of commands, which the host would take for its
             # own stall. Say so, with the time, so a measurement can tell.
-            print(f'virtual device: loop woke {(now - wake_at) * 1e3:.1f} ms late at wall '
-                  f'time {time.time():.3f} s', file=sys.stderr, flush=True)
+            late_wakes.report(now, now - wake_at)
         if args.duration is not None and now - t0 >= args.duration:
             break
         if flags.vanish:

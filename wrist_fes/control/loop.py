@@ -8,10 +8,19 @@ feeds it the messages and a 50 Hz timer, and publishes the :class:`Command` it
 returns; every rule below is a unit test with a fake clock.
 
 Timing. The controller steps when a new angle arrives, decimated to the 50 Hz
-control rate: the angle comes at 100 Hz and a step runs on every sample that
-arrives at least :data:`MIN_STEP_INTERVAL_S` (15 ms) after the previous step,
-so each command follows its sample at once (the latency budget is IMU sample ->
-command). The time step of the PID is the time since the previous step when
+control rate: the angle comes at 100 Hz, and a step runs on the first sample
+that arrives no earlier than :data:`STEP_SLACK_S` (3 ms) before the step is
+due, so each command follows its sample at once (the latency budget is IMU
+sample -> command). The due time is phase-locked: it advances by one control
+period (20 ms) from the previous due time, not from the previous step. It locks
+to the earliest arrivals (transport only ever delays a sample): a sample that
+steps early moves the grid to itself, a late one by :data:`PHASE_GAIN` (0.1) of
+its lateness (a device clock's drift, not one sample's jitter). So one sample
+that arrives a few ms late does not push the next step a whole period back (a
+30 ms gap in the commands although nothing stalled); after a step later than a
+whole period the grid restarts at that step. Two steps are
+never closer than :data:`MIN_STEP_INTERVAL_S` (8 ms: samples that queued up in
+a stall step once). The time step of the PID is the time since the previous step when
 that is in (0, :data:`MAX_DT_S`] and the previous step was active, else the
 nominal period :data:`CONTROL_PERIOD_S`. The timer is the guard of lost
 feedback: when no step ran for :data:`GUARD_SILENCE_S` (30 ms) it asks the
@@ -41,7 +50,9 @@ from wrist_fes.control.session import Preview, SessionController
 from wrist_fes.control.wiener_pid import ControlStep, WienerPid, WienerPidConfig
 from wrist_fes.hardware import CONTROL_PERIOD_S
 
-MIN_STEP_INTERVAL_S = 0.015  # step on the first angle at least this long after the last step
+STEP_SLACK_S = 0.003  # step on the first angle at most this long before the step is due
+PHASE_GAIN = 0.1  # fraction of a step's lateness that moves the due grid
+MIN_STEP_INTERVAL_S = 0.008  # never two steps closer than this (a burst after a stall)
 GUARD_SILENCE_S = 0.03  # the timer acts when no step ran for this long
 MAX_DT_S = 0.1  # a longer gap since the last step restarts with the nominal period
 REFERENCE_EXAMPLE = ('ros2 topic pub --once -w 1 --keep-alive 1.0 /wrist/reference '
@@ -144,6 +155,7 @@ class ControlLoop:
         self.armed = False
         self.steps = 0
         self._last_step_s: float | None = None
+        self._due_s: float | None = None
         self._was_active = False
         self._kind: tuple | None = None
         self._reason = Cause.NO_ANGLE.value
@@ -186,9 +198,28 @@ class ControlLoop:
     def on_angle(self, now_s: float, angle_deg: float) -> Command | None:
         """Take a measured angle (deg); return the step's command, or None if decimated."""
         self.angle, self.angle_time_s = float(angle_deg), now_s
-        if self._last_step_s is None or now_s - self._last_step_s >= MIN_STEP_INTERVAL_S:
-            return self._step(now_s)
-        return None
+        if not self._step_due(now_s):
+            return None
+        self._advance_due(now_s)
+        return self._step(now_s)
+
+    def _step_due(self, now_s: float) -> bool:
+        """Return whether an angle arriving at ``now_s`` (s) runs a step."""
+        if self._last_step_s is None or self._due_s is None:
+            return True
+        if now_s - self._last_step_s < MIN_STEP_INTERVAL_S:
+            return False
+        return now_s >= self._due_s - STEP_SLACK_S
+
+    def _advance_due(self, now_s: float) -> None:
+        """Set the next due time: one period on, locked to the earliest arrivals (s)."""
+        late = math.inf if self._due_s is None else now_s - self._due_s
+        if late < 0.0:  # an early sample: the grid moves to it
+            self._due_s = now_s + CONTROL_PERIOD_S
+        elif late < CONTROL_PERIOD_S:  # a late one moves it by a tenth (drift, not jitter)
+            self._due_s += CONTROL_PERIOD_S + PHASE_GAIN * late
+        else:  # a gap: restart the grid here
+            self._due_s = now_s + CONTROL_PERIOD_S
 
     def on_timer(self, now_s: float) -> Command | None:
         """Run the 50 Hz guard period: 0 us once the angle is stale and no step ran."""
