@@ -45,11 +45,18 @@ RMSE <= 0.5 deg, 0 oscillating members; goal: 2 %, 1.0 s, 0.3 deg) with the wors
 member and the median (members whose check verified nothing are not tracked:
 they count as outside every target and are listed), and a figure of the
 distributions (``--figure``).
-Not in this benchmark: transport delay and jitter of the real-time graph (the
-main job, ``wrist-fes demo``, runs the new pipeline as processes in real time).
+``--realtime``: steps 4 and 5 run on the graph, the nodes as processes in real
+time against the virtual device of the member (``benchmarks/robust_graph.py``):
+the tuning check is ``wrist-fes check``'s own code on the person's graph, the
+tracking is the main job's trials through ``wiener_pid`` with the product's
+defaults (its oscillation guard cannot be switched off, so the baseline runs with
+it there), measured on the true angle from the device's event log; a trial that
+a platform stall ended (a disarm with no guard line) is counted under ``trips``
+and left out. Identification and tuning stay offline (the same code the nodes
+run; neither depends on transport timing).
 
 Run: ``.venv/bin/python benchmarks/bench_robust.py [--quick] [--members S1,late_soft]
-[--figure robust.png]``.
+[--realtime] [--trials N] [--figure robust.png]``.
 """
 
 import argparse
@@ -97,7 +104,7 @@ HANDMADE = {
 
 
 def family_names() -> list[str]:
-    """Return the virtual family's member names (F01 ...)."""
+    """Return the virtual family's member names (S1, S2, F01 ...)."""
     return [m.name for m in family()]
 
 
@@ -217,6 +224,7 @@ class Row:
     trials: tuple
     seconds: float
     check: str = ''
+    trips: int = 0
 
     def worst(self, name: str, ref: float | None = None) -> float:
         """Return the worst value of a figure over the trials (at ``ref``); NaN settling = inf."""
@@ -246,6 +254,10 @@ def run_member(name: str, args: argparse.Namespace, tmp: Path) -> list[Row]:
         if tuned.check is not None:
             b = tuned.check.binding
             law += f'; binding {b.name} {b.value:.3g} {b.unit} ({b.where})'
+        if args.realtime:
+            rows.append(graph_row(name, pipeline, refs, law, tuned.status, design, args, tmp,
+                                  t0))
+            continue
         person = VirtualPerson('S1' if name in HANDMADE else name, args.seed + 1,
                                profile_of(name))
         check_text = ''
@@ -270,6 +282,19 @@ def run_member(name: str, args: argparse.Namespace, tmp: Path) -> list[Row]:
     return rows
 
 
+def graph_row(name: str, pipeline: str, refs: tuple, law: str, status: str, design: dict,
+              args: argparse.Namespace, tmp: Path, t0: float) -> Row:
+    """Check (new) and track one member on the real-time graph (``--realtime``)."""
+    from robust_graph import run_member_graph
+    run = run_member_graph(tmp / name / f'graph_{pipeline}', name, args.seed + 1, design, refs,
+                           args.trials, TRIAL_S, args.rest, check=pipeline == 'new')
+    check_text = '' if run.check is None else run.check.summary()
+    trials = tuple(Trial(t.reference_deg, t.overshoot_pct, t.settling_s, t.rmse_deg,
+                         t.oscillating) for t in run.trials if not t.trip)
+    return Row(name, pipeline, refs, law, status, trials, time.perf_counter() - t0,
+               check_text, run.trips)
+
+
 def _f(value: float, digits: int = 2) -> str:
     if value == math.inf:
         return 'unsettled'
@@ -279,18 +304,18 @@ def _f(value: float, digits: int = 2) -> str:
 def print_rows(rows: list[Row]) -> None:
     """Print one line per member and pipeline (worst trial per reference)."""
     print('| member | pipeline | refs (deg) | law (tuning status) | overshoot (%) | '
-          'settling (s) | RMSE last 5 s (deg) | oscillating | check |')
-    print('|---' * 9 + '|')
+          'settling (s) | RMSE last 5 s (deg) | oscillating | trips | check |')
+    print('|---' * 10 + '|')
     for r in rows:
         if not r.trials:
             print(f'| {r.member} | {r.pipeline} | {r.refs[0]:g} / {r.refs[1]:g} | {r.law} '
-                  f'({r.status}) | - | - | - | not tracked | {r.check} |')
+                  f'({r.status}) | - | - | - | not tracked | {r.trips} | {r.check} |')
             continue
         cells = [' / '.join(_f(r.worst(n, ref), d) for ref in r.refs)
                  for n, d in (('overshoot_pct', 1), ('settling_s', 2), ('rmse_deg', 3))]
         print(f'| {r.member} | {r.pipeline} | {r.refs[0]:g} / {r.refs[1]:g} | {r.law} '
               f'({r.status}) | ' + ' | '.join(cells)
-              + f' | {"yes" if r.oscillating else "no"} | {r.check} |')
+              + f' | {"yes" if r.oscillating else "no"} | {r.trips} | {r.check} |')
     print()
 
 
@@ -321,6 +346,10 @@ def print_summary(rows: list[Row]) -> dict:
         print(f'| oscillating members | {pipeline} | {", ".join(bad) or "none"} | - | '
               f'{len(bad)} oscillating | {len(untracked)} not verified: '
               f'{", ".join(untracked) or "none"} |')
+    trips = {p: sum(r.trips for r in rows if r.pipeline == p) for p in ('baseline', 'new')}
+    if any(trips.values()):
+        print(f'| trials ended by a platform stall (left out) | baseline {trips["baseline"]}, '
+              f'new {trips["new"]} | - | - | - | - |')
     print()
     return counts
 
@@ -354,19 +383,27 @@ def main() -> int:
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--members', help='comma-separated members (default: all)')
     parser.add_argument('--figure', help='save the distribution figure to this file')
+    parser.add_argument('--realtime', action='store_true',
+                        help='the check and the tracking on the graph: the nodes as processes '
+                        'in real time against the virtual device (package members only)')
+    parser.add_argument('--trials', type=int, help='tracking trials per reference')
     args = parser.parse_args()
     args.ramps = 5 if args.quick else 10
     args.ident_rest = 10.0 if args.quick else 30.0
-    args.trials = 2 if args.quick else 5
+    args.trials = args.trials or (2 if args.quick else 5)
     args.rest = 5.0 if args.quick else 10.0
     args.evaluations = 60 if args.quick else 120
-    members = args.members.split(',') if args.members else ['S1', 'S2', *family_names()]
+    members = args.members.split(',') if args.members else family_names()
+    if args.realtime and any(m in HANDMADE for m in members):
+        parser.error(f'--realtime runs the virtual device, which knows the package members '
+                     f'only, not {", ".join(m for m in members if m in HANDMADE)}')
     started = time.perf_counter()
     rows: list[Row] = []
     with tempfile.TemporaryDirectory(prefix='bench_robust_') as tmp:
         for name in members:
             rows += run_member(name, args, Path(tmp))
-    print(f'## Robustness benchmark (offline, seed {args.seed}'
+    where = 'real time, nodes as processes' if args.realtime else 'offline'
+    print(f'## Robustness benchmark ({where}, seed {args.seed}'
           f'{", quick" if args.quick else ""}; {len(members)} members)\n')
     print_rows(rows)
     counts = print_summary(rows)

@@ -115,7 +115,8 @@ def run_profile_realtime(out: Path, subject: str, seed: int, values: dict, profi
                                        '--seed', str(seed), '--fatigue', 'session',
                                        '--link', link, '--events', str(events)])
         graph.wait_for('virtual_device', r'virtual device ready', 30)
-        graph.start('stim_bridge', ['stim_bridge', '--ros-args', '-p', f'port:={link}'])
+        graph.start('stim_bridge', ['stim_bridge', '--ros-args', '--params-file',
+                                    str(subject_yaml), '-p', f'port:={link}'])
         graph.wait_for('stim_bridge', r'configure: ok', 30)
         offsets = '[' + ', '.join(f'{v:.6f}' for v in accel_offset_g) + ']'
         graph.start('angle_filter', ['angle_filter', '--ros-args', '-p',
