@@ -32,6 +32,7 @@ from wrist_fes.sim.rig import VirtualRig
 
 REST_THRESHOLD_G = 0.15  # the rig's MPU6050 offsets need the looser rest threshold
 CALIBRATION_S = 2.0
+DISARMED_SAMPLES = 3  # angles (10 ms each) through the loop after a disarm: one held step
 
 
 class VirtualPerson:
@@ -155,6 +156,11 @@ def run_step(person: VirtualPerson, loop: ControlLoop, reference_deg: float,
         command = loop.on_angle(person.rig.t_s, person.sample(pw))
         pw = command.pulse_width_us if command is not None else pw
     loop.on_armed(False)
+    # The node keeps receiving angles while disarmed: its next step holds 0 us and
+    # resets the controller (integral, derivative). Without this the next step
+    # started from the integral left by this one.
+    for _ in range(DISARMED_SAMPLES):
+        loop.on_angle(person.rig.t_s, person.sample(0.0))
     return trace
 
 
