@@ -60,7 +60,8 @@ Run: ``.venv/bin/python benchmarks/bench_robust.py [--quick] [--members S1,late_
 """
 
 import argparse
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
+import json
 import math
 from pathlib import Path
 import statistics
@@ -295,6 +296,30 @@ def graph_row(name: str, pipeline: str, refs: tuple, law: str, status: str, desi
                check_text, run.trips)
 
 
+def save_rows(rows: list[Row], path: Path) -> None:
+    """Write the rows as JSON (NaN and inf as strings)."""
+    def clean(value):
+        return value if not isinstance(value, float) or math.isfinite(value) else repr(value)
+    data = [{**{k: clean(v) for k, v in asdict(r).items() if k != 'trials'},
+             'refs': list(r.refs),
+             'trials': [{k: clean(v) for k, v in asdict(t).items()} for t in r.trials]}
+            for r in rows]
+    path.write_text(json.dumps(data, indent=1))
+
+
+def load_rows(path: Path) -> list[Row]:
+    """Read rows written by :func:`save_rows`."""
+    def num(value):
+        return float(value) if isinstance(value, str) else value
+    rows = []
+    for d in json.loads(path.read_text()):
+        trials = tuple(Trial(**{k: num(v) if k != 'oscillating' else v
+                                for k, v in t.items()}) for t in d['trials'])
+        rows.append(Row(d['member'], d['pipeline'], tuple(d['refs']), d['law'], d['status'],
+                        trials, num(d['seconds']), d['check'], d['trips']))
+    return rows
+
+
 def _f(value: float, digits: int = 2) -> str:
     if value == math.inf:
         return 'unsettled'
@@ -387,7 +412,19 @@ def main() -> int:
                         help='the check and the tracking on the graph: the nodes as processes '
                         'in real time against the virtual device (package members only)')
     parser.add_argument('--trials', type=int, help='tracking trials per reference')
+    parser.add_argument('--save', help='also write the rows to this JSON file')
+    parser.add_argument('--load', help='comma-separated JSON files of --save: print their '
+                        'rows and summary together (runs split over processes), run nothing')
     args = parser.parse_args()
+    if args.load:
+        rows = [row for path in args.load.split(',') for row in load_rows(Path(path))]
+        print(f'## Robustness benchmark (from {args.load}; {len(rows) // 2} members)\n')
+        print_rows(rows)
+        print_summary(rows)
+        if args.figure:
+            figure(rows, args.figure)
+            print(f'figure: {args.figure}\n')
+        return 0
     args.ramps = 5 if args.quick else 10
     args.ident_rest = 10.0 if args.quick else 30.0
     args.trials = args.trials or (2 if args.quick else 5)
@@ -407,6 +444,8 @@ def main() -> int:
           f'{", quick" if args.quick else ""}; {len(members)} members)\n')
     print_rows(rows)
     counts = print_summary(rows)
+    if args.save:
+        save_rows(rows, Path(args.save))
     if args.figure:
         figure(rows, args.figure)
         print(f'figure: {args.figure}\n')

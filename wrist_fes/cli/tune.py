@@ -69,7 +69,10 @@ from wrist_fes.storage.subject import load_subject, Subject
 
 GAIN_KEYS = ('kp', 'ki', 'kd', 'n')
 EXIT_NO_DESIGN = 3
-SETPOINT_WEIGHT = 0.0  # bench_robust: with 1, the P kick failed the check on 2 of 4 people
+# beta of P = kp (beta r - m). 0: no proportional kick on a step. Offline on 8 family
+# members (docs/control.md, the robustness benchmark) 0.5 settled faster on 6 and
+# overshot 7.3 % on one; 0 overshot none of them.
+SETPOINT_WEIGHT = 0.0
 
 
 def _floats(text: str) -> list[float]:
