@@ -45,7 +45,10 @@ from wrist_fes.storage.subject import load_subject
 
 EXIT_NOT_VERIFIED = 4
 GUARD_LINES = ('gains reduced', 'oscillation guard')
+# the controller's own stops for the wrist's motion: they judge the gains
+CONTROLLER_STOPS = ('oscillation guard', 'angle above the safety limit')
 SETTLE_S = 1.0  # after wiener_pid is connected, before the first step
+STEP_RETRIES = 2  # an interrupted step (see _step) is made again at most this often
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -131,19 +134,51 @@ def _hold(graph: Graph, seconds: float, watched: list[str]) -> None:
         time.sleep(0.05)
 
 
+class StepInterrupted(GraphError):
+    """A check step that stimulation stopped for a reason outside the gains."""
+
+
+def _hold_armed(graph: Graph, operator: Any, seconds: float, watched: list[str]) -> bool:
+    """Hold ``seconds`` (s); return False if the bridge was disarmed meanwhile."""
+    armed = True
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        graph.check_alive(watched)
+        armed = armed and operator.armed is not False
+        time.sleep(0.02)
+    return armed
+
+
 def _step(graph: Graph, operator: Any, name: str, reference: float,
           settings: CheckSettings, watched: list[str]) -> StepResult:
-    """Make one check step on the graph and judge it."""
+    """
+    Make one check step on the graph and judge it.
+
+    :raises StepInterrupted: if the bridge disarmed during the step and the
+        controller's log names none of :data:`CONTROLLER_STOPS` (feedback stale, the
+        bridge's command timeout or the device's watchdog: a stall of the host, not
+        the gains); a stop of the controller's own guards is judged (a failure).
+    """
     member = graph.members[name]
-    guard_before = _guard_lines(member.output())
+    before = member.output()
+    guard_before = _guard_lines(before)
+    stops_before = sum(before.count(line) for line in CONTROLLER_STOPS)
     ok, text = operator.arm_when_connected()
     if not ok:
         raise GraphError(f'stim_bridge refused to arm for the tuning check: {text}')
     start_deg = operator.angle_deg
     t0 = time.monotonic()
     operator.reference(reference)
-    _hold(graph, settings.step_s, watched)
+    stayed_armed = _hold_armed(graph, operator, settings.step_s, watched)
     samples = operator.angles_since(t0)
+    if not stayed_armed:
+        after = member.output()
+        if sum(after.count(line) for line in CONTROLLER_STOPS) == stops_before:
+            operator.reference(0.0)
+            operator.arm(False)
+            raise StepInterrupted('stimulation stopped during the step, not by the '
+                                  "controller's guards (see stim_bridge's log: feedback "
+                                  'stale, command timeout or device watchdog)')
     operator.reference(0.0)
     _hold(graph, 0.5, watched)
     ok, text = operator.arm(False)
@@ -155,6 +190,22 @@ def _step(graph: Graph, operator: Any, name: str, reference: float,
     acted = _guard_lines(member.output()) > guard_before
     return judge_step([t - t0 for t, _ in samples], [a for _, a in samples], reference,
                       float(start_deg), settings, acted)
+
+
+def _step_again(graph: Graph, operator: Any, name: str, reference: float,
+                settings: CheckSettings, watched: list[str], show: Callable[[str], None],
+                number: int) -> StepResult:
+    """Make a check step; an interrupted one again after a rest, at most STEP_RETRIES times."""
+    for attempt in range(STEP_RETRIES + 1):
+        try:
+            return _step(graph, operator, name, reference, settings, watched)
+        except StepInterrupted as err:
+            if attempt == STEP_RETRIES:
+                raise StepInterrupted(f'check step {number} interrupted {attempt + 1} times: '
+                                      f'{err}; nothing verified') from None
+            show(f'  step {number} interrupted: {err}; making it again after the rest')
+            _hold(graph, settings.rest_s, watched)
+    raise AssertionError('unreachable')
 
 
 def run_on_graph(graph: Graph, operator: Any, path: Path, settings: CheckSettings,
@@ -198,7 +249,8 @@ def run_on_graph(graph: Graph, operator: Any, path: Path, settings: CheckSetting
                  f'{check.offset_us:g} us), {settings.steps} steps to {reference:.1f} deg')
             steps = []
             for j in range(settings.steps):
-                result = _step(graph, operator, name, reference, settings, [name])
+                result = _step_again(graph, operator, name, reference, settings, [name],
+                                     show, j + 1)
                 steps.append(result)
                 show(f'  step {j + 1}: overshoot {result.overshoot_pct:.1f} %, settling '
                      f'{result.settling_s:.2f} s, sign changes {result.sign_changes}'
