@@ -32,6 +32,8 @@ class FakeClock:
 
 
 class FakeMember:
+    """A process's log."""
+
     def __init__(self) -> None:
         self.text = ''
 
@@ -40,6 +42,8 @@ class FakeMember:
 
 
 class FakeGraph:
+    """The one member the check watches."""
+
     def __init__(self) -> None:
         self.members = {'wiener_pid_check1': FakeMember()}
 
