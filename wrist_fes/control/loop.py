@@ -213,11 +213,12 @@ class ControlLoop:
 
     def _advance_due(self, now_s: float) -> None:
         """Set the next due time: one period on, locked to the earliest arrivals (s)."""
-        late = math.inf if self._due_s is None else now_s - self._due_s
+        due = self._due_s
+        late = math.inf if due is None else now_s - due
         if late < 0.0:  # an early sample: the grid moves to it
             self._due_s = now_s + CONTROL_PERIOD_S
-        elif late < CONTROL_PERIOD_S:  # a late one moves it by a tenth (drift, not jitter)
-            self._due_s += CONTROL_PERIOD_S + PHASE_GAIN * late
+        elif due is not None and late < CONTROL_PERIOD_S:  # a late one moves it by a tenth
+            self._due_s = due + CONTROL_PERIOD_S + PHASE_GAIN * late  # (drift, not jitter)
         else:  # a gap: restart the grid here
             self._due_s = now_s + CONTROL_PERIOD_S
 
