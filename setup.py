@@ -38,7 +38,9 @@ setup(
         'ruamel.yaml', 'PyYAML', 'psutil',
     ],
     # The NARX baseline of the identification; without it only the Wiener structures fit.
-    extras_require={'narx': ['sysidentpy']},
+    # The P24 backend (device:=p24) drives its stimulator through science-mode-4, which
+    # needs Python 3.11+ (Humble runs 3.10): without it the other backends work as before.
+    extras_require={'narx': ['sysidentpy'], 'p24': ['science-mode-4>=0.0.23']},
     # py.typed; the operator console's page: plain HTML/JS/CSS, no build step, no CDN.
     package_data={'wrist_fes': ['py.typed'], 'wrist_fes.console': ['static/*']},
     zip_safe=True,
