@@ -115,8 +115,8 @@ int main(void)
     memset(buf, 0, sizeof buf); show("get_stim_status_ack ml_running hv150 pn12", smpt_build_get_stim_status_ack(buf, sizeof buf, &ss));
 
     memset(&id, 0, sizeof id); id.packet_number = 2; id.result = Smpt_Result_Successful;
-    memcpy(id.device_id, "VP24000001", 10);
-    memset(buf, 0, sizeof buf); show("get_device_id_ack VP24000001 pn2", smpt_build_get_device_id_ack(buf, sizeof buf, &id));
+    memcpy(id.device_id, "VIRTUALP24", 10);
+    memset(buf, 0, sizeof buf); show("get_device_id_ack VIRTUALP24 pn2", smpt_build_get_device_id_ack(buf, sizeof buf, &id));
 
     memset(&ev, 0, sizeof ev); ev.packet_number = 3; ev.result = Smpt_Result_Successful;
     ev.uc_version.fw_version.major = 1; ev.uc_version.fw_version.minor = 2; ev.uc_version.fw_version.revision = 3;

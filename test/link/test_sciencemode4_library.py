@@ -100,6 +100,6 @@ def test_science_mode_4_reads_the_c_library_acks():
     refused = _read('ml_update_ack not_initialized pn7')
     assert refused.number == 7 and refused.result_error == ResultAndError.NOT_INITIALIZED
     assert _read('general_error transfer pn0').result_error == ResultAndError.TRANSFER_ERROR
-    assert _read('get_device_id_ack VP24000001 pn2').device_id == 'VP24000001'
+    assert _read('get_device_id_ack VIRTUALP24 pn2').device_id == 'VIRTUALP24'
     version = _read('get_extended_version_ack fw1.2.3 smpt4.0.0 hash1a2b3c4d git valid pn3')
     assert (version.firmware_version, version.science_mode_version) == ('1.2.3', '4.0.0')

@@ -64,7 +64,7 @@ EXPECTED = {
         sm4.StimStatus.NO_LEVEL_INITIALIZED, sm4.HighVoltage.OFF)),
     'get_stim_status_ack ml_running hv150 pn12': (12, 63, sm4.stim_status_ack_data(
         sm4.StimStatus.MID_LEVEL_RUNNING, sm4.HighVoltage.V150)),
-    'get_device_id_ack VP24000001 pn2': (2, 53, sm4.device_id_ack_data('VP24000001')),
+    'get_device_id_ack VIRTUALP24 pn2': (2, 53, sm4.device_id_ack_data('VIRTUALP24')),
     'get_extended_version_ack fw1.2.3 smpt4.0.0 hash1a2b3c4d git valid pn3': (
         3, 69, sm4.extended_version_ack_data(sm4.Version((1, 2, 3), (4, 0, 0), 0x1A2B3C4D))),
 }
