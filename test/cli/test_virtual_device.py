@@ -146,3 +146,31 @@ def test_bad_option_exits_non_zero_naming_it(procs, tmp_path, option, value):
                                 str(tmp_path / 'tty'), option, value])
     assert proc.wait_exit(timeout=20) != 0
     assert option in proc.output()
+
+
+@pytest.mark.ros
+def test_a_signal_error_of_another_device_is_refused(procs, tmp_path):
+    proc = procs.start('vdev', ['wrist-fes', 'virtual-device', '--link', str(tmp_path / 'tty'),
+                                '--device', 'p24', '--signal-error', 'EMERGENCY_SWITCH'])
+    assert proc.wait_exit(timeout=20) != 0
+    assert '--signal-error=EMERGENCY_SWITCH does not apply to --device p24' in proc.output()
+
+
+@pytest.mark.ros
+def test_p24_answers_a_sciencemode4_host_over_its_pty(procs, tmp_path):
+    """Any ScienceMode4 client can talk to it: frames written by our codec, read back."""
+    from wrist_fes.protocol import sciencemode4 as sm4
+    proc, link = _start(procs, tmp_path, '--device', 'p24')
+    assert os.path.lexists(f'{link}_imu')
+    port = serial.Serial(str(link), timeout=0.05)
+    try:
+        port.write(sm4.encode(1, sm4.Command.GET_STIM_STATUS))
+        decoder = sm4.StreamDecoder()
+        deadline = time.monotonic() + 5.0
+        got = []
+        while not got and time.monotonic() < deadline:
+            got = [d.packet for d in decoder.feed(port.read(64)) if d.packet is not None]
+        assert got == [sm4.Packet(1, sm4.Command.GET_STIM_STATUS_ACK, sm4.stim_status_ack_data(
+            sm4.StimStatus.NO_LEVEL_INITIALIZED, sm4.HighVoltage.OFF))]
+    finally:
+        port.close()

@@ -69,11 +69,37 @@ def rehastim2_as_v1(event: dict) -> dict:
     return event
 
 
+P24_AS_V1 = {'ML_INIT': ('ARM', 1), 'ML_STOP': ('ARM', 0)}
+
+
+def p24_as_v1(event: dict) -> dict:
+    """
+    Return a virtual P24's event-log entry in protocol v1's words.
+
+    Ml_init is the arm (ARM 1), Ml_stop the disarm (ARM 0), Ml_update the pulse-width
+    command (its value 0 when the wrist channel's current is 0 mA: no charge). Other
+    entries are unchanged.
+    """
+    if event.get('kind') != 'command':
+        return event
+    msg = event.get('msg')
+    if msg in P24_AS_V1:
+        name, value = P24_AS_V1[msg]
+        return {**event, 'msg': name, 'value': value}
+    if msg == 'ML_UPDATE':
+        return {**event, 'msg': 'SET_PULSE_WIDTH',
+                'value': event.get('value') if event.get('current_ma') else 0}
+    return event
+
+
 PROTOCOL_V1 = Device('protocol_v1')
 REHASTIM2 = Device('rehastim2', device_args=('--device', 'rehastim2'),
                    bridge_args=('-p', 'device:=rehastim2', '-p', 'imu_port:={link}_imu'),
                    bridge_ready=r'InitAck sent', normalise=rehastim2_as_v1)
-DEVICES = {device.name: device for device in (PROTOCOL_V1, REHASTIM2)}
+P24 = Device('p24', device_args=('--device', 'p24'),
+             bridge_args=('-p', 'device:=p24', '-p', 'imu_port:={link}_imu'),
+             bridge_ready=r'P24 \S+ connected', normalise=p24_as_v1)
+DEVICES = {device.name: device for device in (PROTOCOL_V1, REHASTIM2, P24)}
 
 
 def device_named(device: Device | str) -> Device:

@@ -2,7 +2,10 @@
 # SPDX-License-Identifier: Apache-2.0
 """The stim_bridge node against the virtual device, both as real processes."""
 
+import importlib.util
+import os
 import signal
+import sys
 import threading
 import time
 
@@ -387,3 +390,63 @@ def test_rehastim2_through_the_bridge_refuses_to_arm_without_a_live_writer(rig):
     events = r.events_now()
     assert not [e for e in events.get('state', []) if e['state'] == 'ARMED']
     assert r.arm()[0]  # with a writer streaming 0 us: armed
+
+
+needs_science_mode_4 = pytest.mark.skipif(
+    sys.version_info < (3, 11) or importlib.util.find_spec('science_mode_4') is None,
+    reason='science-mode-4 (Python >= 3.11) is not installed')
+
+
+@needs_science_mode_4
+def test_p24_through_the_bridge_zero_us_is_no_current_and_stop_latches(rig):
+    r = rig(device='p24')
+    assert r.arm()[0]
+    r.stream(200, 0.6)
+    assert r.applied[-1] == 200.0
+    r.stream(0, 0.4)
+    assert r.applied[-1] == 0.0
+    ok, text = r.node.stop()
+    assert ok, text
+    r.stream(200, 0.3)  # latched: ignored until stim/arm
+    events = r.events_now()
+    charged = [e for e in events['pulse'] if e['current_ma'] > 0]
+    assert charged and {e['width_us'] for e in charged} == {200}
+    applied = [e for e in events['command'] if e.get('msg') == 'APPLIED']
+    last_200 = max(e['t_us'] for e in applied if e['value'] == 200)
+    zero_t = min(e['t_us'] for e in applied if e['value'] == 0 and e['t_us'] > last_200)
+    after = [e for e in events['pulse'] if e['t_us'] > zero_t + 25000]
+    assert after and all(e['current_ma'] == 0 for e in after)  # 0 us: 0 mA, never 10 us
+    stop_t = max(e['t_us'] for e in events['command'] if e.get('msg') == 'ML_STOP')
+    assert not [e for e in events['command'] if e.get('msg') == 'ML_UPDATE'
+                and e['t_us'] > stop_t]  # the latched stop: no update reaches the device
+    assert 'stim/stop requested: stop: ok' in r.bridge.output()
+
+
+@needs_science_mode_4
+def test_p24_device_error_disarms_until_arm(rig):
+    r = rig(device='p24')
+    assert r.arm()[0]
+    r.stream(180, 0.4)
+    r.device.popen.send_signal(signal.SIGUSR2)  # electrode error on the wrist channel
+    r.bridge.wait_for(r'the P24 reports ELECTRODE_ERROR on channel 1: it stopped', 5)
+    r.stream(180, 1.0)  # the controller keeps publishing: nothing re-arms
+    events = r.events_now()
+    err_t = max(e['t_us'] for e in events['state'] if e['fault'] == 'ELECTRODE_ERROR')
+    assert not [e for e in events['pulse'] if e['t_us'] > err_t and e['current_ma'] > 0]
+    assert r.applied[-1] == 0.0
+    assert r.arm()[0]  # an explicit arm clears it
+
+
+def test_p24_without_science_mode_4_refuses_to_start_naming_the_package(procs, tmp_path):
+    hidden = tmp_path / 'hide'
+    (hidden / 'science_mode_4').mkdir(parents=True)
+    (hidden / 'science_mode_4' / '__init__.py').write_text(
+        "raise ImportError('hidden for this test')\n", encoding='utf-8')
+    path = os.pathsep.join([str(hidden), os.environ.get('PYTHONPATH', '')])
+    bridge = procs.start('bridge', ['stim_bridge', '--ros-args', '--params-file',
+                                    str(_subject_file(tmp_path)), '-p', 'device:=p24',
+                                    '-p', f'port:={tmp_path / "tty"}'],
+                         env={'PYTHONPATH': path})
+    assert bridge.wait_exit(30) == 2
+    bridge.wait_for(r'device:=p24 needs the science-mode-4 package', 1)
+    assert 'pip install science-mode-4' in bridge.output() or 'Python 3.11' in bridge.output()

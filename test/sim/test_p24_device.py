@@ -185,7 +185,7 @@ def test_the_2_s_timeout_stops_and_an_update_starts_again():
     assert [p.data for p in host.answer()] == [b'\x00'] and host.dev.stimulating
 
 
-def test_an_injected_electrode_error_stops_reports_and_an_update_restarts():
+def test_an_injected_electrode_error_stops_reports_and_latches_until_ml_init():
     host = stimulating()
     host.run_ms(30)
     host.dev.inject_error(sm4.ChannelState.ELECTRODE_ERROR)
@@ -194,13 +194,19 @@ def test_an_injected_electrode_error_stops_reports_and_an_update_restarts():
     assert not host.wrist_pulses(t_err + 1)
     assert host.kinds('state')[-1][2]['fault'] == 'ELECTRODE_ERROR'
     host.take()
+    host.command(sm4.Command.ML_UPDATE, update())  # acknowledged, no restart (assumed)
     host.command(sm4.Command.ML_GET_CURRENT_DATA, sm4.ml_get_current_data_data())
-    data = sm4.parse_ml_get_current_data_ack(host.answer()[0].data)
+    answers = host.answer(5)
+    assert answers[0].data == b'\x00'
+    data = sm4.parse_ml_get_current_data_ack(answers[1].data)
     assert data.result == 0 and not any(data.active)
     assert data.states[0] == sm4.ChannelState.ELECTRODE_ERROR
+    host.run_ms(100)
+    assert not host.wrist_pulses(t_err + 1)
+    host.command(sm4.Command.ML_INIT, sm4.ml_init_data(True))  # clears it
     host.command(sm4.Command.ML_UPDATE, update())
-    host.run_ms(50)
-    assert host.wrist_pulses(host.dev.t_us - 45000)  # the restart the host must not rely on
+    host.run_ms(150)
+    assert host.wrist_pulses(host.dev.t_us - 45000)
     host.take()
     host.command(sm4.Command.ML_GET_CURRENT_DATA, sm4.ml_get_current_data_data())
     assert sm4.parse_ml_get_current_data_ack(host.answer()[0].data).states[0] == 0

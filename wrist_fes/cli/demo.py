@@ -31,7 +31,7 @@ from typing import Any
 
 from wrist_fes.cli.graph import executable, Graph, GraphError, isolated_ros_env
 from wrist_fes.errors import WristFesError
-from wrist_fes.link.backend import READY_PATTERN
+from wrist_fes.link.backend import DEVICES, READY_PATTERN
 from wrist_fes.sim.family import NAMES
 
 STOP_ORDER = ['reference_profile', 'wiener_pid', 'identification', 'console', 'angle_filter',
@@ -108,11 +108,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='virtual subject: S1, S2 (calibrated to the paper) or a family '
                         'member F01 .. F20 (docs/virtual_device.md; default S1)')
     parser.add_argument('--port', help='a real stimulator port instead of the virtual device')
-    parser.add_argument('--device', choices=('protocol_v1', 'rehastim2'), default='protocol_v1',
-                        help='stimulator: the protocol v1 board (default) or a RehaStim2 '
-                             '(ScienceMode2) with a separate IMU')
+    parser.add_argument('--device', choices=DEVICES, default='protocol_v1',
+                        help='stimulator: the protocol v1 board (default), a RehaStim2 '
+                             '(ScienceMode2) or a P24 (ScienceMode4; needs science-mode-4), '
+                             'the last two with a separate IMU')
     parser.add_argument('--imu-port',
-                        help='rehastim2 with --port: the IMU port (protocol v1 SAMPLE frames)')
+                        help='rehastim2 or p24 with --port: the IMU port (protocol v1 SAMPLE '
+                             'frames)')
     parser.add_argument('--stimulation', type=Path,
                         help="the person's stimulation file (stimulation.amplitude_ma, "
                         'frequency_hz, pw_max_us; ROS parameter format): required with '
@@ -174,6 +176,13 @@ def run(args: argparse.Namespace) -> int:
               "rate and pulse-width ceiling of this person's stimulation come from their "
               'file', file=sys.stderr)
         return 2
+    if args.device == 'p24':
+        from wrist_fes.link.p24 import load_library
+        try:
+            load_library()
+        except WristFesError as err:
+            print(f'wrist-fes demo: error: {err}', file=sys.stderr)
+            return 2
     plan = plan_from_args(args)
     out = args.out or Path('runs') / datetime.datetime.now().strftime('%Y%m%d-%H%M%S')
     out = out.resolve()
@@ -262,12 +271,12 @@ class DemoSession:
                 '--seed', str(self.plan.seed), '--fatigue', self.plan.fatigue,
                 '--link', self.link,
                 '--events', str(self.events), '--device', self.device]
-                + (['--imu-link', self.imu_link] if self.device == 'rehastim2' else []))
+                + (['--imu-link', self.imu_link] if self.device != 'protocol_v1' else []))
             self.graph.wait_for('virtual_device', r'virtual device ready', 30)
         bridge = ['stim_bridge', '--ros-args', '--params-file', str(self.stimulation), '-p',
                   f'port:={self.link}']
-        if self.device == 'rehastim2':
-            bridge += ['-p', 'device:=rehastim2', '-p', f'imu_port:={self.imu_link}']
+        if self.device != 'protocol_v1':
+            bridge += ['-p', f'device:={self.device}', '-p', f'imu_port:={self.imu_link}']
         self.graph.start('stim_bridge', bridge)
         self.graph.wait_for('stim_bridge', READY_PATTERN, 30)
         self.graph.start('angle_filter', ['angle_filter', '--ros-args', '-p',

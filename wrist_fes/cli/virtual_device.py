@@ -18,6 +18,11 @@ instead: a RehaStim2 speaking ScienceMode2 at ``--link`` and the IMU-only
 device streaming protocol v1 SAMPLE frames on a second pty (``--imu-link``,
 announced as ``virtual IMU ready: <link> -> <slave>``). SIGUSR2 raises the
 stimulation error chosen by ``--signal-error`` (docs/rehastim2.md).
+
+``--device p24`` runs :class:`~wrist_fes.sim.p24_device.P24Device`: a P24 speaking
+ScienceMode4 (mid level) at ``--link`` and the IMU-only device on its own pty, as for
+the RehaStim2; SIGUSR2 raises the channel error chosen by ``--signal-error`` on the
+wrist channel (docs/p24.md).
 """
 
 import argparse
@@ -30,9 +35,11 @@ import time
 
 from wrist_fes.errors import ConfigError, WristFesError
 from wrist_fes.protocol import sciencemode2 as sm2
+from wrist_fes.protocol import sciencemode4 as sm4
 from wrist_fes.scheduling import request_realtime
 from wrist_fes.sim.device_model import VirtualStimulator
 from wrist_fes.sim.family import NAMES, virtual_subject
+from wrist_fes.sim.p24_device import ERROR_NAMES as P24_ERRORS, P24Device
 from wrist_fes.sim.physiology import FATIGUE, with_fatigue
 from wrist_fes.sim.pty_device import DEFAULT_LINK, DelayLine, EventLog, LineNoise, PtyPort, READY
 from wrist_fes.sim.rehastim2_device import Rehastim2Device
@@ -41,6 +48,10 @@ from wrist_fes.sim.rig import VirtualRig
 IMU_READY = 'virtual IMU ready: {link} -> {slave}'
 LATE_WAKE_S = 0.01  # a loop wake-up later than this is reported (s)
 TICK_S = 0.01
+DEVICES = ('protocol_v1', 'rehastim2', 'p24')
+SIGNAL_ERRORS = {'rehastim2': [e.name for e in sm2.StimulationError], 'p24': sorted(P24_ERRORS)}
+DEFAULT_ERROR = {'rehastim2': 'ELECTRODE', 'p24': 'ELECTRODE_ERROR'}
+SeparateImuDevice = Rehastim2Device | P24Device
 DEVICE_PRIORITY = 20  # above the nodes' (10): the device is hardware, not a host program
 
 
@@ -73,18 +84,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='seconds without a port after SIGUSR1 (default 1.0)')
     parser.add_argument('--clock-start-us', type=int, default=0,
                         help='device clock at start (us), e.g. near 2^32 to test the wrap')
-    parser.add_argument('--device', choices=('protocol_v1', 'rehastim2'), default='protocol_v1',
-                        help='what to emulate: the protocol v1 board (default) or a RehaStim2 '
-                             '(ScienceMode2) with a separate IMU')
+    parser.add_argument('--device', choices=DEVICES, default='protocol_v1',
+                        help='what to emulate: the protocol v1 board (default), a RehaStim2 '
+                             '(ScienceMode2) or a P24 (ScienceMode4) with a separate IMU')
     parser.add_argument('--imu-link', default=None,
-                        help='rehastim2: symlink to the IMU pty (default: --link + "_imu")')
+                        help='rehastim2, p24: symlink to the IMU pty (default: --link + '
+                             '"_imu")')
     parser.add_argument('--channel', type=int, default=1,
-                        help='rehastim2: the channel whose electrodes are on the wrist (1-8)')
+                        help='rehastim2, p24: the channel whose electrodes are on the wrist '
+                             '(1-8)')
     parser.add_argument('--no-init', action='store_true',
                         help='rehastim2: never send Init (a device that does not answer)')
-    parser.add_argument('--signal-error', default='ELECTRODE',
-                        choices=[e.name for e in sm2.StimulationError],
-                        help='rehastim2: the stimulation error SIGUSR2 raises')
+    parser.add_argument('--signal-error', default=None,
+                        choices=sorted({n for names in SIGNAL_ERRORS.values() for n in names}),
+                        help='rehastim2: the stimulation error SIGUSR2 raises (default '
+                             "ELECTRODE); p24: the wrist channel's error (default "
+                             'ELECTRODE_ERROR)')
     parser.add_argument('--latency-ms', type=float, default=0.0,
                         help='transport delay of every byte the device sends, ms (0 to 1000)')
     parser.add_argument('--jitter-ms', type=float, default=0.0,
@@ -109,6 +124,10 @@ def _check_args(args: argparse.Namespace) -> None:
         if not 0.0 <= value <= 1000.0:
             raise ConfigError(f'--{name.replace("_", "-")}={value!r} is out of range: '
                               'allowed 0 to 1000 ms')
+    allowed = SIGNAL_ERRORS.get(args.device, [])
+    if args.signal_error is not None and args.signal_error not in allowed:
+        raise ConfigError(f'--signal-error={args.signal_error} does not apply to --device '
+                          f'{args.device}: allowed ' + (', '.join(allowed) or 'none'))
     if args.clock_start_us < 0:
         raise ConfigError(f'--clock-start-us={args.clock_start_us!r} is out of range: '
                           'allowed >= 0 us')
@@ -143,10 +162,21 @@ def _announce(port: PtyPort) -> None:
     print(READY.format(link=port.link, slave=port.slave_name), flush=True)
 
 
-def _loop(device: VirtualStimulator | Rehastim2Device, port: PtyPort, noise: LineNoise,
+def _raise_error(device: SeparateImuDevice, args: argparse.Namespace) -> None:
+    name = args.signal_error or DEFAULT_ERROR[args.device]
+    if isinstance(device, Rehastim2Device):
+        device.inject_error(sm2.StimulationError[name])
+        print(f'virtual device: stimulation error {name} (SIGUSR2)', file=sys.stderr, flush=True)
+    else:
+        device.inject_error(P24_ERRORS[name])
+        print(f'virtual device: channel {device.channel} {name} (SIGUSR2)', file=sys.stderr,
+              flush=True)
+
+
+def _loop(device: VirtualStimulator | SeparateImuDevice, port: PtyPort, noise: LineNoise,
           line: DelayLine, log: EventLog, flags: _Flags, args: argparse.Namespace,
           imu: tuple[PtyPort, LineNoise] | None = None) -> None:
-    """Run ``device`` in real time; ``imu``: the pty and line noise of a RehaStim2's IMU."""
+    """Run ``device`` in real time; ``imu``: the pty and line noise of a separate IMU."""
     t0 = time.monotonic()
     # Tests map the device clock onto host time with this (wall clock, s).
     print(f'virtual device clock: t_us {args.clock_start_us} at wall time {time.time():.6f} s',
@@ -169,11 +199,9 @@ def _loop(device: VirtualStimulator | Rehastim2Device, port: PtyPort, noise: Lin
             reopen_at = now + args.reopen_delay
             print(f'virtual device: port closed (SIGUSR1), reopening in {args.reopen_delay} s',
                   file=sys.stderr, flush=True)
-        if flags.error and isinstance(device, Rehastim2Device):
+        if flags.error and not isinstance(device, VirtualStimulator):
             flags.error = False
-            device.inject_error(sm2.StimulationError[args.signal_error])
-            print(f'virtual device: stimulation error {args.signal_error} (SIGUSR2)',
-                  file=sys.stderr, flush=True)
+            _raise_error(device, args)
         if reopen_at is not None and now >= reopen_at:
             reopen_at = None
             port.publish()
@@ -189,7 +217,7 @@ def _loop(device: VirtualStimulator | Rehastim2Device, port: PtyPort, noise: Lin
             port.write(line.pop_due(time.monotonic()))
         else:
             port.write(noise.apply(out))
-        if imu is not None and isinstance(device, Rehastim2Device):
+        if imu is not None and not isinstance(device, VirtualStimulator):
             imu[0].write(imu[1].apply(device.take_imu()))
         log.maybe_flush(now)
         # Wake for the next host byte or the device's next due event (a SAMPLE is
@@ -229,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
     log = EventLog(handle)
     flags = _Flags()
     _install_signals(flags)
-    device: VirtualStimulator | Rehastim2Device
+    device: VirtualStimulator | SeparateImuDevice
     imu: tuple[PtyPort, LineNoise] | None = None
     noise = LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed)
     rig = VirtualRig(args.subject, args.seed,
@@ -238,12 +266,17 @@ def run(args: argparse.Namespace) -> int:
         device = Rehastim2Device(args.subject, args.seed, on_event=log,
                                  start_us=args.clock_start_us, channel=args.channel,
                                  send_init=not args.no_init, rig=rig)
-        imu = (PtyPort(Path(args.imu_link or args.link + '_imu')),
-               LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed + 1))
-        noise = LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed, sm2.STOP)
+    elif args.device == 'p24':
+        device = P24Device(args.subject, args.seed, on_event=log, start_us=args.clock_start_us,
+                           channel=args.channel, rig=rig)
     else:
         device = VirtualStimulator(args.subject, args.seed, on_event=log,
                                    start_us=args.clock_start_us, rig=rig)
+    if not isinstance(device, VirtualStimulator):
+        imu = (PtyPort(Path(args.imu_link or args.link + '_imu')),
+               LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed + 1))
+        noise = LineNoise(args.garbage_fraction, args.bitflip_rate, args.seed,
+                          sm2.STOP if args.device == 'rehastim2' else sm4.STOP)
     port = PtyPort(Path(args.link))
     try:
         if imu is not None:

@@ -3,10 +3,12 @@
 """
 The stimulator backend interface: what ``stim_bridge`` needs of any stimulator.
 
-Two implementations: :class:`~wrist_fes.link.stimulator.Stimulator` (protocol v1,
-the custom STM32 board with its own IMU) and
+Three implementations: :class:`~wrist_fes.link.stimulator.Stimulator` (protocol v1,
+the custom STM32 board with its own IMU),
 :class:`~wrist_fes.link.rehastim2.Rehastim2Stimulator` (Hasomed RehaStim2 over
-ScienceMode2, with a separate IMU). Every backend keeps the same safety contract
+ScienceMode2, with a separate IMU) and :class:`~wrist_fes.link.p24.P24Stimulator`
+(Hasomed P24 over ScienceMode4 through the optional science-mode-4 package, with a
+separate IMU). Every backend keeps the same safety contract
 (docs/safety.md): it starts disarmed and never arms by itself, refuses to arm
 without a live writer (:data:`NO_WRITER`: no pulse-width command within its command
 timeout, so an armed device would be left to its watchdog), sanitises every
@@ -21,8 +23,9 @@ from typing import Any, Protocol
 from wrist_fes.errors import ConfigError
 from wrist_fes.protocol.command_guard import SanitizedCommand
 
-DEVICES = ('protocol_v1', 'rehastim2')
-READY_PATTERN = r'configure: ok|InitAck sent'  # the bridge's log line once a device answered
+DEVICES = ('protocol_v1', 'rehastim2', 'p24')
+# the bridge's log line once a device answered
+READY_PATTERN = r'configure: ok|InitAck sent|P24 \S* ?connected'
 NO_WRITER = 'arm refused: no live writer'  # the refusal a caller may retry (discovery)
 EventCallback = Callable[[str, str], None]
 SampleCallback = Callable[[Any], None]
@@ -126,6 +129,9 @@ def open_backend(settings: BackendSettings, on_sample: SampleCallback,
     if settings.device == 'rehastim2':
         from wrist_fes.link.rehastim2 import rehastim2_from_settings
         return rehastim2_from_settings(settings, on_sample, on_event)
+    if settings.device == 'p24':  # science-mode-4 is imported only here (optional)
+        from wrist_fes.link.p24 import p24_from_settings
+        return p24_from_settings(settings, on_sample, on_event)
     from wrist_fes.link.serial_link import SerialLink
     from wrist_fes.link.stimulator import StimConfig, Stimulator
     config = StimConfig(amplitude_ma=settings.amplitude_ma, frequency_hz=settings.frequency_hz,

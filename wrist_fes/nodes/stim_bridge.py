@@ -33,13 +33,13 @@ PARAMETERS = (
     ParamSpec('port', 'str', doc='serial port path, pty link or pyserial URL',
               default=DEFAULT_PORT),
     ParamSpec('baud', 'int', 1, 12_000_000, 'baud', 'baud rate of protocol v1 (USB CDC '
-              'ignores it; rehastim2 is fixed at 460800 8E1)', default=921600),
-    ParamSpec('imu_port', 'str', doc='rehastim2 only: port of the IMU that streams protocol '
+              'ignores it; rehastim2 is fixed at 460800 8E1, p24 is USB CDC)', default=921600),
+    ParamSpec('imu_port', 'str', doc='rehastim2 and p24: port of the IMU that streams protocol '
               'v1 SAMPLE frames; empty = no IMU here (angle_filter takes sensor_msgs/Imu from '
               'a ROS IMU driver)', default='', pattern=r'.*'),
-    ParamSpec('imu_baud', 'int', 1, 12_000_000, 'baud', 'rehastim2 only: baud rate of '
+    ParamSpec('imu_baud', 'int', 1, 12_000_000, 'baud', 'rehastim2 and p24: baud rate of '
               'imu_port', default=921600),
-    ParamSpec('channel', 'int', 1, 8, '', 'rehastim2 only: stimulation channel on the '
+    ParamSpec('channel', 'int', 1, 8, '', 'rehastim2 and p24: stimulation channel on the '
               'wrist flexors', default=1),
     ParamSpec('frame_id', 'str', doc='frame_id of imu/data_raw', default='imu_link'),
     # The current, the pulse rate and the pulse-width ceiling: from the subject file only.

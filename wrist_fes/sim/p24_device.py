@@ -22,9 +22,9 @@ is assumed):
   channel) means no charge.
 * Errors (electrode, pulse timeout, pulse low current) are injected with
   :meth:`P24Device.inject_error`: the channel stops (every channel if Ml_init asked
-  to stop all on an error) and reports the error state until an Ml_update enables
-  it again, which restarts it (the IFU documents this restart only after the
-  timeout; assumed here for errors too, the harder case for a host).
+  to stop all on an error) and reports the error state in Ml_get_current_data_ack.
+  Assumed (the IFU does not say): the error latches until Ml_init, Ml_stop or Reset;
+  an Ml_update is acknowledged but does not restart a channel in error.
 
 The wrist (a :class:`VirtualRig`) sits on ``channel``. Its pulse width is the
 duration of the first point with a current other than 0 (a biphasic pattern's phase
@@ -47,8 +47,9 @@ from wrist_fes.sim.rig import VirtualRig
 EventSink = Callable[..., None]
 IDLE_TICK_US = 20000  # the log's 'pulse' tick while the wrist channel does not stimulate
 RESPONSE_US = 1000  # assumed: no response time is documented for the P24
-EXECUTION_US = {sm4.Command.ML_INIT: sm4.ML_INIT_EXECUTION_MS * 1000,
-                sm4.Command.ML_STOP: sm4.ML_STOP_EXECUTION_MS * 1000}
+EXECUTION_US: dict[int, int] = {
+    sm4.Command.ML_INIT: sm4.ML_INIT_EXECUTION_MS * 1000,
+    sm4.Command.ML_STOP: sm4.ML_STOP_EXECUTION_MS * 1000}
 DEVICE_ID = 'VIRTUALP24'
 VERSION = sm4.Version(firmware=(0, 0, 0), science_mode=(4, 0, 0), firmware_hash=0,
                       hash_type=0, hash_valid=False)
@@ -363,7 +364,8 @@ class P24Device:
     def _apply(self, channel: int, config: sm4.ChannelConfig) -> None:
         run = self._running.get(channel)
         if run is None:
-            self.states[channel - 1] = sm4.ChannelState.OK
+            if self.states[channel - 1] != sm4.ChannelState.OK:
+                return  # latched until Ml_init, Ml_stop or Reset (assumed)
             self._running[channel] = _Running(config, self._t, config.ramp, self._update_id)
             if channel == self.channel:
                 self._emit('state', self._t, state='ARMED', fault='NONE', reason='Ml_update',
@@ -386,6 +388,7 @@ class P24Device:
         for channel in list(self._running):
             self._stop_channel(channel, 'Ml_stop', 'NONE')
         self.status = sm4.StimStatus.NO_LEVEL_INITIALIZED
+        self.states = [sm4.ChannelState.OK] * sm4.CHANNELS
         return sm4.result_data(sm4.Result.SUCCESSFUL)
 
     def _ml_get_current_data(self, packet: sm4.Packet, received_us: int) -> bytes:
