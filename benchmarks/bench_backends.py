@@ -1,7 +1,7 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
 """
-The stimulator backends side by side: protocol v1 and RehaStim2, same virtual subject.
+The stimulator backends side by side: protocol v1, RehaStim2 and P24, same virtual subject.
 
 For each backend the closed-loop graph (virtual device, ``stim_bridge``,
 ``angle_filter``, ``wiener_pid``, all processes) tracks steps alternating between
@@ -11,7 +11,8 @@ on the device's event log (device clock):
 * command-to-delivery latency: from the device receiving a pulse-width command to
   the first pulse that carries it (p50 / p99). Protocol v1 applies a command from
   the next pulse; a RehaStim2 executes it 10-24 ms after it arrives and the channel
-  list uses it from the next main interval;
+  list uses it from the next main interval; a P24 applies an Ml_update when it
+  arrives and uses it from the wrist channel's next pulse;
 * updates dropped: commands overwritten before any pulse carried them;
 * control latency: IMU sample emitted -> the command computed from it received by
   the device (p50 / p99), and missed control periods (> 30 ms);
@@ -20,9 +21,10 @@ on the device's event log (device clock):
   a trip; a host stall that trips a watchdog or guard is re-armed as an operator would
   (counted).
 
-Backends alternate within each repetition, so both see the same machine load.
-Run: ``.venv/bin/python benchmarks/bench_backends.py [--seconds S] [--reps N]``
-(defaults: 120 s of tracking per backend, 1 repetition).
+Backends alternate within each repetition, so all see the same machine load.
+Run: ``.venv/bin/python benchmarks/bench_backends.py [--seconds S] [--reps N]
+[--backends protocol_v1,p24]`` (defaults: 120 s of tracking per backend, 1 repetition,
+every backend; p24 needs science-mode-4).
 """
 
 import argparse
@@ -40,7 +42,8 @@ import numpy as np
 from wrist_fes.control import tracking
 from wrist_fes.sim import realtime
 
-BACKENDS = ('protocol_v1', 'rehastim2')
+BACKENDS = ('protocol_v1', 'rehastim2', 'p24')
+NAMES = {'protocol_v1': 'protocol v1', 'rehastim2': 'RehaStim2', 'p24': 'P24'}
 REFERENCES = (30.0, 50.0)
 STEP_S = 10.0
 
@@ -62,8 +65,8 @@ def delivery_v1(events: dict[str, list[dict]], window: tuple) -> tuple:
     return latencies, dropped, len(commands)
 
 
-def delivery_rehastim2(events: dict[str, list[dict]], window: tuple) -> tuple:
-    """Return (latencies us, dropped, updates) for the RehaStim2 in ``window``."""
+def delivery_updates(events: dict[str, list[dict]], window: tuple) -> tuple:
+    """Return (latencies us, dropped, updates) for the RehaStim2 or the P24 in ``window``."""
     applied = [e for e in events.get('command', []) if e.get('msg') == 'APPLIED'
                and window[0] <= e['received_us'] <= window[1]]
     first_pulse: dict[int, int] = {}
@@ -104,7 +107,7 @@ def run_once(root: Path, backend: str, rep: int, seconds: float) -> dict[str, fl
         rig.stop()
     events = realtime.read_event_log(rig.log.path)
     window = (start_us, stop_us)
-    delivery = delivery_rehastim2 if backend == 'rehastim2' else delivery_v1
+    delivery = delivery_v1 if backend == 'protocol_v1' else delivery_updates
     latencies, dropped, updates = delivery(events, window)
     commands = realtime.command_times_us(events, window)
     samples = realtime.sample_times_us(events, window)
@@ -162,17 +165,23 @@ ROWS = (('delivery_p50_ms', 'command -> delivery p50 (ms)', 2),
 
 
 def print_table(results: dict[str, list[dict[str, float]]], seconds: float) -> None:
-    """Print medians per backend and the RehaStim2 / v1 ratio (Markdown)."""
-    reps = len(results[BACKENDS[0]])
+    """Print medians per backend and each backend's ratio to protocol v1 (Markdown)."""
+    backends = list(results)
+    reps = len(results[backends[0]])
+    others = [b for b in backends if b != 'protocol_v1' and 'protocol_v1' in results]
     print(f'## Backends, {reps} repetition(s) x {seconds:g} s of tracking each, alternating; '
           'medians\n')
-    print('| figure | protocol v1 | RehaStim2 | RehaStim2 / v1 |')
-    print('|---|---|---|---|')
+    print('| figure | ' + ' | '.join(NAMES[b] for b in backends) + ''.join(
+        f' | {NAMES[b]} / v1' for b in others) + ' |')
+    print('|---|' + '---|' * (len(backends) + len(others)))
     for key, label, digits in ROWS:
-        med = {b: statistics.median(r[key] for r in results[b]) for b in BACKENDS}
-        v1, rs2 = med['protocol_v1'], med['rehastim2']
-        ratio = f'{rs2 / v1:.2f}' if v1 and np.isfinite(v1) and np.isfinite(rs2) else '-'
-        print(f'| {label} | {v1:.{digits}f} | {rs2:.{digits}f} | {ratio} |')
+        med = {b: statistics.median(r[key] for r in results[b]) for b in backends}
+        cells = [f'{med[b]:.{digits}f}' for b in backends]
+        for b in others:
+            v1, value = med['protocol_v1'], med[b]
+            cells.append(f'{value / v1:.2f}' if v1 and np.isfinite(v1) and np.isfinite(value)
+                         else '-')
+        print(f'| {label} | ' + ' | '.join(cells) + ' |')
     print('\nTracking: medians over the 10 s steps stimulated throughout (a step with a trip '
           'is left out; the trial counts say how many remained).')
 
@@ -183,14 +192,21 @@ def main(argv=None) -> int:
     parser.add_argument('--seconds', type=float, default=120.0,
                         help='tracking seconds per backend and repetition (default 120)')
     parser.add_argument('--reps', type=int, default=1, help='repetitions (default 1)')
+    parser.add_argument('--backends', default=','.join(BACKENDS),
+                        help='comma-separated backends (default: all of ' + ', '.join(BACKENDS)
+                        + ')')
     args = parser.parse_args(argv)
+    chosen = tuple(b.strip() for b in args.backends.split(',') if b.strip())
+    unknown = [b for b in chosen if b not in BACKENDS]
+    if unknown or not chosen:
+        parser.error(f'--backends {args.backends!r}: allowed ' + ', '.join(BACKENDS))
     root = Path(tempfile.mkdtemp(prefix='bench_backends_'))
     print(f'bench_backends: {args.reps} repetition(s) x {args.seconds:g} s per backend; logs '
           f'in {root}; {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start\n',
           flush=True)
-    results: dict[str, list[dict[str, float]]] = {b: [] for b in BACKENDS}
+    results: dict[str, list[dict[str, float]]] = {b: [] for b in chosen}
     for rep in range(args.reps):
-        for backend in (BACKENDS if rep % 2 == 0 else tuple(reversed(BACKENDS))):
+        for backend in (chosen if rep % 2 == 0 else tuple(reversed(chosen))):
             results[backend].append(run_once(root, backend, rep, args.seconds))
             r = results[backend][-1]
             print(f'  rep {rep + 1} {backend}: delivery p50 {r["delivery_p50_ms"]:.1f} ms, '

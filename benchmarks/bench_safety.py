@@ -134,8 +134,11 @@ def _layer(reason: str) -> str:
     """Name the layer behind a device state change's ``reason`` (either device's words)."""
     if reason.startswith('watchdog'):
         return 'device watchdog'
+    if reason.startswith('timeout'):
+        return 'device timeout (2 s)'
     return {'disarm': 'host disarm', 'stop': 'ESTOP', 'shutdown': 'device off',
-            'StopChannelListMode': 'host: 0 mA + StopChannelListMode'}.get(reason, reason)
+            'StopChannelListMode': 'host: 0 mA + StopChannelListMode',
+            'Ml_stop': 'host: Ml_stop'}.get(reason, reason)
 
 
 # ---------------------------------------------------------------------- one repetition each
@@ -385,15 +388,31 @@ RS2_BOUNDS = {
 }
 
 
+# A P24 stops by itself only after 2 s without Ml_update or Ml_get_current_data (the
+# keep-alive counts from the last packet, at most one control period before the fault),
+# plus the same clock bound as above.
+P24_DEAD_BRIDGE_US = 2_000_000 + 20_000 + 20_000 + 20_000
+P24_BOUNDS = {
+    'kill -9 stim_bridge': (P24_DEAD_BRIDGE_US, 'device timeout 2000 + 1 pulse + 40 ms '
+                            '(clock bound)'),
+    'host silent: stim_bridge SIGSTOP for 0.5 s': (
+        500_000 + BOUND_US, 'the 0.5 s silence + 150 ms (device timeout 2000 ms)'),
+    'port vanishes (SIGUSR1) under 10 % garbage + bit flips': (
+        P24_DEAD_BRIDGE_US, 'device timeout 2000 + 1 pulse + 40 ms (clock bound)'),
+}
+DEVICE_BOUNDS = {'rehastim2': RS2_BOUNDS, 'p24': P24_BOUNDS}
+
+
 def faults_for(device: Device) -> tuple[Fault, ...]:
     """Return the fault table with ``device``'s bounds."""
-    if device.name != 'rehastim2':
+    bounds = DEVICE_BOUNDS.get(device.name)
+    if bounds is None:
         return FAULTS
     out = []
     for fault in FAULTS:
         if '400 ms' in fault.name:
             continue
-        bound = RS2_BOUNDS.get(fault.name)
+        bound = bounds.get(fault.name)
         out.append(fault if bound is None else Fault(fault.name, bound[0], bound[1],
                                                      fault.options, fault.rep))
     return tuple(out)

@@ -43,7 +43,7 @@ import serial
 from wrist_fes.errors import ConfigError, LinkError
 from wrist_fes.link.backend import BackendDiagnostics, BackendSettings, EventCallback
 from wrist_fes.link.backend import SampleCallback, writer_problem
-from wrist_fes.link.serial_link import open_serial, SerialLink
+from wrist_fes.link.serial_link import SerialLink
 from wrist_fes.link.stimulator import SampleStamper, StampedSample
 from wrist_fes.protocol import sciencemode4 as sm4
 from wrist_fes.protocol.command_guard import check_limit, CommandTimeout, sanitize_pulse_width
@@ -51,6 +51,7 @@ from wrist_fes.protocol.command_guard import SanitizedCommand
 from wrist_fes.protocol.v1 import Packet as V1Packet, Sample, Status
 
 LIBRARY = 'science-mode-4'
+BAUD = 3_000_000  # IFU table 1 (8 data bits, no parity, 2 stop bits, RTS/CTS)
 INSTALL = 'pip install science-mode-4'
 KEEPALIVE_S = 0.5  # Get_stim_status while disarmed: is the device still there?
 SILENT_DEVICE_S = 0.5  # armed and no response at all for this long: the link is a fault
@@ -170,11 +171,13 @@ def p24_from_settings(settings: BackendSettings, on_sample: SampleCallback,
 
 class SerialConnection:
     """
-    science-mode-4's Connection on our own serial port (exclusive, 8N1; USB CDC).
+    science-mode-4's Connection on our own serial port, opened exclusively.
 
-    Unlike the library's SerialPortConnection, a read or write error raises
-    :class:`LinkError` instead of reopening the port and writing the last packet
-    again (which could be an old stimulation command).
+    The P24 is a USB CDC device (a virtual COM port); the port is set up as the IFU's
+    table 1 and Hasomed's C library do: 3 000 000 baud, 8 data bits, no parity,
+    2 stop bits, RTS/CTS. Unlike the library's SerialPortConnection, a read or write
+    error raises :class:`LinkError` instead of reopening the port and writing the
+    last packet again (which could be an old stimulation command).
     """
 
     def __init__(self, port: str) -> None:
@@ -185,7 +188,15 @@ class SerialConnection:
 
     def open_port(self) -> None:
         """Open the port; raise LinkError naming it and the cause."""
-        self._ser = open_serial(self.port, 115200)
+        options = {'baudrate': BAUD, 'bytesize': serial.EIGHTBITS, 'parity': serial.PARITY_NONE,
+                   'stopbits': serial.STOPBITS_TWO, 'rtscts': True, 'timeout': 0}
+        try:
+            if '://' in self.port:
+                self._ser = serial.serial_for_url(self.port, **options)
+            else:
+                self._ser = serial.Serial(self.port, exclusive=True, **options)
+        except (serial.SerialException, OSError, ValueError, termios_error()) as err:
+            raise LinkError(f'cannot open serial port {self.port!r}: {err}') from err
 
     def close(self) -> None:
         """Close the port (no error if already closed)."""
