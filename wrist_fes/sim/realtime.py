@@ -59,7 +59,7 @@ def read_event_log(path: str | Path) -> dict[str, list[dict]]:
     return groups
 
 
-PULSE_WIDTH_COMMANDS = ('SET_PULSE_WIDTH', 'START_CHANNEL_LIST_MODE')
+PULSE_WIDTH_COMMANDS = ('SET_PULSE_WIDTH', 'START_CHANNEL_LIST_MODE', 'ML_UPDATE')
 
 
 def command_times_us(events: dict[str, list[dict]],
@@ -67,7 +67,8 @@ def command_times_us(events: dict[str, list[dict]],
     """
     Return receipt times (us) of pulse-width commands, optionally in a window.
 
-    Protocol v1's SET_PULSE_WIDTH or ScienceMode2's START_CHANNEL_LIST_MODE.
+    Protocol v1's SET_PULSE_WIDTH, ScienceMode2's START_CHANNEL_LIST_MODE or
+    ScienceMode4's ML_UPDATE.
     """
     times = [int(e['t_us']) for e in events.get('command', [])
              if str(e.get('type', e.get('msg', ''))).upper() in PULSE_WIDTH_COMMANDS]
