@@ -174,3 +174,17 @@ def test_p24_answers_a_sciencemode4_host_over_its_pty(procs, tmp_path):
             sm4.StimStatus.NO_LEVEL_INITIALIZED, sm4.HighVoltage.OFF))]
     finally:
         port.close()
+
+
+def test_late_loop_lines_are_limited_to_five_a_second_and_the_rest_counted(capsys):
+    from wrist_fes.cli.virtual_device import _LateWakes
+    late = _LateWakes()
+    for k in range(8):  # eight late wake-ups within one second
+        late.report(10.0 + 0.1 * k, 0.012 + 0.001 * k)
+    late.report(11.5, 0.02)  # the next second: the count of the held ones first
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 7
+    assert all('loop woke' in line and 'at wall time' in line for line in lines[:5])
+    assert lines[5] == ('virtual device: 3 more late loops in the second before, not printed, '
+                        'worst 19.0 ms')
+    assert 'loop woke 20.0 ms late' in lines[6]
