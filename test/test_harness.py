@@ -116,3 +116,15 @@ def test_wait_until_fails_as_an_assertion_naming_what_it_waited_for():
     with pytest.raises(AssertionError, match='timed out after 0.05 s waiting for never'):
         wait_until(lambda: False, 0.05, 'never')
     assert issubclass(NotReady, AssertionError)
+
+
+def test_the_p24_log_reads_in_protocol_v1_words():
+    from harness.devices import p24_as_v1
+    assert p24_as_v1({'kind': 'command', 'msg': 'ML_INIT'})['msg'] == 'ARM'
+    assert [p24_as_v1({'kind': 'command', 'msg': m})['value'] for m in ('ML_INIT', 'ML_STOP')] \
+        == [1, 0]
+    update = {'kind': 'command', 'msg': 'ML_UPDATE', 'value': 180, 'current_ma': 25.0}
+    assert p24_as_v1(update) == {**update, 'msg': 'SET_PULSE_WIDTH'}
+    assert p24_as_v1({**update, 'current_ma': 0.0})['value'] == 0  # 0 mA is 0 us
+    assert DEVICES['p24'].bridge_ros_args(Path('/t/tty')) == [
+        '-p', 'port:=/t/tty', '-p', 'device:=p24', '-p', 'imu_port:=/t/tty_imu']

@@ -395,11 +395,15 @@ def test_rehastim2_through_the_bridge_refuses_to_arm_without_a_live_writer(rig):
 needs_science_mode_4 = pytest.mark.skipif(
     sys.version_info < (3, 11) or importlib.util.find_spec('science_mode_4') is None,
     reason='science-mode-4 (Python >= 3.11) is not installed')
+# These two tests are about 0 us, the stop latch and device errors, not the command
+# timeout (test/link/test_p24.py measures that): a 0.3 s timeout keeps a stall of this
+# test process's publisher on a loaded machine from disarming the bridge mid-test.
+P24_TOLERANT = ('-p', 'command_timeout_s:=0.3')
 
 
 @needs_science_mode_4
 def test_p24_through_the_bridge_zero_us_is_no_current_and_stop_latches(rig):
-    r = rig(device='p24')
+    r = rig(device='p24', bridge_args=P24_TOLERANT)
     assert r.arm()[0]
     r.stream(200, 0.6)
     assert r.applied[-1] == 200.0
@@ -424,7 +428,7 @@ def test_p24_through_the_bridge_zero_us_is_no_current_and_stop_latches(rig):
 
 @needs_science_mode_4
 def test_p24_device_error_disarms_until_arm(rig):
-    r = rig(device='p24')
+    r = rig(device='p24', bridge_args=P24_TOLERANT)
     assert r.arm()[0]
     r.stream(180, 0.4)
     r.device.popen.send_signal(signal.SIGUSR2)  # electrode error on the wrist channel
