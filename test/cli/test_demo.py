@@ -157,3 +157,12 @@ def test_on_a_real_stimulator_a_trip_mid_profile_is_never_re_armed():
     with pytest.raises(GraphError, match='does not re-arm by itself'):
         demo.DemoSession._rearm_profile(session, 'trajectory', 0)
     assert node.calls == [] and session.trips == []
+
+
+def test_demo_on_a_p24_without_science_mode_4_stops_before_starting_anything(
+        monkeypatch, capsys, tmp_path):
+    import sys
+    monkeypatch.setitem(sys.modules, 'science_mode_4', None)  # import raises ImportError
+    assert demo.run(_parse(['--device', 'p24', '--out', str(tmp_path / 'run')])) == 2
+    assert 'needs the science-mode-4 package' in capsys.readouterr().err
+    assert not (tmp_path / 'run').exists()  # nothing started, no report folder
