@@ -199,6 +199,28 @@ def test_keepalive_watches_the_link_while_disarmed_and_a_silent_port_is_an_error
     wait(lambda: s.stim.connected, 5.0, 'the reconnect')
 
 
+@needs_library
+def test_a_library_failure_mid_stimulation_stops_with_our_own_codec_and_reconnects(session):
+    """science-mode-4 raising something unexpected must not leave the P24 stimulating."""
+    s = session()
+    assert s.arm()[0]
+    s.stream(200, 0.4)
+
+    def broken(pw_us):
+        raise KeyError('a packet science-mode-4 does not know')
+    s.stim._channels = broken  # the next update fails inside the I/O thread
+    s.stim.set_pulse_width(200)
+    wait(lambda: not s.stim.armed, 1.0, 'disarm on the library failure')
+    assert any('science-mode-4 failed (KeyError' in t and 'own codec' in t for t in s.errors())
+    assert s.stim.diagnostics().values['fault'] == 'LIBRARY_ERROR'
+    events = s.events()
+    stop_t = max(e['t_us'] for e in events['command'] if e.get('msg') == 'ML_STOP')
+    last = max(e['t_us'] for e in events['command'] if e.get('msg') == 'ML_UPDATE')
+    assert stop_t - last < 150_000  # Ml_stop came at once, not after the 2 s timeout
+    assert not [e for e in events['pulse'] if e['t_us'] > stop_t and e['current_ma'] > 0]
+    wait(lambda: s.stim.connected, 5.0, 'the reconnect')  # and it connects again
+
+
 def test_without_science_mode_4_p24_fails_clearly_and_the_others_still_work(monkeypatch):
     monkeypatch.setitem(sys.modules, 'science_mode_4', None)  # import raises ImportError
     with pytest.raises(ConfigError, match='science-mode-4') as err:

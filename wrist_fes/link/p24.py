@@ -305,6 +305,7 @@ class P24Stimulator:
         self._stop_thread = threading.Event()
         self._thread: threading.Thread | None = None
         self._armed = False
+        self._maybe_running = False  # Ml_init sent and no Ml_stop acknowledged since
         self.connected = False  # the device answered science-mode-4's initialize
         self._closing = False
         self.fault = 'NONE'
@@ -498,7 +499,15 @@ class P24Stimulator:
         return request.ok, request.message
 
     def _run_thread(self) -> None:
-        asyncio.run(self._main())
+        try:
+            asyncio.run(self._main())
+        except Exception as err:  # noqa: B902 - the I/O thread must never die silently
+            self._armed = False
+            self.connected = False
+            self.fault = 'IO_THREAD'
+            self._on_event('ERROR', f'the P24 I/O thread ended: {type(err).__name__}: {err}; '
+                                    'the P24 stops by its 2 s timeout; restart the bridge')
+            self._finish_requests('the I/O thread ended')
 
     async def _main(self) -> None:
         self._loop = asyncio.get_running_loop()
@@ -507,18 +516,33 @@ class P24Stimulator:
             connection = SerialConnection(self._port)
             try:
                 device = await self._connect(connection)
-            except (LinkError, OSError, asyncio.TimeoutError, self._sm.ProtocolError,
-                    ValueError) as err:
+            except Exception as err:  # noqa: B902 - any failure to connect is retried
                 self._connect_failed(connection, err)
                 await self._idle(RECONNECT_S)
                 continue
             try:
                 await self._serve(device)
             except (LinkError, OSError) as err:
+                self._stop_directly(connection)
                 self._link_lost(str(err))
+            except Exception as err:  # noqa: B902 - a library failure must end stimulation
+                stopped = self._stop_directly(connection)
+                self._link_lost(f'{LIBRARY} failed ({type(err).__name__}: {err})'
+                                + ("; Ml_stop sent by wrist_fes's own codec" if stopped else ''),
+                                'LIBRARY_ERROR')
             finally:
                 connection.close()
         self._finish_requests('the backend is closing')
+
+    def _stop_directly(self, connection: SerialConnection) -> bool:
+        """If the mid level may run, write Ml_stop with our own codec (no wait); True if sent."""
+        if not self._maybe_running:
+            return False
+        try:
+            connection.write(sm4.encode(0, sm4.Command.ML_STOP))
+        except LinkError:
+            return False
+        return True
 
     async def _connect(self, connection: SerialConnection) -> Any:
         connection.open_port()
@@ -527,6 +551,7 @@ class P24Stimulator:
         general = device.get_layer_general()
         self.device_id = str(general.device_id or '').strip('\x00 ')
         self.firmware = f'{general.firmware_version} (ScienceMode {general.science_mode_version})'
+        self._maybe_running = False  # initialize() stops a mid level that still runs
         self.connected = True
         self.connects += 1
         self.last_error = ''
@@ -546,7 +571,7 @@ class P24Stimulator:
                                     f'every {RECONNECT_S} s')
         self.last_error = text
 
-    def _link_lost(self, text: str) -> None:
+    def _link_lost(self, text: str, fault: str = 'LINK_DOWN') -> None:
         was_armed = self._armed
         self.connected = False
         self.disconnects += 1
@@ -555,7 +580,7 @@ class P24Stimulator:
         self.applied_pw_us = 0
         self._timeout.clear()
         if was_armed:
-            self.fault = 'LINK_DOWN'
+            self.fault = fault
         self._on_event('INFO' if self._closing else 'ERROR',
                        f'link down: {text}' + ('; the P24 stops by its 2 s timeout' if was_armed
                                                else ''))
@@ -719,6 +744,7 @@ class P24Stimulator:
     async def _do_arm(self, ml: Any) -> tuple[bool, str]:
         self.fault = 'NONE'
         self.missed_in_row = 0
+        self._maybe_running = True
         try:
             await self._call_device(ml.init(True), ARM_TIMEOUT_S)
             await self._call_device(ml.update(self._channels(0)), self.config.response_timeout_s
@@ -739,9 +765,11 @@ class P24Stimulator:
         self.applied_pw_us = 0
         try:
             await self._call_device(ml.stop(), STOP_TIMEOUT_S)
+            self._maybe_running = False
             return True, f'{what}: ok'
         except self._sm.ProtocolError as err:
             if 'NOT_INITIALIZED' in str(err):  # the mid level was not running: nothing to stop
+                self._maybe_running = False
                 return True, f'{what}: ok (the mid level was not initialised)'
             stop_text = f'Ml_stop: {err}'
         except asyncio.TimeoutError:
