@@ -1,10 +1,13 @@
 # Copyright 2026 The wrist_fes authors
 # SPDX-License-Identifier: Apache-2.0
 """
-Bridge, angle filter and controller for one subject, on a real ROS 2 install.
+Bridge, angle filter, controller and reference_profile for one subject, on a real ROS 2 install.
 
 ros2 launch wrist_fes wrist_fes.launch.py subject:=/path/S1.yaml port:=/dev/ttyACM0
 ``subject`` is required: the subject file identified for this person.
+``reference_profile`` starts idle beside them (it publishes ``wrist/reference`` only
+while it plays a profile: loaded and started from the console page, or with
+``ros2 param set`` and its services).
 ``console:=true`` also starts the operator console (``console_port``, default 8765);
 its log line ``console: open http://127.0.0.1:PORT/?token=...`` is the URL to open.
 Discovery is localhost-only unless you change it (see docs/safety.md).
@@ -18,7 +21,7 @@ from launch_ros.actions import Node
 
 
 def generate_launch_description():
-    """Declare the three nodes (and optionally the console) with one subject YAML."""
+    """Declare the four nodes (and optionally the console) with one subject YAML."""
     subject = LaunchConfiguration('subject')
     port = LaunchConfiguration('port')
     console = LaunchConfiguration('console')
@@ -41,6 +44,8 @@ def generate_launch_description():
         Node(package='wrist_fes', executable='angle_filter', name='angle_filter',
              parameters=[subject], output='screen'),
         Node(package='wrist_fes', executable='wiener_pid', name='wiener_pid',
+             parameters=[subject], output='screen'),
+        Node(package='wrist_fes', executable='reference_profile', name='reference_profile',
              parameters=[subject], output='screen'),
         Node(package='wrist_fes', executable='console', name='console',
              parameters=[subject, {'port': console_port}], output='screen',

@@ -26,7 +26,8 @@ def test_launch_names_only_package_executables():
     tree = ast.parse(LAUNCH.read_text())
     calls = list(_node_calls(tree))
     names = {ast.literal_eval(c['executable']) for c in calls}
-    assert names == {'stim_bridge', 'angle_filter', 'wiener_pid', 'console'}
+    assert names == {'stim_bridge', 'angle_filter', 'wiener_pid', 'reference_profile',
+                     'console'}
     assert names <= _package_executables()
     assert all(ast.literal_eval(c['package']) == 'wrist_fes' for c in calls)
 

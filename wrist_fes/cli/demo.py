@@ -36,6 +36,9 @@ from wrist_fes.sim.family import NAMES
 STOP_ORDER = ['reference_profile', 'wiener_pid', 'identification', 'console', 'angle_filter',
               'recorder', 'stim_bridge', 'virtual_device']
 CONSOLE_STOP = 'STOP from the console'  # the console logs this on every stim/stop it calls
+CONSOLE_DISARM = 'stim/arm False from the console'  # ... and this on a disarm from the page
+CONSOLE_PAUSE = 'reference_profile/pause from the console'  # a pause from the page
+CONSOLE_START = 'reference_profile/start from the console'  # a start or resume from the page
 GRAPH_NODES = ['stim_bridge', 'angle_filter', 'wiener_pid', 'recorder']
 
 
@@ -280,11 +283,25 @@ class DemoSession:
               'page; STOP ends the demo)', flush=True)
 
     def check_console_stop(self) -> None:
-        """Raise GraphError if STOP was pressed on the console: the demo never re-arms."""
+        """Raise GraphError if STOP or a disarm came from the console: the demo never re-arms."""
         member = self.graph.members.get('console')
-        if member is not None and CONSOLE_STOP in member.output():
+        if member is None:
+            return
+        text = member.output()
+        if CONSOLE_STOP in text:
             raise GraphError('STOP was pressed on the operator console: stimulation is off '
                              'and the demo ends here')
+        if CONSOLE_DISARM in text:
+            raise GraphError('the stimulator was disarmed from the operator console: the demo '
+                             'ends here (it never re-arms after an operator disarmed)')
+
+    def console_paused_profile(self) -> bool:
+        """Return True if the console's last profile action was a pause (not resumed since)."""
+        member = self.graph.members.get('console')
+        if member is None:
+            return False
+        text = member.output()
+        return text.rfind(CONSOLE_PAUSE) > text.rfind(CONSOLE_START)
 
     def identify(self) -> None:
         """Run the identification session to its end."""
@@ -430,24 +447,48 @@ class DemoSession:
             if not ok:
                 raise GraphError(f'reference_profile/start refused the {name}: {text}')
             started = _last_device_time_us(self.events)
-            deadline = time.monotonic() + profile.duration_s + 15.0
-            rearms = 0
-            while node.profile_state != 3.0:  # DONE
-                if time.monotonic() > deadline:
-                    raise GraphError(f'the {name} profile did not finish within '
-                                     f'{profile.duration_s + 15.0:.0f} s (progress state '
-                                     f'{node.profile_state})')
-                if node.profile_state == 2.0 and node.armed is False:  # PAUSED by a trip
-                    rearms = self._rearm_profile(name, rearms)
-                    deadline += PROFILE_REARM_PAUSE_S
-                self._hold(0.2, f'{name}: {node.profile_elapsed_s:.1f} of '
-                           f'{profile.duration_s:.1f} s', extra=['reference_profile'])
+            self._follow_profile(name, profile.duration_s)
             self._hold(0.5, f'{name}: done, back at 0 deg', extra=['reference_profile'])
             self.profile_windows.append((name, started, _last_device_time_us(self.events)))
             ok, text = node.arm(False)
             if not ok:
                 raise GraphError(f'stim_bridge did not disarm after the {name}: {text}')
             self._hold(PROFILE_REST_S, f'rest after the {name}', extra=['reference_profile'])
+
+    def _follow_profile(self, name: str, duration_s: float) -> None:
+        """
+        Wait until the profile is done; re-arm after a trip; wait out a pause from the console.
+
+        Paused time does not count against the deadline (the profile's time stands
+        still). A pause from the console page is the operator's: the demo waits for the
+        page to resume it and never resumes it by itself. A profile stopped from
+        outside (reference_profile/stop, e.g. on the page) ends the demo.
+
+        :raises GraphError: past the deadline, on a stop, or as :meth:`_rearm_profile`.
+        """
+        node = self.operator.node
+        allowed_s = duration_s + 15.0
+        deadline = last = time.monotonic()
+        deadline += allowed_s
+        rearms = 0
+        while node.profile_state != 3.0:  # DONE
+            now = time.monotonic()
+            if node.profile_state == 2.0:  # PAUSED: its time stands still
+                deadline += now - last
+            last = now
+            if now > deadline:
+                raise GraphError(f'the {name} profile did not finish within {allowed_s:.0f} s '
+                                 f'of running (progress state {node.profile_state})')
+            if node.profile_state == 4.0:  # STOPPED, not by the demo
+                raise GraphError(f'the {name} profile was stopped (reference_profile/stop, '
+                                 'e.g. from the console page): the demo ends here')
+            if node.profile_state == 2.0 and node.armed is False \
+                    and not self.console_paused_profile():  # PAUSED by a trip
+                rearms = self._rearm_profile(name, rearms)
+            paused = ' (paused from the console: resume it there)' \
+                if node.profile_state == 2.0 and self.console_paused_profile() else ''
+            self._hold(0.2, f'{name}: {node.profile_elapsed_s:.1f} of {duration_s:.1f} s'
+                       + paused, extra=['reference_profile'])
 
     def _rearm_profile(self, name: str, rearms: int) -> int:
         """

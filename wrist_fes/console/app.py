@@ -4,26 +4,33 @@
 What the console does with each page message, and what it sends the page, pure.
 
 :class:`ConsoleApp` holds the state model (series, statuses, armed, subject)
-and the policies of :mod:`wrist_fes.console.session`, and acts only through a
-:class:`Backend` (the node: stim/stop, stim/arm, wrist/reference,
-identification/start). Every method takes the host monotonic time ``now`` (s);
-it is thread safe (one lock, never held while the backend works).
+and the policies of :mod:`wrist_fes.console.session` and
+:mod:`wrist_fes.console.profile_panel`, and acts only through a :class:`Backend`
+(the node: stim/stop, stim/arm, wrist/reference, identification/start, the
+reference_profile node's ``profile`` parameter and services). Every method takes
+the host monotonic time ``now`` (s); it is thread safe (one lock, never held while
+the backend works). The arm retry waits on the injected ``clock`` and ``sleep``.
 
 Page -> console messages (JSON objects, ``type`` first): ``stop``,
 ``arm_request``, ``arm_confirm`` {code}, ``disarm``, ``reference`` {value},
-``identification_start``, ``record`` {on}. Each gets a ``reply`` {id, ok, message}. The console
-never publishes ``stim/pulse_width``: there is no message for it.
+``identification_start``, ``record`` {on}, ``profile_load`` {name},
+``profile_start``, ``profile_pause``, ``profile_stop``. Each gets a ``reply`` {id,
+ok, message}. A STOP also stops a profile. The console never publishes
+``stim/pulse_width``: there is no message for it.
 """
 
 from collections.abc import Callable
 from dataclasses import dataclass
 import math
 import threading
+import time
 from typing import Protocol
 
 from wrist_fes.console.fit_view import fit_view
-from wrist_fes.console.session import ArmConfirm, ArmWatch, check_reference, link_summary
-from wrist_fes.console.session import NodeStatus, preset_steps, SampleLog, StatusBoard, WINDOW_S
+from wrist_fes.console.profile_panel import ProfilePanel, READY_PROFILES, ready_profile
+from wrist_fes.console.session import arm_retrying, ArmConfirm, ArmWatch, check_reference
+from wrist_fes.console.session import link_summary, NodeStatus, preset_steps, SampleLog
+from wrist_fes.console.session import StatusBoard, WINDOW_S
 
 SERIES = ('angle', 'reference', 'pw')
 MAX_POINTS_PER_UPDATE = 4000  # per series: a new page gets the whole 30 s window at once
@@ -47,6 +54,12 @@ class Backend(Protocol):
     def record(self, on: bool) -> tuple[bool, str]:
         """Start or stop the console's own recorder; return (success, message)."""
 
+    def load_profile(self, text: str) -> tuple[bool, str]:
+        """Set reference_profile's ``profile`` parameter (JSON); return (accepted, reason)."""
+
+    def profile(self, action: str) -> tuple[bool, str]:
+        """Call reference_profile/start, /pause or /stop; return (success, message)."""
+
 
 @dataclass(frozen=True)
 class Reply:
@@ -69,12 +82,23 @@ class ConsoleApp:
     :param backend: the node's effects.
     :param stop_on_disconnect: the lost-connection stop policy on (default) or off.
     :param disconnect_timeout_s: allowed absence of the arming page, s.
+    :param no_writer: the start of the bridge's no-live-writer arm refusal, the one
+        refusal an arm retries (for a few s); None: no retry.
+    :param clock: monotonic time (s) and ``sleep`` (s) for the arm retry.
     """
 
     def __init__(self, backend: Backend, stop_on_disconnect: bool = True,
                  disconnect_timeout_s: float = 1.0,
-                 draw_fit: Callable[[str, str], dict] = fit_view) -> None:
+                 draw_fit: Callable[[str, str], dict] = fit_view,
+                 no_writer: str | None = None, clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
         self.backend = backend
+        self.no_writer = no_writer
+        self.clock = clock
+        self.sleep = sleep
+        self._stops = 0  # STOPs so far: an arm under way is abandoned when it changes
+        self.profiles = ProfilePanel()
+        self._ready = [p.to_page() for p in READY_PROFILES]  # what the page lists
         self._draw_fit = draw_fit
         self._fit: tuple[tuple[str, str], dict] | None = None
         self._lock = threading.Lock()
@@ -112,6 +136,18 @@ class ConsoleApp:
         """Record one diagnostics status."""
         with self._lock:
             self.board.update(status)
+            if status.name.startswith('reference_profile'):
+                self.profiles.set_status(str(status.values.get('state', '')), status.received)
+
+    def set_profile_progress(self, values: dict[str, float], now: float) -> None:
+        """Record reference_profile/progress (labelled values; ValueError if malformed)."""
+        with self._lock:
+            self.profiles.set_progress(values, now)
+
+    def set_profile_info(self, text: str, now: float) -> None:
+        """Record reference_profile/profile (JSON; ValueError if malformed)."""
+        with self._lock:
+            self.profiles.set_profile(text, now)
 
     def set_subject(self, subject: dict, angle_max_deg: float | None) -> None:
         """Record the subject in use (id, model, gains) and its angle limit (deg)."""
@@ -153,7 +189,7 @@ class ConsoleApp:
             self.watch.forget_idle(now)
         if reason is None:
             return None
-        ok, text = self.backend.stop()
+        ok, text = self._stop_everything()
         self.stops_by_policy += 1
         self.note(f'STOP ({reason}): {text}')
         return reason
@@ -167,16 +203,30 @@ class ConsoleApp:
             'stop': self._stop, 'arm_request': self._arm_request,
             'arm_confirm': self._arm_confirm, 'disarm': self._disarm,
             'reference': self._reference, 'identification_start': self._identification,
-            'record': self._record,
+            'record': self._record, 'profile_load': self._profile_load,
+            'profile_start': self._profile_action, 'profile_pause': self._profile_action,
+            'profile_stop': self._profile_action,
         }.get(kind)
         if handler is None:
             return Reply(False, f'unknown message type {kind!r}')
         return handler(session, message, now)
 
     def _stop(self, session: str, message: dict, now: float) -> Reply:
-        ok, text = self.backend.stop()
+        ok, text = self._stop_everything()
         self.note(f'STOP from the page: {text}')
         return Reply(ok, text)
+
+    def _stop_everything(self) -> tuple[bool, str]:
+        """Call stim/stop first, then stop a profile if the reference_profile node runs."""
+        with self._lock:
+            self._stops += 1
+        ok, text = self.backend.stop()
+        with self._lock:
+            profile_node = self.profiles.present(self.clock())
+        if profile_node:
+            done, said = self.backend.profile('stop')
+            text += f'; profile: {said}' if done else f'; profile NOT stopped: {said}'
+        return ok, text
 
     def arm_description(self) -> str:
         """Say what arming does, with the subject's limits."""
@@ -201,10 +251,20 @@ class ConsoleApp:
             ok, why = self.confirm.confirm(session, message.get('code'), now)
         if not ok:
             return Reply(False, f'not armed: {why}')
-        ok, text = self.backend.arm(True)
+        with self._lock:
+            stops = self._stops
+        outcome = arm_retrying(lambda: self.backend.arm(True), self.no_writer, self.clock,
+                               self.sleep, cancelled=lambda: self._stops != stops)
+        ok, text = outcome.ok, outcome.message
+        if ok and self._stops != stops:  # a STOP came while the arm call was under way
+            _, said = self.backend.stop()
+            ok, text = False, f'not armed: STOP was pressed while arming; stopped again: {said}'
+        elif outcome.tries > 1:
+            text += (f' (after {outcome.tries} tries: the bridge waited for a live writer)' if ok
+                     else f' (retried for {outcome.tries} tries)')
         if ok:
             with self._lock:
-                self.watch.armed_by(session, now)
+                self.watch.armed_by(session, self.clock())
         self.note(f'arm: {text}')
         return Reply(ok, text)
 
@@ -216,6 +276,9 @@ class ConsoleApp:
     def _reference(self, session: str, message: dict, now: float) -> Reply:
         with self._lock:
             decision = check_reference(message.get('value'), self.angle_max_deg)
+            blocked = self.profiles.reference_block(now)
+        if blocked:
+            return Reply(False, f'not sent: {blocked}')
         if not decision.ok:
             return Reply(False, f'not sent: {decision.reason}')
         self.backend.reference(decision.value_deg)
@@ -235,6 +298,30 @@ class ConsoleApp:
         self.note(f'record {"on" if on else "off"}: {text}')
         return Reply(ok, text)
 
+    def _profile_load(self, session: str, message: dict, now: float) -> Reply:
+        ready, why = ready_profile(message.get('name'))
+        if ready is None:
+            return Reply(False, f'not loaded: {why}')
+        with self._lock:
+            why = self.profiles.actions(now, self.armed)['load']
+        if why:
+            return Reply(False, f'not loaded: {why}')
+        ok, reason = self.backend.load_profile(ready.text())
+        text = (f'loaded {ready.name}: {ready.title}' if ok
+                else f'not loaded: reference_profile refused it: {reason}')
+        self.note(f'profile {text}')
+        return Reply(ok, text)
+
+    def _profile_action(self, session: str, message: dict, now: float) -> Reply:
+        action = str(message['type']).removeprefix('profile_')
+        with self._lock:
+            why = self.profiles.actions(now, self.armed)[action]
+        if why:
+            return Reply(False, f'not sent: {why}')
+        ok, text = self.backend.profile(action)
+        self.note(f'reference_profile/{action}: {text}')
+        return Reply(ok, text)
+
     # ------------------------------------------------------------------ console -> page
 
     def config(self) -> dict:
@@ -243,7 +330,8 @@ class ConsoleApp:
             limit = self.angle_max_deg
         return {'angle_max_deg': limit, 'presets': preset_steps(limit), 'window_s': WINDOW_S,
                 'stop_on_disconnect': self.watch.enabled,
-                'disconnect_timeout_s': self.watch.timeout_s}
+                'disconnect_timeout_s': self.watch.timeout_s,
+                'profiles': self._ready}
 
     def update(self, cursor: dict[str, int], now: float, wall: float) -> dict:
         """
@@ -269,6 +357,7 @@ class ConsoleApp:
                 'presets': preset_steps(self.angle_max_deg),
                 'identification': self._identification_view(now),
                 'recording': self._recording_view(now),
+                'profile': self.profiles.view(now, self.armed),
                 'owner_present': self._owner_view(now), 'log': self.log[-8:],
             }
 

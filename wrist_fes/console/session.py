@@ -11,6 +11,9 @@ clock). Nothing here talks to ROS or a socket:
 * :class:`ArmConfirm`: arming takes two steps, a request that returns what
   arming will do and a one-time code, then a confirmation with that code
   within ``CONFIRM_WINDOW_S``.
+* :func:`arm_retrying`: arm, retrying for a few s only the bridge's refusal for want
+  of a live writer (a controller started a moment ago is not matched yet), never
+  any other refusal and never after a STOP.
 * :class:`ArmWatch`: if the page session that armed the stimulator has had no
   open connection (or no sign of life) for more than ``timeout_s`` while the
   stimulator is armed, :meth:`ArmWatch.tick` asks for a stop.
@@ -19,6 +22,7 @@ clock). Nothing here talks to ROS or a socket:
 """
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 import math
 import secrets
@@ -27,6 +31,8 @@ CONFIRM_WINDOW_S = 15.0  # an arm confirmation code is valid this long, s
 ARMED_GRACE_S = 0.5  # a stim/armed false this soon after arming may predate it, s
 STALE_S = 3.0  # a diagnostics status older than this is shown as stale, s
 WINDOW_S = 30.0  # the plot's time window, s
+ARM_RETRY_S = 3.0  # a no-live-writer arm refusal is retried this long, s
+ARM_RETRY_PERIOD_S = 0.1  # between those tries, s
 
 
 @dataclass(frozen=True)
@@ -99,6 +105,43 @@ class ArmConfirm:
             return False, (f'confirmation after {now - self._t:.1f} s: allowed within '
                            f'{self.window_s:g} s of the request')
         return True, ''
+
+
+@dataclass(frozen=True)
+class ArmOutcome:
+    """The end of an arm attempt: the last answer, how many calls, whether a STOP ended it."""
+
+    ok: bool
+    message: str
+    tries: int
+    abandoned: bool = False
+
+
+def arm_retrying(arm: Callable[[], tuple[bool, str]], retryable: str | None,
+                 clock: Callable[[], float], sleep: Callable[[float], None],
+                 cancelled: Callable[[], bool] = lambda: False,
+                 timeout_s: float = ARM_RETRY_S, period_s: float = ARM_RETRY_PERIOD_S
+                 ) -> ArmOutcome:
+    """
+    Call ``arm`` until it succeeds, retrying only a refusal that starts with ``retryable``.
+
+    The bridge refuses to arm until a pulse-width command is younger than its
+    ``command_timeout_s`` (its refusal starts with ``NO_WRITER``): a controller started
+    a moment ago is not matched to it yet. That refusal is retried every ``period_s``
+    until ``timeout_s`` (s, on ``clock``) has passed, then returned; any other answer
+    is returned at once. ``cancelled()`` is asked before every call: True (a STOP came)
+    ends the attempt unarmed. ``retryable`` None or '' retries nothing.
+    """
+    deadline = clock() + timeout_s
+    tries = 0
+    while True:
+        if cancelled():
+            return ArmOutcome(False, 'not armed: STOP was pressed while arming', tries, True)
+        ok, text = arm()
+        tries += 1
+        if ok or not retryable or not text.startswith(retryable) or clock() >= deadline:
+            return ArmOutcome(ok, text, tries)
+        sleep(period_s)
 
 
 @dataclass

@@ -6,10 +6,13 @@ The ``console`` node: the operator's web page on 127.0.0.1, wired to the graph.
 Serves :mod:`wrist_fes.console` (page, WebSocket) on ``host:port`` with a new
 token per start and logs the URL to open. Subscribes ``joint_states`` (the
 angle and its IMU stamp), ``stim/applied_pulse_width``, ``wrist/reference``,
-``stim/armed`` and ``diagnostics``; calls ``stim/stop``, ``stim/arm`` and
-``identification/start``; publishes ``wrist/reference`` (deg, checked against
-the subject's ``safety.angle_max_deg``); starts and stops its own ``recorder``
-process into ``record_dir``. It never publishes
+``stim/armed``, ``diagnostics``, ``reference_profile/progress`` and
+``reference_profile/profile``; calls ``stim/stop``, ``stim/arm`` (retrying only the
+bridge's ``NO_WRITER`` refusal, for a few s), ``identification/start``,
+``reference_profile/start|pause|stop`` and ``reference_profile/set_parameters``
+(its ``profile``); publishes ``wrist/reference`` (deg, checked against
+the subject's ``safety.angle_max_deg``, refused while a profile plays); starts and
+stops its own ``recorder`` process into ``record_dir``. It never publishes
 ``stim/pulse_width``. The subject in use is read from the controller's
 parameters (``controller_node``, 2 s period) and from this node's own subject
 parameters if a subject file is given; the lower angle limit of the two wins.
@@ -26,7 +29,8 @@ import sys
 import threading
 import time
 
-from rcl_interfaces.srv import GetParameters
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, SetParameters
 import rclpy
 from rclpy.client import Client
 from rclpy.node import Node
@@ -39,6 +43,7 @@ from wrist_fes.console.app import ConsoleApp
 from wrist_fes.console.recording import recorder_executable, Recording
 from wrist_fes.console.server import ConsoleServer
 from wrist_fes.errors import ConfigError
+from wrist_fes.link.stimulator import NO_WRITER
 from wrist_fes.nodes import conversions, topics
 from wrist_fes.nodes.params import declare, ParamSpec
 from wrist_fes.nodes.runtime import run_node
@@ -74,6 +79,7 @@ SUBJECT_KEYS = ('subject.id', 'model.structure', 'model.sigmoid_a_deg', 'model.s
                 'stimulation.frequency_hz', 'safety.angle_max_deg', 'control.mode',
                 'control.kp', 'control.ki', 'control.kd', 'control.offset_us')
 SUBJECT_PERIOD_S = 2.0
+PROFILE_NODE = 'reference_profile'  # the node whose services topics.PROFILE_* name
 REFERENCE_HOLD_PERIOD_S = 0.1  # the reference is re-plotted this often (a step line), s
 
 
@@ -88,7 +94,9 @@ class ConsoleNode(Node):
         self._own_subject = {spec.name: params[spec.name] for spec in SUBJECT_PARAMETERS
                              if params[spec.name] is not None}
         self._controller_subject: dict = {}
-        self.app = ConsoleApp(self, p['stop_on_disconnect'], p['disconnect_timeout_s'])
+        self.app = ConsoleApp(self, p['stop_on_disconnect'], p['disconnect_timeout_s'],
+                              no_writer=NO_WRITER)
+        self._bad_profile_messages = 0
         record_dir = Path(p['record_dir']).expanduser() if p['record_dir'] else files.runs_dir()
         self.recording = Recording(record_dir, executable=recorder_executable())
         self._update_subject()
@@ -99,6 +107,11 @@ class ConsoleNode(Node):
         self._params_client: Client = self.create_client(
             GetParameters, f'/{p["controller_node"]}/get_parameters')
         self._params_pending: Future | None = None
+        self._profile_clients: dict[str, Client] = {
+            service.name.rsplit('/', 1)[1]: self.create_client(service.srv_type, service.name)
+            for service in (topics.PROFILE_START, topics.PROFILE_PAUSE, topics.PROFILE_STOP)}
+        self._profile_params: Client = self.create_client(
+            SetParameters, f'/{PROFILE_NODE}/set_parameters')
         self._reference_pub = topics.publisher(self, topics.REFERENCE)
         self._last_reference: float | None = None
         topics.subscription(self, topics.JOINT_STATES, self._on_joint)
@@ -106,6 +119,8 @@ class ConsoleNode(Node):
         topics.subscription(self, topics.REFERENCE, self._on_reference)
         topics.subscription(self, topics.ARMED, self._on_armed)
         topics.subscription(self, topics.DIAGNOSTICS, self._on_diagnostics)
+        topics.subscription(self, topics.PROFILE_PROGRESS, self._on_profile_progress)
+        topics.subscription(self, topics.PROFILE, self._on_profile)
         self.create_timer(SUBJECT_PERIOD_S, self._ask_controller)
         self.create_timer(REFERENCE_HOLD_PERIOD_S, self._hold_reference)
         self.create_timer(1.0, self._show_recording)
@@ -190,6 +205,20 @@ class ConsoleNode(Node):
         for status in conversions.statuses_from_diagnostic_array(msg, now):
             self.app.set_status(status)
 
+    def _on_profile_progress(self, msg) -> None:
+        self._profile_message(self.app.set_profile_progress, conversions.labelled_values(msg))
+
+    def _on_profile(self, msg) -> None:
+        self._profile_message(self.app.set_profile_info, str(msg.data))
+
+    def _profile_message(self, record, value) -> None:
+        try:
+            record(value, time.monotonic())
+        except ValueError as err:
+            self._bad_profile_messages += 1
+            if self._bad_profile_messages <= 3:  # a few, not one per message at 10 Hz
+                self.get_logger().warning(f'ignored: {err}')
+
     def _log(self, level: str, text: str) -> None:
         if level == 'INFO':
             self.get_logger().info(text)
@@ -198,15 +227,22 @@ class ConsoleNode(Node):
 
     # ------------------------------------------------------------------ app -> graph
 
-    def _call(self, client, request, timeout_s: float) -> tuple[bool, str]:
+    def _answer(self, client, request, timeout_s: float):
+        """Call a service; return its response, or the reason there is none (a str)."""
         if not client.service_is_ready():
-            return False, f'service {client.srv_name} is not available'
+            return f'service {client.srv_name} is not available'
         done = threading.Event()
         future = client.call_async(request)
         future.add_done_callback(lambda _: done.set())
         if not done.wait(timeout_s):
-            return False, f'service {client.srv_name} did not answer within {timeout_s:g} s'
+            return f'service {client.srv_name} did not answer within {timeout_s:g} s'
         result = future.result()
+        return result if result is not None else f'service {client.srv_name} gave no answer'
+
+    def _call(self, client, request, timeout_s: float) -> tuple[bool, str]:
+        result = self._answer(client, request, timeout_s)
+        if isinstance(result, str):
+            return False, result
         return bool(result.success), str(result.message)
 
     def stop(self) -> tuple[bool, str]:
@@ -233,6 +269,26 @@ class ConsoleNode(Node):
                            'with `ros2 run wrist_fes identification --ros-args -p '
                            'autostart:=false` (no controller may run at the same time)')
         return self._call(self._ident_client, Trigger.Request(), self.p['service_timeout_s'])
+
+    def load_profile(self, text: str) -> tuple[bool, str]:
+        """Set reference_profile's live ``profile`` parameter; return (accepted, its reason)."""
+        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=text)
+        result = self._answer(self._profile_params, SetParameters.Request(
+            parameters=[Parameter(name='profile', value=value)]), self.p['service_timeout_s'])
+        if isinstance(result, str):
+            return False, result
+        if not result.results:
+            return False, f'{PROFILE_NODE}/set_parameters answered with no result'
+        ok, reason = bool(result.results[0].successful), str(result.results[0].reason)
+        self.get_logger().info(f'profile from the console: {"accepted" if ok else reason}')
+        return ok, reason
+
+    def profile(self, action: str) -> tuple[bool, str]:
+        """Call reference_profile/start, /pause or /stop."""
+        ok, text = self._call(self._profile_clients[action], Trigger.Request(),
+                              self.p['service_timeout_s'])
+        self.get_logger().info(f'{PROFILE_NODE}/{action} from the console: {text}')
+        return ok, text
 
     def record(self, on: bool) -> tuple[bool, str]:
         """Start or stop this console's recorder (a ``recorder`` process)."""

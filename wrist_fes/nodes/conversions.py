@@ -7,6 +7,7 @@ Nodes call these and never build messages field by field themselves.
 """
 
 from collections.abc import Iterable, Mapping
+import json
 import math
 
 from builtin_interfaces.msg import Time
@@ -120,6 +121,29 @@ def labelled_array_msg(labels: Iterable[str], values: Iterable[float]):
     msg.layout.dim = [MultiArrayDimension(label=','.join(labels), size=len(msg.data),
                                           stride=len(msg.data))]
     return msg
+
+
+def labelled_values(msg) -> dict[str, float]:
+    """Return a :func:`labelled_array_msg` as {field: value} (fields beyond the data dropped)."""
+    labels = msg.layout.dim[0].label.split(',') if msg.layout.dim else []
+    return {name: float(v) for name, v in zip(labels, msg.data)}
+
+
+def profile_info_json(checked) -> str:
+    """
+    Return ``reference_profile/profile``: a checked profile described as JSON text.
+
+    Keys: ``profile`` (its JSON form), ``key``, ``duration_s`` (s), ``peak_deg`` (deg,
+    after clamping), ``warning`` (the clamp warning, '' if none), ``sections``.
+    """
+    profile = checked.profile
+    return json.dumps({
+        'profile': profile.to_dict(), 'key': profile.key(),
+        'duration_s': checked.duration_s, 'peak_deg': checked.peak_deg,
+        'warning': checked.warning, 'sections': [
+            {'label': s.label, 'start_s': s.start_s, 'end_s': s.end_s,
+             'repetition': s.repetition, 'task_key': s.task_key}
+            for s in checked.sections]})
 
 
 PREVIEW_HEADER = ('task', 'repetition', 'index', 'samples', 'period_s')

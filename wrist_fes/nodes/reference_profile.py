@@ -38,7 +38,6 @@ node asks for SCHED_FIFO priority 5 (``realtime_priority``), below the bridge, t
 filter and the controller (10): a late reference costs tracking, a late 0 us costs safety.
 """
 
-import json
 import sys
 from typing import Any
 
@@ -138,13 +137,7 @@ class ReferenceProfileNode(Node):
         if checked.warning:
             self.get_logger().warning(checked.warning)
         profile = checked.profile
-        self._info = json.dumps({
-            'profile': profile.to_dict(), 'key': profile.key(),
-            'duration_s': checked.duration_s, 'peak_deg': checked.peak_deg,
-            'warning': checked.warning, 'sections': [
-                {'label': s.label, 'start_s': s.start_s, 'end_s': s.end_s,
-                 'repetition': s.repetition, 'task_key': s.task_key}
-                for s in checked.sections]})
+        self._info = conversions.profile_info_json(checked)
         self._profile_pub.publish(String(data=self._info))
         summary = (f'profile {profile.kind} loaded: {checked.duration_s:.2f} s, peak '
                    f'{checked.peak_deg:.1f} deg, {self.player.repetitions} repetition(s)')

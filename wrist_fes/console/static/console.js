@@ -55,7 +55,11 @@
   }
 
   function onMessage(msg) {
-    if (msg.type === 'hello') { config = msg.config; applyLimit(config.angle_max_deg); }
+    if (msg.type === 'hello') {
+      config = msg.config;
+      applyLimit(config.angle_max_deg);
+      showReadyProfiles(config.profiles || []);
+    }
     else if (msg.type === 'update') onUpdate(msg);
     else if (msg.type === 'reply') onReplyMessage(msg);
   }
@@ -105,6 +109,11 @@
   function sendReference(value) {
     const shown = $('ref_msg');
     const number = Number(value);
+    if (refBlock) {
+      shown.className = 'msg bad';
+      shown.textContent = `not sent: ${refBlock}`;
+      return;
+    }
     if (value === '' || !Number.isFinite(number) || limit === null ||
         number < 0 || number > limit) {
       shown.className = 'msg bad';
@@ -131,7 +140,16 @@
     limit = value;
     const max = value === null ? 0 : value;
     for (const id of ['ref_slider', 'ref_value']) $(id).max = String(max);
-    for (const id of ['ref_slider', 'ref_value', 'ref_send']) $(id).disabled = value === null;
+    applyReferenceEnabled();
+  }
+
+  // The typed reference and a playing profile must not fight over wrist/reference.
+  let refBlock = '';
+  function applyReferenceEnabled() {
+    const off = limit === null || refBlock !== '';
+    for (const id of ['ref_slider', 'ref_value', 'ref_send']) $(id).disabled = off;
+    for (const b of $('presets').children) b.disabled = off;
+    $('ref_block').textContent = refBlock ? `disabled: ${refBlock}` : '';
   }
 
   function showPresets(presets) {
@@ -146,6 +164,71 @@
                                           sendReference(String(p)); });
       return b;
     }));
+    applyReferenceEnabled();
+  }
+
+  // ------------------------------------------------------------------ reference profile
+  function showReadyProfiles(profiles) {
+    const select = $('profile_select');
+    const chosen = select.value;
+    select.replaceChildren(...profiles.map((p) => {
+      const option = document.createElement('option');
+      option.value = p.name;
+      option.textContent = `${p.title} (${fmt(p.duration_s)} s, peak ${fmt(p.peak_deg)}°)`;
+      return option;
+    }));
+    if (chosen) select.value = chosen;
+  }
+
+  function profileReply(what) {
+    return (r) => {
+      $('profile_msg').className = r.ok ? 'msg ok' : 'msg bad';
+      $('profile_msg').textContent = r.message;
+      note(`${what}: ${r.message}`, !r.ok);
+    };
+  }
+  $('profile_load').addEventListener('click', () =>
+    send({type: 'profile_load', name: $('profile_select').value}, profileReply('profile load')));
+  for (const action of ['start', 'pause', 'stop']) {
+    $(`profile_${action}`).addEventListener('click', () =>
+      send({type: `profile_${action}`}, profileReply(`profile ${action}`)));
+  }
+
+  function showProfile(view) {
+    if (!view) return;
+    const actions = view.actions || {};
+    const set = (id, action) => {
+      const why = actions[action] || '';
+      $(id).disabled = why !== '';
+      $(id).title = why;
+    };
+    set('profile_load', 'load');
+    set('profile_start', 'start');
+    set('profile_pause', 'pause');
+    set('profile_stop', 'stop');
+    $('profile_select').disabled = !view.present;
+    $('profile_start').textContent = view.state === 'paused' ? 'Resume' : 'Start';
+    $('profile_status').className = view.present ? 'msg ok' : 'msg bad';
+    $('profile_status').textContent = view.present
+      ? `reference_profile running: profile ${view.state || 'state unknown'}` : view.message;
+    const loaded = view.loaded;
+    $('profile_loaded').textContent = loaded
+      ? `${loaded.name || loaded.kind} (${fmt(loaded.duration_s)} s, peak ${fmt(loaded.peak_deg)}°)`
+      : (view.present ? 'none' : '-');
+    $('profile_warning').textContent = loaded && loaded.warning
+      ? `clamped by reference_profile: ${loaded.warning}` : '';
+    $('profile_state').textContent = view.state || '-';
+    const hasTime = view.present && view.duration_s !== undefined;
+    $('profile_time').textContent = hasTime
+      ? `${Number(view.elapsed_s).toFixed(1)} of ${Number(view.duration_s).toFixed(1)} s` : '-';
+    $('profile_bar').value = hasTime && view.duration_s > 0 ? view.elapsed_s / view.duration_s : 0;
+    $('profile_rep').textContent = !(view.present && view.repetitions) ? '-'
+      : view.repetition ? `${view.repetition} of ${view.repetitions}`
+        : `- of ${view.repetitions} (not in a repetition: a rest, or not started)`;
+    if (refBlock !== (view.reference_block || '')) {
+      refBlock = view.reference_block || '';
+      applyReferenceEnabled();
+    }
   }
 
   // ------------------------------------------------------------------ recording
@@ -296,6 +379,7 @@
     applyLimit(msg.angle_max_deg);
     showPresets(msg.presets || []);
     showIdentification(msg.identification);
+    showProfile(msg.profile);
   }
 
   function onUpdate(msg) {
