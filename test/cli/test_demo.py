@@ -100,6 +100,73 @@ def test_a_stop_on_the_console_ends_the_demo_before_it_re_arms():
         session.check_console_stop()
 
 
+def test_a_disarm_from_the_console_ends_the_demo_too():
+    session = _session('[INFO] [console]: stim/arm False from the console: disarmed\n')
+    with pytest.raises(GraphError, match='disarmed from the operator console'):
+        session.check_console_stop()
+    _session('[INFO] [console]: stim/arm True from the console: armed\n').check_console_stop()
+
+
+def test_the_console_s_last_profile_action_tells_whether_the_page_paused_it():
+    pause = '[INFO] [console]: reference_profile/pause from the console: paused at 3.00 s\n'
+    start = '[INFO] [console]: reference_profile/start from the console: resumed\n'
+    assert not _session(None).console_paused_profile()
+    assert not _session(start).console_paused_profile()
+    assert _session(start + pause).console_paused_profile()
+    assert not _session(pause + start).console_paused_profile()
+
+
+class _FollowSession:
+    """What DemoSession._follow_profile uses: a node whose progress a script moves on."""
+
+    RUNNING, PAUSED, DONE, STOPPED = 1.0, 2.0, 3.0, 4.0
+
+    def __init__(self, script, console_log=None):
+        self.operator = types.SimpleNamespace(node=types.SimpleNamespace(
+            profile_state=None, armed=True, profile_elapsed_s=0.0))
+        self.graph = _Graph(console_log)
+        self.script = list(script)  # (progress state, armed) after each hold
+        self.rearmed = []
+        self.details = []
+
+    def _hold(self, seconds, detail, extra=None):
+        self.details.append(detail)
+        node = self.operator.node
+        node.profile_state, node.armed = self.script.pop(0)
+
+    def console_paused_profile(self):
+        return demo.DemoSession.console_paused_profile(self)
+
+    def _rearm_profile(self, name, rearms):
+        self.rearmed.append(rearms)
+        return rearms + 1
+
+
+def test_following_a_profile_re_arms_after_a_trip_and_ends_when_done():
+    s = _FollowSession
+    session = s([(s.RUNNING, True), (s.PAUSED, False), (s.RUNNING, True), (s.DONE, True)])
+    demo.DemoSession._follow_profile(session, 'sine', 10.0)
+    assert session.rearmed == [0] and session.script == []
+
+
+def test_a_pause_from_the_console_is_waited_out_never_resumed_by_the_demo():
+    s = _FollowSession
+    pause = '[INFO] [console]: reference_profile/pause from the console: paused\n'
+    session = s([(s.PAUSED, False), (s.PAUSED, False), (s.PAUSED, True), (s.DONE, True)],
+                console_log=pause)
+    session.operator.node.profile_state = s.RUNNING
+    demo.DemoSession._follow_profile(session, 'sine', 10.0)
+    assert session.rearmed == [], 'the demo re-armed a profile the operator paused'
+    assert any('paused from the console' in d for d in session.details)
+
+
+def test_a_profile_stopped_from_outside_ends_the_demo():
+    s = _FollowSession
+    session = s([(s.RUNNING, True), (s.STOPPED, True)])
+    with pytest.raises(GraphError, match='the reach profile was stopped'):
+        demo.DemoSession._follow_profile(session, 'reach', 10.0)
+
+
 class _RearmNode:
     """The operator node as the re-arm policy sees it: arm and profile calls recorded."""
 

@@ -7,8 +7,11 @@ import math
 from hypothesis import given, strategies as st
 import pytest
 
-from wrist_fes.console.session import (ArmConfirm, ArmWatch, check_reference, link_summary,
-                                       NodeStatus, preset_steps, SampleLog, StatusBoard)
+from wrist_fes.console.session import (ARM_RETRY_PERIOD_S, ARM_RETRY_S, arm_retrying,
+                                       ArmConfirm, ArmOutcome, ArmWatch, check_reference,
+                                       link_summary, NodeStatus, preset_steps, SampleLog,
+                                       StatusBoard)
+from wrist_fes.link.stimulator import NO_WRITER
 
 LIMIT = 72.32
 
@@ -183,3 +186,83 @@ def test_link_summary_armed_fault_and_rate():
     board.update(_status('stim_bridge: link', 'ERROR', t=3.0, link='down', fault='NONE'))
     assert link_summary(board, False, 3.5)['link'] == 'down'
     assert link_summary(board, False, 10.0)['link'] == 'unknown', 'stale bridge status'
+
+
+class FakeClock:
+    """A clock that only moves when the code under test sleeps."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+        self.sleeps: list[float] = []
+
+    def __call__(self) -> float:
+        return self.t
+
+    def sleep(self, seconds: float) -> None:
+        self.sleeps.append(seconds)
+        self.t += seconds
+
+
+class FakeArmService:
+    """stim/arm as the bridge answers: the given answers in turn, then the last one again."""
+
+    def __init__(self, *answers: tuple[bool, str]) -> None:
+        self.answers = list(answers)
+        self.calls = 0
+
+    def __call__(self) -> tuple[bool, str]:
+        self.calls += 1
+        return self.answers[min(self.calls, len(self.answers)) - 1]
+
+
+REFUSED = (False, f'{NO_WRITER}: no pulse-width command has arrived yet (allowed 0.1 s); '
+                  'start the controller')
+
+
+def test_arm_retries_the_no_writer_refusal_until_the_bridge_arms():
+    clock = FakeClock()
+    service = FakeArmService(REFUSED, REFUSED, REFUSED, (True, 'armed'))
+    outcome = arm_retrying(service, NO_WRITER, clock, clock.sleep)
+    assert outcome == ArmOutcome(True, 'armed', 4)
+    assert clock.sleeps == [ARM_RETRY_PERIOD_S] * 3
+
+
+def test_arm_gives_up_on_the_no_writer_refusal_after_a_few_s_and_returns_it():
+    clock = FakeClock()
+    service = FakeArmService(REFUSED)
+    outcome = arm_retrying(service, NO_WRITER, clock, clock.sleep)
+    assert not outcome.ok and outcome.message == REFUSED[1]
+    # the last try at or just past the deadline, the one before it still before
+    assert 100.0 + ARM_RETRY_S <= clock.t < 100.0 + ARM_RETRY_S + ARM_RETRY_PERIOD_S
+    assert service.calls == outcome.tries == len(clock.sleeps) + 1
+    assert 30 <= outcome.tries <= 32
+
+
+@pytest.mark.parametrize('answer', [
+    (False, 'arm refused: the device has not acknowledged CONFIGURE since the link came up'),
+    (False, 'link to /dev/ttyACM0 is down: cannot arm'),
+    (False, 'service stim/arm is not available'),
+    (False, f'the bridge said {NO_WRITER}'),  # the prefix only, not anywhere in the text
+])
+def test_arm_never_retries_any_other_refusal(answer):
+    clock = FakeClock()
+    service = FakeArmService(answer, (True, 'armed'))
+    outcome = arm_retrying(service, NO_WRITER, clock, clock.sleep)
+    assert outcome == ArmOutcome(False, answer[1], 1) and clock.sleeps == []
+
+
+def test_arm_without_a_retryable_refusal_tries_once():
+    for retryable in (None, ''):
+        service = FakeArmService(REFUSED, (True, 'armed'))
+        clock = FakeClock()
+        assert arm_retrying(service, retryable, clock, clock.sleep).tries == 1
+
+
+def test_a_stop_ends_the_retries_and_no_arm_follows_it():
+    clock = FakeClock()
+    service = FakeArmService(REFUSED, REFUSED, (True, 'armed'))
+    stopped = []
+    outcome = arm_retrying(service, NO_WRITER, clock, lambda s: stopped.append(s),
+                           cancelled=lambda: bool(stopped))
+    assert outcome.abandoned and not outcome.ok and 'STOP was pressed' in outcome.message
+    assert service.calls == 1, 'an arm call after the STOP'

@@ -27,7 +27,7 @@ import time
 from typing import Protocol
 
 from wrist_fes.console.fit_view import fit_view
-from wrist_fes.console.profile_panel import ProfilePanel, READY_PROFILES, ready_profile
+from wrist_fes.console.profile_panel import ProfilePanel, ready_profile, READY_PROFILES
 from wrist_fes.console.session import arm_retrying, ArmConfirm, ArmWatch, check_reference
 from wrist_fes.console.session import link_summary, NodeStatus, preset_steps, SampleLog
 from wrist_fes.console.session import StatusBoard, WINDOW_S
@@ -189,7 +189,7 @@ class ConsoleApp:
             self.watch.forget_idle(now)
         if reason is None:
             return None
-        ok, text = self._stop_everything()
+        ok, text = self._stop_everything(now)
         self.stops_by_policy += 1
         self.note(f'STOP ({reason}): {text}')
         return reason
@@ -212,17 +212,17 @@ class ConsoleApp:
         return handler(session, message, now)
 
     def _stop(self, session: str, message: dict, now: float) -> Reply:
-        ok, text = self._stop_everything()
+        ok, text = self._stop_everything(now)
         self.note(f'STOP from the page: {text}')
         return Reply(ok, text)
 
-    def _stop_everything(self) -> tuple[bool, str]:
+    def _stop_everything(self, now: float) -> tuple[bool, str]:
         """Call stim/stop first, then stop a profile if the reference_profile node runs."""
         with self._lock:
             self._stops += 1
         ok, text = self.backend.stop()
         with self._lock:
-            profile_node = self.profiles.present(self.clock())
+            profile_node = self.profiles.present(now)
         if profile_node:
             done, said = self.backend.profile('stop')
             text += f'; profile: {said}' if done else f'; profile NOT stopped: {said}'
@@ -253,6 +253,7 @@ class ConsoleApp:
             return Reply(False, f'not armed: {why}')
         with self._lock:
             stops = self._stops
+        started = self.clock()
         outcome = arm_retrying(lambda: self.backend.arm(True), self.no_writer, self.clock,
                                self.sleep, cancelled=lambda: self._stops != stops)
         ok, text = outcome.ok, outcome.message
@@ -263,8 +264,8 @@ class ConsoleApp:
             text += (f' (after {outcome.tries} tries: the bridge waited for a live writer)' if ok
                      else f' (retried for {outcome.tries} tries)')
         if ok:
-            with self._lock:
-                self.watch.armed_by(session, self.clock())
+            with self._lock:  # now, plus the time the retries took
+                self.watch.armed_by(session, now + max(0.0, self.clock() - started))
         self.note(f'arm: {text}')
         return Reply(ok, text)
 

@@ -104,7 +104,8 @@ def profile_actions(present: bool, state: PlayerState | None, loaded: bool,
                         'moves nothing)')
     else:
         why['start'] = ''
-    why['pause'] = '' if state == PlayerState.RUNNING else f'nothing to pause: the profile is {name}'
+    running = state == PlayerState.RUNNING
+    why['pause'] = '' if running else f'nothing to pause: the profile is {name}'
     why['stop'] = '' if active else f'nothing to stop: the profile is {name}'
     return why
 
