@@ -21,8 +21,11 @@ import urllib.error
 import urllib.request
 
 from harness.browser import Browser, chromium_missing
-from harness.console import arm_from_page, ConsoleRig, open_console, type_reference
+from harness.console import (arm_from_page, ConsoleRig, load_profile, open_console,
+                             profile_view, type_reference)
+from harness.rig import S1_STEADY, TRACKING_CONTROL
 from harness.waiting import wait_until
+import numpy as np
 import pytest
 from std_msgs.msg import Float64
 
@@ -33,6 +36,9 @@ SHOTS = REPO / 'docs' / 'console'
 STOP_BOUND_US = 150_000  # issue: 0 us at the device within 150 ms of the key press
 PAGE_LOST_BOUND_US = 1_000_000 + 150_000  # 1 s allowed absence, then the same 150 ms
 REFERENCE_DEG = 30.0
+PROFILE_LIMIT_DEG = 35.0  # reference_profile's own limit here: it clamps the sine (18 to 42)
+SINE_FROM_S = 7.0  # profile time after the lead-in (3 s) and the sine's first period (4 s)
+FOLLOW_WINDOW_S = 8.0  # two periods of the 0.25 Hz sine
 
 
 def _shot(browser: Browser, tmp_path: Path, name: str) -> None:
@@ -314,5 +320,153 @@ def test_identification_started_from_the_page_shows_progress_result_and_figure(
         browser.driver.execute_script('window.scrollTo(0, 0)')
         browser.element('ident_start').click()
         wait_until(lambda: 'no new session' in browser.text('ident_msg'), 10, 'the refusal')
+    finally:
+        graph.close()
+
+
+def _arm_for_profile(browser: Browser, graph: ConsoleRig, timeout: float = 60.0) -> int:
+    """Arm through the confirm step, again after a refusal as an operator would; return ARM (us)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        def arms() -> list:
+            return [e for e in graph.log.commands('ARM') if e['value'] == 1]
+        count = len(arms())
+        replies = len(browser.stats().get('replies', []))
+        arm_from_page(browser)
+        wait_until(lambda: len(arms()) > count or any(
+            not r['ok'] for r in browser.stats().get('replies', [])[replies:]), 10,
+            'an ARM from the page or the reason it was refused')
+        if len(arms()) > count:
+            return int(arms()[-1]['t_us'])
+        time.sleep(0.5)  # an operator's pace
+    raise AssertionError(f'the page could not arm within {timeout} s')
+
+
+def _click_when_enabled(browser: Browser, element_id: str, timeout: float = 10.0) -> None:
+    wait_until(lambda: browser.element(element_id).is_enabled(), timeout,
+               f'{element_id} enabled')
+    browser.element(element_id).click()
+
+
+def _follow_window(browser: Browser, graph: ConsoleRig, timeout: float = 90.0) -> float:
+    """
+    Wait for FOLLOW_WINDOW_S of the sine played without a trip; return the window's start.
+
+    A stall under load can trip a guard or the device watchdog: the node then pauses the
+    profile itself; this re-arms and resumes from the page, as an operator would.
+    """
+    deadline = time.monotonic() + timeout
+    start = None
+    while time.monotonic() < deadline:
+        view = profile_view(browser)
+        if view.get('state') == 'paused' and not graph.log.armed():
+            _arm_for_profile(browser, graph)
+            _click_when_enabled(browser, 'profile_start')
+            start = None
+        elif view.get('state') == 'running' and view.get('elapsed_s', 0.0) >= SINE_FROM_S:
+            start = time.monotonic() if start is None else start
+            if time.monotonic() - start >= FOLLOW_WINDOW_S:
+                return start
+        assert view.get('state') in ('running', 'paused'), f'the profile ended: {view}'
+        time.sleep(0.1)
+    raise AssertionError(f'no {FOLLOW_WINDOW_S} s of the sine without a trip in {timeout} s')
+
+
+def _tracking_error_deg(angles: list, references: list) -> tuple[float, float]:
+    """Return the RMS of angle - reference (deg) at the best lag in 0 to 1 s, and that lag (s)."""
+    t_ref = np.array([t for t, _ in references])
+    v_ref = np.array([v for _, v in references])
+    t_ang = np.array([t for t, _ in angles])
+    v_ang = np.array([v for _, v in angles])
+    best = min((float(np.sqrt(np.mean((v_ang - np.interp(t_ang - lag, t_ref, v_ref)) ** 2))),
+                lag) for lag in np.arange(0.0, 1.001, 0.05))
+    return best
+
+
+def test_a_profile_from_the_page_plays_follows_pauses_and_stop_ends_it(procs, browser,
+                                                                       tmp_path):
+    from selenium.webdriver.common.keys import Keys
+    # The tuned plain PID alone (no session feedforward) follows the 0.25 Hz sine on this
+    # graph with a lag of about 0.4 s (RMS about 1 deg at that lag).
+    graph = ConsoleRig(procs, tmp_path, {**S1_STEADY, **TRACKING_CONTROL}, controller=False)
+    try:
+        graph.start('wiener_pid', extra=('-p', 'session.enabled:=false'))
+        wait_until(lambda: graph.node.count_publishers('stim/pulse_width') == 1, 30,
+                   'wiener_pid on stim/pulse_width')
+        open_console(browser, graph)
+        # Without the reference_profile node: the panel says so, its buttons are disabled.
+        wait_until(lambda: 'not running' in browser.text('profile_status'), 10,
+                   'the panel saying reference_profile is not running')
+        for name in ('profile_load', 'profile_start', 'profile_pause', 'profile_stop'):
+            assert not browser.element(name).is_enabled(), f'{name} enabled without the node'
+        refs: list[tuple[float, float]] = []
+        graph.node.create_subscription(Float64, 'wrist/reference', lambda m: refs.append(
+            (time.monotonic(), m.data)), 100)
+        node = procs.start('reference_profile', [
+            'reference_profile', '--ros-args', '--params-file', str(graph.subject),
+            '-p', f'safety.angle_max_deg:={PROFILE_LIMIT_DEG}'])
+        node.wait_for('reference_profile: angle_max', 30)
+        wait_until(lambda: profile_view(browser).get('present'), 10, 'the node on the page')
+        assert 'no profile loaded' in browser.element('profile_start').get_attribute('title')
+        # Load the sine: the node clamps it to its 40 deg and says so; the page shows it.
+        _click_when_enabled(browser, 'profile_load')
+        load_profile(browser, 'sine')
+        wait_until(lambda: 'clamped to [0, safety.angle_max_deg=35]'
+                   in browser.text('profile_warning'), 10, "the node's clamp warning")
+        assert 'loaded sine' in browser.text('profile_msg')
+
+        assert browser.text('profile_loaded').startswith('sine (37 s, peak 35')
+        assert 'arm first' in browser.element('profile_start').get_attribute('title')
+        _arm_for_profile(browser, graph)
+        _click_when_enabled(browser, 'profile_start')
+        wait_until(lambda: profile_view(browser).get('state') == 'running', 10, 'running')
+        # The typed reference is off while the profile plays, and the console refuses it too.
+        wait_until(lambda: not browser.element('ref_value').is_enabled(), 5, 'field disabled')
+        assert 'would fight' in browser.text('ref_block')
+        status = _http(f'{graph.base}/api/reference?token={graph.token}', {}, 'POST',
+                       b'{"value": 20}')
+        assert status == 409, f'a typed reference during the profile: HTTP {status}'
+        # Progress advances; the wrist follows the sine (wrist/angle against wrist/reference).
+        first = profile_view(browser)['elapsed_s']
+        start = _follow_window(browser, graph)
+        end = time.monotonic()
+        view = profile_view(browser)
+        assert view['elapsed_s'] > first + FOLLOW_WINDOW_S - 1.0, (first, view)
+        assert f"of {view['duration_s']:.1f} s" in browser.text('profile_time')
+        angles = [(t, a) for t, a in graph.node.angles_since(start) if t <= end]
+        window = [(t, v) for t, v in refs if start - 1.5 <= t <= end]
+        assert len(angles) > 100 * FOLLOW_WINDOW_S * 0.8, f'{len(angles)} angles'
+        swing = max(v for _, v in window) - min(v for _, v in window)
+        assert swing > 15.0, f'the reference swung {swing:.1f} deg'
+        rms, lag = _tracking_error_deg(angles, window)
+        reached = max(a for _, a in angles) - min(a for _, a in angles)
+        assert rms < 3.0, f'wrist - reference RMS {rms:.2f} deg (best lag {lag:.2f} s)'
+        assert reached > 0.7 * swing, f'the wrist swung {reached:.1f} of {swing:.1f} deg'
+        _shot(browser, tmp_path, 'console_profile')
+        # Pause: the profile's time and the reference hold; Start reads Resume.
+        browser.element('profile_pause').click()
+        wait_until(lambda: profile_view(browser).get('state') == 'paused', 5, 'paused')
+        assert browser.text('profile_start') == 'Resume'
+        held_at = profile_view(browser)['elapsed_s']
+        paused = time.monotonic()
+        time.sleep(1.5)
+        assert profile_view(browser)['elapsed_s'] == held_at
+        held = {round(v, 6) for t, v in refs if t > paused + 0.2}
+        assert len(held) == 1, f'the reference moved while paused: {sorted(held)[:5]}'
+        assert not browser.element('ref_value').is_enabled(), 'paused still blocks the field'
+        # STOP (Space): 0 us at the device, the profile stopped, 0 deg, the field free again.
+        pressed = browser.press(Keys.SPACE)
+        graph.log.update()
+        reaction = graph.reaction_us(graph.clock.earliest(pressed))
+        assert reaction <= STOP_BOUND_US, f'0 us {reaction / 1000:.1f} ms after the key press'
+        wait_until(lambda: profile_view(browser).get('state') == 'stopped', 5,
+                   'the profile stopped')
+        node.wait_for(r'stopped at [\d.]+ s: reference 0 deg', 5)
+        graph.console.wait_for(r'reference_profile/stop from the console: stopped at', 5)
+        wait_until(lambda: refs and refs[-1][1] == 0.0, 5, 'wrist/reference 0 deg')
+        wait_until(lambda: browser.element('ref_value').is_enabled(), 5, 'the field back')
+        assert browser.text('ref_block') == ''
+        assert browser.severe_logs() == []
+        _shot(browser, tmp_path, 'console_profile_stopped')
     finally:
         graph.close()

@@ -100,6 +100,18 @@ def arm_from_page(browser: Browser, timeout: float = 10.0) -> str:
     return text
 
 
+def load_profile(browser: Browser, name: str) -> None:
+    """Choose a ready profile in the panel's list and press Load."""
+    from selenium.webdriver.support.ui import Select
+    Select(browser.element('profile_select')).select_by_value(name)
+    browser.element('profile_load').click()
+
+
+def profile_view(browser: Browser) -> dict:
+    """Return the profile panel's newest update ({} before the first)."""
+    return browser.stats().get('profile') or {}
+
+
 def type_reference(browser: Browser, value: str) -> None:
     """Type a reference into the number field and press Enter."""
     from selenium.webdriver.common.keys import Keys

@@ -196,6 +196,7 @@
 
   function showProfile(view) {
     if (!view) return;
+    stats.profile = view;  // for tests and benchmarks, as the rest of consoleStats
     const actions = view.actions || {};
     const set = (id, action) => {
       const why = actions[action] || '';
