@@ -325,7 +325,7 @@ def test_identification_started_from_the_page_shows_progress_result_and_figure(
 
 
 def _arm_for_profile(browser: Browser, graph: ConsoleRig, timeout: float = 60.0) -> int:
-    """Arm through the confirm step, again after a refusal as an operator would; return ARM (us)."""
+    """Arm through the confirm step, again after a refusal as an operator would; return its us."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         def arms() -> list:
@@ -343,9 +343,30 @@ def _arm_for_profile(browser: Browser, graph: ConsoleRig, timeout: float = 60.0)
 
 
 def _click_when_enabled(browser: Browser, element_id: str, timeout: float = 10.0) -> None:
+    _wait_enabled(browser, element_id, timeout)
+    browser.element(element_id).click()
+
+
+def _wait_enabled(browser: Browser, element_id: str, timeout: float = 10.0) -> None:
     wait_until(lambda: browser.element(element_id).is_enabled(), timeout,
                f'{element_id} enabled')
-    browser.element(element_id).click()
+
+
+def _start_profile(browser: Browser, graph: ConsoleRig, timeout: float = 60.0) -> None:
+    """Arm and start the loaded profile; after a trip (the node pauses it) arm and resume."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if not graph.log.armed():
+            _arm_for_profile(browser, graph)
+        _click_when_enabled(browser, 'profile_start')
+        wait_until(lambda: profile_view(browser).get('state') in ('running', 'paused'), 10,
+                   'the profile running (or paused by a trip)')
+        wait_until(lambda: profile_view(browser).get('state') == 'running'
+                   or not graph.log.armed(), 10, 'running, or a trip')
+        time.sleep(0.5)  # a trip right after the start shows here as paused and disarmed
+        if profile_view(browser).get('state') == 'running' and graph.log.armed():
+            return
+    raise AssertionError(f'the profile did not run within {timeout} s')
 
 
 def _follow_window(browser: Browser, graph: ConsoleRig, timeout: float = 90.0) -> float:
@@ -408,8 +429,8 @@ def test_a_profile_from_the_page_plays_follows_pauses_and_stop_ends_it(procs, br
         node.wait_for('reference_profile: angle_max', 30)
         wait_until(lambda: profile_view(browser).get('present'), 10, 'the node on the page')
         assert 'no profile loaded' in browser.element('profile_start').get_attribute('title')
-        # Load the sine: the node clamps it to its 40 deg and says so; the page shows it.
-        _click_when_enabled(browser, 'profile_load')
+        # Load the sine: the node clamps it to its 35 deg and says so; the page shows it.
+        _wait_enabled(browser, 'profile_load')
         load_profile(browser, 'sine')
         wait_until(lambda: 'clamped to [0, safety.angle_max_deg=35]'
                    in browser.text('profile_warning'), 10, "the node's clamp warning")
@@ -417,9 +438,7 @@ def test_a_profile_from_the_page_plays_follows_pauses_and_stop_ends_it(procs, br
 
         assert browser.text('profile_loaded').startswith('sine (37 s, peak 35')
         assert 'arm first' in browser.element('profile_start').get_attribute('title')
-        _arm_for_profile(browser, graph)
-        _click_when_enabled(browser, 'profile_start')
-        wait_until(lambda: profile_view(browser).get('state') == 'running', 10, 'running')
+        _start_profile(browser, graph)
         # The typed reference is off while the profile plays, and the console refuses it too.
         wait_until(lambda: not browser.element('ref_value').is_enabled(), 5, 'field disabled')
         assert 'would fight' in browser.text('ref_block')
