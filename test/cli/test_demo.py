@@ -4,6 +4,7 @@
 
 import argparse
 from pathlib import Path
+import tempfile
 import types
 
 import pytest
@@ -88,7 +89,10 @@ class _Graph:
 
 def _session(console_log):
     plan = demo.plan_from_args(_parse(['--quick']))
-    return demo.DemoSession(plan, Path('.'), _Graph(console_log), demo.Progress(1.0), None,
+    # its own folder: the session writes the virtual subject's stimulation file there
+    # (Path('.') left a stimulation.yaml in the repository, committed once by mistake)
+    out = Path(tempfile.mkdtemp(prefix='wrist_fes_demo_test_'))
+    return demo.DemoSession(plan, out, _Graph(console_log), demo.Progress(1.0), None,
                             console_port=0)
 
 
