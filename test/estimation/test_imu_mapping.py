@@ -82,3 +82,15 @@ def test_gyro_sign_check_over_a_movement(gyro_sign, contradicts):
             verdicts.append(verdict)
     assert verdicts
     assert all(v.contradicts == contradicts for v in verdicts)
+
+
+def test_a_gap_in_the_samples_starts_a_new_movement_and_gives_no_false_refusal():
+    check = GyroSignCheck()
+    assert check.add(0.0, 0.0, 0.01) is None  # the movement starts at 0 deg
+    # 2 s without samples (a bridge restart) while the wrist fell 40 deg: the gyro saw
+    # none of it; integrated as one movement the check refused a correct mapping
+    assert check.add(-40.0, 0.0, 2.0) is None
+    verdict = None
+    for _ in range(100):  # then a real 20 deg flexion in 1 s, gyro and tilt agreeing
+        verdict = check.add(-40.0 + 0.2 * (_ + 1), 20.0, 0.01) or verdict
+    assert verdict is not None and not verdict.contradicts

@@ -31,6 +31,7 @@ REST_TILT_MAX_DEG = 60.0
 NORM_RANGE_G = (0.8, 1.2)
 STANDARD_GRAVITY = 9.80665
 SIGN_CHECK_MIN_DEG = 15.0  # movements smaller than this are not judged
+SIGN_CHECK_MAX_GAP_S = 0.05  # s; a longer gap between samples starts a new movement
 
 
 def rest_gravity_problem(config: FilterConfig,
@@ -83,17 +84,22 @@ class GyroSignCheck:
     Feed every sample with :meth:`add` (tilt from the accelerometer, deg; signed
     gyro rate as the filter uses it, deg/s; dt, s). Once the tilt has moved by
     more than ``min_deg`` from where the current movement began, a verdict is
-    returned and a new movement begins.
+    returned and a new movement begins. A gap in the samples longer than
+    ``max_gap_s`` (a bridge restart, a lost link) starts a new movement there: the
+    gyro cannot be integrated over samples that never came, and the wrist moved
+    meanwhile (a false refusal otherwise).
     """
 
-    def __init__(self, min_deg: float = SIGN_CHECK_MIN_DEG) -> None:
+    def __init__(self, min_deg: float = SIGN_CHECK_MIN_DEG,
+                 max_gap_s: float = SIGN_CHECK_MAX_GAP_S) -> None:
         self.min_deg = min_deg
+        self.max_gap_s = max_gap_s
         self._start_tilt: float | None = None
         self._gyro = 0.0
 
     def add(self, tilt_deg: float, rate_dps: float, dt_s: float) -> SignVerdict | None:
         """Return a verdict when a movement of more than ``min_deg`` completed, else None."""
-        if self._start_tilt is None:
+        if self._start_tilt is None or not 0.0 <= dt_s <= self.max_gap_s:
             self._start_tilt, self._gyro = tilt_deg, 0.0
             return None
         self._gyro += rate_dps * dt_s
