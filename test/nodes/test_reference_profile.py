@@ -119,6 +119,18 @@ def test_plays_clamped_at_the_control_rate_with_preview_and_ends_at_zero(procs, 
 
 
 @pytest.mark.ros
+def test_a_disarm_pauses_a_profile_started_before_any_armed_message(procs, tmp_path, bench):
+    slow = {'kind': 'ramp', 'start_deg': 0.0, 'end_deg': 40.0, 'duration_s': 20.0}
+    _start(procs, tmp_path, slow)
+    bench.spin_until(lambda: bench.armed_pub.get_subscription_count() >= 1, 10.0, 'stim/armed')
+    assert bench.call('start').success  # the node has not heard stim/armed yet
+    bench.spin_until(lambda: len(bench.references) > 20, 5.0, 'references')
+    bench.armed_pub.publish(Bool(data=False))  # the bridge's 2 Hz state: not armed
+    bench.spin_until(lambda: bench.progress and bench.progress[-1].data[0] == 2.0, 5.0,
+                     'paused on "not armed" (before: ran on, it had never seen armed true)')
+
+
+@pytest.mark.ros
 def test_pause_holds_stop_sends_zero_and_a_disarm_pauses(procs, tmp_path, bench):
     slow = {'kind': 'ramp', 'start_deg': 0.0, 'end_deg': 40.0, 'duration_s': 20.0}
     _start(procs, tmp_path, slow)

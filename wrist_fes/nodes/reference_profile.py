@@ -177,7 +177,7 @@ class ReferenceProfileNode(Node):
 
     def _on_armed(self, msg: Bool) -> None:
         armed = bool(msg.data)
-        if self._armed and not armed:
+        if not armed:  # every 'not armed' (2 Hz): also a run started before an arm was seen
             note = self.player.disarmed(self._now())
             if note:
                 self.get_logger().warning(note)
