@@ -235,6 +235,7 @@ class DemoSession:
         self.subject_yaml = out / f'{plan.subject}.yaml'
         self.stimulation = stimulation or self._virtual_stimulation()
         self.tracking_window_us: list[int] = []
+        self.tracking_wall_s: list[float] = []  # the step trials, wall time (bag receive)
         self.profile_windows: list[tuple] = []  # (name, device us at start, at end)
         self.trips: list[str] = []  # the profiles re-armed after a trip, one entry each
         self.tune_json: dict = {}
@@ -425,6 +426,7 @@ class DemoSession:
         # let the graph settle so the first trial does not start in it.
         self._hold(3.0, 'letting the graph settle with the controller running')
         self.tracking_window_us.append(_last_device_time_us(self.events))
+        self.tracking_wall_s.append(time.time())
         total = len(self.references) * plan.track_trials
         k = 0
         for reference in self.references:
@@ -432,6 +434,7 @@ class DemoSession:
                 k += 1
                 self._tracking_trial(reference, k, total)
         self.tracking_window_us.append(_last_device_time_us(self.events))
+        self.tracking_wall_s.append(time.time())
 
     def _tracking_trial(self, reference: float, k: int, total: int) -> None:
         node = self.operator.node

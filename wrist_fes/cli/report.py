@@ -138,7 +138,12 @@ def tracking_section(session, figures: Path) -> list[str]:
     except WristFesError as err:
         return ['## Tracking', '', f'Could not read the tracking bag: {err}', '']
     ref, angle = series['wrist/reference'], series['wrist/angle']
-    trials = tracking.find_tracking_trials(ref.t_s, ref.values, angle.t_s, angle.values,
+    ref_t, ref_v = np.asarray(ref.t_s), np.asarray(ref.values)
+    window = getattr(session, 'tracking_wall_s', [])
+    if len(window) == 2:  # the step trials only: a profile's references are not steps
+        keep = (ref_t >= window[0]) & (ref_t <= window[1])
+        ref_t, ref_v = ref_t[keep], ref_v[keep]
+    trials = tracking.find_tracking_trials(ref_t, ref_v, angle.t_s, angle.values,
                                            duration_s=session.plan.track_s)
     metrics = [t.metrics() for t in trials]
     summaries = tracking.summarize_by_reference(metrics)
