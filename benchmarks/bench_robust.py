@@ -367,10 +367,12 @@ def print_summary(rows: list[Row]) -> dict:
     for pipeline in ('baseline', 'new'):
         sel = [r for r in rows if r.pipeline == pipeline]
         bad = [r.member for r in sel if r.oscillating]
-        untracked = [r.member for r in sel if not r.trials]
+        unverified = [r.member for r in sel if not r.trials and r.check.startswith('not')]
+        stalled = [r.member for r in sel if not r.trials and not r.check.startswith('not')]
         print(f'| oscillating members | {pipeline} | {", ".join(bad) or "none"} | - | '
-              f'{len(bad)} oscillating | {len(untracked)} not verified: '
-              f'{", ".join(untracked) or "none"} |')
+              f'{len(bad)} oscillating | {len(unverified)} not verified: '
+              f'{", ".join(unverified) or "none"}; {len(stalled)} every trial stopped by a '
+              f'stall: {", ".join(stalled) or "none"} |')
     trips = {p: sum(r.trips for r in rows if r.pipeline == p) for p in ('baseline', 'new')}
     if any(trips.values()):
         print(f'| trials ended by a platform stall (left out) | baseline {trips["baseline"]}, '
@@ -414,10 +416,15 @@ def main() -> int:
     parser.add_argument('--trials', type=int, help='tracking trials per reference')
     parser.add_argument('--save', help='also write the rows to this JSON file')
     parser.add_argument('--load', help='comma-separated JSON files of --save: print their '
-                        'rows and summary together (runs split over processes), run nothing')
+                        'rows and summary together (runs split over processes; a member in '
+                        'several files: the last one), run nothing')
     args = parser.parse_args()
     if args.load:
-        rows = [row for path in args.load.split(',') for row in load_rows(Path(path))]
+        latest: dict[tuple[str, str], Row] = {}  # a member run again: its later rows win
+        for path in args.load.split(','):
+            for row in load_rows(Path(path)):
+                latest[(row.member, row.pipeline)] = row
+        rows = list(latest.values())
         print(f'## Robustness benchmark (from {args.load}; {len(rows) // 2} members)\n')
         print_rows(rows)
         print_summary(rows)
