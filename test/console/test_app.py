@@ -10,7 +10,7 @@ from wrist_fes.console.app import ConsoleApp
 from wrist_fes.console.profile_panel import NOT_RUNNING, READY_PROFILES
 from wrist_fes.console.session import ARM_RETRY_S, NodeStatus
 from wrist_fes.control.profiles import check_profile, parse_profile
-from wrist_fes.link.stimulator import NO_WRITER
+from wrist_fes.link.backend import NO_WRITER
 from wrist_fes.nodes.conversions import profile_info_json
 
 

@@ -11,7 +11,7 @@ from wrist_fes.console.session import (ARM_RETRY_PERIOD_S, ARM_RETRY_S, arm_retr
                                        ArmConfirm, ArmOutcome, ArmWatch, check_reference,
                                        link_summary, NodeStatus, preset_steps, SampleLog,
                                        StatusBoard)
-from wrist_fes.link.stimulator import NO_WRITER
+from wrist_fes.link.backend import NO_WRITER
 
 LIMIT = 72.32
 

@@ -43,7 +43,7 @@ from wrist_fes.console.app import ConsoleApp
 from wrist_fes.console.recording import recorder_executable, Recording
 from wrist_fes.console.server import ConsoleServer
 from wrist_fes.errors import ConfigError
-from wrist_fes.link.stimulator import NO_WRITER
+from wrist_fes.link.backend import NO_WRITER
 from wrist_fes.nodes import conversions, topics
 from wrist_fes.nodes.params import declare, ParamSpec
 from wrist_fes.nodes.runtime import run_node
