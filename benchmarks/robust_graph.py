@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from wrist_fes.cli.check import run_on_graph
+from wrist_fes.cli.check import run_on_graph, VIRTUAL_STEP_RETRIES
 from wrist_fes.cli.graph import Graph, GraphError, isolated_ros_env
 from wrist_fes.control.check import CheckSettings, judge_step, TuningCheck
 from wrist_fes.sim import realtime
@@ -136,7 +136,7 @@ def run_member_graph(out: Path, member: str, seed: int, values: dict,
         rest_wall = time.time()
         if check:
             run.check = run_on_graph(graph, node, subject_yaml, CheckSettings(), out / 'check',
-                                     show=lambda text: None)
+                                     show=lambda text: None, step_retries=VIRTUAL_STEP_RETRIES)
             if run.check.verified is None:
                 return run
         extra = [] if check else ['-p', 'check_mode:=true']

@@ -12,7 +12,7 @@ angle limit) is judged as before.
 import pytest
 
 from wrist_fes.cli import check
-from wrist_fes.cli.check import _step_again, STEP_RETRIES, StepInterrupted
+from wrist_fes.cli.check import _step_again, StepInterrupted, VIRTUAL_STEP_RETRIES
 from wrist_fes.control.check import CheckSettings
 
 REFERENCE = 20.0
@@ -109,12 +109,12 @@ def clock(monkeypatch):
     return fake
 
 
-def _run(clock, stops):
+def _run(clock, stops, retries=VIRTUAL_STEP_RETRIES):
     graph = FakeGraph()
     operator = FakeOperator(clock, graph, stops)
     shown = []
     result = _step_again(graph, operator, 'wiener_pid_check1', REFERENCE,
-                         CheckSettings(), ['wiener_pid_check1'], shown.append, 1)
+                         CheckSettings(), ['wiener_pid_check1'], shown.append, 1, retries)
     return result, operator, shown
 
 
@@ -131,8 +131,17 @@ def test_a_stall_stop_is_made_again_and_then_judged(clock):
 
 
 def test_stalls_on_every_try_end_the_check_with_the_reason(clock):
-    with pytest.raises(StepInterrupted, match=f'interrupted {STEP_RETRIES + 1} times'):
-        _run(clock, ['stall'] * (STEP_RETRIES + 1))
+    with pytest.raises(StepInterrupted, match=f'interrupted {VIRTUAL_STEP_RETRIES + 1} time'):
+        _run(clock, ['stall'] * (VIRTUAL_STEP_RETRIES + 1))
+
+
+def test_on_a_real_stimulator_a_stall_ends_the_check_and_is_never_re_armed(clock):
+    graph = FakeGraph()
+    operator = FakeOperator(clock, graph, ['stall', ''])
+    with pytest.raises(StepInterrupted, match='interrupted 1 time'):
+        _step_again(graph, operator, 'wiener_pid_check1', REFERENCE, CheckSettings(),
+                    ['wiener_pid_check1'], lambda text: None, 1)  # retries default 0
+    assert operator.steps == 1  # armed once, for the step the stall stopped
 
 
 @pytest.mark.parametrize('line', ['angle above the safety limit: 75 deg',

@@ -48,7 +48,7 @@ GUARD_LINES = ('gains reduced', 'oscillation guard')
 # the controller's own stops for the wrist's motion: they judge the gains
 CONTROLLER_STOPS = ('oscillation guard', 'angle above the safety limit')
 SETTLE_S = 1.0  # after wiener_pid is connected, before the first step
-STEP_RETRIES = 2  # an interrupted step (see _step) is made again at most this often
+VIRTUAL_STEP_RETRIES = 2  # on the virtual device: an interrupted step is made again this often
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -194,28 +194,38 @@ def _step(graph: Graph, operator: Any, name: str, reference: float,
 
 def _step_again(graph: Graph, operator: Any, name: str, reference: float,
                 settings: CheckSettings, watched: list[str], show: Callable[[str], None],
-                number: int) -> StepResult:
-    """Make a check step; an interrupted one again after a rest, at most STEP_RETRIES times."""
-    for attempt in range(STEP_RETRIES + 1):
+                number: int, retries: int = 0) -> StepResult:
+    """
+    Make a check step; an interrupted one again after a rest, at most ``retries`` times.
+
+    Making it again re-arms the stimulator after a stop the operator did not ask
+    for: only the virtual device's callers allow it (``retries`` > 0). With 0 (a
+    real stimulator) the first interruption ends the check with its reason.
+    """
+    for attempt in range(retries + 1):
         try:
             return _step(graph, operator, name, reference, settings, watched)
         except StepInterrupted as err:
-            if attempt == STEP_RETRIES:
-                raise StepInterrupted(f'check step {number} interrupted {attempt + 1} times: '
-                                      f'{err}; nothing verified') from None
+            if attempt == retries:
+                raise StepInterrupted(f'check step {number} interrupted {attempt + 1} '
+                                      f'time(s): {err}; nothing verified') from None
             show(f'  step {number} interrupted: {err}; making it again after the rest')
             _hold(graph, settings.rest_s, watched)
     raise AssertionError('unreachable')
 
 
 def run_on_graph(graph: Graph, operator: Any, path: Path, settings: CheckSettings,
-                 logs: Path, show: Callable[[str], None] = print) -> TuningCheck:
+                 logs: Path, show: Callable[[str], None] = print,
+                 step_retries: int = 0) -> TuningCheck:
     """
     Run the tuning check on a running graph (bridge and filter); write the subject file.
 
     :param graph: starts and stops ``wiener_pid`` (one process per round).
     :param operator: an :class:`~wrist_fes.nodes.operator.Operator` on the same graph.
     :param path: the subject file (rewritten in place).
+    :param step_retries: how often a step that a host stall stopped is made again
+        (re-arming); 0 for a real stimulator, :data:`VIRTUAL_STEP_RETRIES` on the
+        virtual device.
     :raises GraphError: if a process fails or the bridge refuses.
     """
     if operator.writers() > 0:
@@ -250,7 +260,7 @@ def run_on_graph(graph: Graph, operator: Any, path: Path, settings: CheckSetting
             steps = []
             for j in range(settings.steps):
                 result = _step_again(graph, operator, name, reference, settings, [name],
-                                     show, j + 1)
+                                     show, j + 1, step_retries)
                 steps.append(result)
                 show(f'  step {j + 1}: overshoot {result.overshoot_pct:.1f} %, settling '
                      f'{result.settling_s:.2f} s, sign changes {result.sign_changes}'

@@ -397,12 +397,14 @@ class DemoSession:
         Writes the verified gains, control.verified and the check's figures into the
         subject file; a check that verifies nothing stops the run (no tracking).
         """
-        from wrist_fes.cli.check import run_on_graph
+        from wrist_fes.cli.check import run_on_graph, VIRTUAL_STEP_RETRIES
         from wrist_fes.control.check import CheckSettings
         self.progress.enter('tuning check on the person (small steps, detune if needed)')
+        # a step a stall stopped is made again (re-armed) on the virtual device only
         self.check = run_on_graph(self.graph, self.operator.node, self.subject_yaml,
                                   CheckSettings(), self.out / 'check',
-                                  show=lambda text: print(text, flush=True))
+                                  show=lambda text: print(text, flush=True),
+                                  step_retries=VIRTUAL_STEP_RETRIES if self.port is None else 0)
         if self.check.verified is None:
             raise GraphError(f'the tuning check verified no gains: {self.check.summary()}')
 
