@@ -26,7 +26,6 @@ oscillating (a guard acted on the wrist's motion).
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-import math
 import os
 from pathlib import Path
 import re
@@ -34,15 +33,16 @@ import time
 
 import numpy as np
 
-from wrist_fes.cli.check import run_on_graph, VIRTUAL_STEP_RETRIES
+from wrist_fes.cli.check import CONTROLLER_STOPS, count_lines, GUARD_LINES, run_on_graph
+from wrist_fes.cli.check import VIRTUAL_STEP_RETRIES
 from wrist_fes.cli.graph import Graph, GraphError, isolated_ros_env
 from wrist_fes.control.check import CheckSettings, judge_step, TuningCheck
 from wrist_fes.sim import realtime
 from wrist_fes.storage.subject import write_subject
 
 STOP_ORDER = ['wiener_pid', 'angle_filter', 'stim_bridge', 'virtual_device']
-GUARD_LINES = ('gains reduced', 'oscillation guard', 'again after the gain reduction',
-               'angle above the safety limit')  # the controller acted on the wrist's motion
+# the controller acted on the wrist's motion: a gain reduction, its guards' stops
+ACTED_LINES = tuple(dict.fromkeys(GUARD_LINES + CONTROLLER_STOPS))
 CLOCK_LINE = re.compile(r'virtual device clock: t_us (\d+) at wall time ([0-9.]+) s')
 
 
@@ -73,10 +73,6 @@ def _sleep(graph: Graph, seconds: float, names: Sequence[str]) -> None:
     while time.monotonic() < end:
         graph.check_alive(list(names))
         time.sleep(0.05)
-
-
-def _guard_count(text: str) -> int:
-    return sum(text.count(line) for line in GUARD_LINES)
 
 
 def _device_clock(graph: Graph) -> tuple[int, float]:
@@ -155,7 +151,7 @@ def run_member_graph(out: Path, member: str, seed: int, values: dict,
             ok, text = node.arm_when_connected()
             if not ok:
                 raise GraphError(f'stim_bridge refused to arm for a tracking trial: {text}')
-            guard_before = _guard_count(pid.output())
+            guard_before = count_lines(pid.output(), ACTED_LINES)
             start = time.time()
             node.reference(reference)
             tripped = False
@@ -167,7 +163,7 @@ def run_member_graph(out: Path, member: str, seed: int, values: dict,
             node.reference(0.0)
             _sleep(graph, 0.5, STOP_ORDER)
             node.arm(False)
-            guard = _guard_count(pid.output()) > guard_before
+            guard = count_lines(pid.output(), ACTED_LINES) > guard_before
             windows.append((start, start + trial_s, reference, guard, tripped))
             _sleep(graph, rest_s, STOP_ORDER)
     finally:
@@ -204,8 +200,3 @@ def _judge(events_path: Path, clock: tuple[int, float], rest_wall: float,
         out.append(judge_trial(wall[inside] - start, true[inside] - rest, reference, trial_s,
                                guard, tripped))
     return out
-
-
-def finite_or_inf(value: float) -> float:
-    """Return ``value``, or inf when it is NaN (an unsettled trial)."""
-    return value if math.isfinite(value) else math.inf

@@ -123,8 +123,9 @@ def write_check(path: Path, check: TuningCheck) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _guard_lines(text: str) -> int:
-    return sum(text.count(line) for line in GUARD_LINES)
+def count_lines(text: str, lines: tuple[str, ...] = GUARD_LINES) -> int:
+    """Return how often the phrases ``lines`` occur in a process's output ``text``."""
+    return sum(text.count(line) for line in lines)
 
 
 def _hold(graph: Graph, seconds: float, watched: list[str]) -> None:
@@ -161,8 +162,8 @@ def _step(graph: Graph, operator: Any, name: str, reference: float,
     """
     member = graph.members[name]
     before = member.output()
-    guard_before = _guard_lines(before)
-    stops_before = sum(before.count(line) for line in CONTROLLER_STOPS)
+    guard_before = count_lines(before)
+    stops_before = count_lines(before, CONTROLLER_STOPS)
     ok, text = operator.arm_when_connected()
     if not ok:
         raise GraphError(f'stim_bridge refused to arm for the tuning check: {text}')
@@ -173,7 +174,7 @@ def _step(graph: Graph, operator: Any, name: str, reference: float,
     samples = operator.angles_since(t0)
     if not stayed_armed:
         after = member.output()
-        if sum(after.count(line) for line in CONTROLLER_STOPS) == stops_before:
+        if count_lines(after, CONTROLLER_STOPS) == stops_before:
             operator.reference(0.0)
             operator.arm(False)
             raise StepInterrupted('stimulation stopped during the step, not by the '
@@ -187,7 +188,7 @@ def _step(graph: Graph, operator: Any, name: str, reference: float,
     if len(samples) < 10:
         raise GraphError(f'only {len(samples)} wrist/angle samples in a {settings.step_s:g} s '
                          'check step')
-    acted = _guard_lines(member.output()) > guard_before
+    acted = count_lines(member.output()) > guard_before
     return judge_step([t - t0 for t, _ in samples], [a for _, a in samples], reference,
                       float(start_deg), settings, acted)
 
