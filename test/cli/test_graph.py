@@ -84,9 +84,9 @@ def test_wait_for_matches_a_line_printed_just_before_exit_and_names_an_early_exi
 
 def test_end_all_interrupts_everything_and_kills_what_ignores_sigint(tmp_path):
     graph = Graph({}, tmp_path, cwd=tmp_path)
-    polite = graph.start('polite', _script(
-        "import time\ntry:\n    print('up', flush=True); time.sleep(30)\n"
-        "except KeyboardInterrupt:\n    print('interrupted', flush=True)"))
+    polite = graph.start('polite', _script(  # prints its SIGINT disposition (a diagnosis)
+        "import signal, time\ntry:\n    print('up', signal.getsignal(signal.SIGINT), flush=True)"
+        "\n    time.sleep(30)\nexcept KeyboardInterrupt:\n    print('interrupted', flush=True)"))
     stubborn = graph.start('stubborn', _script(
         'import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); '
         "print('up', flush=True); time.sleep(30)"))
@@ -95,7 +95,8 @@ def test_end_all_interrupts_everything_and_kills_what_ignores_sigint(tmp_path):
     start = time.monotonic()
     graph.end_all(grace_s=1.0)
     assert time.monotonic() - start < 5.0
-    assert polite.popen.returncode == 0 and 'interrupted' in polite.output()
+    assert polite.popen.returncode == 0 and 'interrupted' in polite.output(), \
+        f'polite: code {polite.popen.returncode}, output {polite.output()!r}'
     assert stubborn.popen.returncode == -9
 
 
